@@ -1,0 +1,1 @@
+"""Everything with sockets, clocks and asyncio: MAVSDK sessions, streaming, the simulator."""

@@ -1,0 +1,135 @@
+"""The ``dls`` command line: formations, show specs, the demo.
+
+Bad input ends with one line on stderr and exit code 2; nothing is written in that case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from planner.errors import InputError
+from planner.formation import FILL_CHOICES, KINDS, FormationSpec, make_formation
+from planner.picture import PIXEL_SELECTIONS
+from planner.placement import PLANES, Placement
+
+EXIT_BAD_INPUT = 2
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not x,y,z in metres (e.g. 0,0,20)") from None
+    return x, y, z
+
+
+def _color(text: str) -> tuple[int, int, int]:
+    from matplotlib.colors import to_rgb
+
+    try:
+        return tuple(int(round(255 * c)) for c in to_rgb(text))  # type: ignore[return-value]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a colour; give #rrggbb or a name like red") from None
+
+
+def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray) -> None:
+    from gcs.files import atomic_path
+
+    with atomic_path(target) as tmp, open(tmp, "w", newline="") as fh:
+        out = csv.writer(fh)
+        out.writerow(["x", "y", "z", "r", "g", "b"])
+        for p, c in zip(points_m, colors_rgb):
+            out.writerow([f"{p[0]:.4f}", f"{p[1]:.4f}", f"{p[2]:.4f}", int(c[0]), int(c[1]), int(c[2])])
+
+
+def cmd_formation(args: argparse.Namespace) -> int:
+    spec = FormationSpec(
+        kind=args.kind,
+        source=args.source,
+        name=args.name or "",
+        count=args.count,
+        spacing_m=args.spacing,
+        placement=Placement(args.size if args.size or args.kind == "points" else 10.0, args.center, args.plane, args.yaw, args.pitch, args.roll),
+        fill=args.fill,
+        font=args.font,
+        pixels=args.pixels,
+        threshold=args.threshold,
+        color_rgb=args.color,
+        min_spacing_m=args.min_spacing,
+        seed=args.seed,
+    )
+    t0 = time.perf_counter()
+    formation = make_formation(spec)
+    elapsed = time.perf_counter() - t0
+    if args.preview:
+        from gcs.preview import render_formations
+
+        render_formations([formation], args.preview)
+    write_points_csv(args.output, formation.points_m, formation.colors_rgb)
+    lo, hi = formation.points_m.min(axis=0), formation.points_m.max(axis=0)
+    print(f"{formation.name}: {len(formation)} drones, min spacing {formation.min_spacing_m:.2f} m, "
+          f"extent {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} x {hi[2] - lo[2]:.1f} m, made in {elapsed:.2f} s -> {args.output}")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from gcs.demo import run_demo
+
+    return run_demo(args.spec, args.out)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dls", description="Plan and fly drone light shows.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    f = sub.add_parser("formation", help="make goal points from text, a shape, a picture, an SVG, a 3D model or a point file")
+    f.add_argument("kind", choices=KINDS)
+    f.add_argument("source", help="the text, a shape or built-in model name, or a file path")
+    n = f.add_mutually_exclusive_group(required=False)
+    n.add_argument("--count", "-n", type=int, help="exact number of drones")
+    n.add_argument("--spacing", type=float, help="as many drones as fit at this spacing [m]")
+    f.add_argument("--size", type=float, default=None, help="largest extent [m] (default 10; point files keep theirs)")
+    f.add_argument("--center", type=_triple, default=None, help="x,y,z of the centre [m], show frame")
+    f.add_argument("--plane", choices=PLANES, default="vertical", help="for 2D sources")
+    f.add_argument("--yaw", type=float, default=0.0, help="degrees about z")
+    f.add_argument("--pitch", type=float, default=0.0, help="degrees about x")
+    f.add_argument("--roll", type=float, default=0.0, help="degrees about y")
+    f.add_argument("--fill", choices=FILL_CHOICES, default=None)
+    f.add_argument("--font", help="TrueType/OpenType file or family name (default DejaVu Sans)")
+    f.add_argument("--pixels", choices=PIXEL_SELECTIONS, default="foreground")
+    f.add_argument("--threshold", type=float, default=None)
+    f.add_argument("--color", type=_color, default=(255, 255, 255))
+    f.add_argument("--min-spacing", type=float, default=1.5, help="refuse if any two drones are closer [m]")
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--name", default=None)
+    f.add_argument("-o", "--output", type=Path, required=True, help="CSV of x,y,z,r,g,b")
+    f.add_argument("--preview", type=Path, help="PNG picture of the formation")
+    f.set_defaults(run=cmd_formation)
+
+    d = sub.add_parser("demo", help="plan a built-in show and draw it (the README's main job)")
+    d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))
+    d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.set_defaults(run=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except InputError as exc:
+        print(f"dls: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("dls: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+"""Formations: content (text, shapes, pictures, SVG, 3D models, point files) to goal points.
+
+``make_formation`` turns a ``FormationSpec`` into exactly the requested number of evenly spread
+points in the show frame, every pair at least ``min_spacing_m`` apart, or refuses with the size
+or count that would fit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from planner import meshes, readers, sampling
+from planner.domain import Domain, PointSet
+from planner.errors import InputError
+from planner.picture import picture_domain
+from planner.placement import Placement, Transform
+from planner.region import Region
+from planner.shapes import shape_region
+from planner.text import text_region
+
+KINDS = ("text", "shape", "picture", "svg", "mesh", "points")
+DEFAULT_FILL = {"text": "fill", "shape": "fill", "picture": "fill", "svg": "outline", "mesh": "surface", "points": "fill"}
+PLANAR_FILLS = ("fill", "outline")
+FILL_CHOICES = PLANAR_FILLS + ("surface", "volume")
+WHITE = (255, 255, 255)
+
+
+@dataclass(frozen=True)
+class FormationSpec:
+    """What a formation is made of and where it goes. ``source`` is text, a shape or model name, or a file."""
+
+    kind: str
+    source: str
+    name: str = ""
+    count: int | None = None
+    spacing_m: float | None = None
+    placement: Placement = field(default_factory=Placement)
+    fill: str | None = None
+    font: str | None = None
+    pixels: str = "foreground"
+    threshold: float | None = None
+    color_rgb: tuple[int, int, int] = WHITE
+    min_spacing_m: float = 1.5
+    seed: int = 0
+
+    @property
+    def label(self) -> str:
+        return self.name or f"{self.kind} {self.source!r}"
+
+
+@dataclass(frozen=True)
+class Formation:
+    name: str
+    points_m: np.ndarray  # (M, 3) show frame
+    colors_rgb: np.ndarray  # (M, 3) uint8
+    min_spacing_m: float  # achieved
+
+    def __len__(self) -> int:
+        return len(self.points_m)
+
+
+def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
+    """The sampleable geometry of a spec, in the source's own local coordinates."""
+    fill = spec.fill or DEFAULT_FILL.get(spec.kind, "fill")
+    path = (base_dir or Path.cwd()) / spec.source
+    if spec.kind in ("text", "shape", "svg") and fill not in PLANAR_FILLS:
+        raise InputError(f"{spec.label}: fill = {fill!r} is not known for {spec.kind}; use one of {', '.join(PLANAR_FILLS)}")
+    if spec.kind == "text":
+        region = text_region(spec.source, spec.font)
+        return region if fill == "fill" else region.outline()
+    if spec.kind == "shape":
+        region = shape_region(spec.source)
+        return region if fill == "fill" else region.outline()
+    if spec.kind == "svg":
+        return readers.read_svg(path, fill == "fill")
+    if spec.kind == "picture":
+        return picture_domain(readers.read_picture(path), spec.pixels, spec.threshold, name=str(path))
+    if spec.kind == "mesh":
+        if spec.source in meshes.BUILTIN_MODELS and not path.is_file():
+            return meshes.builtin_model(spec.source, fill)
+        return meshes.model_from_mesh(readers.read_mesh(path), fill, str(path))
+    if spec.kind == "points":
+        pts, colors = readers.read_points(path)
+        return PointSet(pts, colors, dim=2)
+    raise InputError(f"unknown formation kind {spec.kind!r}; use one of {', '.join(KINDS)}")
+
+
+def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
+    domain = build_domain(spec, base_dir)
+    transform = spec.placement.fit(*domain.bounds())
+    rng = np.random.default_rng(spec.seed)
+    if spec.count is not None and spec.count < 1:
+        raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
+    if spec.count is None and spec.spacing_m is None and not isinstance(domain, PointSet):
+        raise InputError(f"{spec.label}: give a drone count or a spacing in metres")
+
+    if spec.count is not None:
+        cand_local, cand_rgb = _candidates(domain, spec.count * sampling.CANDIDATES_PER_POINT, rng)
+        cand = transform.apply(cand_local)
+        if spec.count > len(cand):
+            raise InputError(f"{spec.label}: {spec.count} drones asked for but the source has only {len(cand)} points; ask for at most {len(cand)}")
+        if spec.count == len(cand) and isinstance(domain, PointSet):
+            chosen = np.arange(len(cand))
+        else:
+            chosen = sampling.select_blue_noise(cand, spec.count, rng)
+    elif spec.spacing_m is not None:
+        chosen, cand, cand_rgb = _at_spacing(domain, transform, max(spec.spacing_m, spec.min_spacing_m), rng)
+    else:  # a point file taken whole
+        cand_local, cand_rgb = domain.sample(0, rng)
+        cand, chosen = transform.apply(cand_local), np.arange(len(cand_local))
+
+    points = cand[chosen]
+    achieved = sampling.min_spacing(points)
+    if achieved < spec.min_spacing_m - 1e-9:
+        raise InputError(_does_not_fit(spec, domain, cand, points, achieved))
+    colors = np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
+    return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
+
+
+def _candidates(domain: Domain, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:
+    return domain.sample(max(n, 4000), rng)
+
+
+def _at_spacing(domain: Domain, transform: Transform, spacing: float, rng: np.random.Generator):
+    """As many points as fit at ``spacing``: grow the candidate set until it is dense enough."""
+    n = 20000
+    while True:
+        cand_local, cand_rgb = domain.sample(n, rng)
+        cand = transform.apply(cand_local)
+        chosen = sampling.select_at_spacing(cand, spacing, len(cand), rng)
+        if len(chosen) * sampling.CANDIDATES_PER_POINT <= len(cand) or isinstance(domain, PointSet) or n >= 2_000_000:
+            return chosen, cand, cand_rgb
+        n = len(chosen) * sampling.CANDIDATES_PER_POINT * 2
+
+
+def _does_not_fit(spec: FormationSpec, domain: Domain, cand: np.ndarray, points: np.ndarray, achieved: float) -> str:
+    need = spec.min_spacing_m
+    if isinstance(domain, PointSet) and spec.placement.size_m is None:
+        d, j = sampling.cKDTree(points).query(points, k=2)
+        i = int(np.argmin(d[:, 1]))
+        return (
+            f"{spec.label}: two points (rows {i + 1} and {int(j[i, 1]) + 1} of the data) are {achieved:.2f} m apart, "
+            f"below the minimum spacing of {need:g} m; spread the points or set a size to scale them"
+        )
+    fits = len(sampling.select_at_spacing(cand, need, len(points), np.random.default_rng(spec.seed)))
+    size = spec.placement.size_m
+    grow = math.ceil(size * need / achieved * 10) / 10 if size else None
+    where = f"size {size:g} m" if size else "its own size"
+    fix = f"use size_m = {grow:g} or more, or at most {fits} drones" if grow else f"use at most {fits} drones"
+    return f"{spec.label}: {len(points)} drones do not fit in {where} at {need:g} m spacing (closest pair {achieved:.2f} m); {fix}"

@@ -1,0 +1,136 @@
+"""3D models as domains: surfaces or volumes of triangle meshes, and procedural built-ins.
+
+Built-ins made of several parts (a car body, its cabin, four wheels) are joined by a boolean
+union first, so the drones show only the outer skin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import trimesh
+
+from planner.errors import InputError
+
+MESH_FILLS = ("surface", "volume")
+
+
+@dataclass(frozen=True)
+class Model:
+    mesh: trimesh.Trimesh
+    fill: str = "surface"
+
+    @property
+    def dim(self) -> int:
+        return 3 if self.fill == "volume" else 2
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.mesh.bounds[0], self.mesh.bounds[1]
+
+    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
+        if self.fill == "surface":
+            pts, _ = trimesh.sample.sample_surface(self.mesh, n, seed=rng)
+            return pts, None
+        lo, hi = self.bounds()
+        kept, total, acceptance = [], 0, 0.5
+        for _ in range(30):
+            batch = rng.uniform(lo, hi, size=(int((n - total) / acceptance * 1.1) + 64, 3))
+            inside = batch[self.mesh.contains(batch)]
+            acceptance = max(len(inside) / len(batch), 1e-3)
+            kept.append(inside)
+            total += len(inside)
+            if total >= n:
+                break
+        return np.concatenate(kept)[:n], None
+
+
+def model_from_mesh(mesh: trimesh.Trimesh, fill: str, name: str) -> Model:
+    if fill not in MESH_FILLS:
+        raise InputError(f"{name}: fill = {fill!r} is not known for a 3D model; use one of {', '.join(MESH_FILLS)}")
+    if len(mesh.faces) == 0 or mesh.area <= 0:
+        raise InputError(f"{name}: the mesh has no faces with area; give a model with triangles")
+    if fill == "volume" and not mesh.is_watertight:
+        raise InputError(f"{name}: the mesh is not watertight, so it has no inside; use fill = \"surface\" or repair the mesh")
+    return Model(mesh, fill)
+
+
+# --- procedural built-ins -------------------------------------------------------------------
+
+
+def _loft(xs: np.ndarray, zc: np.ndarray, half_w: np.ndarray, half_h: np.ndarray, power: float = 4.0, k: int = 48) -> trimesh.Trimesh:
+    """A closed tube along x with super-elliptic cross-sections (rounded rectangles)."""
+    t = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
+    cy = np.sign(np.cos(t)) * np.abs(np.cos(t)) ** (2 / power)
+    cz = np.sign(np.sin(t)) * np.abs(np.sin(t)) ** (2 / power)
+    n = len(xs)
+    ring = np.stack([np.repeat(xs[:, None], k, 1), half_w[:, None] * cy, zc[:, None] + half_h[:, None] * cz], axis=2)
+    verts = np.vstack([ring.reshape(-1, 3), [[xs[0], 0.0, zc[0]], [xs[-1], 0.0, zc[-1]]]])
+    idx = np.arange(n * k).reshape(n, k)
+    a, b = idx[:-1], np.roll(idx[:-1], -1, axis=1)
+    c, d = idx[1:], np.roll(idx[1:], -1, axis=1)
+    side = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3), np.stack([b, c, d], -1).reshape(-1, 3)])
+    first, last = n * k, n * k + 1
+    cap0 = np.column_stack([np.full(k, first), idx[0], np.roll(idx[0], -1)])
+    cap1 = np.column_stack([np.full(k, last), np.roll(idx[-1], -1), idx[-1]])
+    mesh = trimesh.Trimesh(verts, np.vstack([side, cap0, cap1]), process=True)
+    mesh.fix_normals()
+    return mesh
+
+
+def sphere() -> tuple[trimesh.Trimesh, ...]:
+    return (trimesh.creation.icosphere(subdivisions=4, radius=1.0),)
+
+
+def torus() -> tuple[trimesh.Trimesh, ...]:
+    return (trimesh.creation.torus(major_radius=1.0, minor_radius=0.38, major_sections=96, minor_sections=32),)
+
+
+def cup() -> tuple[trimesh.Trimesh, ...]:
+    """A trophy: a plinth, a slender stem flaring into a body, and a globe on top (revolved profile)."""
+    t = np.linspace(-np.pi / 2, np.pi / 2, 24)
+    globe = np.column_stack([0.24 * np.abs(np.cos(t)), 1.02 + 0.24 * np.sin(t)])
+    globe[-1, 0] = 0.0
+    profile = np.vstack(
+        [
+            [[0.0, 0.0], [0.34, 0.0], [0.34, 0.07], [0.30, 0.09], [0.30, 0.16], [0.26, 0.18]],
+            [[0.17, 0.24], [0.14, 0.32], [0.15, 0.42], [0.20, 0.55], [0.26, 0.66], [0.28, 0.74], [0.22, 0.80]],
+            globe[globe[:, 1] > 0.80],
+        ]
+    )
+    mesh = trimesh.creation.revolve(profile, sections=64)
+    mesh.fix_normals()
+    return (mesh,)
+
+
+def car() -> tuple[trimesh.Trimesh, ...]:
+    """A saloon-like car seen from the side: lower body, cabin and four wheels, x forward."""
+    xs = np.linspace(-2.25, 2.25, 40)
+    top = np.interp(xs, [-2.25, -2.1, -1.6, 1.3, 2.1, 2.25], [0.70, 0.92, 0.98, 0.95, 0.80, 0.62])
+    bottom = np.interp(xs, [-2.25, -2.1, 2.1, 2.25], [0.42, 0.32, 0.32, 0.40])
+    body = _loft(xs, (top + bottom) / 2, np.full_like(xs, 0.9), (top - bottom) / 2)
+    cx = np.linspace(-1.45, 1.05, 24)
+    roof = np.interp(cx, [-1.45, -0.9, 0.35, 1.05], [0.92, 1.42, 1.45, 0.92])
+    cabin = _loft(cx, (roof + 0.9) / 2, np.interp(cx, [-1.45, 0.0, 1.05], [0.78, 0.74, 0.80]), (roof - 0.9) / 2, power=3.0)
+    wheels = []
+    for x in (-1.4, 1.4):
+        for y in (-0.8, 0.8):
+            w = trimesh.creation.cylinder(radius=0.34, height=0.26, sections=48)
+            w.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+            w.apply_translation([x, y, 0.34])
+            wheels.append(w)
+    return (body, cabin, *wheels)
+
+
+BUILTIN_MODELS = {"sphere": sphere, "torus": torus, "cup": cup, "trophy": cup, "car": car}
+
+
+def builtin_model(name: str, fill: str) -> Model:
+    try:
+        parts = BUILTIN_MODELS[name]()
+    except KeyError:
+        raise InputError(f"unknown built-in model {name!r}; use one of {', '.join(sorted(BUILTIN_MODELS))} or a mesh file") from None
+    if fill not in MESH_FILLS:
+        raise InputError(f"model {name}: fill = {fill!r} is not known for a 3D model; use one of {', '.join(MESH_FILLS)}")
+    mesh = parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
+    return Model(mesh, fill)

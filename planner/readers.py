@@ -1,0 +1,121 @@
+"""The planner's only contact with the file system: input files turned into arrays.
+
+Every failure becomes an ``InputError`` naming the file and what to do about it.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from planner.errors import InputError
+from planner.region import Outline, Region
+
+MESH_SUFFIXES = {".obj", ".stl", ".ply", ".glb", ".gltf", ".off"}
+
+
+def _existing(path: Path) -> Path:
+    if not path.is_file():
+        raise InputError(f"{path}: file not found; check the path (relative paths in a spec are relative to the spec file)")
+    return path
+
+
+def read_picture(path: Path) -> np.ndarray:
+    """RGBA pixels (H, W, 4) uint8 of a PNG/JPEG/… picture."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(_existing(path)) as im:
+            return np.asarray(im.convert("RGBA"))
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
+        raise InputError(f"{path}: not a readable picture ({type(exc).__name__}); give a PNG or JPEG file") from None
+
+
+def read_mesh(path: Path):
+    """A single triangle mesh from OBJ/STL/PLY/GLB (scenes are flattened)."""
+    import trimesh
+
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{path}: unknown 3D model type {path.suffix!r}; use one of {', '.join(sorted(MESH_SUFFIXES))}")
+    _existing(path)
+    try:
+        mesh = trimesh.load(str(path), force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many types for corrupt files
+        raise InputError(f"{path}: cannot be read as a 3D model ({type(exc).__name__}); check the file is a valid {path.suffix[1:].upper()}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path}: the 3D model has no triangles; export it as a triangle mesh")
+    return mesh
+
+
+def read_svg(path: Path, fill: bool) -> Region | Outline:
+    """The paths and shapes of an SVG, flattened to polylines in user units with v up."""
+    from svgelements import SVG, Path as SvgPath, Shape
+
+    _existing(path)
+    try:
+        svg = SVG.parse(str(path))
+        shapes = [e for e in svg.elements() if isinstance(e, Shape)]
+    except Exception as exc:
+        raise InputError(f"{path}: cannot be parsed as SVG ({type(exc).__name__}); check the file is valid SVG") from None
+    lines: list[np.ndarray] = []
+    for shape in shapes:
+        for sub in SvgPath(shape).as_subpaths():
+            sub = SvgPath(sub)
+            length = sub.length(error=1e-4) if len(sub) else 0.0
+            if not length or not math.isfinite(length):
+                continue
+            pts = np.array(sub.npoint(np.linspace(0.0, 1.0, max(16, min(4000, int(length))))))
+            if np.isfinite(pts).all():
+                lines.append(pts * [1.0, -1.0])
+    if not lines:
+        raise InputError(f"{path}: the SVG has no path or shape with length; draw at least one path")
+    if fill:
+        polys = tuple(ln for ln in lines if len(ln) > 2)
+        return Region((polys,))
+    return Outline(tuple(lines), (None,) * len(lines))
+
+
+def read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Rows ``x,y,z[,r,g,b]`` in metres (colours 0-255); one optional header row."""
+    _existing(path)
+    try:
+        with open(path, newline="") as fh:
+            rows = [(n, r) for n, r in enumerate(csv.reader(fh), start=1) if r and any(c.strip() for c in r)]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot be read as CSV ({type(exc).__name__}); give a text file of x,y,z[,r,g,b] rows") from None
+    if rows and not _is_number(rows[0][1][0]):
+        rows = rows[1:]
+    if not rows:
+        raise InputError(f"{path}: no point rows; give rows of x,y,z[,r,g,b]")
+    width = len(rows[0][1])
+    if width not in (3, 6):
+        raise InputError(f"{path}: line {rows[0][0]} has {width} columns; give x,y,z or x,y,z,r,g,b")
+    values = np.empty((len(rows), width))
+    for k, (line, row) in enumerate(rows):
+        if len(row) != width:
+            raise InputError(f"{path}: line {line} has {len(row)} columns, expected {width}; make every row the same shape")
+        try:
+            values[k] = [float(c) for c in row]
+        except ValueError:
+            raise InputError(f"{path}: line {line} has a value that is not a number; fix {','.join(row)!r}") from None
+        if not np.isfinite(values[k]).all():
+            raise InputError(f"{path}: line {line} has NaN or infinite values; give finite coordinates")
+    colors = None
+    if width == 6:
+        rgb = values[:, 3:]
+        bad = np.flatnonzero(((rgb < 0) | (rgb > 255)).any(axis=1))
+        if len(bad):
+            raise InputError(f"{path}: line {rows[bad[0]][0]} has a colour outside 0-255; give r,g,b as 0-255")
+        colors = np.rint(rgb).astype(np.uint8)
+    return values[:, :3], colors
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True

@@ -1,0 +1,111 @@
+"""Planar regions and outlines made of polygons: glyphs, built-in shapes, SVG paths.
+
+A ``Region`` is a union of parts; each part is a set of closed polygons combined with the even-odd
+rule (so a glyph's counters, like the hole in "O", stay empty). An ``Outline`` is a set of
+polylines; the outline of a region keeps only the edges that are not buried inside another part.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.path import Path as MplPath
+
+Polygon = np.ndarray  # (K, 2) vertices, implicitly closed
+
+
+def _inside_part(part: tuple[Polygon, ...], pts: np.ndarray) -> np.ndarray:
+    inside = np.zeros(len(pts), dtype=bool)
+    for poly in part:
+        inside ^= MplPath(poly).contains_points(pts)
+    return inside
+
+
+@dataclass(frozen=True)
+class Region:
+    """A filled planar region (union of even-odd polygon sets)."""
+
+    parts: tuple[tuple[Polygon, ...], ...]
+    dim: int = 2
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        allv = np.concatenate([p for part in self.parts for p in part])
+        return allv.min(axis=0), allv.max(axis=0)
+
+    def contains(self, pts: np.ndarray) -> np.ndarray:
+        inside = np.zeros(len(pts), dtype=bool)
+        for part in self.parts:
+            inside |= _inside_part(part, pts)
+        return inside
+
+    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
+        lo, hi = self.bounds()
+        kept: list[np.ndarray] = []
+        total, acceptance = 0, 0.5
+        for _ in range(20):
+            batch = rng.uniform(lo, hi, size=(int((n - total) / acceptance * 1.1) + 64, 2))
+            inside = batch[self.contains(batch)]
+            acceptance = max(len(inside) / len(batch), 1e-3)
+            kept.append(inside)
+            total += len(inside)
+            if total >= n:
+                break
+        return np.concatenate(kept)[:n], None
+
+    def area(self, rng: np.random.Generator, n: int = 20000) -> float:
+        lo, hi = self.bounds()
+        pts = rng.uniform(lo, hi, size=(n, 2))
+        return float(np.prod(hi - lo) * self.contains(pts).mean())
+
+    def outline(self) -> "Outline":
+        """Boundary of the union: every polygon edge, minus what lies inside another part."""
+        lines, exclude = [], []
+        for k, part in enumerate(self.parts):
+            others = self.parts[:k] + self.parts[k + 1 :]
+            hide = Region(others) if others else None
+            for poly in part:
+                lines.append(np.vstack([poly, poly[:1]]))
+                exclude.append(hide)
+        return Outline(tuple(lines), tuple(exclude))
+
+
+@dataclass(frozen=True)
+class Outline:
+    """Polylines to sample along (closed ones repeat their first vertex at the end).
+
+    ``exclude[i]``, if not None, is a region whose interior hides part of polyline i.
+    """
+
+    lines: tuple[np.ndarray, ...]
+    exclude: tuple[Region | None, ...] = ()
+    dim: int = 1
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        allv = np.concatenate(self.lines)
+        return allv.min(axis=0), allv.max(axis=0)
+
+    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
+        seg_a = np.concatenate([ln[:-1] for ln in self.lines])
+        seg_b = np.concatenate([ln[1:] for ln in self.lines])
+        owner = np.concatenate([np.full(len(ln) - 1, i) for i, ln in enumerate(self.lines)])
+        length = np.linalg.norm(seg_b - seg_a, axis=1)
+        cum = np.cumsum(length)
+        pos = np.sort(rng.uniform(0.0, cum[-1], size=int(n * 1.2) + 16))
+        seg = np.minimum(np.searchsorted(cum, pos), len(cum) - 1)
+        frac = np.clip((pos - (cum[seg] - length[seg])) / np.maximum(length[seg], 1e-300), 0.0, 1.0)
+        pts = seg_a[seg] + frac[:, None] * (seg_b[seg] - seg_a[seg])
+        keep = np.ones(len(pts), dtype=bool)
+        for i, region in enumerate(self.exclude):
+            if region is not None:
+                sel = owner[seg] == i
+                keep[sel] = ~region.contains(pts[sel])
+        return pts[keep][:n], None
+
+
+def ellipse(center: tuple[float, float], axes: tuple[float, float], angle_deg: float = 0.0, k: int = 256) -> Polygon:
+    """Polygon approximating an ellipse."""
+    t = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
+    x, y = axes[0] * np.cos(t), axes[1] * np.sin(t)
+    a = np.radians(angle_deg)
+    return np.column_stack([center[0] + x * np.cos(a) - y * np.sin(a), center[1] + x * np.sin(a) + y * np.cos(a)])
