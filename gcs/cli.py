@@ -84,6 +84,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return run_demo(args.spec, args.out)
 
 
+def cmd_artwork(args: argparse.Namespace) -> int:
+    from gcs.artwork import write_emblem
+
+    print(f"picture: {write_emblem(args.output)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dls", description="Plan and fly drone light shows.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -116,6 +123,10 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))
     d.add_argument("--out", type=Path, default=Path("out/demo"))
     d.set_defaults(run=cmd_demo)
+
+    a = sub.add_parser("artwork", help="draw the project's own 449x591 picture used by configs/shows/picture.toml")
+    a.add_argument("-o", "--output", type=Path, default=Path("configs/assets/emblem.png"))
+    a.set_defaults(run=cmd_artwork)
     return parser
 
 

@@ -18,6 +18,7 @@ from planner.domain import Domain, PointSet
 from planner.errors import InputError
 from planner.picture import picture_domain
 from planner.placement import Placement, Transform
+from planner.raster import Raster, rasterize
 from planner.region import Region
 from planner.shapes import shape_region
 from planner.text import text_region
@@ -27,6 +28,8 @@ DEFAULT_FILL = {"text": "fill", "shape": "fill", "picture": "fill", "svg": "outl
 PLANAR_FILLS = ("fill", "outline")
 FILL_CHOICES = PLANAR_FILLS + ("surface", "volume")
 WHITE = (255, 255, 255)
+#: Area per point of a hexagonal lattice at unit spacing.
+HEX_AREA_PER_POINT = np.sqrt(3.0) / 2
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,8 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
     if spec.count is None and spec.spacing_m is None and not isinstance(domain, PointSet):
         raise InputError(f"{spec.label}: give a drone count or a spacing in metres")
+    if isinstance(domain, (Region, Raster)):
+        domain = _banded(domain, spec, transform)
 
     if spec.count is not None:
         cand_local, cand_rgb = _candidates(domain, spec.count * sampling.CANDIDATES_PER_POINT, rng)
@@ -119,6 +124,18 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         raise InputError(_does_not_fit(spec, domain, cand, points, achieved))
     colors = np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
     return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
+
+
+def _banded(domain: Region | Raster, spec: FormationSpec, transform: Transform) -> Raster:
+    """A filled planar domain as a raster restricted to its medial band at the expected spacing."""
+    raster = domain if isinstance(domain, Raster) else rasterize(domain)
+    if spec.spacing_m is not None:
+        spacing = max(spec.spacing_m, spec.min_spacing_m) / transform.scale
+    else:
+        spacing = np.sqrt(raster.area() / (HEX_AREA_PER_POINT * spec.count))
+    if isinstance(domain, Region):
+        raster = rasterize(domain, spacing)
+    return raster.medial_band(spacing)
 
 
 def _candidates(domain: Domain, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray | None]:

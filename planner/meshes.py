@@ -10,10 +10,13 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy import ndimage
 
 from planner.errors import InputError
 
 MESH_FILLS = ("surface", "volume")
+#: Voxels along a model's largest extent when sampling its volume.
+VOLUME_VOXELS = 80
 
 
 @dataclass(frozen=True)
@@ -32,17 +35,20 @@ class Model:
         if self.fill == "surface":
             pts, _ = trimesh.sample.sample_surface(self.mesh, n, seed=rng)
             return pts, None
-        lo, hi = self.bounds()
-        kept, total, acceptance = [], 0, 0.5
-        for _ in range(30):
-            batch = rng.uniform(lo, hi, size=(int((n - total) / acceptance * 1.1) + 64, 3))
-            inside = batch[self.mesh.contains(batch)]
-            acceptance = max(len(inside) / len(batch), 1e-3)
-            kept.append(inside)
-            total += len(inside)
-            if total >= n:
-                break
-        return np.concatenate(kept)[:n], None
+        return self._sample_volume(n, rng), None
+
+    def _sample_volume(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Jittered points in voxels strictly inside the mesh (the voxel shell touching the surface,
+        grown by one, is left out), so every candidate is inside without per-point ray tests."""
+        pitch = float(self.mesh.extents.max()) / VOLUME_VOXELS
+        grid = self.mesh.voxelized(pitch)
+        shell = grid.matrix
+        interior = ndimage.binary_fill_holes(shell) & ~ndimage.binary_dilation(shell)
+        cells = np.argwhere(interior)
+        if len(cells) == 0:
+            raise InputError("the model is too thin to hold drones inside; use fill = \"surface\"")
+        pick = cells[rng.integers(len(cells), size=n)] + rng.uniform(-0.5, 0.5, size=(n, 3))
+        return trimesh.transform_points(pick, grid.transform)
 
 
 def model_from_mesh(mesh: trimesh.Trimesh, fill: str, name: str) -> Model:

@@ -2,47 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from planner.errors import InputError
+from planner.raster import Raster
 
 PIXEL_SELECTIONS = ("foreground", "bright")
 
 
-@dataclass(frozen=True)
-class Picture:
-    """Selected pixels of an image; local coordinates are pixels, u right and v up."""
-
-    rgb: np.ndarray  # (H, W, 3) uint8
-    mask: np.ndarray  # (H, W) bool: pixels that become drones
-    dim: int = 2
-
-    def _uv(self) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = np.nonzero(self.mask)
-        return cols.astype(float), (self.mask.shape[0] - 1 - rows).astype(float)
-
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        u, v = self._uv()
-        return np.array([u.min(), v.min()]), np.array([u.max() + 1.0, v.max() + 1.0])
-
-    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = np.nonzero(self.mask)
-        pick = rng.integers(len(rows), size=n)
-        h = self.mask.shape[0]
-        jitter = rng.uniform(0.0, 1.0, size=(n, 2))
-        pts = np.column_stack([cols[pick] + jitter[:, 0], h - 1 - rows[pick] + jitter[:, 1]])
-        return pts, self.rgb[rows[pick], cols[pick]]
-
-    def color_at(self, uv: np.ndarray) -> np.ndarray:
-        """Colour of the pixel containing each local point."""
-        cols = np.clip(np.floor(uv[:, 0]).astype(int), 0, self.mask.shape[1] - 1)
-        rows = np.clip(self.mask.shape[0] - 1 - np.floor(uv[:, 1]).astype(int), 0, self.mask.shape[0] - 1)
-        return self.rgb[rows, cols]
-
-
-def picture_domain(rgba: np.ndarray, select: str = "foreground", threshold: float | None = None, name: str = "picture") -> Picture:
+def picture_domain(rgba: np.ndarray, select: str = "foreground", threshold: float | None = None, name: str = "picture") -> Raster:
     """Choose the pixels that become drones.
 
     ``foreground``: opaque pixels whose colour differs from the picture's border colour by more
@@ -63,4 +31,5 @@ def picture_domain(rgba: np.ndarray, select: str = "foreground", threshold: floa
         raise InputError(f"{name}: pixels = {select!r} is not known; use one of {', '.join(PIXEL_SELECTIONS)}")
     if not mask.any():
         raise InputError(f"{name}: no pixel is selected as {select}; lower the threshold or use pixels = \"{'bright' if select == 'foreground' else 'foreground'}\"")
-    return Picture(np.ascontiguousarray(rgb), mask)
+    # Row 0 of a picture is its top; a raster counts rows from the bottom (v up), one unit a pixel.
+    return Raster(np.ascontiguousarray(mask[::-1]), np.zeros(2), 1.0, rgb=np.ascontiguousarray(rgb[::-1]))

@@ -27,8 +27,9 @@ def read_picture(path: Path) -> np.ndarray:
     """RGBA pixels (H, W, 4) uint8 of a PNG/JPEG/… picture."""
     from PIL import Image, UnidentifiedImageError
 
+    _existing(path)
     try:
-        with Image.open(_existing(path)) as im:
+        with Image.open(path) as im:
             return np.asarray(im.convert("RGBA"))
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise InputError(f"{path}: not a readable picture ({type(exc).__name__}); give a PNG or JPEG file") from None

@@ -39,25 +39,6 @@ class Region:
             inside |= _inside_part(part, pts)
         return inside
 
-    def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
-        lo, hi = self.bounds()
-        kept: list[np.ndarray] = []
-        total, acceptance = 0, 0.5
-        for _ in range(20):
-            batch = rng.uniform(lo, hi, size=(int((n - total) / acceptance * 1.1) + 64, 2))
-            inside = batch[self.contains(batch)]
-            acceptance = max(len(inside) / len(batch), 1e-3)
-            kept.append(inside)
-            total += len(inside)
-            if total >= n:
-                break
-        return np.concatenate(kept)[:n], None
-
-    def area(self, rng: np.random.Generator, n: int = 20000) -> float:
-        lo, hi = self.bounds()
-        pts = rng.uniform(lo, hi, size=(n, 2))
-        return float(np.prod(hi - lo) * self.contains(pts).mean())
-
     def outline(self) -> "Outline":
         """Boundary of the union: every polygon edge, minus what lies inside another part."""
         lines, exclude = [], []

@@ -1,0 +1,20 @@
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SHOWS = ROOT / "configs" / "shows"
+SHARED = ROOT.parent / "shared"
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """Run ``dls`` in-process; returns (exit code, stdout, stderr)."""
+    from gcs.cli import main
+
+    def run(*argv: str):
+        code = main([str(a) for a in argv])
+        out = capsys.readouterr()
+        return code, out.out, out.err
+
+    return run
