@@ -17,7 +17,9 @@ from planner.errors import InputError
 from planner.formation import FILL_CHOICES, KINDS, FormationSpec, make_formation
 from planner.picture import PIXEL_SELECTIONS
 from planner.placement import PLANES, Placement
+from planner.transition import SeparationError
 
+EXIT_UNSAFE = 1
 EXIT_BAD_INPUT = 2
 
 
@@ -78,6 +80,53 @@ def cmd_formation(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    from gcs.files import atomic_path
+    from planner import showfile
+    from planner.profiling import Stopwatch
+    from planner.show import plan_show
+    from planner.spec import load_spec
+
+    watch = Stopwatch()
+    t0 = time.perf_counter()
+    show = plan_show(load_spec(args.spec), watch)
+    elapsed = time.perf_counter() - t0
+    with atomic_path(args.output) as tmp:
+        tmp.write_bytes(showfile.dumps(show))
+    sep = show.separation
+    split = ", ".join(f"{k} {v:.2f} s" for k, v in watch.seconds.items())
+    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, min separation {sep.min_distance_m:.2f} m "
+          f"(drones {sep.pair[0]} and {sep.pair[1]} at t = {sep.time_s:.1f} s), planned in {elapsed:.2f} s ({split}) -> {args.output}")
+    if show.repaired:
+        print(f"repaired transitions: {', '.join(show.repaired)}")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    import json
+
+    from planner import showfile
+    from planner.audit import check_report
+
+    try:
+        data = Path(args.show).read_bytes()
+    except OSError as exc:
+        raise InputError(f"{args.show}: cannot be read ({type(exc).__name__}); give a show file written by dls plan") from None
+    report = check_report(showfile.loads(data, str(args.show)))
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print(f"{report['name']}: {report['drones']} drones, {report['duration_s']:.1f} s")
+        print(f"  min separation {report['min_separation_m']:.3f} m (limit {report['separation_limit_m']:g} m), drones "
+              f"{report['min_separation_pair'][0]} and {report['min_separation_pair'][1]} at t = {report['min_separation_time_s']:.2f} s")
+        print(f"  max speed {report['max_speed_xy_mps']:.2f} m/s horizontal, {report['max_speed_z_mps']:.2f} m/s vertical; "
+              f"max accel {report['max_accel_mps2']:.2f} m/s^2; max jerk {report['max_jerk_mps3']:.2f} m/s^3")
+        for v in report["violations"][:20]:
+            print(f"  VIOLATION {v}")
+        print("  OK: meets its limits" if not report["violations"] else f"  FAILED: {len(report['violations'])} violations")
+    return 1 if report["violations"] else 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import run_demo
 
@@ -119,6 +168,16 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--preview", type=Path, help="PNG picture of the formation")
     f.set_defaults(run=cmd_formation)
 
+    p = sub.add_parser("plan", help="plan a show spec: assignment, trajectories, LEDs, certificate")
+    p.add_argument("spec", type=Path)
+    p.add_argument("-o", "--output", type=Path, required=True, help="show file to write (.dls)")
+    p.set_defaults(run=cmd_plan)
+
+    c = sub.add_parser("check", help="re-certify a show file: separation, speeds, accelerations, jerk")
+    c.add_argument("show", type=Path)
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(run=cmd_check)
+
     d = sub.add_parser("demo", help="plan a built-in show and draw it (the README's main job)")
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))
     d.add_argument("--out", type=Path, default=Path("out/demo"))
@@ -134,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
+    except SeparationError as exc:
+        print(f"dls: refused: {exc}", file=sys.stderr)
+        return EXIT_UNSAFE
     except InputError as exc:
         print(f"dls: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -13,3 +13,5 @@ class Limits:
     j_mps3: float = 6.0
     #: The paper's 2Rη: no two drones closer than this at any instant.
     min_separation_m: float = 1.5
+    #: Keep-out ellipsoid height over width (1 = a sphere); >1 keeps drones out of each other's downwash.
+    downwash_ratio: float = 1.0

@@ -25,7 +25,9 @@ class Fleet:
     drones: int
     grid_spacing_m: float = 2.0
     grid_columns: int | None = None
-    grid_center_m: tuple[float, float] = (0.0, -20.0)
+    grid_center_m: tuple[float, float] = (0.0, 0.0)
+    #: Altitude of the staging layer above the grid, where drones climb to and spares wait dark.
+    takeoff_altitude_m: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -208,13 +210,19 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
         drones=ft.integer("drones", required=True),
         grid_spacing_m=ft.number("grid_spacing_m", 2.0, positive=True, unit="metres"),
         grid_columns=ft.integer("grid_columns"),
-        grid_center_m=ft.vector("grid_center_m", 2, (0.0, -20.0)),
+        grid_center_m=ft.vector("grid_center_m", 2, (0.0, 0.0)),
+        takeoff_altitude_m=ft.number("takeoff_altitude_m", 6.0, positive=True, unit="metres"),
     )
     ft.done()
 
     lt = _Table(path, "limits", top.get("limits", {}))
     defaults = Limits()
     limits = Limits(**{f.name: lt.number(f.name, getattr(defaults, f.name), positive=True) for f in fields(Limits)})
+    if limits.downwash_ratio < 1:
+        raise lt.fail("downwash_ratio", f"must be at least 1 (the keep-out is taller than wide), got {limits.downwash_ratio:g}", "use 1 for a sphere or e.g. 2")
+    if fleet.grid_spacing_m < limits.min_separation_m:
+        raise ft.fail("grid_spacing_m", f"{fleet.grid_spacing_m:g} m is below the separation {limits.min_separation_m:g} m",
+                      f"space the ground slots at least {limits.min_separation_m:g} m apart")
     lt.done()
 
     frt = _Table(path, "frame", top.get("frame", {}))

@@ -1,0 +1,121 @@
+"""A whole show: takeoff from the ground grid, formations with their holds, transitions, return
+and landing, with the LED program, all certified. ``plan_show`` is the UATG pipeline end to end."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.errors import InputError
+from planner.formation import Formation, make_formation
+from planner.ground import ground_grid
+from planner.kinematics import LimitsReport, limits_report
+from planner.lights import LightBuilder, LightProgram
+from planner.limits import Limits
+from planner.profiling import Stopwatch, timer
+from planner.separation import SeparationReport, certify
+from planner.spec import Frame, ShowSpec
+from planner.trajectory import HoldStage, Trajectory
+from planner.transition import line, plan_transition
+
+PHASE_KINDS = ("takeoff", "transition", "hold", "return", "landing")
+
+
+@dataclass(frozen=True)
+class Phase:
+    name: str
+    kind: str
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Show:
+    name: str
+    trajectory: Trajectory
+    lights: LightProgram
+    slots_m: np.ndarray  # (N, 3) ground slot each drone takes off from
+    limits: Limits
+    frame: Frame
+    phases: tuple[Phase, ...]
+    separation: SeparationReport
+    kinematics: LimitsReport
+    repaired: tuple[str, ...] = ()
+
+    @property
+    def drones(self) -> int:
+        return len(self.slots_m)
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectory.duration_s
+
+    @property
+    def landing_slots_m(self) -> np.ndarray:
+        return self.trajectory.stages[-1].end_m
+
+
+def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: str) -> None:
+    low = float(f.points_m[:, 2].min())
+    if low - staging_alt < 2 * sep:
+        raise InputError(
+            f"{name}: its lowest drone is at {low:.1f} m, too close to the staging layer at {staging_alt:g} m; "
+            f"raise center_m so the formation starts above {staging_alt + 2 * sep:g} m"
+        )
+
+
+def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
+    clock = timer(stopwatch)
+    n, limits, sep = spec.fleet.drones, spec.limits, spec.limits.min_separation_m
+    with clock("formations"):
+        formations = [make_formation(step.formation, spec.base_dir) for step in spec.steps]
+    slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
+    lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
+    staging = slots + lift
+    for step, f in zip(spec.steps, formations):
+        _check_clear_of_staging(f, spec.fleet.takeoff_altitude_m, sep, f"{spec.path}: {f.name}")
+
+    stages, phases, repaired = [], [], []
+    lights = LightBuilder(n)
+    t = 0.0
+
+    def add(stage_list, name: str, kind: str) -> tuple[float, float]:
+        nonlocal t
+        start = t
+        for st in stage_list:
+            stages.append(st)
+            t += st.duration_s
+        phases.append(Phase(name, kind, start, t))
+        return start, t
+
+    with clock("trajectories"):
+        add([line("takeoff", slots, staging, limits)], "takeoff", "takeoff")
+    pos, members = staging, np.zeros(n, dtype=bool)
+    for step, f in zip(spec.steps, formations):
+        with clock("assignment+repair"):
+            plan = plan_transition(f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio)
+        start, end = add(plan.stages, f"to {f.name}", "transition")
+        if plan.repaired:
+            repaired.append(f.name)
+        colors = np.zeros((n, 3), dtype=np.uint8)
+        flying = plan.assignment.flying
+        colors[flying] = f.colors_rgb[plan.assignment.goal_of_drone[flying]]
+        lights.key(start, lights.current)
+        lights.key(end, colors)
+        add([HoldStage(f.name, plan.end_m, step.hold_s)], f.name, "hold")
+        pos, members = plan.end_m, flying
+    with clock("assignment+repair"):
+        back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio)
+    start, end = add(back.stages, "return", "return")
+    lights.key(start, lights.current)
+    lights.key(end, np.zeros((n, 3), dtype=np.uint8))
+    if back.repaired:
+        repaired.append("return")
+    add([line("landing", back.end_m, back.end_m - lift, limits)], "landing", "landing")
+
+    trajectory = Trajectory(tuple(stages))
+    with clock("certificate"):
+        separation = certify(trajectory, sep, limits.downwash_ratio)
+        kinematics = limits_report(trajectory)
+    return Show(spec.name, trajectory, lights.build(), slots, limits, spec.frame, tuple(phases), separation, kinematics, tuple(repaired))
