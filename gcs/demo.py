@@ -1,23 +1,34 @@
-"""The README's main job: take a built-in show spec, make its formations and draw them."""
+"""The README's main job: plan a built-in show, certify it, write the show file and its pictures."""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
-from gcs.preview import render_formations
-from planner.formation import make_formation
+from gcs.files import atomic_path
+from gcs.preview import hold_snapshots, render_formations, render_show
+from planner import showfile
+from planner.audit import check_report
+from planner.show import plan_show
 from planner.spec import load_spec
 
 
 def run_demo(spec_path: Path, out_dir: Path) -> int:
+    out_dir = Path(out_dir)
     spec = load_spec(spec_path)
     t0 = time.perf_counter()
-    formations = [make_formation(step.formation, spec.base_dir) for step in spec.steps]
+    show = plan_show(spec)
     elapsed = time.perf_counter() - t0
-    for f in formations:
-        print(f"  {f.name:<16} {len(f):>5} drones  min spacing {f.min_spacing_m:5.2f} m")
-    picture = render_formations(formations, Path(out_dir) / "formations.png", title=spec.name)
-    print(f"{spec.name}: {len(formations)} formations for {spec.fleet.drones} drones made in {elapsed:.2f} s")
-    print(f"picture: {picture}")
-    return 0
+    with atomic_path(out_dir / "show.dls") as tmp:
+        tmp.write_bytes(showfile.dumps(show))
+    report = check_report(show)
+    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, planned and certified in {elapsed:.2f} s")
+    print(f"  min separation {report['min_separation_m']:.2f} m (limit {report['separation_limit_m']:g} m), "
+          f"max speed {report['max_speed_xy_mps']:.2f}/{report['max_speed_z_mps']:.2f} m/s (xy/z), "
+          f"max accel {report['max_accel_mps2']:.2f} m/s^2, max jerk {report['max_jerk_mps3']:.2f} m/s^3, "
+          f"{len(report['violations'])} violations")
+    formations = render_formations(hold_snapshots(show), out_dir / "formations.png", title=show.name)
+    paths = render_show(show, out_dir / "show.png")
+    print(f"show file: {out_dir / 'show.dls'}")
+    print(f"pictures: {formations} {paths}")
+    return 0 if not report["violations"] else 1

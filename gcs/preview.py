@@ -53,13 +53,91 @@ def render_formations(formations: Sequence[Formation], target: Path, title: str 
         p, dot = f.points_m, _dot_size(f.points_m)
         _glow(front, p[:, 0], p[:, 2], f.colors_rgb, dot)
         front.axhline(0.0, color="#2a3347", linewidth=1)
-        _style(front, f"{f.name} — {len(f)} drones, min spacing {f.min_spacing_m:.2f} m (audience view)", "x [m]", "z [m]")
+        lit = int((f.colors_rgb.max(axis=1) > 0).sum())
+        count = f"{len(f)} drones" if lit == len(f) else f"{lit} of {len(f)} drones lit"
+        _style(front, f"{f.name} — {count}, min spacing {f.min_spacing_m:.2f} m (audience view)", "x [m]", "z [m]")
         _glow(top, p[:, 0], p[:, 1], f.colors_rgb, dot)
         _style(top, "top view (audience at bottom)", "x [m]", "y [m]")
     if title:
         fig.suptitle(title, color="white", fontsize=13)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (4.6 * rows)) if title else None)
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=110, facecolor=SKY, format="png")
+    plt.close(fig)
+    return Path(target)
+
+
+def hold_snapshots(show) -> list[Formation]:
+    """What the audience sees in the middle of each hold: every drone, lit or dark."""
+    from planner.sampling import min_spacing
+
+    shots = []
+    for phase in show.phases:
+        if phase.kind != "hold":
+            continue
+        t = 0.5 * (phase.start_s + phase.end_s)
+        pos, rgb = show.trajectory.evaluate(t), show.lights.evaluate(t)
+        lit = rgb.max(axis=1) > 0
+        shots.append(Formation(phase.name, pos, rgb, min_spacing(pos[lit]) if lit.sum() > 1 else float("inf")))
+    return shots
+
+
+def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
+    """Sampled curves for the charts: closest pair, fastest drone, drones lit."""
+    from scipy.spatial import cKDTree
+
+    times = np.arange(0.0, show.duration_s + 1e-9, 1.0 / rate_hz)
+    closest, speed, lit = (np.empty(len(times)) for _ in range(3))
+    for k, t in enumerate(times):
+        pos = show.trajectory.evaluate(t)
+        closest[k] = cKDTree(pos).query(pos, k=2)[0][:, 1].min()
+        speed[k] = np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max()
+        lit[k] = (show.lights.evaluate(t).max(axis=1) > 0).sum()
+    return {"t_s": times, "closest_m": closest, "speed_mps": speed, "lit": lit}
+
+
+def render_show(show, target: Path) -> Path:
+    """Paths in audience and top views, and validation charts over time."""
+    fig = plt.figure(figsize=(13, 9), facecolor=SKY)
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.4, 1])
+    front, top = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+    chart = fig.add_subplot(grid[1, :])
+    times = np.linspace(0.0, show.duration_s, 600)
+    tracks = show.trajectory.sample(times)
+    colors = np.stack([show.lights.evaluate(t) for t in times]).astype(float) / 255.0
+    step = max(1, show.drones // 400)
+    for i in range(0, show.drones, step):
+        lit = colors[:, i].max(axis=1) > 0
+        front.plot(tracks[:, i, 0], tracks[:, i, 2], color="#3a4660", linewidth=0.4, alpha=0.6)
+        top.plot(tracks[:, i, 0], tracks[:, i, 1], color="#3a4660", linewidth=0.4, alpha=0.6)
+        front.scatter(tracks[lit, i, 0], tracks[lit, i, 2], s=1.5, c=colors[lit, i], linewidths=0)
+        top.scatter(tracks[lit, i, 0], tracks[lit, i, 1], s=1.5, c=colors[lit, i], linewidths=0)
+    _style(front, f"{show.name}: paths, audience view", "x [m]", "z [m]")
+    _style(top, "paths, top view", "x [m]", "y [m]")
+    curves = timeline(show)
+    chart.set_facecolor(SKY)
+    chart.plot(curves["t_s"], curves["closest_m"], color="#7fd1ff", label="closest pair [m] (4 Hz samples)")
+    chart.axhline(show.limits.min_separation_m, color="#ff5050", linestyle="--", linewidth=1,
+                  label=f"separation limit {show.limits.min_separation_m:g} m")
+    chart.plot(curves["t_s"], curves["speed_mps"], color="#ffd060", label="fastest drone [m/s]")
+    chart.set_ylim(0, max(6.0, float(np.percentile(curves["closest_m"], 90)) * 1.2))
+    lit_axis = chart.twinx()
+    lit_axis.plot(curves["t_s"], curves["lit"], color="#80ff90", alpha=0.7, label="drones lit")
+    lit_axis.tick_params(colors=GROUND, labelsize=8)
+    lit_axis.set_ylabel("drones lit", color=GROUND)
+    for phase in show.phases:
+        if phase.kind == "hold":
+            chart.axvspan(phase.start_s, phase.end_s, color="#1b2740", alpha=0.8)
+    sep = show.separation
+    chart.set_title(f"certified minimum {sep.min_distance_m:.2f} m (drones {sep.pair[0]}, {sep.pair[1]} at {sep.time_s:.1f} s); "
+                    f"holds shaded", color="white", fontsize=10)
+    chart.set_xlabel("show time [s]", color=GROUND)
+    chart.tick_params(colors=GROUND, labelsize=8)
+    handles = chart.get_legend_handles_labels()
+    extra = lit_axis.get_legend_handles_labels()
+    chart.legend(handles[0] + extra[0], handles[1] + extra[1], loc="upper right", fontsize=8, facecolor=SKY, labelcolor="white")
+    fig.tight_layout()
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
     plt.close(fig)
     return Path(target)
