@@ -42,11 +42,34 @@ def _metric(points: np.ndarray, ratio: float) -> np.ndarray:
     return points if ratio == 1.0 else points * np.array([1.0, 1.0, 1.0 / ratio])
 
 
+#: Below this many drones a stage's pairs are all checked in closed form (cheaper than culling).
+ALL_PAIRS_UP_TO = 300
+#: Longest sub-segment per slice, in culling radii (fewer slices against more pairs per slice).
+SUBSEGMENT = 2.0
+
+
+def _closest_on_interval(start, delta, i, j, s_lo, s_hi):
+    """Exact closest approach of pairs (i, j) for progress s in [s_lo, s_hi]: (distance, s)."""
+    da, dd = start[i] - start[j], delta[i] - delta[j]
+    dd2 = np.einsum("ij,ij->i", dd, dd)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(dd2 > 0, -np.einsum("ij,ij->i", da, dd) / dd2, s_lo)
+    s = np.clip(s, s_lo, s_hi)
+    return np.linalg.norm(da + s[:, None] * dd, axis=1), s
+
+
 def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Every pair that comes within ``radius`` during s in [0, 1]: (i, j, distance, s), each pair's
     closest approach once. Also returns how many pair-slices were examined."""
+    n = len(start)
+    if n <= ALL_PAIRS_UP_TO:
+        i, j = np.triu_indices(n, 1)
+        d, s = _closest_on_interval(start, delta, i, j, 0.0, 1.0)
+        near = d < radius
+        return i[near].astype(np.int64), j[near].astype(np.int64), d[near], s[near], len(i)
     lengths = np.linalg.norm(delta, axis=1)
-    slices = max(1, int(np.ceil(2.0 * lengths.max(initial=0.0) / radius)))
+    # Sub-segments at most SUBSEGMENT x radius long: the KD-tree query radius grows by as much.
+    slices = max(1, int(np.ceil(lengths.max(initial=0.0) / (SUBSEGMENT * radius))))
     edges = np.linspace(0.0, 1.0, slices + 1)
     half = lengths.max(initial=0.0) / (2 * slices)
     found_i, found_j, found_d, found_s = [], [], [], []
@@ -58,12 +81,7 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[n
             continue
         examined += len(pairs)
         i, j = pairs[:, 0], pairs[:, 1]
-        da, dd = start[i] - start[j], delta[i] - delta[j]
-        dd2 = np.einsum("ij,ij->i", dd, dd)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = np.where(dd2 > 0, -np.einsum("ij,ij->i", da, dd) / dd2, s_lo)
-        s = np.clip(s, s_lo, s_hi)
-        dist = np.linalg.norm(da + s[:, None] * dd, axis=1)
+        dist, s = _closest_on_interval(start, delta, i, j, s_lo, s_hi)
         near = dist < radius
         found_i.append(i[near]), found_j.append(j[near]), found_d.append(dist[near]), found_s.append(s[near])
     i, j, d, s = (np.concatenate(x) if x else np.empty(0) for x in (found_i, found_j, found_d, found_s))
@@ -85,41 +103,57 @@ def _hold_closest(pos: np.ndarray, radius: float):
     return pairs[:, 0], pairs[:, 1], d
 
 
-def certify(trajectory: Trajectory, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
-    """Minimum pairwise distance over the whole trajectory, and every pair closer than the threshold."""
+def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
+    """The exact minimum over one stage (times relative to the stage's start)."""
     radius = 1.5 * threshold_m
     while True:
-        rows, examined = [], 0
-        for k, (stage, t0) in enumerate(zip(trajectory.stages, trajectory.starts_s)):
-            if isinstance(stage, HoldStage) or stage.duration_s == 0:
-                i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
-                t = np.full(len(i), t0)
-                examined += len(i)
-            else:
-                i, j, d, s, n = line_closest(_metric(stage.start_m, downwash_ratio), _metric(stage.delta_m, downwash_ratio), radius)
-                t = t0 + stage.profile.times_at(s)
-                examined += n
-            block = np.empty(len(i), VIOLATION_DTYPE)
-            block["i"], block["j"], block["distance_m"], block["time_s"], block["stage"] = i, j, d, t, k
-            rows.append(block)
-        close = np.concatenate(rows) if rows else np.empty(0, VIOLATION_DTYPE)
-        if len(close) or radius > 1e6:
+        if isinstance(stage, HoldStage) or stage.duration_s == 0:
+            i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
+            t, examined = np.zeros(len(i)), len(i)
+        else:
+            i, j, d, s, examined = line_closest(_metric(stage.start_m, downwash_ratio), _metric(stage.delta_m, downwash_ratio), radius)
+            t = s  # progress for now; only the reported rows are turned into times below
+        if len(i) or radius > 1e6 or len(stage.start_m) < 2:
             break
         radius *= 4  # nobody within the radius: widen it to find the true minimum
-    if len(close) == 0:
-        return SeparationReport(threshold_m, float("inf"), (-1, -1), 0.0, close, downwash_ratio, examined)
-    close = close[np.argsort(close["distance_m"], kind="stable")]
-    best = close[0]
-    return SeparationReport(
-        threshold_m=threshold_m,
-        min_distance_m=float(best["distance_m"]),
-        pair=(int(best["i"]), int(best["j"])),
-        time_s=float(best["time_s"]),
-        violations=close[close["distance_m"] < threshold_m - 1e-9],
-        downwash_ratio=downwash_ratio,
-        pairs_checked=examined,
-    )
+    rows = np.empty(len(i), VIOLATION_DTYPE)
+    rows["i"], rows["j"], rows["distance_m"], rows["time_s"], rows["stage"] = i, j, d, t, 0
+    if len(rows) == 0:
+        return SeparationReport(threshold_m, float("inf"), (-1, -1), 0.0, rows, downwash_ratio, examined)
+    keep = rows["distance_m"] < threshold_m - 1e-9
+    keep[np.argmin(rows["distance_m"])] = True
+    rows = rows[keep]
+    if isinstance(stage, LineStage) and stage.duration_s > 0:
+        rows["time_s"] = stage.profile.times_at(rows["time_s"])
+    best = rows[np.argmin(rows["distance_m"])]
+    bad = rows[rows["distance_m"] < threshold_m - 1e-9]
+    return SeparationReport(threshold_m, float(best["distance_m"]), (int(best["i"]), int(best["j"])), float(best["time_s"]),
+                            bad[np.argsort(bad["distance_m"], kind="stable")], downwash_ratio, examined)
+
+
+def merge(reports, time_offsets_s, stage_offsets) -> SeparationReport:
+    """One report for consecutive parts of a show, each already certified on its own."""
+    reports = list(reports)
+    shifted = []
+    for r, t0, k0 in zip(reports, time_offsets_s, stage_offsets):
+        v = r.violations.copy()
+        v["time_s"] += t0
+        v["stage"] += k0
+        shifted.append(v)
+    violations = np.concatenate(shifted) if shifted else np.empty(0, VIOLATION_DTYPE)
+    violations = violations[np.argsort(violations["distance_m"], kind="stable")]
+    k = int(np.argmin([r.min_distance_m for r in reports]))
+    best = reports[k]
+    return SeparationReport(best.threshold_m, best.min_distance_m, best.pair, best.time_s + list(time_offsets_s)[k], violations,
+                            best.downwash_ratio, sum(r.pairs_checked for r in reports))
 
 
 def certify_stages(stages, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
-    return certify(Trajectory(tuple(stages)), threshold_m, downwash_ratio)
+    """Minimum pairwise distance over consecutive stages, and every pair closer than the threshold."""
+    stages = list(stages)
+    starts = np.concatenate([[0.0], np.cumsum([s.duration_s for s in stages])])[:-1]
+    return merge((certify_stage(s, threshold_m, downwash_ratio) for s in stages), starts, range(len(stages)))
+
+
+def certify(trajectory: Trajectory, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
+    return certify_stages(trajectory.stages, threshold_m, downwash_ratio)

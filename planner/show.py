@@ -14,7 +14,7 @@ from planner.kinematics import LimitsReport, limits_report
 from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
 from planner.profiling import Stopwatch, timer
-from planner.separation import SeparationReport, certify
+from planner.separation import SeparationReport, certify_stages, merge
 from planner.spec import Frame, ShowSpec
 from planner.trajectory import HoldStage, Trajectory
 from planner.transition import line, plan_transition
@@ -76,13 +76,16 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
     for step, f in zip(spec.steps, formations):
         _check_clear_of_staging(f, spec.fleet.takeoff_altitude_m, sep, f"{spec.path}: {f.name}")
 
-    stages, phases, repaired = [], [], []
+    stages, phases, repaired, reports = [], [], [], []
     lights = LightBuilder(n)
     t = 0.0
 
-    def add(stage_list, name: str, kind: str) -> tuple[float, float]:
+    def add(stage_list, name: str, kind: str, report=None) -> tuple[float, float]:
+        """Append stages; their certificate is ``report`` if the transition planner made one."""
         nonlocal t
         start = t
+        with clock("certificate"):
+            reports.append((report or certify_stages(stage_list, sep, limits.downwash_ratio), t, len(stages)))
         for st in stage_list:
             stages.append(st)
             t += st.duration_s
@@ -90,12 +93,12 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         return start, t
 
     with clock("trajectories"):
-        add([line("takeoff", slots, staging, limits)], "takeoff", "takeoff")
+        takeoff = line("takeoff", slots, staging, limits)
+    add([takeoff], "takeoff", "takeoff")
     pos, members = staging, np.zeros(n, dtype=bool)
     for step, f in zip(spec.steps, formations):
-        with clock("assignment+repair"):
-            plan = plan_transition(f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio)
-        start, end = add(plan.stages, f"to {f.name}", "transition")
+        plan = plan_transition(f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio, stopwatch)
+        start, end = add(plan.stages, f"to {f.name}", "transition", plan.report)
         if plan.repaired:
             repaired.append(f.name)
         colors = np.zeros((n, 3), dtype=np.uint8)
@@ -105,17 +108,19 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         lights.key(end, colors)
         add([HoldStage(f.name, plan.end_m, step.hold_s)], f.name, "hold")
         pos, members = plan.end_m, flying
-    with clock("assignment+repair"):
-        back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio)
-    start, end = add(back.stages, "return", "return")
+    back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch)
+    start, end = add(back.stages, "return", "return", back.report)
     lights.key(start, lights.current)
     lights.key(end, np.zeros((n, 3), dtype=np.uint8))
     if back.repaired:
         repaired.append("return")
-    add([line("landing", back.end_m, back.end_m - lift, limits)], "landing", "landing")
+    with clock("trajectories"):
+        landing = line("landing", back.end_m, back.end_m - lift, limits)
+    add([landing], "landing", "landing")
 
     trajectory = Trajectory(tuple(stages))
     with clock("certificate"):
-        separation = certify(trajectory, sep, limits.downwash_ratio)
+        separation = merge(*zip(*reports))
+    with clock("trajectories"):
         kinematics = limits_report(trajectory)
     return Show(spec.name, trajectory, lights.build(), slots, limits, spec.frame, tuple(phases), separation, kinematics, tuple(repaired))

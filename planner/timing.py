@@ -74,12 +74,17 @@ class Profile:
     def times_at(self, s: np.ndarray) -> np.ndarray:
         """The first times at which s(t) reaches each value of ``s`` (s is non-decreasing)."""
         s = np.asarray(s, dtype=float)
-        lo, hi = np.zeros_like(s), np.full_like(s, self.duration_s)
-        for _ in range(60):
+        if len(self.coeffs) == 0:
+            return np.zeros_like(s)
+        at_breaks = self.evaluate(self.breaks_s)
+        k = np.clip(np.searchsorted(at_breaks, s, side="left") - 1, 0, len(self.coeffs) - 1)
+        c = self.coeffs[k]
+        lo, hi = np.zeros_like(s), np.diff(self.breaks_s)[k]
+        for _ in range(52):  # bisection inside the cubic piece, to double precision
             mid = 0.5 * (lo + hi)
-            below = self.evaluate(mid) < s
+            below = c[..., 0] + mid * (c[..., 1] + mid * (c[..., 2] + mid * c[..., 3])) < s
             lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        return hi
+        return self.breaks_s[k] + hi
 
 
 REST = Profile(np.zeros(1), np.zeros((0, 4)))

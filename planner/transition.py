@@ -20,6 +20,7 @@ import numpy as np
 from planner.assignment import Assignment, assign
 from planner.errors import InputError
 from planner.limits import Limits
+from planner.profiling import Stopwatch, timer
 from planner.sampling import min_spacing
 from planner.separation import SeparationReport, certify_stages
 from planner.timing import line_profile
@@ -70,33 +71,45 @@ def plan_transition(
     reserve_m: np.ndarray | None,
     limits: Limits,
     downwash_ratio: float = 1.0,
+    stopwatch: Stopwatch | None = None,
 ) -> TransitionPlan:
     """Move N drones from ``start_m`` onto ``goals_m`` (spares to ``reserve_m``), certified.
 
     ``start_members`` marks the drones that start in a formation (those the repair may expand).
     """
+    clock = timer(stopwatch)
     sep = limits.min_separation_m
-    a = assign(start_m, goals_m, reserve_m)
-    end = a.targets(goals_m, reserve_m if reserve_m is not None else start_m)
-    direct = (line(name, start_m, end, limits),)
-    report = certify_stages(direct, sep, downwash_ratio)
+    with clock("assignment"):
+        a = assign(start_m, goals_m, reserve_m)
+    with clock("trajectories"):
+        end = a.targets(goals_m, reserve_m if reserve_m is not None else start_m)
+        direct = (line(name, start_m, end, limits),)
+    with clock("certificate"):
+        report = certify_stages(direct, sep, downwash_ratio)
     if report.ok:
         return TransitionPlan(direct, a, end, False, report)
 
+    # Every drone flies and the start set is scaled whole or not at all: both sets then change by
+    # homotheties, which leave the optimal squared-distance matching unchanged. Otherwise re-solve.
+    same_matching = len(start_m) == len(goals_m) and (start_members.all() or not start_members.any())
     goal_members = np.ones(len(goals_m), dtype=bool)
     for growth in GROWTH_TRIES:
         wide = sep * EXPANDED_SPACING * growth
         start_wide = expand(start_m, start_members, wide)
         goals_wide = expand(goals_m, goal_members, wide)
-        a = assign(start_wide, goals_wide, reserve_m)
-        end_wide = a.targets(goals_wide, reserve_m if reserve_m is not None else start_wide)
-        end = a.targets(goals_m, reserve_m if reserve_m is not None else start_wide)
-        stages = tuple(
-            line(f"{name} ({part})", p, q, limits)
-            for part, p, q in (("expand", start_m, start_wide), ("move", start_wide, end_wide), ("contract", end_wide, end))
-            if not np.array_equal(p, q)
-        )
-        report = certify_stages(stages, sep, downwash_ratio)
+        if not same_matching:
+            with clock("assignment"):
+                a = assign(start_wide, goals_wide, reserve_m)
+        with clock("trajectories"):
+            end_wide = a.targets(goals_wide, reserve_m if reserve_m is not None else start_wide)
+            end = a.targets(goals_m, reserve_m if reserve_m is not None else start_wide)
+            stages = tuple(
+                line(f"{name} ({part})", p, q, limits)
+                for part, p, q in (("expand", start_m, start_wide), ("move", start_wide, end_wide), ("contract", end_wide, end))
+                if not np.array_equal(p, q)
+            )
+        with clock("certificate"):
+            report = certify_stages(stages, sep, downwash_ratio)
         if report.ok:
             return TransitionPlan(stages, a, end, True, report)
     worst = ", ".join(f"drones {v['i']} and {v['j']} at {v['distance_m']:.2f} m" for v in report.violations[:3])

@@ -50,3 +50,11 @@ def test_line_profile_is_set_by_the_most_constraining_drone():
 def test_bad_limits_are_refused():
     with pytest.raises(InputError, match="limits"):
         unit_profile(0.0, 1.0, 1.0)
+
+
+def test_times_at_inverts_the_profile():
+    p = unit_profile(0.3, 0.5, 2.0)
+    t = np.linspace(0, p.duration_s, 50)
+    s = p.evaluate(t)
+    inner = (s > 1e-9) & (s < 1 - 1e-9)
+    assert np.allclose(p.times_at(s[inner]), t[inner], atol=1e-6)
