@@ -108,11 +108,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     from planner import showfile
     from planner.audit import check_report
 
-    try:
-        data = Path(args.show).read_bytes()
-    except OSError as exc:
-        raise InputError(f"{args.show}: cannot be read ({type(exc).__name__}); give a show file written by dls plan") from None
-    report = check_report(showfile.loads(data, str(args.show)))
+    report = check_report(load_show(args.show))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
@@ -125,6 +121,73 @@ def cmd_check(args: argparse.Namespace) -> int:
             print(f"  VIOLATION {v}")
         print("  OK: meets its limits" if not report["violations"] else f"  FAILED: {len(report['violations'])} violations")
     return 1 if report["violations"] else 0
+
+
+def _read(path: Path) -> bytes:
+    try:
+        return Path(path).read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({type(exc).__name__}); check the path") from None
+
+
+def load_show(path: Path):
+    from planner import showfile
+
+    return showfile.loads(_read(path), str(path))
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from gcs.files import atomic_path
+    from planner import qgc, skybrush
+
+    show = load_show(args.show)
+    if args.format == "skyc":
+        data = skybrush.write_skyc(show)
+    elif args.format == "skybrush-csv":
+        if not args.rate > 0:
+            raise InputError(f"--rate {args.rate}: give a positive sample rate in Hz (default 4)")
+        data = skybrush.write_csv(show, args.rate)
+    else:
+        data = qgc.write_plan(show.geofence, show.frame)
+    with atomic_path(args.output) as tmp:
+        tmp.write_bytes(data)
+    print(f"{show.name}: {show.drones} drones -> {args.output} ({args.format})")
+    return 0
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from gcs.files import atomic_path
+    from planner import qgc, showfile, skybrush
+    from planner.geofence import fence_violations
+
+    data = _read(args.path)
+    suffix = Path(args.path).suffix.lower()
+    if suffix == ".skyc":
+        show = skybrush.read_skyc(data, str(args.path))
+    elif suffix == ".zip":
+        show = skybrush.read_csv(data, str(args.path))
+    else:
+        raise InputError(f"{args.path}: unknown show type {suffix!r}; give a Skybrush .skyc or a Skybrush CSV .zip")
+    if args.fence:
+        fence = qgc.read_plan(_read(args.fence), str(args.fence), show.frame, show.geofence.max_altitude_m)
+        show = replace(show, geofence=fence)
+    with atomic_path(args.output) as tmp:
+        tmp.write_bytes(showfile.dumps(show))
+    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s, min separation {show.separation.min_distance_m:.2f} m -> {args.output}")
+    for problem in fence_violations(show.trajectory, show.geofence):
+        print(f"warning: {problem}")
+    return 0
+
+
+def cmd_preview(args: argparse.Namespace) -> int:
+    from gcs.preview import render_preview
+
+    show = load_show(args.show)
+    for path in render_preview(show, args.output, gif=not args.no_animation):
+        print(path)
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -177,6 +240,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("show", type=Path)
     c.add_argument("--json", action="store_true")
     c.set_defaults(run=cmd_check)
+
+    e = sub.add_parser("export", help="write a show as Skybrush .skyc, Skybrush CSV (ZIP) or a QGroundControl geofence .plan")
+    e.add_argument("show", type=Path)
+    e.add_argument("--format", choices=("skyc", "skybrush-csv", "qgc-plan"), required=True)
+    e.add_argument("--rate", type=float, default=4.0, help="CSV samples per second")
+    e.add_argument("-o", "--output", type=Path, required=True)
+    e.set_defaults(run=cmd_export)
+
+    i = sub.add_parser("import", help="read a Skybrush .skyc or CSV ZIP into our show file")
+    i.add_argument("path", type=Path)
+    i.add_argument("--fence", type=Path, help="QGroundControl .plan whose geofence the show gets")
+    i.add_argument("-o", "--output", type=Path, required=True)
+    i.set_defaults(run=cmd_import)
+
+    v = sub.add_parser("preview", help="pictures of a show: formations, paths, charts, animation")
+    v.add_argument("show", type=Path)
+    v.add_argument("-o", "--output", type=Path, required=True, help="folder for the pictures")
+    v.add_argument("--no-animation", action="store_true")
+    v.set_defaults(run=cmd_preview)
 
     d = sub.add_parser("demo", help="plan a built-in show and draw it (the README's main job)")
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))

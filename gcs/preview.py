@@ -44,12 +44,19 @@ def _dot_size(points: np.ndarray, fig_inches: float = 5.0) -> float:
     return float(np.clip(260.0 / max(per_inch, 1.0) ** 2, 2.0, 120.0))
 
 
-def render_formations(formations: Sequence[Formation], target: Path, title: str = "") -> Path:
-    """One row per formation: what the audience sees (x-z) and the view from above (x-y)."""
+def render_formations(formations: Sequence[Formation], target: Path, title: str = "", side: bool = False) -> Path:
+    """One row per formation: what the audience sees (x-z), the view from above (x-y) and,
+    with ``side``, from the side (y-z)."""
     rows = len(formations)
-    fig, axes = plt.subplots(rows, 2, figsize=(11, 4.6 * rows), facecolor=SKY, squeeze=False,
-                             gridspec_kw={"width_ratios": [1.6, 1]})
-    for (front, top), f in zip(axes, formations):
+    cols = 3 if side else 2
+    fig, axes = plt.subplots(rows, cols, figsize=(11 + 4 * side, 4.6 * rows), facecolor=SKY, squeeze=False,
+                             gridspec_kw={"width_ratios": [1.6, 1, 1][:cols]})
+    for row, f in zip(axes, formations):
+        front, top = row[0], row[1]
+        if side:
+            p, dot = f.points_m, _dot_size(f.points_m)
+            _glow(row[2], p[:, 1], p[:, 2], f.colors_rgb, dot)
+            _style(row[2], "side view (audience at left)", "y [m]", "z [m]")
         p, dot = f.points_m, _dot_size(f.points_m)
         _glow(front, p[:, 0], p[:, 2], f.colors_rgb, dot)
         front.axhline(0.0, color="#2a3347", linewidth=1)
@@ -68,18 +75,8 @@ def render_formations(formations: Sequence[Formation], target: Path, title: str 
 
 
 def hold_snapshots(show) -> list[Formation]:
-    """What the audience sees in the middle of each hold: every drone, lit or dark."""
-    from planner.sampling import min_spacing
-
-    shots = []
-    for phase in show.phases:
-        if phase.kind != "hold":
-            continue
-        t = 0.5 * (phase.start_s + phase.end_s)
-        pos, rgb = show.trajectory.evaluate(t), show.lights.evaluate(t)
-        lit = rgb.max(axis=1) > 0
-        shots.append(Formation(phase.name, pos, rgb, min_spacing(pos[lit]) if lit.sum() > 1 else float("inf")))
-    return shots
+    """What the audience sees in the middle of each formation: every drone, lit or dark."""
+    return [snapshot(show, name, t) for name, t in still_moments(show)]
 
 
 def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
@@ -141,3 +138,89 @@ def render_show(show, target: Path) -> Path:
         fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
     plt.close(fig)
     return Path(target)
+
+
+def still_moments(show, rate_hz: float = 2.0) -> list[tuple[str, float]]:
+    """(name, time) of each formation: the holds of a planned show, or, for shows made elsewhere,
+    the middle of each stretch of at least a second where every airborne drone is nearly still."""
+    holds = [(p.name, 0.5 * (p.start_s + p.end_s)) for p in show.phases if p.kind == "hold"]
+    if holds:
+        return holds
+    times = np.arange(0.0, show.duration_s, 1.0 / rate_hz)
+    still = np.array([
+        (np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max() < 0.2) and (show.trajectory.evaluate(t)[:, 2] > 1.0).all()
+        for t in times
+    ])
+    out, k = [], 0
+    while k < len(times):
+        if still[k]:
+            j = k
+            while j + 1 < len(times) and still[j + 1]:
+                j += 1
+            if times[j] - times[k] >= 1.0:
+                out.append((f"formation {len(out) + 1}", 0.5 * (times[k] + times[j])))
+            k = j + 1
+        else:
+            k += 1
+    return out or [(f"t = {f * show.duration_s:.0f} s", f * show.duration_s) for f in (0.25, 0.5, 0.75)]
+
+
+def snapshot(show, name: str, t: float) -> Formation:
+    from planner.sampling import min_spacing
+
+    pos, rgb = show.trajectory.evaluate(t), show.lights.evaluate(t)
+    lit = rgb.max(axis=1) > 0
+    return Formation(name, pos, rgb, min_spacing(pos[lit]) if lit.sum() > 1 else float("inf"))
+
+
+def render_animation(show, target: Path, seconds: float = 12.0, fps: int = 12, width_px: int = 640) -> Path:
+    """An animated GIF of the whole show as the audience sees it, sped up to ``seconds``.
+
+    Drawn with Pillow directly (a halo and a core per lit drone): matplotlib's animation writer
+    took 18 s for a 20-drone show."""
+    from PIL import Image, ImageDraw
+    from rich.progress import Progress
+
+    frames = max(2, int(seconds * fps))
+    times = np.linspace(0.0, show.duration_s, frames)
+    probe = show.trajectory.sample(times[:: max(1, frames // 24)])
+    lo, hi = probe.min(axis=(0, 1)), probe.max(axis=(0, 1))
+    span_x, span_z = max(hi[0] - lo[0], 1.0) + 10, max(hi[2], 1.0) + 6
+    scale = float(width_px / span_x)
+    height_px = int(span_z * scale) + 24
+    sky = tuple(int(SKY[k:k + 2], 16) for k in (1, 3, 5))
+    images = []
+    with Progress(transient=True) as progress:
+        task = progress.add_task("animation", total=frames)
+        for t in times:
+            pos, rgb = show.trajectory.evaluate(t), show.lights.evaluate(t)
+            lit = rgb.max(axis=1) > 4
+            px = (pos[:, 0] - lo[0] + 5) * scale
+            pz = height_px - 12 - pos[:, 2] * scale
+            frame = Image.new("RGB", (width_px, height_px), sky)
+            draw = ImageDraw.Draw(frame)
+            r = float(max(2.0, 0.6 * scale))
+            for x, z, c in zip(px[lit], pz[lit], rgb[lit]):
+                draw.ellipse([x - 2 * r, z - 2 * r, x + 2 * r, z + 2 * r], fill=tuple(int(v * 0.35) for v in c))
+            for x, z, c in zip(px[lit], pz[lit], rgb[lit]):
+                draw.ellipse([x - r / 2, z - r / 2, x + r / 2, z + r / 2], fill=tuple(int(min(255, v * 0.6 + 100)) for v in c))
+            draw.line([0, height_px - 12, width_px, height_px - 12], fill=(42, 51, 71))
+            draw.text((6, 4), f"{show.name}   t = {t:6.1f} s", fill=(143, 163, 191))
+            images.append(frame.quantize(colors=64, method=Image.Quantize.FASTOCTREE))
+            progress.advance(task)
+    with atomic_path(target) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    return Path(target)
+
+
+def render_preview(show, out_dir: Path, gif: bool = True) -> list[Path]:
+    """Everything ``dls preview`` draws: one PNG per formation, paths and charts, an animation."""
+    out_dir = Path(out_dir)
+    written = []
+    for k, (name, t) in enumerate(still_moments(show), start=1):
+        safe = "".join(ch if ch.isalnum() else "-" for ch in name).strip("-") or "formation"
+        written.append(render_formations([snapshot(show, name, t)], out_dir / f"formation-{k:02d}-{safe}.png", title=show.name, side=True))
+    written.append(render_show(show, out_dir / "show.png"))
+    if gif:
+        written.append(render_animation(show, out_dir / "show.gif"))
+    return written

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from planner.geofence import fence_violations
 from planner.show import Show
 
 
@@ -13,6 +14,8 @@ def check_report(show: Show) -> dict:
         for v in sep.violations[:100]
     ]
     violations += [{"kind": "limit", "message": m} for m in kin.violations(show.limits)]
+    if show.geofence is not None:
+        violations += [{"kind": "geofence", "message": m} for m in fence_violations(show.trajectory, show.geofence)]
     return {
         "name": show.name,
         "drones": show.drones,
@@ -21,7 +24,7 @@ def check_report(show: Show) -> dict:
         "min_separation_pair": list(sep.pair),
         "min_separation_time_s": round(sep.time_s, 3),
         "separation_limit_m": show.limits.min_separation_m,
-        "separation_method": "exact closest approach of synchronised straight lines, KD-tree culled per slice",
+        "separation_method": "exact closest approach for synchronised straight lines; rigorous lower bound for per-drone polynomials",
         **{k: round(v, 4) for k, v in kin.maxima().items()},
         "limits": {"v_xy_mps": show.limits.v_xy_mps, "v_z_mps": show.limits.v_z_mps, "a_mps2": show.limits.a_mps2, "j_mps3": show.limits.j_mps3},
         "separation_violations": int(len(sep.violations)),

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-DARK = np.zeros(3, dtype=np.uint8)
+#: LED keyframes sit on Skybrush's 50 fps frame grid, so exported light programs are exact.
+FRAME_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ class LightBuilder:
         return self.colors[-1]
 
     def key(self, t_s: float, colors: np.ndarray) -> None:
-        self.times.append(float(t_s))
+        self.times.append(max(self.times[-1], round(float(t_s) / FRAME_S) * FRAME_S))
         self.colors.append(np.ascontiguousarray(colors, dtype=np.uint8))
 
     def build(self) -> LightProgram:

@@ -7,6 +7,9 @@ interval of s is a closed form. Pairs are culled per slice of s with a KD-tree o
 sub-segment midpoints, padded by the sub-segments' half-lengths, so no pair that can come within
 the radius is missed and far pairs are never examined (no N^2 work per instant).
 
+Per-drone polynomials (shows made elsewhere) get a rigorous lower bound instead: see
+``poly_closest``.
+
 Downwash: with ``downwash_ratio`` k > 1 the keep-out volume is an ellipsoid k times taller than
 wide; distances are measured after dividing vertical offsets by k.
 """
@@ -18,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from planner.trajectory import HoldStage, LineStage, Trajectory
+from planner.kinematics import poly_maxima
+from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 
 VIOLATION_DTYPE = np.dtype([("i", np.int64), ("j", np.int64), ("distance_m", float), ("time_s", float), ("stage", np.int64)])
 
@@ -103,11 +107,81 @@ def _hold_closest(pos: np.ndarray, radius: float):
     return pairs[:, 0], pairs[:, 1], d
 
 
+#: Sub-samples per coarse interval when bounding a pair on per-drone polynomials, first for all
+#: candidate pairs, then again for those that come near the radius (a tighter bound).
+POLY_SUBSAMPLES = 32
+POLY_REFINE = 1024
+
+
+def _pair_lower_bound(stage: PolyStage, i, j, t_mid, dt, m: int, ratio: float, speeds: np.ndarray):
+    """Lower bound of each pair's distance over [t_mid - dt/2, t_mid + dt/2], and the time of it."""
+    sub = ((np.arange(m) + 0.5) / m - 0.5) * dt  # offsets
+    tt = (t_mid[:, None] + sub[None, :]).ravel()
+    ii, jj = np.repeat(i, m), np.repeat(j, m)
+    d = np.linalg.norm(_metric(stage.at(ii, tt), ratio) - _metric(stage.at(jj, tt), ratio), axis=1).reshape(len(i), m)
+    lower = d - (speeds[i] + speeds[j])[:, None] * (dt / m) / 2
+    best = np.argmin(lower, axis=1)
+    return np.maximum(lower[np.arange(len(i)), best], 0.0), tt.reshape(len(i), m)[np.arange(len(i)), best]
+
+
+def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarray):
+    """Pairs of a PolyStage that may come within ``radius``, with a rigorous lower bound on their
+    distance and the time of the closest sample.
+
+    The distance between drones i and j changes no faster than v_i + v_j (their maximum speeds,
+    exact from the polynomials). Coarse samples every dt with v_max dt = radius find, with a
+    KD-tree, every pair that could be within ``radius`` in the surrounding interval; those pairs
+    are then sampled finely and each sample's distance is lowered by what the pair could close
+    in half a fine step. The result is never above the true minimum.
+    """
+    n, duration = len(stage.breaks_s), stage.duration_s
+    vmax = float(speeds.max(initial=0.0))
+    dt = duration if vmax == 0 else max(radius / vmax, 1e-3)
+    steps = max(1, int(np.ceil(duration / dt)))
+    dt = duration / steps if duration > 0 else 0.0
+    out_i, out_j, out_d, out_t = [], [], [], []
+    examined = 0
+    for k in range(steps):
+        t_mid = (k + 0.5) * dt
+        pos = _metric(stage.evaluate(t_mid), ratio)
+        pairs = cKDTree(pos).query_pairs(radius + vmax * dt, output_type="ndarray")
+        if len(pairs) == 0:
+            continue
+        i, j = pairs[:, 0], pairs[:, 1]
+        reach = (speeds[i] + speeds[j]) * dt / 2
+        keep = np.linalg.norm(pos[i] - pos[j], axis=1) <= radius + reach
+        i, j = i[keep], j[keep]
+        if len(i) == 0:
+            continue
+        examined += len(i)
+        mids = np.full(len(i), t_mid)
+        low, when = _pair_lower_bound(stage, i, j, mids, dt, POLY_SUBSAMPLES, ratio, speeds)
+        near = low < radius
+        i, j, low, when, mids = i[near], j[near], low[near], when[near], mids[near]
+        # Close to the radius: bound again on a much finer grid, which tightens the bound.
+        again = low < radius
+        if again.any():
+            low[again], when[again] = _pair_lower_bound(stage, i[again], j[again], mids[again], dt, POLY_REFINE, ratio, speeds)
+        out_i.append(i), out_j.append(j), out_d.append(low), out_t.append(when)
+    i, j, d, t = (np.concatenate(x) if x else np.empty(0) for x in (out_i, out_j, out_d, out_t))
+    i, j = i.astype(np.int64), j.astype(np.int64)
+    if len(i) == 0:
+        return i, j, d, t, examined
+    order = np.lexsort((d, j, i))  # each pair once, at its closest
+    i, j, d, t = i[order], j[order], d[order], t[order]
+    first = np.r_[True, (i[1:] != i[:-1]) | (j[1:] != j[:-1])]
+    return i[first], j[first], d[first], t[first], examined
+
+
 def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
     """The exact minimum over one stage (times relative to the stage's start)."""
     radius = 1.5 * threshold_m
     while True:
-        if isinstance(stage, HoldStage) or stage.duration_s == 0:
+        if isinstance(stage, PolyStage):
+            vxy, vz, _, _ = poly_maxima(stage)
+            speeds = np.hypot(vxy, vz)  # an upper bound of each drone's speed
+            i, j, d, t, examined = poly_closest(stage, radius, downwash_ratio, speeds)
+        elif isinstance(stage, HoldStage) or stage.duration_s == 0:
             i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
             t, examined = np.zeros(len(i)), len(i)
         else:

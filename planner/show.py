@@ -9,6 +9,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.formation import Formation, make_formation
+from planner.geofence import Geofence, default_fence
 from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
 from planner.lights import LightBuilder, LightProgram
@@ -42,6 +43,7 @@ class Show:
     separation: SeparationReport
     kinematics: LimitsReport
     repaired: tuple[str, ...] = ()
+    geofence: Geofence | None = None
 
     @property
     def drones(self) -> int:
@@ -123,4 +125,5 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         separation = merge(*zip(*reports))
     with clock("trajectories"):
         kinematics = limits_report(trajectory)
-    return Show(spec.name, trajectory, lights.build(), slots, limits, spec.frame, tuple(phases), separation, kinematics, tuple(repaired))
+    return Show(spec.name, trajectory, lights.build(), slots, limits, spec.frame, tuple(phases), separation, kinematics,
+                tuple(repaired), default_fence(trajectory))

@@ -16,6 +16,7 @@ from dataclasses import asdict, fields
 import numpy as np
 
 from planner.errors import InputError
+from planner.geofence import Geofence
 from planner.kinematics import limits_report
 from planner.lights import LightProgram
 from planner.limits import Limits
@@ -23,7 +24,7 @@ from planner.separation import certify
 from planner.show import Phase, Show
 from planner.spec import Frame
 from planner.timing import Profile
-from planner.trajectory import HoldStage, LineStage, Trajectory
+from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 
 FORMAT = "dls-show"
 VERSION = 1
@@ -43,6 +44,9 @@ def dumps(show: Show) -> bytes:
             stages.append({"kind": "line", "name": st.name, "duration_s": st.duration_s})
             arrays[f"stage{k}_start_m"], arrays[f"stage{k}_delta_m"] = st.start_m, st.delta_m
             arrays[f"stage{k}_breaks_s"], arrays[f"stage{k}_coeffs"] = st.profile.breaks_s, st.profile.coeffs
+        elif isinstance(st, PolyStage):
+            stages.append({"kind": "poly", "name": st.name, "duration_s": st.duration_s})
+            arrays[f"stage{k}_breaks_s"], arrays[f"stage{k}_coeffs"] = st.breaks_s, st.coeffs
         else:
             stages.append({"kind": "hold", "name": st.name, "duration_s": st.duration_s})
             arrays[f"stage{k}_pos_m"] = st.pos_m
@@ -58,6 +62,9 @@ def dumps(show: Show) -> bytes:
         "phases": [asdict(p) for p in show.phases],
         "stages": stages,
         "repaired": list(show.repaired),
+        "geofence": None if show.geofence is None else {
+            "polygons": [p.tolist() for p in show.geofence.polygons], "inclusion": list(show.geofence.inclusion),
+            "max_altitude_m": show.geofence.max_altitude_m, "action": show.geofence.action},
         "certificate": {
             "min_separation_m": sep.min_distance_m,
             "min_separation_pair": list(sep.pair),
@@ -136,6 +143,13 @@ def loads(data: bytes, source: str = "show") -> Show:
             if breaks.ndim != 1 or len(breaks) != len(coeffs) + 1 or breaks[0] != 0 or np.any(np.diff(breaks) < 0):
                 raise r.fail(where, "has times that are not increasing from 0; the file is damaged")
             stages.append(LineStage(str(sm["name"]), start, delta, Profile(breaks, coeffs)))
+        elif sm.get("kind") == "poly":
+            breaks, coeffs = r.array(f"stage{k}_breaks_s"), r.array(f"stage{k}_coeffs", (4, 3))
+            if breaks.ndim != 2 or coeffs.ndim != 4 or len(breaks) != n or breaks.shape[1] != coeffs.shape[1] + 1:
+                raise r.fail(where, "has per-drone pieces that do not match the drones; the file is damaged")
+            if np.any(np.diff(breaks, axis=1) < 0) or np.any(breaks[:, 0] != 0):
+                raise r.fail(where, "has times that are not increasing from 0; the file is damaged")
+            stages.append(PolyStage(str(sm["name"]), breaks, coeffs))
         elif sm.get("kind") == "hold":
             pos = r.array(f"stage{k}_pos_m", (3,))
             duration = float(sm.get("duration_s", -1))
@@ -150,6 +164,14 @@ def loads(data: bytes, source: str = "show") -> Show:
     if times.ndim != 1 or np.any(np.diff(times) < 0) or colors.shape[:2] != (len(times), n):
         raise r.fail("light_times_s", "LED keyframes are out of order or do not match the drones")
     trajectory = Trajectory(tuple(stages))
+    fence = None
+    if meta.get("geofence"):
+        try:
+            g = meta["geofence"]
+            polygons = tuple(np.asarray(p, dtype=float).reshape(-1, 2) for p in g["polygons"])
+            fence = Geofence(polygons, tuple(bool(x) for x in g["inclusion"]), float(g["max_altitude_m"]), str(g.get("action", "land")))
+        except (KeyError, TypeError, ValueError):
+            raise r.fail("meta.json geofence", "is malformed; the file is damaged") from None
     separation = certify(trajectory, limits.min_separation_m, limits.downwash_ratio)
     return Show(str(meta.get("name", "show")), trajectory, LightProgram(times, colors), slots, limits, frame, phases,
-                separation, limits_report(trajectory), tuple(meta.get("repaired", [])))
+                separation, limits_report(trajectory), tuple(meta.get("repaired", [])), fence)

@@ -1,9 +1,9 @@
 """All drones' trajectories for a whole show, as a sequence of stages on one clock.
 
-A stage is either a synchronised straight-line move (``LineStage``: p_i = a_i + s(t) d_i, one
-shared profile) or a hold. Both are exact polynomials in time, so positions, velocities,
-accelerations and jerks come out in closed form for every drone at once, and the separation
-certificate can work on the geometry directly instead of on samples.
+A stage is a synchronised straight-line move (``LineStage``: p_i = a_i + s(t) d_i, one shared
+profile), a hold, or per-drone piecewise cubics (``PolyStage``, for shows made elsewhere). All are
+exact polynomials in time, so positions, velocities, accelerations and jerks come out in closed
+form for every drone at once, and the separation certificate works on the polynomials.
 """
 
 from __future__ import annotations
@@ -54,7 +54,68 @@ class HoldStage:
         return self.pos_m if derivative == 0 else np.zeros_like(self.pos_m)
 
 
-Stage = LineStage | HoldStage
+@dataclass(frozen=True)
+class PolyStage:
+    """Each drone on its own piecewise cubic (shows designed elsewhere: Bézier keypoints, samples).
+
+    ``breaks_s`` (N, K+1) are each drone's local piece boundaries from 0 to the stage duration
+    (rows with fewer pieces repeat their last break); ``coeffs`` (N, K, 4, 3) are ascending
+    powers of the time since the piece's start.
+    """
+
+    name: str
+    breaks_s: np.ndarray
+    coeffs: np.ndarray
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.breaks_s[:, -1].max())
+
+    @property
+    def start_m(self) -> np.ndarray:
+        return self.coeffs[:, 0, 0]
+
+    @property
+    def end_m(self) -> np.ndarray:
+        return self.evaluate(self.duration_s)
+
+    def pieces_at(self, drones: np.ndarray, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Piece index and time into it for each (drone, time) pair, vectorised."""
+        n, k1 = self.breaks_s.shape
+        span = self.duration_s + 1.0
+        flat = (self.breaks_s[:, 1:-1] + np.arange(n)[:, None] * span).ravel() if k1 > 2 else np.zeros(0)
+        t = np.clip(t_s, 0.0, self.duration_s)
+        if k1 > 2:
+            piece = np.searchsorted(flat, t + drones * span, side="right") - drones * (k1 - 2)
+        else:
+            piece = np.zeros(len(drones), dtype=np.intp)
+        piece = np.clip(piece, 0, k1 - 2)
+        return piece, t - self.breaks_s[drones, piece]
+
+    def at(self, drones: np.ndarray, t_s: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """Position (or a derivative) of drone ``drones[k]`` at ``t_s[k]``: (P, 3)."""
+        piece, tau = self.pieces_at(drones, t_s)
+        c = self.coeffs[drones, piece]  # (P, 4, 3)
+        tau = tau[:, None]
+        if derivative == 0:
+            return c[:, 0] + tau * (c[:, 1] + tau * (c[:, 2] + tau * c[:, 3]))
+        if derivative == 1:
+            out = c[:, 1] + tau * (2 * c[:, 2] + 3 * tau * c[:, 3])
+        elif derivative == 2:
+            out = 2 * c[:, 2] + 6 * tau * c[:, 3]
+        elif derivative == 3:
+            out = 6 * c[:, 3] + 0 * tau
+        else:
+            out = np.zeros_like(c[:, 0])
+        outside = (np.asarray(t_s) < 0) | (np.asarray(t_s) > self.breaks_s[drones, -1])
+        return np.where(outside[:, None], 0.0, out)
+
+    def evaluate(self, t_s: float, derivative: int = 0) -> np.ndarray:
+        n = len(self.breaks_s)
+        return self.at(np.arange(n), np.full(n, float(t_s)), derivative)
+
+
+Stage = LineStage | HoldStage | PolyStage
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,439 @@
+"""Skybrush's formats: compiled shows (``.skyc``) and CSV exports, both ZIP archives.
+
+Skybrush's frame is ``nwu``: X forward (the show's orientation), Y left, Z up. Ours is x right as
+the audience sees it, y away from the audience, z up; so X = y, Y = -x. Conversion happens here
+and nowhere else. Everything works on bytes; the command line reads and writes the files.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import json
+import math
+import re
+import zipfile
+
+import numpy as np
+
+from planner.errors import InputError
+from planner.geofence import Geofence, default_fence
+from planner.kinematics import limits_report
+from planner.lightcode import decode, encode
+from planner.lights import LightProgram
+from planner.limits import Limits
+from planner.separation import certify
+from planner.show import Phase, Show
+from planner.spec import Frame
+from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
+
+#: Positions are written in millimetres; the curve then stays within this of ours.
+SKYC_TOLERANCE_M = 0.001
+CSV_HEADER = ["Time [msec]", "x [m]", "y [m]", "z [m]", "Red", "Green", "Blue"]
+
+
+def to_nwu(p: np.ndarray) -> np.ndarray:
+    return np.stack([p[..., 1], -p[..., 0], p[..., 2]], axis=-1)
+
+
+def from_nwu(p: np.ndarray) -> np.ndarray:
+    return np.stack([-p[..., 1], p[..., 0], p[..., 2]], axis=-1)
+
+
+# --- reading ---------------------------------------------------------------------------------
+
+
+class _Archive:
+    def __init__(self, data: bytes, source: str) -> None:
+        self.source = source
+        try:
+            self.zip = zipfile.ZipFile(io.BytesIO(data))
+            self.names = set(self.zip.namelist())
+            bad = self.zip.testzip()
+        except (zipfile.BadZipFile, OSError, EOFError):
+            raise InputError(f"{source}: not a readable ZIP archive; the file is damaged or not a Skybrush show") from None
+        if bad:
+            raise InputError(f"{source}: archive member {bad} is damaged (CRC mismatch); export the show again")
+
+    def fail(self, where: str, problem: str) -> InputError:
+        return InputError(f"{self.source}: {where}: {problem}")
+
+    def json(self, name: str, where: str):
+        if name not in self.names:
+            raise self.fail(where, f"refers to {name!r}, which is not in the archive")
+        try:
+            return json.loads(self.zip.read(name))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            raise self.fail(name, "is not valid JSON") from None
+
+    def resolve(self, node, where: str, depth: int = 0):
+        """Inline every {"$ref": "./path#"} (relative to the archive root)."""
+        if depth > 20:
+            raise self.fail(where, "has $ref references nested too deep (a cycle?)")
+        if isinstance(node, dict):
+            if set(node) == {"$ref"}:
+                target = str(node["$ref"]).split("#")[0].lstrip("./")
+                return self.resolve(self.json(target, where), target, depth + 1)
+            return {k: self.resolve(v, f"{where}.{k}", depth) for k, v in node.items()}
+        if isinstance(node, list):
+            return [self.resolve(v, f"{where}[{i}]", depth) for i, v in enumerate(node)]
+        return node
+
+
+def _vec(value, where: str, fail) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise fail(where, f"{value!r} is not a list of numbers") from None
+    if arr.shape != (3,):
+        raise fail(where, f"must be [x, y, z], got {value!r}")
+    if not np.isfinite(arr).all():
+        raise fail(where, "holds NaN or infinite coordinates; fix the show in its editor")
+    return arr
+
+
+def _segment_coeffs(p0: np.ndarray, controls: list[np.ndarray], p3: np.ndarray, duration: float) -> np.ndarray:
+    """Power-basis cubic (4, 3) in local time for a linear/quadratic/cubic Bézier segment."""
+    if len(controls) == 0:
+        c1, c2 = p0 + (p3 - p0) / 3, p0 + 2 * (p3 - p0) / 3
+    elif len(controls) == 1:
+        c1, c2 = p0 + 2 * (controls[0] - p0) / 3, p3 + 2 * (controls[0] - p3) / 3
+    else:
+        c1, c2 = controls
+    T = duration
+    return np.stack([p0, 3 * (c1 - p0) / T, 3 * (c2 - 2 * c1 + p0) / T**2, (p3 - 3 * c2 + 3 * c1 - p0) / T**3])
+
+
+def validate_trajectory(traj: dict, where: str, fail) -> tuple[float, list[tuple[float, np.ndarray, list[np.ndarray]]]]:
+    """The skyc rules: version 1, times strictly increasing, at most two controls, none on the first."""
+    if not isinstance(traj, dict):
+        raise fail(where, "must be an object with version and points")
+    if traj.get("version", 1) != 1:
+        raise fail(f"{where}.version", f"{traj.get('version')!r} is not supported; dls reads trajectory version 1")
+    points = traj.get("points")
+    if not isinstance(points, list) or not points:
+        raise fail(f"{where}.points", "is missing or empty; every drone needs at least one keypoint")
+    takeoff = traj.get("takeoffTime", 0.0)
+    if not isinstance(takeoff, (int, float)) or not math.isfinite(takeoff):
+        raise fail(f"{where}.takeoffTime", f"{takeoff!r} is not a number of seconds")
+    out, last = [], -math.inf
+    for k, item in enumerate(points):
+        here = f"{where}.points[{k}]"
+        if not isinstance(item, list) or len(item) not in (2, 3) or not isinstance(item[0], (int, float)):
+            raise fail(here, "must be [time, [x, y, z], controls]")
+        t = float(item[0])
+        if not math.isfinite(t):
+            raise fail(here, "has a time that is not a finite number")
+        if t <= last:
+            raise fail(here, f"time {t:g} s does not come after {last:g} s; keypoint times must strictly increase")
+        controls = item[2] if len(item) == 3 else []
+        if not isinstance(controls, list) or len(controls) > 2:
+            raise fail(here, "has more than two control points; a segment is at most a cubic Bézier")
+        if k == 0 and controls:
+            raise fail(here, "the first keypoint has control points; it must have none")
+        out.append((t, _vec(item[1], f"{here} position", fail), [_vec(c, f"{here} control", fail) for c in controls]))
+        last = t
+    return float(takeoff), out
+
+
+def _pack(per_drone: list[list[tuple[float, float, np.ndarray]]], duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-drone lists of (t0, t1, coeffs) into padded PolyStage arrays ending at ``duration``."""
+    rows = []
+    for pieces in per_drone:
+        end_pos = pieces[-1][2][0] + sum(pieces[-1][2][p] * (pieces[-1][1] - pieces[-1][0]) ** p for p in (1, 2, 3))
+        rest = np.zeros((4, 3))
+        rest[0] = end_pos
+        if pieces[-1][1] < duration:
+            pieces = pieces + [(pieces[-1][1], duration, rest)]
+        rows.append((pieces, rest))
+    k = max(len(p) for p, _ in rows)
+    n = len(rows)
+    breaks = np.full((n, k + 1), duration)
+    coeffs = np.zeros((n, k, 4, 3))
+    for i, (pieces, rest) in enumerate(rows):
+        breaks[i, 0] = 0.0
+        for m, (t0, t1, c) in enumerate(pieces):
+            breaks[i, m], breaks[i, m + 1] = t0, t1
+            coeffs[i, m] = c
+        coeffs[i, len(pieces):] = rest
+    return breaks, coeffs
+
+
+def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]]) -> LightProgram:
+    """Per-drone keyframes on one shared timeline; a step is a time listed twice (before, after)."""
+    times = np.unique(np.concatenate([t for t, _ in programs]))
+    steps = np.zeros(len(times), dtype=bool)
+    for t, _ in programs:
+        steps[np.searchsorted(times, t[1:][t[1:] == t[:-1]])] = True
+    shared = np.repeat(times, 1 + steps)
+    after = np.r_[False, shared[1:] == shared[:-1]]  # second copy of a step time
+    colors = np.zeros((len(shared), len(programs), 3), dtype=np.uint8)
+    for d, (t, c) in enumerate(programs):
+        dup = np.r_[t[1:] == t[:-1], False]  # entry followed by a copy of its time
+        left_t, left_c = t[~np.r_[False, dup[:-1]]], c[~np.r_[False, dup[:-1]]]  # keep values before steps
+        right_t, right_c = t[~dup], c[~dup]  # keep values after steps
+        for axis in range(3):
+            lv = np.interp(shared, left_t, left_c[:, axis].astype(float))
+            rv = np.interp(shared, right_t, right_c[:, axis].astype(float))
+            colors[:, d, axis] = np.rint(np.where(after, rv, lv))
+    return LightProgram(shared, colors)
+
+
+def _finish(name: str, frame: Frame, limits: Limits, stage: PolyStage, lights: LightProgram, homes: np.ndarray,
+            phases: tuple[Phase, ...], fence: Geofence | None) -> Show:
+    traj = Trajectory((stage,))
+    return Show(name, traj, lights, homes, limits, frame, phases, certify(traj, limits.min_separation_m, limits.downwash_ratio),
+                limits_report(traj), (), fence or default_fence(traj))
+
+
+def read_skyc(data: bytes, source: str) -> Show:
+    arc = _Archive(data, source)
+    if "show.json" not in arc.names:
+        raise arc.fail("show.json", "is missing; a .skyc archive has show.json at its root")
+    doc = arc.resolve(arc.json("show.json", "show.json"), "show.json")
+    if doc.get("version") != 1:
+        raise arc.fail("show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1")
+    drones = (doc.get("swarm") or {}).get("drones")
+    if not isinstance(drones, list) or not drones:
+        raise arc.fail("swarm.drones", "is missing or empty; a show needs at least one drone")
+    per_drone, programs, homes = [], [], []
+    end = 0.0
+    parsed = []
+    for d, drone in enumerate(drones):
+        where = f"swarm.drones[{d}]"
+        settings = drone.get("settings") if isinstance(drone, dict) else None
+        if not isinstance(settings, dict) or "trajectory" not in settings:
+            raise arc.fail(where, "has no settings.trajectory")
+        takeoff, keys = validate_trajectory(settings["trajectory"], f"{where}.trajectory", arc.fail)
+        parsed.append((takeoff, keys, settings))
+        end = max(end, takeoff + keys[-1][0])
+    for d, (takeoff, keys, settings) in enumerate(parsed):
+        pieces = []
+        first_t = takeoff + keys[0][0]
+        if first_t > 0:
+            hold = np.zeros((4, 3))
+            hold[0] = from_nwu(keys[0][1])
+            pieces.append((0.0, first_t, hold))
+        for (t0, p0, _), (t1, p1, ctrl) in zip(keys[:-1], keys[1:]):
+            c = _segment_coeffs(p0, ctrl, p1, t1 - t0)
+            pieces.append((takeoff + t0, takeoff + t1, from_nwu(c)))
+        if not pieces:
+            hold = np.zeros((4, 3))
+            hold[0] = from_nwu(keys[0][1])
+            pieces.append((0.0, max(end, 1e-3), hold))
+        per_drone.append(pieces)
+        home = settings.get("home", keys[0][1])
+        homes.append(from_nwu(_vec(home, f"swarm.drones[{d}].settings.home", arc.fail)))
+        lights = settings.get("lights")
+        if isinstance(lights, dict) and "data" in lights:
+            try:
+                raw = base64.b64decode(lights["data"], validate=True)
+            except (ValueError, TypeError):
+                raise arc.fail(f"swarm.drones[{d}].settings.lights.data", "is not base64") from None
+            programs.append(decode(raw, f"{source}: swarm.drones[{d}].settings.lights", until_s=end))
+        else:
+            programs.append((np.array([0.0]), np.zeros((1, 3), dtype=np.uint8)))
+    breaks, coeffs = _pack(per_drone, max(end, 1e-3))
+    stage = PolyStage("show", breaks, coeffs)
+    settings = doc.get("settings") or {}
+    validation = settings.get("validation") or {}
+    base = Limits()
+    limits = Limits(
+        v_xy_mps=float(validation.get("maxVelocityXY", base.v_xy_mps)),
+        v_z_mps=float(validation.get("maxVelocityZ", base.v_z_mps)),
+        a_mps2=float(validation.get("maxAccelerationXY", base.a_mps2)),
+        j_mps3=base.j_mps3,
+        min_separation_m=float(validation.get("minDistance", base.min_separation_m)),
+    )
+    location = ((doc.get("environment") or {}).get("location")) or {}
+    origin = location.get("origin")
+    frame = Frame()
+    if isinstance(origin, list) and len(origin) >= 2:
+        frame = Frame(origin[0] / 1e7, origin[1] / 1e7, (origin[2] / 1e3) if len(origin) > 2 else 0.0,
+                      float(location.get("orientation", 0.0)))
+    title = ((doc.get("meta") or {}).get("title")) or source
+    cues = settings.get("cues") or {}
+    items = cues.get("items", []) if isinstance(cues, dict) else []
+    times = sorted(float(c.get("time", 0.0)) for c in items if isinstance(c, dict)) + [stage.duration_s]
+    phases = tuple(Phase(f"cue {k + 1}", "show", t0, t1) for k, (t0, t1) in enumerate(zip([0.0] + times[:-1], times)) if t1 > t0)
+    return _finish(str(title), frame, limits, stage, _merge_lights(programs), np.array(homes), phases, None)
+
+
+# --- writing ---------------------------------------------------------------------------------
+
+
+def _pieces_of(stage, t0: float) -> list[tuple[float, float, np.ndarray]]:
+    """(start, end, coeffs (N, 4, 3)) cubic pieces of any stage, shared times for all drones."""
+    if isinstance(stage, LineStage):
+        out = []
+        p = stage.profile
+        for k in range(len(p.coeffs)):
+            a, b = p.breaks_s[k], p.breaks_s[k + 1]
+            if b <= a:
+                continue
+            c = np.zeros((stage.start_m.shape[0], 4, 3))
+            c[:, 0] = stage.start_m + p.coeffs[k, 0] * stage.delta_m
+            for q in (1, 2, 3):
+                c[:, q] = p.coeffs[k, q] * stage.delta_m
+            out.append((t0 + a, t0 + b, c))
+        return out
+    if isinstance(stage, HoldStage):
+        c = np.zeros((len(stage.pos_m), 4, 3))
+        c[:, 0] = stage.pos_m
+        return [(t0, t0 + stage.duration_s, c)] if stage.duration_s > 0 else []
+    raise TypeError
+
+
+def _drone_keypoints(show: Show, drone: int) -> list:
+    points = []
+    first = show.trajectory.evaluate(0.0)[drone]
+    points.append([0.0, _r(to_nwu(first)), []])
+    for stage, t0 in zip(show.trajectory.stages, show.trajectory.starts_s):
+        if isinstance(stage, PolyStage):
+            pieces = []
+            for k in range(stage.coeffs.shape[1]):
+                a, b = stage.breaks_s[drone, k], stage.breaks_s[drone, k + 1]
+                if b > a:
+                    pieces.append((t0 + a, t0 + b, stage.coeffs[drone, k][None]))
+        else:
+            pieces = [(a, b, c[drone:drone + 1]) for a, b, c in _pieces_of(stage, t0)]
+        for a, b, c in pieces:
+            c = c[0]
+            T = b - a
+            p0 = c[0]
+            p1 = p0 + c[1] * T / 3
+            p2 = p0 + (2 * c[1] * T + c[2] * T**2) / 3
+            p3 = p0 + c[1] * T + c[2] * T**2 + c[3] * T**3
+            linear = np.allclose(c[2:], 0.0, atol=1e-12)
+            points.append([round(b, 4), _r(to_nwu(p3)), [] if linear else [_r(to_nwu(p1)), _r(to_nwu(p2))]])
+    return points
+
+
+def _r(p: np.ndarray) -> list[float]:
+    return [round(float(v), 3) + 0.0 for v in p]
+
+
+def write_skyc(show: Show) -> bytes:
+    end = show.trajectory.evaluate(show.duration_s)
+    drones = []
+    for i in range(show.drones):
+        program = encode(show.lights.times_s, show.lights.colors_rgb[:, i])
+        drones.append({"type": "generic", "settings": {
+            "name": f"drone_{i + 1:04d}",
+            "home": _r(to_nwu(show.slots_m[i])),
+            "landAt": _r(to_nwu(end[i])),
+            "trajectory": {"version": 1, "takeoffTime": 0.0, "landingTime": round(show.duration_s, 4),
+                           "points": _drone_keypoints(show, i)},
+            "lights": {"version": 1, "data": base64.b64encode(program).decode()},
+        }})
+    f = show.frame
+    fence = show.geofence
+    doc = {
+        "version": 1,
+        "environment": {"type": "outdoor", "location": {
+            "origin": [round(f.origin_lat_deg * 1e7), round(f.origin_lon_deg * 1e7), round(f.origin_alt_m * 1e3)],
+            "orientation": f.heading_deg}},
+        "meta": {"title": show.name, "segments": _segments(show)},
+        "settings": {
+            "cues": {"version": 1, "items": [{"name": p.name, "time": round(p.start_s, 3)} for p in show.phases]},
+            "geofence": {"version": 1, "action": fence.action, "polygons": [
+                {"isInclusion": bool(inc), "points": [_r(to_nwu(np.array([x, y, 0.0]))) for x, y in poly]}
+                for poly, inc in zip(fence.polygons, fence.inclusion)]},
+            "validation": {"maxAltitude": fence.max_altitude_m, "maxVelocityXY": show.limits.v_xy_mps,
+                           "maxVelocityZ": show.limits.v_z_mps, "maxAccelerationXY": show.limits.a_mps2,
+                           "maxAccelerationZ": show.limits.a_mps2, "minDistance": show.limits.min_separation_m},
+        },
+        "swarm": {"drones": drones},
+    }
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("show.json", json.dumps(doc))
+    return buf.getvalue()
+
+
+def _segments(show: Show) -> dict:
+    kinds = {p.kind: (p.start_s, p.end_s) for p in show.phases}
+    out = {}
+    if "takeoff" in kinds:
+        out["takeoff"] = [0.0, round(kinds["takeoff"][1], 3)]
+    if "landing" in kinds:
+        out["landing"] = [round(kinds["landing"][0], 3), round(show.duration_s, 3)]
+        out["show"] = [out.get("takeoff", [0, 0])[1], out["landing"][0]]
+    return out
+
+
+# --- CSV --------------------------------------------------------------------------------------
+
+
+def write_csv(show: Show, rate_hz: float = 4.0) -> bytes:
+    times = np.arange(0.0, show.duration_s + 1e-9, 1.0 / rate_hz)
+    if times[-1] < show.duration_s - 1e-9:
+        times = np.append(times, show.duration_s)
+    pos = to_nwu(show.trajectory.sample(times))
+    colors = np.stack([show.lights.evaluate(t) for t in times])
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for i in range(show.drones):
+            text = io.StringIO()
+            out = csv.writer(text)
+            out.writerow(CSV_HEADER)
+            for k, t in enumerate(times):
+                p, c = pos[k, i], colors[k, i]
+                out.writerow([int(round(t * 1000)), f"{p[0]:.3f}", f"{p[1]:.3f}", f"{p[2]:.3f}", int(c[0]), int(c[1]), int(c[2])])
+            z.writestr(f"Drone {i + 1}.csv", text.getvalue())
+    return buf.getvalue()
+
+
+def read_csv(data: bytes, source: str) -> Show:
+    arc = _Archive(data, source)
+    names = sorted((n for n in arc.names if n.lower().endswith(".csv")), key=lambda n: [int(x) if x.isdigit() else x for x in re.split(r"(\d+)", n)])
+    if not names:
+        raise arc.fail("archive", "holds no .csv file; a Skybrush CSV export has one CSV per drone")
+    per_drone, programs = [], []
+    end = 0.0
+    tables = []
+    for name in names:
+        rows = list(csv.reader(io.StringIO(arc.zip.read(name).decode("utf-8-sig", errors="replace"))))
+        if not rows or not (rows[0][0].startswith("Time [msec]") or rows[0][0].startswith("Time_msec")):
+            raise arc.fail(name, "does not start with the header Time [msec],x [m],y [m],z [m],Red,Green,Blue")
+        values = []
+        for line, row in enumerate(rows[1:], start=2):
+            if not row:
+                continue
+            try:
+                nums = [float(v) for v in row[:7]]
+            except ValueError:
+                raise arc.fail(f"{name} line {line}", "has a value that is not a number") from None
+            if len(nums) < 4 or not all(math.isfinite(v) for v in nums):
+                raise arc.fail(f"{name} line {line}", "needs finite time and x, y, z")
+            if values and nums[0] <= values[-1][0]:
+                raise arc.fail(f"{name} line {line}", f"time {nums[0]:g} ms does not come after {values[-1][0]:g} ms")
+            values.append(nums + [255.0] * (7 - len(nums)))
+        if not values:
+            raise arc.fail(name, "has no samples")
+        table = np.array(values)
+        tables.append((name, table))
+        end = max(end, table[-1, 0] / 1000)
+    for name, table in tables:
+        t = table[:, 0] / 1000
+        p = from_nwu(table[:, 1:4])
+        pieces = []
+        if t[0] > 0:
+            c = np.zeros((4, 3))
+            c[0] = p[0]
+            pieces.append((0.0, t[0], c))
+        for k in range(len(t) - 1):
+            c = np.zeros((4, 3))
+            c[0], c[1] = p[k], (p[k + 1] - p[k]) / (t[k + 1] - t[k])
+            pieces.append((t[k], t[k + 1], c))
+        if not pieces:
+            c = np.zeros((4, 3))
+            c[0] = p[0]
+            pieces.append((0.0, max(end, 1e-3), c))
+        per_drone.append(pieces)
+        programs.append((t, np.clip(np.rint(table[:, 4:7]), 0, 255).astype(np.uint8)))
+    breaks, coeffs = _pack(per_drone, max(end, 1e-3))
+    stage = PolyStage("show", breaks, coeffs)
+    homes = stage.evaluate(0.0)
+    return _finish(source, Frame(), Limits(), stage, _merge_lights(programs), homes, (Phase("show", "show", 0.0, stage.duration_s),), None)
