@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 #: LED keyframes sit on Skybrush's 50 fps frame grid, so exported light programs are exact.
-FRAME_S = 0.02
+FRAMES_PER_S = 50
 
 
 @dataclass(frozen=True)
@@ -41,7 +41,7 @@ class LightBuilder:
         return self.colors[-1]
 
     def key(self, t_s: float, colors: np.ndarray) -> None:
-        self.times.append(max(self.times[-1], round(float(t_s) / FRAME_S) * FRAME_S))
+        self.times.append(max(self.times[-1], round(float(t_s) * FRAMES_PER_S) / FRAMES_PER_S))
         self.colors.append(np.ascontiguousarray(colors, dtype=np.uint8))
 
     def build(self) -> LightProgram:

@@ -84,3 +84,51 @@ def test_downwash_ellipsoid_flags_drones_stacked_vertically():
     assert not report.ok and np.isclose(report.min_distance_m, 1.0)
     side_by_side = Trajectory((HoldStage("h", np.array([[0, 0, 20], [2, 0, 20]], float), 1.0),))
     assert certify(side_by_side, 1.5, downwash_ratio=2.0).ok
+
+
+def random_poly_stage(rng, n, k):
+    from planner.trajectory import PolyStage
+
+    breaks = np.concatenate([np.zeros((n, 1)), np.cumsum(rng.uniform(0.5, 3.0, (n, k)), axis=1)], axis=1)
+    breaks[:, -1] = breaks[:, -1].max()  # all drones end together
+    coeffs = np.zeros((n, k, 4, 3))
+    pos = rng.uniform(0, 15, (n, 3))
+    for m in range(k):  # continuous position, random smooth pieces
+        coeffs[:, m, 0] = pos
+        coeffs[:, m, 1:] = rng.normal(0, [[1.0], [0.3], [0.05]], (n, 3, 3))
+        dur = (breaks[:, m + 1] - breaks[:, m])[:, None]
+        pos = pos + sum(coeffs[:, m, q] * dur**q for q in (1, 2, 3))
+    return PolyStage("p", breaks, coeffs)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 12), st.integers(1, 4), st.integers(0, 10_000))
+def test_polynomial_certificate_is_a_lower_bound_close_to_the_truth(n, k, seed):
+    from planner.separation import certify_stage
+
+    stage = random_poly_stage(np.random.default_rng(seed), n, k)
+    report = certify_stage(stage, 1.5)
+    times = np.linspace(0, stage.duration_s, 6001)
+    pos = stage.at(np.repeat(np.arange(n), len(times)), np.tile(times, n)).reshape(n, len(times), 3).transpose(1, 0, 2)
+    i, j = np.triu_indices(n, 1)
+    sampled = np.linalg.norm(pos[:, i] - pos[:, j], axis=2).min()
+    assert report.min_distance_m <= sampled + 1e-9
+    if sampled < 2.0:  # within the culling radius the bound is tight
+        assert sampled - report.min_distance_m < 0.05
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 4), st.integers(0, 10_000))
+def test_polynomial_limits_are_exact_extrema(n, k, seed):
+    from planner.kinematics import poly_maxima
+
+    stage = random_poly_stage(np.random.default_rng(seed), n, k)
+    vxy, vz, acc, jerk = poly_maxima(stage)
+    times = np.linspace(0, stage.duration_s, 20001)
+    drones, at = np.repeat(np.arange(n), len(times)), np.tile(times, n)
+    v = stage.at(drones, at, 1).reshape(n, len(times), 3).transpose(1, 0, 2)
+    a = stage.at(drones, at, 2).reshape(n, len(times), 3).transpose(1, 0, 2)
+    assert np.all(vxy >= np.linalg.norm(v[..., :2], axis=2).max(axis=0) - 1e-9)
+    assert np.allclose(vxy, np.linalg.norm(v[..., :2], axis=2).max(axis=0), rtol=1e-3)
+    assert np.allclose(vz, np.abs(v[..., 2]).max(axis=0), rtol=1e-3)
+    assert np.allclose(acc, np.linalg.norm(a, axis=2).max(axis=0), rtol=1e-3)
