@@ -83,9 +83,11 @@ def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
     """Sampled curves for the charts: closest pair, fastest drone, drones lit."""
     from scipy.spatial import cKDTree
 
+    from rich.progress import track
+
     times = np.arange(0.0, show.duration_s + 1e-9, 1.0 / rate_hz)
     closest, speed, lit = (np.empty(len(times)) for _ in range(3))
-    for k, t in enumerate(times):
+    for k, t in track(list(enumerate(times)), description="charts", transient=True):
         pos = show.trajectory.evaluate(t)
         closest[k] = cKDTree(pos).query(pos, k=2)[0][:, 1].min()
         speed[k] = np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max()
