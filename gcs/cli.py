@@ -190,6 +190,29 @@ def cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sim(args: argparse.Namespace) -> int:
+    from fleet.sim.px4 import SimFleet
+
+    if args.drones < 1:
+        raise InputError(f"--drones {args.drones}: give at least 1")
+    binds = [args.bind_port + i for i in range(args.drones)] if args.bind_port else None
+    remotes = [args.base_port + i for i in range(args.drones)]
+    try:
+        fleet = SimFleet(args.drones, bind_ports=binds, remote_ports=remotes, speed=args.speed)
+    except OSError as exc:
+        raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
+    with fleet:
+        for (sysid, port), remote in zip(fleet.endpoints, remotes):
+            print(f"vehicle {sysid}: udp 127.0.0.1:{port} -> GCS 127.0.0.1:{remote}  (MAVSDK: udpin://0.0.0.0:{remote})")
+        print("running; Ctrl-C to stop", flush=True)
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            print("stopped")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import run_demo
 
@@ -259,6 +282,13 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("-o", "--output", type=Path, required=True, help="folder for the pictures")
     v.add_argument("--no-animation", action="store_true")
     v.set_defaults(run=cmd_preview)
+
+    s = sub.add_parser("sim", help="run a fleet of simulated PX4-like vehicles until interrupted")
+    s.add_argument("--drones", type=int, default=4)
+    s.add_argument("--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL")
+    s.add_argument("--bind-port", type=int, default=0, help="vehicle i listens on this port + i (0: the OS chooses)")
+    s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    s.set_defaults(run=cmd_sim)
 
     d = sub.add_parser("demo", help="plan a built-in show and draw it (the README's main job)")
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))

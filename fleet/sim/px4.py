@@ -1,0 +1,651 @@
+"""PX4-like vehicles on the wire: one UDP socket per vehicle, MAVLink 2, what MAVSDK relies on.
+
+Vehicle i has system id i+1, component 1. It answers the GCS at whatever address last wrote to
+it (PX4 SITL's API link writes to 14540+i first; ``remote_ports`` does that here too). Behaviour
+follows the recorded PX4 session in ../shared/data/px4/: custom modes in HEARTBEAT at 1 Hz only,
+COMMAND_ACK for every command, parameters packed bytewise, offboard needing a recent setpoint,
+the offboard-loss failsafe after COM_OF_LOSS_T, STATUSTEXT at once. LED_CONTROL (ardupilotmega
+dialect, pattern 255) sets the light, echoed as NAMED_VALUE_INT "LED_RGB" (0xRRGGBB).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import selectors
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from fleet.sim.dynamics import Quadrotors
+from planner.geodesy import EARTH_RADIUS_M
+
+# PX4 main modes and AUTO sub-modes (custom_mode = main << 16 | sub << 24).
+MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
+READY, TAKEOFF, LOITER, MISSION, RTL, LAND = 1, 2, 3, 4, 5, 6
+SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+           | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
+PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
+ACCEPTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED,
+                                         mav.MAV_RESULT_UNSUPPORTED, mav.MAV_RESULT_FAILED)
+
+#: Parameters PX4 has and shows care about: name -> (default, is_integer).
+PARAMS = {
+    "MIS_TAKEOFF_ALT": (2.5, False), "COM_OF_LOSS_T": (1.0, False), "COM_OBL_RC_ACT": (0, True),
+    "NAV_DLL_ACT": (0, True), "GF_ACTION": (2, True), "GF_MAX_HOR_DIST": (0.0, False), "GF_MAX_VER_DIST": (0.0, False),
+    "MPC_XY_VEL_MAX": (12.0, False), "MPC_Z_VEL_MAX_UP": (3.0, False), "MPC_ACC_HOR": (3.0, False),
+    "SYS_FAILURE_EN": (0, True), "COM_DISARM_LAND": (2.0, False), "RTL_RETURN_ALT": (4.0, False),
+    "MPC_LAND_SPEED": (0.7, False), "COM_RC_IN_MODE": (1, True), "COM_FAIL_ACT_T": (5.0, False),
+    "BAT_LOW_THR": (0.15, False), "BAT_CRIT_THR": (0.07, False),
+}
+#: Default stream rates on PX4's onboard (API) link, Hz.
+STREAMS = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 50.0, "ATTITUDE": 100.0, "GPS_RAW_INT": 8.0, "BATTERY_STATUS": 0.5,
+    "HOME_POSITION": 0.5, "ALTITUDE": 10.0, "VFR_HUD": 10.0, "NAMED_VALUE_INT": 1.0,
+}
+MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "LOCAL_POSITION_NED": 32,
+           "GLOBAL_POSITION_INT": 33, "VFR_HUD": 74, "ALTITUDE": 141, "BATTERY_STATUS": 147, "HOME_POSITION": 242,
+           "EXTENDED_SYS_STATE": 245, "NAMED_VALUE_INT": 252}
+CONTROL_HZ = 50.0
+
+
+def _pack_param(value: float, integer: bool) -> float:
+    return struct.unpack("<f", struct.pack("<i", int(value)))[0] if integer else float(value)
+
+
+def _unpack_param(raw: float, integer: bool) -> float:
+    return struct.unpack("<i", struct.pack("<f", raw))[0] if integer else raw
+
+
+@dataclass
+class Impairment:
+    """Test-side link trouble for one vehicle: random loss, one-way latency, a full outage."""
+
+    loss: float = 0.0
+    latency_s: float = 0.0
+    outage_until: float = 0.0
+
+
+@dataclass
+class LogRow:
+    t_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    setpoint_ned_m: tuple[float, float, float]
+    mode: str
+    armed: bool
+    led_rgb: tuple[int, int, int]
+
+
+@dataclass
+class Vehicle:
+    index: int
+    sock: socket.socket
+    remote: tuple[str, int] | None
+    params: dict[str, float] = field(default_factory=lambda: {k: float(v) for k, (v, _) in PARAMS.items()})
+    main: int = AUTO
+    sub: int = LOITER
+    led: tuple[int, int, int] = (0, 0, 0)
+    last_setpoint: float = -1e9
+    offboard_sp: tuple | None = None
+    offboard_since: float = 0.0
+    failsafe: bool = False
+    landed_since: float | None = None
+    hold_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    rtl_phase: int = 0
+    gps_ok: bool = True
+    battery_override: float | None = None
+    link_lost: bool = False
+    fence: list = field(default_factory=list)
+    fence_upload: list | None = None
+    fence_breached: bool = False
+    next_send: dict = field(default_factory=dict)
+    interval: dict = field(default_factory=lambda: dict(STREAMS))
+    impairment: Impairment = field(default_factory=Impairment)
+    delayed: list = field(default_factory=list)
+    log: list = field(default_factory=list)
+    texts: list = field(default_factory=list)
+
+    @property
+    def sysid(self) -> int:
+        return self.index + 1
+
+    @property
+    def mode_name(self) -> str:
+        if self.main == AUTO:
+            return {READY: "READY", TAKEOFF: "TAKEOFF", LOITER: "HOLD", MISSION: "MISSION", RTL: "RTL", LAND: "LAND"}.get(self.sub, "AUTO")
+        return {OFFBOARD: "OFFBOARD", POSCTL: "POSCTL", ALTCTL: "ALTCTL", MANUAL: "MANUAL"}.get(self.main, str(self.main))
+
+
+class SimFleet:
+    """N PX4-like vehicles in one process, stepping 6-DOF dynamics in real time (or ``speed`` x)."""
+
+    def __init__(self, n: int, bind_ports: list[int] | None = None, remote_ports: list[int] | None = None,
+                 origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0), spacing_m: float = 3.0,
+                 speed: float = 1.0, stream_scale: float = 1.0, host: str = "127.0.0.1", seed: int = 0) -> None:
+        self.n, self.speed, self.origin, self.host = n, speed, origin, host
+        self.dyn = Quadrotors(n)
+        cols = math.ceil(math.sqrt(n))
+        k = np.arange(n)
+        self.dyn.pos[:, 0] = (k // cols) * spacing_m
+        self.dyn.pos[:, 1] = (k % cols) * spacing_m
+        self.home = self.dyn.pos.copy()
+        self.rng = random.Random(seed)
+        self.sel = selectors.DefaultSelector()
+        self.vehicles: list[Vehicle] = []
+        for i in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((host, bind_ports[i] if bind_ports else 0))
+            s.setblocking(False)
+            remote = (host, remote_ports[i]) if remote_ports else None
+            v = Vehicle(i, s, remote)
+            for name, hz in STREAMS.items():
+                v.interval[name] = hz * (stream_scale if name != "HEARTBEAT" else 1.0)
+            v.hold_ned = self.home[i].copy()
+            self.vehicles.append(v)
+            self.sel.register(s, selectors.EVENT_READ, v)
+        self.mavs = [mav.MAVLink(None, srcSystem=i + 1, srcComponent=1) for i in range(n)]
+        for m in self.mavs:
+            m.robust_parsing = True
+        self.parsers = [mav.MAVLink(None, srcSystem=i + 1, srcComponent=1) for i in range(n)]
+        for p in self.parsers:
+            p.robust_parsing = True
+        self.t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.lock = threading.Lock()
+        self.bad_packets = 0
+
+    # --- public ------------------------------------------------------------------------------
+
+    @property
+    def endpoints(self) -> list[tuple[int, int]]:
+        """(system id, local UDP port) of each vehicle: a GCS reaches vehicle i at that port."""
+        return [(v.sysid, v.sock.getsockname()[1]) for v in self.vehicles]
+
+    def now(self) -> float:
+        return self.dyn.t
+
+    def start(self) -> "SimFleet":
+        self._thread = threading.Thread(target=self.run, name="sim-fleet", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(timeout=5)
+        for v in self.vehicles:
+            self.sel.unregister(v.sock)
+            v.sock.close()
+
+    def __enter__(self) -> "SimFleet":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def run(self) -> None:
+        control_dt = 1.0 / CONTROL_HZ
+        physics_per_control = max(1, round(control_dt / self.dyn.dt))
+        wall0 = time.monotonic()
+        sim0 = self.dyn.t
+        while not self._stop.is_set():
+            self._receive(timeout=0.002)
+            target = sim0 + (time.monotonic() - wall0) * self.speed
+            while self.dyn.t + control_dt <= target and not self._stop.is_set():
+                with self.lock:
+                    self._control()
+                    self.dyn.step(physics_per_control)
+                    self._log()
+                self._receive(timeout=0.0)
+            with self.lock:
+                self._streams()
+                self._flush_delayed()
+
+    # --- wire --------------------------------------------------------------------------------
+
+    def _send(self, v: Vehicle, msg) -> None:
+        if v.remote is None or v.link_lost:
+            return
+        now = self.dyn.t
+        imp = v.impairment
+        if now < imp.outage_until or (imp.loss and self.rng.random() < imp.loss):
+            return
+        data = msg.pack(self.mavs[v.index])
+        if imp.latency_s > 0:
+            v.delayed.append((time.monotonic() + imp.latency_s, data))
+            return
+        try:
+            v.sock.sendto(data, v.remote)
+        except OSError:
+            pass
+
+    def _flush_delayed(self) -> None:
+        wall = time.monotonic()
+        for v in self.vehicles:
+            if v.delayed and v.remote:
+                ready = [d for d in v.delayed if d[0] <= wall]
+                v.delayed = [d for d in v.delayed if d[0] > wall]
+                for _, data in ready:
+                    try:
+                        v.sock.sendto(data, v.remote)
+                    except OSError:
+                        pass
+
+    def _receive(self, timeout: float) -> None:
+        for key, _ in self.sel.select(timeout):
+            v: Vehicle = key.data
+            while True:
+                try:
+                    data, addr = v.sock.recvfrom(65535)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                imp = v.impairment
+                if v.link_lost or self.dyn.t < imp.outage_until or (imp.loss and self.rng.random() < imp.loss):
+                    continue
+                v.remote = addr
+                try:
+                    msgs = self.parsers[v.index].parse_buffer(data) or []
+                except Exception:  # malformed MAVLink is dropped, as PX4 does
+                    self.bad_packets += 1
+                    continue
+                for m in msgs:
+                    if m.get_type() == "BAD_DATA":
+                        self.bad_packets += 1
+                        continue
+                    with self.lock:
+                        self._handle(v, m)
+
+    def statustext(self, v: Vehicle, text: str, severity: int = mav.MAV_SEVERITY_INFO) -> None:
+        v.texts.append((self.dyn.t, severity, text))
+        self._send(v, mav.MAVLink_statustext_message(severity, text.encode()[:50]))
+
+    # --- messages from the GCS ---------------------------------------------------------------
+
+    def _handle(self, v: Vehicle, m) -> None:
+        kind = m.get_type()
+        target = getattr(m, "target_system", None)
+        if target not in (None, 0, v.sysid):
+            return  # not for us
+        if kind == "COMMAND_LONG":
+            if m.target_component not in (0, 1):
+                return
+            self._command(v, m)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            self._setpoint(v, m)
+        elif kind == "LED_CONTROL":
+            if m.pattern == 255 and m.custom_len >= 3:
+                v.led = tuple(int(b) for b in m.custom_bytes[:3])
+                self._send(v, self._led_msg(v))
+        elif kind == "PARAM_REQUEST_READ":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            names = list(PARAMS)
+            if m.param_index >= 0 and m.param_index < len(names):
+                name = names[m.param_index]
+            if name in PARAMS:
+                self._param_value(v, name)
+        elif kind == "PARAM_REQUEST_LIST":
+            for name in PARAMS:
+                self._param_value(v, name)
+        elif kind == "PARAM_SET":
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            if name in PARAMS:
+                v.params[name] = float(_unpack_param(m.param_value, PARAMS[name][1]))
+                self._param_value(v, name)
+        elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
+            v.fence_upload = [None] * m.count
+            if m.count == 0:
+                v.fence = []
+                self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+            else:
+                self._send(v, mav.MAVLink_mission_request_int_message(255, 190, 0, mav.MAV_MISSION_TYPE_FENCE))
+        elif kind == "MISSION_ITEM_INT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE and v.fence_upload is not None:
+            if m.seq < len(v.fence_upload):
+                v.fence_upload[m.seq] = (m.command, m.param1, m.x / 1e7, m.y / 1e7)
+            if m.seq + 1 < len(v.fence_upload):
+                self._send(v, mav.MAVLink_mission_request_int_message(255, 190, m.seq + 1, mav.MAV_MISSION_TYPE_FENCE))
+            else:
+                v.fence, v.fence_upload, v.fence_breached = [i for i in v.fence_upload if i], None, False
+                self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+        elif kind == "MISSION_CLEAR_ALL" and m.mission_type in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_ALL):
+            v.fence = []
+            self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, m.mission_type))
+        elif kind == "MISSION_REQUEST_LIST":
+            self._send(v, mav.MAVLink_mission_count_message(255, 190, 0, m.mission_type))
+        elif kind == "PING" and m.target_system == 0:
+            self._send(v, mav.MAVLink_ping_message(m.time_usec, m.seq, 255, 190))
+
+    def _ack(self, v: Vehicle, command: int, result: int) -> None:
+        self._send(v, mav.MAVLink_command_ack_message(command, result))
+
+    def _command(self, v: Vehicle, m) -> None:
+        c, i, d = m.command, v.index, self.dyn
+        p = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
+        if c == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] == 1:
+                problem = self._prearm_problem(v)
+                if problem and p[1] != 21196:
+                    self.statustext(v, f"Preflight Fail: {problem}", mav.MAV_SEVERITY_CRITICAL)
+                    return self._ack(v, c, DENIED)
+                d.armed[i], v.landed_since = True, None
+                v.hold_ned = d.pos[i].copy()
+                self.statustext(v, "Armed by external command")
+            else:
+                if not d.on_ground[i] and p[1] != 21196:
+                    return self._ack(v, c, DENIED)
+                d.armed[i] = False
+                self.statustext(v, "Disarmed by external command")
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_NAV_TAKEOFF:
+            if not d.armed[i]:
+                return self._ack(v, c, DENIED)
+            v.main, v.sub = AUTO, TAKEOFF
+            alt = v.params["MIS_TAKEOFF_ALT"] if math.isnan(p[6]) else p[6] - self.origin[2]
+            v.hold_ned = np.array([d.pos[i, 0], d.pos[i, 1], d.pos[i, 2] - alt])
+            self.statustext(v, f"Using default takeoff altitude: {alt:.1f} m")
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_NAV_LAND:
+            self._set_mode(v, AUTO, LAND)
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._set_mode(v, AUTO, RTL)
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_DO_SET_MODE:
+            main, sub = int(p[1]), int(p[2])
+            if main == OFFBOARD and self.dyn.t - v.last_setpoint > 0.5:
+                return self._ack(v, c, DENIED)
+            if main not in (AUTO, OFFBOARD, POSCTL, ALTCTL):
+                return self._ack(v, c, UNSUPPORTED)
+            self._set_mode(v, main, sub if main == AUTO else 0)
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            name = next((k for k, mid in MSG_IDS.items() if mid == int(p[0])), None)
+            if name is None:
+                return self._ack(v, c, UNSUPPORTED)
+            us = p[1]
+            v.interval[name] = STREAMS[name] if us == 0 else (0.0 if us < 0 else 1e6 / us)
+            return self._ack(v, c, ACCEPTED)
+        if c == mav.MAV_CMD_REQUEST_MESSAGE:
+            msg_id = int(p[0])
+            if msg_id == 148:
+                self._ack(v, c, ACCEPTED)
+                return self._send(v, self._autopilot_version(v))
+            name = next((k for k, mid in MSG_IDS.items() if mid == msg_id), None)
+            if name is None:
+                return self._ack(v, c, UNSUPPORTED)
+            self._ack(v, c, ACCEPTED)
+            return self._send(v, self._stream_message(v, name))
+        if c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(v, c, ACCEPTED)
+            return self._send(v, self._autopilot_version(v))
+        if c == mav.MAV_CMD_INJECT_FAILURE:
+            if int(v.params["SYS_FAILURE_EN"]) != 1:
+                self.statustext(v, "Failure injection disabled (SYS_FAILURE_EN)", mav.MAV_SEVERITY_WARNING)
+                return self._ack(v, c, DENIED)
+            return self._ack(v, c, self._inject(v, int(p[0]), int(p[1]), int(p[2])))
+        return self._ack(v, c, UNSUPPORTED)
+
+    def _inject(self, v: Vehicle, unit: int, kind: int, instance: int) -> int:
+        ok = kind == mav.FAILURE_TYPE_OK
+        if unit == mav.FAILURE_UNIT_SYSTEM_MOTOR:
+            motors = range(4) if instance == 0 else [instance - 1]
+            for k in motors:
+                self.dyn.motor_ok[v.index, k] = ok
+        elif unit == mav.FAILURE_UNIT_SENSOR_GPS:
+            v.gps_ok = ok
+        elif unit == mav.FAILURE_UNIT_SYSTEM_BATTERY:
+            v.battery_override = None if ok else (0.05 if kind == mav.FAILURE_TYPE_OFF else 0.12)
+        elif unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
+            v.link_lost = not ok
+        else:
+            return UNSUPPORTED
+        return ACCEPTED
+
+    def _prearm_problem(self, v: Vehicle) -> str | None:
+        if not v.gps_ok:
+            return "GPS fix lost"
+        if self._battery(v) < v.params["BAT_CRIT_THR"]:
+            return "battery critically low"
+        return None
+
+    def _battery(self, v: Vehicle) -> float:
+        return v.battery_override if v.battery_override is not None else float(self.dyn.battery[v.index])
+
+    def _set_mode(self, v: Vehicle, main: int, sub: int) -> None:
+        i = v.index
+        if (main, sub) == (v.main, v.sub):
+            return
+        v.main, v.sub = main, sub
+        v.rtl_phase = 0
+        if main == OFFBOARD:
+            v.offboard_since, v.failsafe = self.dyn.t, False
+        if main == AUTO and sub in (LOITER, LAND, RTL):
+            v.hold_ned = self.dyn.pos[i].copy()
+
+    def _setpoint(self, v: Vehicle, m) -> None:
+        mask = m.type_mask
+        vals = np.array([m.x, m.y, m.z, m.vx, m.vy, m.vz, m.afx, m.afy, m.afz, m.yaw], dtype=float)
+        if not np.isfinite(vals[[k for k in range(10) if not mask & (1 << (k if k < 9 else 10))]]).all():
+            return  # PX4 ignores setpoints with NaN in the fields it is told to use
+        v.last_setpoint = self.dyn.t
+        pos = vals[:3] if not mask & 0b111 else np.full(3, np.nan)
+        vel = vals[3:6] if not mask & 0b111000 else np.zeros(3)
+        acc = vals[6:9] if not mask & 0b111000000 else np.zeros(3)
+        v.offboard_sp = (pos, vel, acc, vals[9] if not mask & (1 << 10) else float(self.dyn.yaw()[v.index]))
+
+    # --- control and failsafes ---------------------------------------------------------------
+
+    def _control(self) -> None:
+        d, now = self.dyn, self.dyn.t
+        for v in self.vehicles:
+            i = v.index
+            d.sp_vel[i] = 0.0
+            d.sp_acc[i] = 0.0
+            if v.main == OFFBOARD and d.armed[i]:
+                if now - v.last_setpoint > v.params["COM_OF_LOSS_T"] and not v.failsafe:
+                    v.failsafe = True
+                    self.statustext(v, "Failsafe activated", mav.MAV_SEVERITY_CRITICAL)
+                    act = int(v.params["COM_OBL_RC_ACT"])
+                    self._set_mode(v, AUTO, LAND if act == 4 else LOITER if act == 5 else RTL)
+                    if v.sub == RTL:
+                        self.statustext(v, "RTL: start return", mav.MAV_SEVERITY_INFO)
+                else:
+                    pos, vel, acc, yaw = v.offboard_sp or (d.pos[i].copy(), np.zeros(3), np.zeros(3), 0.0)
+                    d.sp_pos[i], d.sp_vel[i], d.sp_acc[i], d.sp_yaw[i] = pos, vel, acc, yaw
+            elif v.main == AUTO and v.sub in (TAKEOFF, LOITER):
+                d.sp_pos[i] = v.hold_ned
+                if v.sub == TAKEOFF and abs(d.pos[i, 2] - v.hold_ned[2]) < 0.3:
+                    v.sub = LOITER
+            elif v.main == AUTO and v.sub == RTL:
+                home = self.home[i]
+                if v.rtl_phase == 0:
+                    d.sp_pos[i] = [v.hold_ned[0], v.hold_ned[1], min(v.hold_ned[2], home[2]) - v.params["RTL_RETURN_ALT"]]
+                    if abs(d.pos[i, 2] - d.sp_pos[i, 2]) < 0.5:
+                        v.rtl_phase = 1
+                        v.hold_ned = d.sp_pos[i].copy()
+                elif v.rtl_phase == 1:
+                    step = home[:2] - d.pos[i, :2]
+                    dist = np.linalg.norm(step)
+                    d.sp_pos[i] = [d.pos[i, 0], d.pos[i, 1], v.hold_ned[2]]
+                    d.sp_vel[i, :2] = step / max(dist, 1e-9) * min(2.8, dist)
+                    d.sp_pos[i, :2] = np.nan
+                    if dist < 0.5:
+                        self.statustext(v, "RTL: land at destination")
+                        self._set_mode(v, AUTO, LAND)
+            if v.main == AUTO and v.sub == LAND:
+                d.sp_pos[i] = [v.hold_ned[0], v.hold_ned[1], np.nan]
+                d.sp_vel[i, 2] = v.params["MPC_LAND_SPEED"]
+            if not d.armed[i]:
+                d.sp_pos[i] = np.nan
+                d.vel_int[i] = 0.0
+            # Landing detection and disarm after COM_DISARM_LAND.
+            if d.armed[i] and d.on_ground[i] and (v.main, v.sub) == (AUTO, LAND):
+                if v.landed_since is None:
+                    v.landed_since = now
+                    self.statustext(v, "Landing detected")
+                elif now - v.landed_since > v.params["COM_DISARM_LAND"]:
+                    d.armed[i] = False
+                    self.statustext(v, "Disarmed by landing")
+            self._fence(v)
+            if v.battery_override is not None and d.armed[i] and (v.main, v.sub) != (AUTO, LAND):
+                if v.battery_override < v.params["BAT_CRIT_THR"]:
+                    self.statustext(v, "Battery critical: landing", mav.MAV_SEVERITY_CRITICAL)
+                    self._set_mode(v, AUTO, LAND)
+
+    def _fence(self, v: Vehicle) -> None:
+        if not v.fence or v.fence_breached or not self.dyn.armed[v.index]:
+            return
+        lat, lon = self._latlon(v.index)
+        inside_any, polygon = False, []
+        for cmd, p1, flat, flon in v.fence:
+            if cmd == mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION:
+                dn = math.radians(lat - flat) * EARTH_RADIUS_M
+                de = math.radians(lon - flon) * EARTH_RADIUS_M * math.cos(math.radians(flat))
+                inside_any |= math.hypot(dn, de) <= p1
+            elif cmd == mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+                polygon.append((flat, flon))  # a polygon's vertices come in a row; param1 is their count
+                if len(polygon) == int(p1):
+                    inside_any |= _inside(lat, lon, polygon)
+                    polygon = []
+        if not inside_any:
+            v.fence_breached = True
+            self.statustext(v, "Geofence violated", mav.MAV_SEVERITY_CRITICAL)
+            action = int(v.params["GF_ACTION"])
+            if action == 2:
+                self._set_mode(v, AUTO, LOITER)
+            elif action == 3:
+                self._set_mode(v, AUTO, RTL)
+            elif action == 5:
+                self._set_mode(v, AUTO, LAND)
+            elif action == 4:
+                self.dyn.armed[v.index] = False
+
+    def _log(self) -> None:
+        d = self.dyn
+        for v in self.vehicles:
+            i = v.index
+            v.log.append(LogRow(d.t, tuple(d.pos[i]), tuple(d.vel[i]), tuple(np.nan_to_num(d.sp_pos[i])), v.mode_name,
+                                bool(d.armed[i]), v.led))
+
+    # --- telemetry ---------------------------------------------------------------------------
+
+    def _latlon(self, i: int) -> tuple[float, float]:
+        lat0, lon0, _ = self.origin
+        n, e = self.dyn.pos[i, 0], self.dyn.pos[i, 1]
+        return (lat0 + math.degrees(n / EARTH_RADIUS_M),
+                lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))))
+
+    def _streams(self) -> None:
+        now = self.dyn.t
+        for v in self.vehicles:
+            for name, hz in v.interval.items():
+                if hz <= 0:
+                    continue
+                due = v.next_send.get(name, 0.0)
+                if now >= due:
+                    v.next_send[name] = max(due + 1.0 / hz, now)
+                    self._send(v, self._stream_message(v, name))
+
+    def _led_msg(self, v: Vehicle):
+        r, g, b = v.led
+        return mav.MAVLink_named_value_int_message(int(self.dyn.t * 1000) & 0xFFFFFFFF, b"LED_RGB", (r << 16) | (g << 8) | b)
+
+    def _autopilot_version(self, v: Vehicle):
+        caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+        return mav.MAVLink_autopilot_version_message(caps, (1 << 24) | (18 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                     0x26AC, 0x0010, 1000 + v.sysid)
+
+    def _stream_message(self, v: Vehicle, name: str):
+        d, i = self.dyn, v.index
+        ms = int(d.t * 1000) & 0xFFFFFFFF
+        if name == "HEARTBEAT":
+            base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if d.armed[i] else 0)
+            status = mav.MAV_STATE_CRITICAL if v.failsafe and d.armed[i] else (mav.MAV_STATE_ACTIVE if d.armed[i] else mav.MAV_STATE_STANDBY)
+            return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base,
+                                                 (v.main << 16) | (v.sub << 24), status, 3)
+        if name == "SYS_STATUS":
+            health = SENSORS & ~(0 if v.gps_ok else mav.MAV_SYS_STATUS_SENSOR_GPS)
+            if self._prearm_problem(v) is None and not d.armed[i]:
+                health |= PREARM
+            batt = self._battery(v)
+            return mav.MAVLink_sys_status_message(SENSORS | PREARM, SENSORS | PREARM, health, 200, int((14.0 + 2.8 * batt) * 1000),
+                                                  800, int(batt * 100), 0, 0, 0, 0, 0, 0)
+        if name == "EXTENDED_SYS_STATE":
+            if not d.armed[i] or d.on_ground[i]:
+                landed = mav.MAV_LANDED_STATE_ON_GROUND
+            elif v.main == AUTO and v.sub == TAKEOFF:
+                landed = mav.MAV_LANDED_STATE_TAKEOFF
+            elif v.main == AUTO and v.sub == LAND:
+                landed = mav.MAV_LANDED_STATE_LANDING
+            else:
+                landed = mav.MAV_LANDED_STATE_IN_AIR
+            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
+        if name == "LOCAL_POSITION_NED":
+            p, vel = d.pos[i], d.vel[i]
+            return mav.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, vel))
+        if name == "GLOBAL_POSITION_INT":
+            lat, lon = self._latlon(i)
+            alt = self.origin[2] - d.pos[i, 2]
+            return mav.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                                           int(-d.pos[i, 2] * 1000), *(int(x * 100) for x in d.vel[i]),
+                                                           int((math.degrees(d.yaw()[i]) % 360) * 100))
+        if name == "ATTITUDE":
+            r, p, y = d.euler()[i]
+            w = d.omega[i]
+            return mav.MAVLink_attitude_message(ms, float(r), float(p), float(y), *map(float, w))
+        if name == "GPS_RAW_INT":
+            lat, lon = self._latlon(i)
+            fix = 3 if v.gps_ok else 0
+            return mav.MAVLink_gps_raw_int_message(int(d.t * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
+                                                   int((self.origin[2] - d.pos[i, 2]) * 1000), 80, 120,
+                                                   int(np.linalg.norm(d.vel[i, :2]) * 100), 0, 14 if v.gps_ok else 0)
+        if name == "BATTERY_STATUS":
+            batt = self._battery(v)
+            return mav.MAVLink_battery_status_message(0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 2500,
+                                                      [int((3.5 + 0.7 * batt) * 1000)] * 4 + [65535] * 6, 800, -1, -1,
+                                                      int(batt * 100))
+        if name == "HOME_POSITION":
+            lat0, lon0, alt0 = self.origin
+            h = self.home[i]
+            hlat = lat0 + math.degrees(h[0] / EARTH_RADIUS_M)
+            hlon = lon0 + math.degrees(h[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+            return mav.MAVLink_home_position_message(int(hlat * 1e7), int(hlon * 1e7), int(alt0 * 1000), *map(float, h),
+                                                     [1, 0, 0, 0], 0, 0, 0)
+        if name == "ALTITUDE":
+            amsl = self.origin[2] - d.pos[i, 2]
+            return mav.MAVLink_altitude_message(int(d.t * 1e6), float(amsl), float(amsl), float(-d.pos[i, 2]),
+                                                float(-d.pos[i, 2]), float(-d.pos[i, 2]), float("nan"))
+        if name == "VFR_HUD":
+            return mav.MAVLink_vfr_hud_message(float(np.linalg.norm(d.vel[i, :2])), float(np.linalg.norm(d.vel[i, :2])),
+                                               int(math.degrees(d.yaw()[i]) % 360), 50 if d.armed[i] else 0,
+                                               float(self.origin[2] - d.pos[i, 2]), float(-d.vel[i, 2]))
+        if name == "NAMED_VALUE_INT":
+            return self._led_msg(v)
+        raise KeyError(name)
+
+    def _param_value(self, v: Vehicle, name: str) -> None:
+        integer = PARAMS[name][1]
+        kind = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
+        self._send(v, mav.MAVLink_param_value_message(name.encode(), _pack_param(v.params[name], integer), kind,
+                                                      len(PARAMS), list(PARAMS).index(name)))
+
+
+def _inside(lat: float, lon: float, verts: list[tuple[float, float]]) -> bool:
+    inside = False
+    for (a_lat, a_lon), (b_lat, b_lon) in zip(verts, verts[1:] + verts[:1]):
+        if (a_lon > lon) != (b_lon > lon):
+            cross = a_lat + (lon - a_lon) * (b_lat - a_lat) / (b_lon - a_lon)
+            if lat < cross:
+                inside = not inside
+    return inside

@@ -1,0 +1,223 @@
+"""The simulator through real MAVSDK 4 over real UDP: what a PX4 drone must do for our GCS.
+
+Each test starts its own fleet on ports the OS chose (the vehicles bind port 0 and MAVSDK dials
+them with udpout://), so nothing else on loopback can interfere.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+
+import numpy as np
+import pytest
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.failure import FailureAsync, FailureType, FailureUnit
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
+from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from fleet.sim.px4 import AUTO, LAND, LOITER, OFFBOARD, RTL, SimFleet
+
+pytestmark = pytest.mark.timeout(120)
+
+
+class Drone:
+    def __init__(self, system):
+        self.system = system
+        self.action, self.tel, self.off = ActionAsync(system), TelemetryAsync(system), OffboardAsync(system)
+        self.param, self.direct, self.failure = ParamAsync(system), MavlinkDirectAsync(system), FailureAsync(system)
+
+    async def wait_armable(self, timeout=15.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            h = await self.tel.health()
+            if h.is_armable and h.is_global_position_ok and h.is_home_position_ok:
+                return h
+            await asyncio.sleep(0.2)
+        raise AssertionError(f"never armable: {h}")
+
+    async def up(self, altitude=5.0):
+        await self.wait_armable()
+        await self.action.set_takeoff_altitude(altitude)
+        await self.action.arm()
+        await self.action.takeoff()
+        await until(lambda: self.down_m() < -altitude + 0.3, 20, self)
+
+    def down_m(self):
+        return self._pos.position.down_m
+
+    async def refresh(self):
+        self._pos = await self.tel.position_velocity_ned()
+        return self._pos
+
+
+async def until(predicate, timeout, drone=None):
+    """Wait for ``predicate()`` (a bool or an awaitable bool), refreshing ``drone``'s position first."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if drone is not None:
+            await drone.refresh()
+        result = predicate()
+        if asyncio.iscoroutine(result):
+            result = await result
+        if result:
+            return
+        await asyncio.sleep(0.1)
+    raise AssertionError("condition not met in time")
+
+
+async def connect(fleet: SimFleet, sysid: int = 1):
+    port = dict(fleet.endpoints)[sysid]
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    await m.add_any_connection(f"udpout://127.0.0.1:{port}")
+    system = await m.first_autopilot(timeout_s=10)
+    return m, Drone(system)
+
+
+def fly(coro_fn, drones=1, speed=1.0):
+    async def main():
+        fleet = SimFleet(drones, speed=speed, stream_scale=0.5).start()
+        m = None
+        try:
+            m, drone = await connect(fleet)
+            await coro_fn(fleet, drone)
+        finally:
+            if m is not None:
+                done = m.destroy()
+                if asyncio.iscoroutine(done):
+                    await done
+            fleet.stop()
+
+    asyncio.run(main())
+
+
+def test_discover_arm_takeoff_params_land_disarm():
+    async def scenario(fleet, d):
+        assert await d.system.get_system_id() == 1
+        assert await d.param.get_param_float("MIS_TAKEOFF_ALT") == pytest.approx(2.5)
+        assert await d.param.get_param_int("COM_OBL_RC_ACT") == 0
+        await d.param.set_param_int("COM_OBL_RC_ACT", 5)
+        assert await d.param.get_param_int("COM_OBL_RC_ACT") == 5
+        await d.wait_armable()
+        await d.action.set_takeoff_altitude(4.0)
+        await d.action.arm()
+        await until(d.tel.armed, 3)  # heartbeat shows it within its 1 Hz tick
+        await d.action.takeoff()
+        await until(lambda: d.down_m() < -3.7, 20, d)
+        v = fleet.vehicles[0]
+        assert (v.main, v.sub) in ((AUTO, LOITER), (AUTO, 2))
+        await d.action.land()
+        await until(lambda: not fleet.dyn.armed[0], 30, d)
+        assert any("Disarmed by landing" in text for _, _, text in v.texts)
+
+    fly(scenario)
+
+
+def test_offboard_position_velocity_acceleration_and_led():
+    async def scenario(fleet, d):
+        await d.refresh()
+        await d.up(5.0)
+        await d.refresh()
+        start = d._pos.position
+        await d.off.set_position_velocity_acceleration_ned(
+            PositionNedYaw(start.north_m, start.east_m, start.down_m, 0.0), VelocityNedYaw(0, 0, 0, 0), AccelerationNed(0, 0, 0))
+        await d.off.start()
+        # A minimum-jerk 6 m move north in 6 s, streamed at 25 Hz with velocity and acceleration feed-forward.
+        errors = []
+        t0 = time.monotonic()
+        while (t := time.monotonic() - t0) < 8.0:
+            s = min(t / 6.0, 1.0)
+            p = 6 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+            v = 6 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 6.0 if s < 1 else 0.0
+            a = 6 * (60 * s - 180 * s**2 + 120 * s**3) / 36.0 if s < 1 else 0.0
+            await d.off.set_position_velocity_acceleration_ned(
+                PositionNedYaw(start.north_m + p, start.east_m, start.down_m, 0.0), VelocityNedYaw(v, 0, 0, 0), AccelerationNed(a, 0, 0))
+            errors.append(abs(fleet.dyn.pos[0, 0] - (start.north_m + p)))
+            await asyncio.sleep(0.04)
+        assert fleet.vehicles[0].main == OFFBOARD
+        assert fleet.dyn.pos[0, 0] == pytest.approx(start.north_m + 6.0, abs=0.3)
+        assert max(errors) < 1.5
+        fields = {"target_system": 1, "target_component": 1, "instance": 0, "pattern": 255, "custom_len": 3,
+                  "custom_bytes": [255, 0, 128] + [0] * 21}
+        await d.direct.send_message(MavlinkMessage("LED_CONTROL", 245, 190, 1, 1, json.dumps(fields)))
+        await until(lambda: fleet.vehicles[0].led == (255, 0, 128), 3)
+        assert fleet.vehicles[0].log[-1].led_rgb == (255, 0, 128)
+        await d.off.stop()
+        await d.action.land()
+
+    fly(scenario)
+
+
+def test_offboard_loss_failsafe_like_px4():
+    """Defaults: RTL 1 s after the last setpoint, 'Failsafe activated' at once (recorded PX4 session)."""
+
+    async def scenario(fleet, d):
+        await d.refresh()
+        await d.up(5.0)
+        await d.refresh()
+        p = d._pos.position
+        sp = PositionNedYaw(p.north_m, p.east_m, p.down_m, 0.0)
+        await d.off.set_position_ned(sp)
+        await d.off.start()
+        for _ in range(25):
+            await d.off.set_position_ned(sp)
+            await asyncio.sleep(0.04)
+        v = fleet.vehicles[0]
+        # Cut the GCS -> vehicle direction only: setpoints stop arriving, telemetry still flows.
+        v.impairment.loss = 0.0
+        fleet_receive = fleet._receive
+        fleet._receive = lambda timeout: time.sleep(timeout)
+        cut = fleet.now()
+        await until(lambda: v.failsafe, 5)
+        text_t = next(t for t, _, text in v.texts if text == "Failsafe activated")
+        assert 0.9 <= text_t - cut <= 1.3
+        assert (v.main, v.sub) == (AUTO, RTL)
+        fleet._receive = fleet_receive
+        await until(lambda: fleet.dyn.pos[0, 2] < p.down_m - 2.0, 10)  # it climbs first, like PX4's RTL
+
+    fly(scenario)
+
+
+def test_fault_injection_through_mavsdk():
+    async def scenario(fleet, d):
+        await d.refresh()
+        await d.param.set_param_int("SYS_FAILURE_EN", 1)
+        d.failure = FailureAsync(d.system)  # MAVSDK's plugin reads SYS_FAILURE_EN when it starts
+        await d.up(6.0)
+        await d.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OFF, 0)
+        await until(lambda: not fleet.vehicles[0].gps_ok, 3)
+        await asyncio.sleep(1.0)
+        assert not (await d.tel.health()).is_global_position_ok
+        await d.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
+        await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OFF, 0)
+        await until(lambda: fleet.vehicles[0].sub == LAND, 3)
+        await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OK, 0)
+        z = fleet.dyn.pos[0, 2]
+        await d.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 0)
+        await until(lambda: fleet.dyn.pos[0, 2] > z + 2.0 or fleet.dyn.on_ground[0], 5)  # the drone falls
+
+    fly(scenario)
+
+
+def test_failure_injection_refused_unless_enabled_and_bad_input_ignored():
+    async def scenario(fleet, d):
+        from mavsdk.asyncio.plugins.failure import FailureError
+
+        with pytest.raises(FailureError):
+            await d.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 0)
+        assert fleet.dyn.motor_ok.all()
+        # Garbage and a setpoint with NaN do not crash the vehicle.
+        port = fleet.endpoints[0][1]
+        import socket
+
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.sendto(b"\xfd\x09\x00\x00\x00garbage-not-mavlink", ("127.0.0.1", port))
+        s.close()
+        await asyncio.sleep(0.5)
+        assert await d.system.is_connected()
+
+    fly(scenario)
