@@ -128,13 +128,18 @@ class SimFleet:
 
     def __init__(self, n: int, bind_ports: list[int] | None = None, remote_ports: list[int] | None = None,
                  origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0), spacing_m: float = 3.0,
-                 speed: float = 1.0, stream_scale: float = 1.0, host: str = "127.0.0.1", seed: int = 0) -> None:
+                 speed: float = 1.0, stream_scale: float = 1.0, host: str = "127.0.0.1", seed: int = 0,
+                 homes_ned_m: np.ndarray | None = None) -> None:
+        """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
+        (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
+        setpoints relative to its own home."""
         self.n, self.speed, self.origin, self.host = n, speed, origin, host
         self.dyn = Quadrotors(n)
-        cols = math.ceil(math.sqrt(n))
-        k = np.arange(n)
-        self.dyn.pos[:, 0] = (k // cols) * spacing_m
-        self.dyn.pos[:, 1] = (k % cols) * spacing_m
+        if homes_ned_m is None:
+            cols = math.ceil(math.sqrt(n))
+            k = np.arange(n)
+            homes_ned_m = np.column_stack([(k // cols) * spacing_m, (k % cols) * spacing_m, np.zeros(n)])
+        self.dyn.pos[:] = homes_ned_m
         self.home = self.dyn.pos.copy()
         self.rng = random.Random(seed)
         self.sel = selectors.DefaultSelector()
@@ -437,7 +442,7 @@ class SimFleet:
         if not np.isfinite(vals[[k for k in range(10) if not mask & (1 << (k if k < 9 else 10))]]).all():
             return  # PX4 ignores setpoints with NaN in the fields it is told to use
         v.last_setpoint = self.dyn.t
-        pos = vals[:3] if not mask & 0b111 else np.full(3, np.nan)
+        pos = vals[:3] + self.home[v.index] if not mask & 0b111 else np.full(3, np.nan)
         vel = vals[3:6] if not mask & 0b111000 else np.zeros(3)
         acc = vals[6:9] if not mask & 0b111000000 else np.zeros(3)
         v.offboard_sp = (pos, vel, acc, vals[9] if not mask & (1 << 10) else float(self.dyn.yaw()[v.index]))
@@ -592,7 +597,7 @@ class SimFleet:
                 landed = mav.MAV_LANDED_STATE_IN_AIR
             return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "LOCAL_POSITION_NED":
-            p, vel = d.pos[i], d.vel[i]
+            p, vel = d.pos[i] - self.home[i], d.vel[i]
             return mav.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, vel))
         if name == "GLOBAL_POSITION_INT":
             lat, lon = self._latlon(i)
@@ -620,7 +625,7 @@ class SimFleet:
             h = self.home[i]
             hlat = lat0 + math.degrees(h[0] / EARTH_RADIUS_M)
             hlon = lon0 + math.degrees(h[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-            return mav.MAVLink_home_position_message(int(hlat * 1e7), int(hlon * 1e7), int(alt0 * 1000), *map(float, h),
+            return mav.MAVLink_home_position_message(int(hlat * 1e7), int(hlon * 1e7), int((alt0 - h[2]) * 1000), 0.0, 0.0, 0.0,
                                                      [1, 0, 0, 0], 0, 0, 0)
         if name == "ALTITUDE":
             amsl = self.origin[2] - d.pos[i, 2]

@@ -1,0 +1,103 @@
+"""One drone over MAVSDK 4: connect, health, parameters, arm, offboard setpoints, LEDs, land.
+
+A Session has no show logic; the Fleet drives many of them on one show clock.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+from dataclasses import dataclass
+
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
+from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+GCS_SYSID, GCS_COMPID = 245, 190
+
+#: What a show needs from PX4's failsafes: on lost setpoints, land where you are (PX4's default
+#: is RTL, a climb and a straight line home through the formation); no GCS-loss action.
+SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 4, "NAV_DLL_ACT": 0}
+SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
+
+
+@dataclass
+class Telemetry:
+    """Latest values; ``t`` is the monotonic time they were read."""
+
+    t: float = 0.0
+    pos_ned_m: tuple[float, float, float] = (float("nan"),) * 3
+    vel_ned_mps: tuple[float, float, float] = (float("nan"),) * 3
+    armed: bool = False
+    mode: str = ""
+    battery: float = float("nan")
+    gps_fix: int = 0
+
+
+class Session:
+    def __init__(self, system, sysid: int) -> None:
+        self.system, self.sysid = system, sysid
+        self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
+        self.offboard, self.param, self.direct = OffboardAsync(system), ParamAsync(system), MavlinkDirectAsync(system)
+        self.telemetry = Telemetry()
+
+    async def wait_ready(self, timeout_s: float = 20.0) -> str | None:
+        """None when armable with GPS and home; otherwise the reason, after ``timeout_s``."""
+        end = time.monotonic() + timeout_s
+        reason = "no health report"
+        while time.monotonic() < end:
+            h = await self.tel.health()
+            if h.is_armable and h.is_global_position_ok and h.is_home_position_ok:
+                return None
+            reason = ", ".join(k for k, ok in (("not armable", h.is_armable), ("no global position", h.is_global_position_ok),
+                                                ("no home", h.is_home_position_ok)) if not ok)
+            await asyncio.sleep(0.2)
+        return reason
+
+    async def home_latlon(self) -> tuple[float, float]:
+        home = await self.tel.home()
+        return home.latitude_deg, home.longitude_deg
+
+    async def apply_show_params(self) -> list[str]:
+        """Set the failsafe parameters a show needs and read them back; problems as sentences."""
+        problems = []
+        for name, value in SHOW_PARAMS_INT.items():
+            await self.param.set_param_int(name, value)
+            got = await self.param.get_param_int(name)
+            if got != value:
+                problems.append(f"{name} reads back {got}, expected {value}")
+        for name, value in SHOW_PARAMS_FLOAT.items():
+            await self.param.set_param_float(name, value)
+            got = await self.param.get_param_float(name)
+            if abs(got - value) > 1e-6:
+                problems.append(f"{name} reads back {got}, expected {value}")
+        return problems
+
+    async def refresh(self) -> Telemetry:
+        pv = await self.tel.position_velocity_ned()
+        t = self.telemetry
+        t.t = time.monotonic()
+        t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+        t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+        return t
+
+    async def refresh_status(self) -> None:
+        t = self.telemetry
+        t.armed = bool(await self.tel.armed())
+        t.mode = str(await self.tel.flight_mode())
+        t.battery = float((await self.tel.battery()).remaining_percent)
+
+    async def setpoint(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
+        await self.offboard.set_position_velocity_acceleration_ned(
+            PositionNedYaw(float(pos[0]), float(pos[1]), float(pos[2]), yaw_deg),
+            VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg),
+            AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])),
+        )
+
+    async def led(self, rgb) -> None:
+        fields = {"target_system": self.sysid, "target_component": 1, "instance": 0, "pattern": 255, "custom_len": 3,
+                  "custom_bytes": [int(rgb[0]), int(rgb[1]), int(rgb[2])] + [0] * 21}
+        await self.direct.send_message(MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields)))

@@ -1,0 +1,227 @@
+"""Fly a planned show: one MAVSDK instance, one session per drone, one show clock.
+
+Ground setup matches each drone's home (from its GPS) to the show's ground slots with an optimal
+assignment; setpoints (position, velocity and acceleration feed-forward) are sampled from the
+show's trajectories on the show clock, converted to each drone's own local NED frame (PX4's
+origin is its home), and streamed at ``rate_hz``. LED_CONTROL goes out when a drone's colour
+changes, not every tick. Every end, normal or aborted, lands every drone.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+from fleet.frames import ned_to_show, show_to_ned
+from fleet.session import Session
+from planner.assignment import assign
+from planner.errors import InputError
+from planner.geodesy import latlon_to_local
+from planner.show import Show
+
+SLOT_TOLERANCE_M = 1.5
+LED_MIN_CHANGE = 6  # colour levels
+START_LEAD_S = 2.0
+
+
+class PreflightError(InputError):
+    """The fleet is not ready: names each drone and why."""
+
+
+@dataclass
+class FlightRecord:
+    """What happened, for the flight report: per tick, planned and flown positions (show frame)."""
+
+    t_s: list[float] = field(default_factory=list)
+    planned_m: list[np.ndarray] = field(default_factory=list)
+    flown_m: list[np.ndarray] = field(default_factory=list)
+    send_times: dict[int, list[float]] = field(default_factory=dict)
+    start_skew_s: dict[int, float] = field(default_factory=dict)
+    leds_sent: int = 0
+    alerts: list[str] = field(default_factory=list)
+    slot_of_drone: dict[int, int] = field(default_factory=dict)
+
+    def tracking_error(self) -> np.ndarray:
+        """RMS error per show slot over the flight (m)."""
+        planned, flown = np.stack(self.planned_m), np.stack(self.flown_m)
+        return np.sqrt(np.nanmean(np.sum((planned - flown) ** 2, axis=2), axis=0))
+
+    def min_flown_separation(self) -> float:
+        from scipy.spatial import cKDTree
+
+        best = np.inf
+        for pos in self.flown_m:
+            ok = np.isfinite(pos).all(axis=1)
+            if ok.sum() > 1:
+                best = min(best, float(cKDTree(pos[ok]).query(pos[ok], k=2)[0][:, 1].min()))
+        return best
+
+
+class Fleet:
+    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0) -> None:
+        self.show, self.urls, self.rate_hz = show, urls, rate_hz
+        self.sessions: list[Session] = []
+        self.slot: dict[int, int] = {}  # session index -> show slot
+        self.home_show_m: dict[int, np.ndarray] = {}
+        self.record = FlightRecord()
+        self.t0: float | None = None
+        self._abort = asyncio.Event()
+        self.mavsdk: Mavsdk | None = None
+
+    # --- connection and preflight -------------------------------------------------------------
+
+    async def connect(self, timeout_s: float = 20.0) -> None:
+        loop = asyncio.get_running_loop()
+        loop.set_default_executor(ThreadPoolExecutor(max_workers=max(32, 4 * len(self.urls))))
+        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        for url in self.urls:
+            await self.mavsdk.add_any_connection(url)
+        end = time.monotonic() + timeout_s
+        systems = []
+        while time.monotonic() < end:
+            systems = await self.mavsdk.get_systems()
+            if len(systems) >= len(self.urls):
+                break
+            await asyncio.sleep(0.2)
+        if len(systems) < len(self.urls):
+            raise PreflightError(f"only {len(systems)} of {len(self.urls)} drones answered within {timeout_s:g} s; check links and ports")
+        ids = [await s.get_system_id() for s in systems]
+        self.sessions = [Session(s, i) for i, s in sorted(zip(ids, systems), key=lambda p: p[0])]
+
+    async def preflight(self) -> None:
+        """Ready, params set, each drone on its own slot; otherwise refuse, naming every drone."""
+        if not self.show.separation.ok or self.show.kinematics.violations(self.show.limits):
+            raise PreflightError(f"show {self.show.name!r} does not pass its certificate; run dls check on it")
+        if len(self.sessions) < self.show.drones:
+            raise PreflightError(f"the show needs {self.show.drones} drones, {len(self.sessions)} are connected")
+        problems = []
+        reasons = await asyncio.gather(*(s.wait_ready() for s in self.sessions))
+        for s, why in zip(self.sessions, reasons):
+            if why:
+                problems.append(f"drone {s.sysid}: {why}")
+        for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
+            problems += [f"drone {s.sysid}: {p}" for p in issues]
+        f = self.show.frame
+        homes = []
+        for s in self.sessions:
+            lat, lon = await s.home_latlon()
+            homes.append(latlon_to_local(np.array([[lat, lon]]), f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)[0])
+        homes = np.column_stack([np.array(homes), np.zeros(len(homes))])
+        slots = self.show.slots_m
+        a = assign(homes, slots) if len(homes) >= len(slots) else None
+        if a is not None:
+            for k, s in enumerate(self.sessions):
+                j = a.goal_of_drone[k]
+                if j < 0:
+                    continue  # a spare on the ground
+                off = float(np.linalg.norm(homes[k, :2] - slots[j, :2]))
+                if off > SLOT_TOLERANCE_M:
+                    problems.append(f"drone {s.sysid}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)")
+                self.slot[k] = int(j)
+                self.home_show_m[k] = homes[k]
+        if problems:
+            raise PreflightError("preflight failed: " + "; ".join(problems))
+        self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.slot.items()}
+
+    # --- flying ---------------------------------------------------------------------------------
+
+    def _local_setpoint(self, k: int, t: float):
+        traj, j = self.show.trajectory, self.slot[k]
+        h = self.show.frame.heading_deg
+        pos = show_to_ned(traj.evaluate(t)[j] - self.home_show_m[k], h)
+        vel = show_to_ned(traj.evaluate(t, 1)[j], h)
+        acc = show_to_ned(traj.evaluate(t, 2)[j], h)
+        return pos, vel, acc
+
+    async def start(self) -> None:
+        """Arm, hold the first setpoint in offboard, then start the show clock for everyone."""
+        flying = list(self.slot)
+        await asyncio.gather(*(self.sessions[k].setpoint(*self._local_setpoint(k, 0.0)) for k in flying))
+        await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))
+        await asyncio.gather(*(self.sessions[k].offboard.start() for k in flying))
+        self.t0 = time.monotonic() + START_LEAD_S
+
+    async def stream(self) -> None:
+        """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""
+        period = 1.0 / self.rate_hz
+        duration = self.show.duration_s
+        flying = list(self.slot)
+        last_led = {k: np.full(3, -100) for k in flying}
+        started = set()
+        tick = 0
+        while not self._abort.is_set():
+            now = time.monotonic()
+            t = max(0.0, now - self.t0)
+            if t > duration + 1.0:
+                break
+            sends = []
+            for k in flying:
+                s = self.sessions[k]
+                sends.append(s.setpoint(*self._local_setpoint(k, min(t, duration))))
+                self.record.send_times.setdefault(s.sysid, []).append(now)
+                if now >= self.t0 and k not in started:
+                    started.add(k)
+                    self.record.start_skew_s[s.sysid] = now - self.t0
+            colors = self.show.lights.evaluate(min(t, duration))
+            for k in flying:
+                c = colors[self.slot[k]].astype(int)
+                if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
+                    last_led[k] = c
+                    sends.append(self.sessions[k].led(c))
+                    self.record.leds_sent += 1
+            await asyncio.gather(*sends)
+            if now >= self.t0:
+                await self._observe(flying, t)
+            tick += 1
+            await asyncio.sleep(max(0.0, period - (time.monotonic() - now)))
+
+    async def _observe(self, flying: list[int], t: float) -> None:
+        h = self.show.frame.heading_deg
+        tels = await asyncio.gather(*(self.sessions[k].refresh() for k in flying))
+        planned = self.show.trajectory.evaluate(min(t, self.show.duration_s))
+        flown = np.full_like(planned, np.nan)
+        for k, tel in zip(flying, tels):
+            flown[self.slot[k]] = ned_to_show(np.array(tel.pos_ned_m), h) + self.home_show_m[k]
+            if time.monotonic() - tel.t > 2.0:
+                self.record.alerts.append(f"drone {self.sessions[k].sysid}: telemetry {time.monotonic() - tel.t:.1f} s old")
+        self.record.t_s.append(t)
+        self.record.planned_m.append(planned)
+        self.record.flown_m.append(flown)
+
+    async def land_all(self) -> None:
+        """Land every drone where it is (the show's own end is already on the ground slots)."""
+        await asyncio.gather(*(s.action.land() for s in self.sessions), return_exceptions=True)
+
+    def abort(self) -> None:
+        self._abort.set()
+
+    async def fly(self) -> FlightRecord:
+        await self.preflight()
+        await self.start()
+        try:
+            await self.stream()
+        finally:
+            await self.land_all()
+            await self._wait_disarmed()
+        return self.record
+
+    async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            armed = await asyncio.gather(*(s.tel.armed() for s in self.sessions))
+            if not any(armed):
+                return
+            await asyncio.sleep(0.5)
+        self.record.alerts.append("some drones were still armed when the flight ended")
+
+    async def close(self) -> None:
+        if self.mavsdk is not None:
+            done = self.mavsdk.destroy()
+            if asyncio.iscoroutine(done):
+                await done
+            self.mavsdk = None
