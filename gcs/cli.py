@@ -193,17 +193,27 @@ def cmd_preview(args: argparse.Namespace) -> int:
 def cmd_sim(args: argparse.Namespace) -> int:
     from fleet.sim.px4 import SimFleet
 
-    if args.drones < 1:
-        raise InputError(f"--drones {args.drones}: give at least 1")
-    binds = [args.bind_port + i for i in range(args.drones)] if args.bind_port else None
-    remotes = [args.base_port + i for i in range(args.drones)]
+    homes, origin, n = None, (47.397742, 8.545594, 488.0), args.drones
+    if args.show:
+        from fleet.frames import show_to_ned
+
+        show = load_show(args.show)
+        f = show.frame
+        n, origin = show.drones, (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m)
+        homes = show_to_ned(show.slots_m, f.heading_deg)
+    if n < 1:
+        raise InputError(f"--drones {n}: give at least 1")
+    binds = [args.bind_port + i for i in range(n)] if args.bind_port else None
+    remotes = [args.base_port + i for i in range(n)] if args.base_port else None
     try:
-        fleet = SimFleet(args.drones, bind_ports=binds, remote_ports=remotes, speed=args.speed)
+        fleet = SimFleet(n, bind_ports=binds, remote_ports=remotes, speed=args.speed, origin=origin, homes_ned_m=homes,
+                         stream_scale=args.stream_scale)
     except OSError as exc:
         raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
     with fleet:
-        for (sysid, port), remote in zip(fleet.endpoints, remotes):
-            print(f"vehicle {sysid}: udp 127.0.0.1:{port} -> GCS 127.0.0.1:{remote}  (MAVSDK: udpin://0.0.0.0:{remote})")
+        for k, (sysid, port) in enumerate(fleet.endpoints):
+            where = f"-> GCS 127.0.0.1:{remotes[k]}  (MAVSDK: udpin://0.0.0.0:{remotes[k]})" if remotes else "(MAVSDK: udpout://127.0.0.1:{port})".format(port=port)
+            print(f"vehicle {sysid}: udp 127.0.0.1:{port} {where}")
         print("running; Ctrl-C to stop", flush=True)
         try:
             while True:
@@ -213,10 +223,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fly(args: argparse.Namespace) -> int:
+    from gcs.fly import fly_show
+
+    if not args.sim and not args.connect:
+        raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
+    if args.rate < 1:
+        raise InputError(f"--rate {args.rate}: give at least 1 setpoint per second (PX4 needs more than 2)")
+    return fly_show(load_show(args.show), args.show, args.out, urls=args.connect, sim=args.sim, rate_hz=args.rate)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import run_demo
 
-    return run_demo(args.spec, args.out)
+    return run_demo(args.spec, args.out, fly=not args.no_fly)
 
 
 def cmd_artwork(args: argparse.Namespace) -> int:
@@ -285,14 +305,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sim", help="run a fleet of simulated PX4-like vehicles until interrupted")
     s.add_argument("--drones", type=int, default=4)
-    s.add_argument("--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL")
+    s.add_argument("--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL (0: only answer)")
     s.add_argument("--bind-port", type=int, default=0, help="vehicle i listens on this port + i (0: the OS chooses)")
     s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
+    s.add_argument("--stream-scale", type=float, default=1.0, help="telemetry rates as a fraction of PX4's")
     s.set_defaults(run=cmd_sim)
 
-    d = sub.add_parser("demo", help="plan a built-in show and draw it (the README's main job)")
+    fl = sub.add_parser("fly", help="fly a show file over MAVSDK: real drones or PX4 SITL (--connect), or --sim N")
+    fl.add_argument("show", type=Path)
+    fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
+    fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
+    fl.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
+    fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
+    fl.set_defaults(run=cmd_fly)
+
+    d = sub.add_parser("demo", help="plan a built-in show, draw it and fly it in simulation (the README's main job)")
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))
     d.add_argument("--out", type=Path, default=Path("out/demo"))
+    d.add_argument("--no-fly", action="store_true", help="plan and draw only")
     d.set_defaults(run=cmd_demo)
 
     a = sub.add_parser("artwork", help="draw the project's own 449x591 picture used by configs/shows/picture.toml")

@@ -1,4 +1,5 @@
-"""The README's main job: plan a built-in show, certify it, write the show file and its pictures."""
+"""The README's main job: plan a built-in show, certify it, draw it, and fly it through MAVSDK with
+simulated PX4-like drones in another process, ending with a flight report."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from planner.show import plan_show
 from planner.spec import load_spec
 
 
-def run_demo(spec_path: Path, out_dir: Path) -> int:
+def run_demo(spec_path: Path, out_dir: Path, fly: bool = True) -> int:
     out_dir = Path(out_dir)
     spec = load_spec(spec_path)
     t0 = time.perf_counter()
@@ -31,4 +32,11 @@ def run_demo(spec_path: Path, out_dir: Path) -> int:
     paths = render_show(show, out_dir / "show.png")
     print(f"show file: {out_dir / 'show.dls'}")
     print(f"pictures: {formations} {paths}")
-    return 0 if not report["violations"] else 1
+    if report["violations"]:
+        return 1
+    if fly:
+        from gcs.fly import fly_show
+
+        print(f"flying {show.drones} simulated drones through MAVSDK ({show.duration_s:.0f} s show)...", flush=True)
+        return fly_show(show, out_dir / "show.dls", out_dir, urls=[], sim=True)
+    return 0

@@ -1,0 +1,62 @@
+"""The flight report: planned against flown tracks, tracking error, separation flown, start skew."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fleet.show_runner import FlightRecord  # noqa: E402
+from gcs.files import atomic_path  # noqa: E402
+from gcs.preview import GROUND, SKY, _style  # noqa: E402
+
+
+def summary(record: FlightRecord, show) -> dict:
+    err = record.tracking_error()
+    intervals = [np.diff(v) for v in record.send_times.values() if len(v) > 2]
+    gaps = np.concatenate(intervals) if intervals else np.zeros(1)
+    return {
+        "drones": len(record.slot_of_drone),
+        "tracking_rms_m": {"max": float(np.nanmax(err)), "mean": float(np.nanmean(err))},
+        "min_flown_separation_m": record.min_flown_separation(),
+        "planned_min_separation_m": show.separation.min_distance_m,
+        "start_skew_s": max(record.start_skew_s.values(), default=0.0),
+        "setpoint_rate_hz": float(1.0 / np.median(gaps)) if len(gaps) else 0.0,
+        "setpoint_interval_p99_s": float(np.percentile(gaps, 99)),
+        "led_messages": record.leds_sent,
+        "alerts": record.alerts[:20],
+    }
+
+
+def render_report(record: FlightRecord, show, target: Path) -> Path:
+    planned, flown = np.stack(record.planned_m), np.stack(record.flown_m)
+    err = record.tracking_error()
+    fig = plt.figure(figsize=(13, 8), facecolor=SKY)
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.5, 1])
+    front, top, bars = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, :])
+    for j in range(planned.shape[1]):
+        front.plot(planned[:, j, 0], planned[:, j, 2], color="#3a4660", linewidth=1.2)
+        front.plot(flown[:, j, 0], flown[:, j, 2], color="#7fd1ff", linewidth=0.6)
+        top.plot(planned[:, j, 0], planned[:, j, 1], color="#3a4660", linewidth=1.2)
+        top.plot(flown[:, j, 0], flown[:, j, 1], color="#7fd1ff", linewidth=0.6)
+    s = summary(record, show)
+    _style(front, f"{show.name}: planned (grey) and flown (blue), audience view", "x [m]", "z [m]")
+    _style(top, "top view", "x [m]", "y [m]")
+    bars.set_facecolor(SKY)
+    bars.bar(np.arange(len(err)), err, color="#ffd060")
+    bars.set_xlabel("show slot", color=GROUND)
+    bars.set_ylabel("tracking error RMS [m]", color=GROUND)
+    bars.tick_params(colors=GROUND, labelsize=8)
+    bars.set_title(f"RMS tracking error (max {s['tracking_rms_m']['max']:.2f} m); min flown separation "
+                   f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
+                   f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)",
+                   color="white", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
+    plt.close(fig)
+    return Path(target)

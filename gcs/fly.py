@@ -1,0 +1,78 @@
+"""``dls fly`` and the demo's flight: simulated drones in another process, or real ones."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from fleet.show_runner import Fleet
+from gcs.files import atomic_path
+from gcs.flight_report import render_report, summary
+from planner.errors import InputError
+
+
+class SimProcess:
+    """``dls sim --show SHOW`` in a child process; its vehicles' ports are read from its output."""
+
+    def __init__(self, show_path: Path, base_port: int = 0) -> None:
+        cmd = [sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", "0.5",
+               "--base-port", str(base_port or 0)]
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.ports: list[int] = []
+        end = time.monotonic() + 30
+        for line in self.proc.stdout:
+            m = re.match(r"vehicle \d+: udp 127\.0\.0\.1:(\d+)", line)
+            if m:
+                self.ports.append(int(m.group(1)))
+            if line.startswith("running") or time.monotonic() > end:
+                break
+        if not self.ports:
+            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
+            self.stop()
+            raise InputError(f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})")
+
+    @property
+    def urls(self) -> list[str]:
+        return [f"udpout://127.0.0.1:{p}" for p in self.ports]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0) -> int:
+    proc = SimProcess(show_path) if sim else None
+    try:
+        urls = proc.urls if proc else urls
+        record = asyncio.run(_fly(show, urls, rate_hz))
+    finally:
+        if proc:
+            proc.stop()
+    out_dir = Path(out_dir)
+    report = summary(record, show)
+    picture = render_report(record, show, out_dir / "flight.png")
+    with atomic_path(out_dir / "flight.json") as tmp:
+        tmp.write_text(json.dumps(report, indent=2))
+    print(f"{show.name}: flew {report['drones']} drones; tracking RMS max {report['tracking_rms_m']['max']:.2f} m, "
+          f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
+          f"setpoints {report['setpoint_rate_hz']:.1f} Hz")
+    print(f"flight report: {picture} {out_dir / 'flight.json'}")
+    return 0
+
+
+async def _fly(show, urls: list[str], rate_hz: float):
+    fleet = Fleet(show, urls, rate_hz)
+    try:
+        await fleet.connect()
+        return await fleet.fly()
+    finally:
+        await fleet.close()

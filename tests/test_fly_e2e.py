@@ -1,0 +1,104 @@
+"""Flying planned shows through MAVSDK against simulated PX4-like drones, end to end."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import numpy as np
+import pytest
+
+from conftest import SHOWS
+from fleet.show_runner import Fleet, PreflightError
+from fleet.simulated import fleet_for_show
+from planner.show import plan_show
+from planner.spec import load_spec
+
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module")
+def digits():
+    return plan_show(load_spec(SHOWS / "numbers.toml"))
+
+
+def run(show, body, **sim_options):
+    sim, urls = fleet_for_show(show, **sim_options)
+    sim.start()
+
+    async def main():
+        fleet = Fleet(show, urls)
+        try:
+            await fleet.connect()
+            return await body(fleet, sim)
+        finally:
+            await fleet.close()
+
+    try:
+        return asyncio.run(main()), sim
+    finally:
+        sim.stop()
+
+
+def test_sixteen_drones_fly_the_digits_show(digits):
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        clock["sim_t0"] = sim.now() + (fleet.t0 - time.monotonic())  # sim time when the show clock reads 0
+        try:
+            await fleet.stream()
+        finally:
+            await fleet.land_all()
+            await fleet._wait_disarmed()
+        return fleet.record
+
+    clock = {}
+    record, sim = run(digits, body)
+    assert len(record.slot_of_drone) == 16
+    assert record.tracking_error().max() < 0.5
+    assert record.min_flown_separation() >= 1.5
+    # Every drone landed and disarmed on the slot the plan gave it (drones are interchangeable, so
+    # that need not be the slot it took off from).
+    assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+    from fleet.frames import show_to_ned
+
+    landing = show_to_ned(digits.landing_slots_m, digits.frame.heading_deg)
+    for v in sim.vehicles:
+        assert np.linalg.norm(sim.dyn.pos[v.index, :2] - landing[record.slot_of_drone[v.sysid], :2]) < 0.5
+    # The colours the vehicles showed in each hold are the program's.
+    for phase in (p for p in digits.phases if p.kind == "hold"):
+        mid = 0.5 * (phase.start_s + phase.end_s)
+        program = digits.lights.evaluate(mid)
+        for v in sim.vehicles:
+            slot = record.slot_of_drone[v.sysid]
+            seen = min(v.log, key=lambda row: abs(row.t_s - (clock["sim_t0"] + mid))).led_rgb
+            assert np.abs(np.array(seen, int) - program[slot].astype(int)).max() <= 8, (phase.name, v.sysid)
+    assert max(record.start_skew_s.values()) < 0.1
+    assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
+
+
+def test_abort_mid_show_lands_everyone(digits):
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(18.0)
+        assert (sim.dyn.pos[:, 2] < -3).any()  # up in the air
+        fleet.abort()
+        await task
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        return fleet.record
+
+    record, sim = run(digits, body)
+    assert not sim.dyn.armed.any()
+    assert np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+
+
+def test_preflight_failure_names_the_drone(digits):
+    async def body(fleet, sim):
+        sim.vehicles[3].gps_ok = False
+        with pytest.raises(PreflightError, match="drone 4"):
+            await fleet.preflight()
+
+    run(digits, body)
