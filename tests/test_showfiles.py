@@ -66,7 +66,7 @@ def test_exported_skyc_follows_the_format_rules(letters):
         assert all(b > a for a, b in zip(times, times[1:]))
         assert traj["points"][0][2] == [] and all(len(p[2]) <= 2 for p in traj["points"])
     v = doc["settings"]["validation"]
-    assert v["minDistance"] == 1.5 and v["maxVelocityXY"] == letters.limits.v_xy_mps
+    assert v["minDistance"] == letters.limits.min_separation_m and v["maxVelocityXY"] == letters.limits.v_xy_mps
     assert doc["settings"]["geofence"]["polygons"][0]["isInclusion"] is True
 
 
