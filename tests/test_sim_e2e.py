@@ -145,7 +145,7 @@ def test_offboard_position_velocity_acceleration_and_led():
                   "custom_bytes": [255, 0, 128] + [0] * 21}
         await d.direct.send_message(MavlinkMessage("LED_CONTROL", 245, 190, 1, 1, json.dumps(fields)))
         await until(lambda: fleet.vehicles[0].led == (255, 0, 128), 3)
-        assert fleet.vehicles[0].log[-1].led_rgb == (255, 0, 128)
+        await until(lambda: fleet.vehicles[0].log[-1].led_rgb == (255, 0, 128), 1)  # and the flight log has it
         await d.off.stop()
         await d.action.land()
 

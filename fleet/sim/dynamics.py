@@ -40,10 +40,22 @@ class Gains:
     max_vel_z: float = 3.0
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    z = np.zeros(len(v))
-    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1), np.stack([v[:, 2], z, -v[:, 0]], -1),
-                     np.stack([-v[:, 1], v[:, 0], z], -1)], 1)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product (np.cross costs more than the arithmetic on small rows)."""
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _rotate_by(rot: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """rot @ (I + [w]x), the first-order update of a rotation by a small body rotation w."""
+    out = rot.copy()
+    out[:, :, 0] += rot[:, :, 1] * w[:, None, 2] - rot[:, :, 2] * w[:, None, 1]
+    out[:, :, 1] += rot[:, :, 2] * w[:, None, 0] - rot[:, :, 0] * w[:, None, 2]
+    out[:, :, 2] += rot[:, :, 0] * w[:, None, 1] - rot[:, :, 1] * w[:, None, 0]
+    return out
 
 
 class Quadrotors:
@@ -112,15 +124,15 @@ class Quadrotors:
         z_b = -force / np.linalg.norm(force, axis=1, keepdims=True)  # thrust acts along body -z
         yaw = self.sp_yaw
         x_c = np.column_stack([np.cos(yaw), np.sin(yaw), np.zeros(self.n)])
-        y_b = np.cross(z_b, x_c)
+        y_b = _cross(z_b, x_c)
         y_b /= np.linalg.norm(y_b, axis=1, keepdims=True)
-        x_b = np.cross(y_b, z_b)
+        x_b = _cross(y_b, z_b)
         r_des = np.stack([x_b, y_b, z_b], axis=2)
         e_r = r_des.transpose(0, 2, 1) @ self.rot - self.rot.transpose(0, 2, 1) @ r_des
         e_att = 0.5 * np.stack([e_r[:, 2, 1], e_r[:, 0, 2], e_r[:, 1, 0]], axis=1)
         rate_cmd = -k.att_p * e_att
         inertia = np.array(self.af.inertia_kgm2)
-        torque = inertia * k.rate_p * (rate_cmd - self.omega) + np.cross(self.omega, inertia * self.omega)
+        torque = inertia * k.rate_p * (rate_cmd - self.omega) + _cross(self.omega, inertia * self.omega)
         collective = np.einsum("ij,ij->i", force, -self.rot[:, :, 2])  # the part of the force thrust can give
         return np.maximum(collective, 0.0), torque
 
@@ -136,9 +148,9 @@ class Quadrotors:
         drag = -af.linear_drag * (self.vel - self.wind)
         acc = (thrust_ned + drag) / af.mass_kg + np.array([0.0, 0.0, G])
         inertia = np.array(af.inertia_kgm2)
-        alpha = (f[:, 1:] - np.cross(self.omega, inertia * self.omega)) / inertia
+        alpha = (f[:, 1:] - _cross(self.omega, inertia * self.omega)) / inertia
         self.omega += alpha * dt
-        self.rot = self.rot @ (np.eye(3) + _skew(self.omega * dt))
+        self.rot = _rotate_by(self.rot, self.omega * dt)
         self._steps += 1
         if self._steps % 25 == 0:  # re-orthonormalise the first-order rotation updates
             u, _, vt = np.linalg.svd(self.rot)

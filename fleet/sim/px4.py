@@ -17,6 +17,7 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,6 +54,8 @@ MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "
            "GLOBAL_POSITION_INT": 33, "VFR_HUD": 74, "ALTITUDE": 141, "BATTERY_STATUS": 147, "HOME_POSITION": 242,
            "EXTENDED_SYS_STATE": 245, "NAMED_VALUE_INT": 252}
 CONTROL_HZ = 50.0
+#: Flight-log rows kept per vehicle: an hour at the control rate.
+LOG_ROWS = int(CONTROL_HZ * 3600)
 
 
 def _pack_param(value: float, integer: bool) -> float:
@@ -109,7 +112,7 @@ class Vehicle:
     interval: dict = field(default_factory=lambda: dict(STREAMS))
     impairment: Impairment = field(default_factory=Impairment)
     delayed: list = field(default_factory=list)
-    log: list = field(default_factory=list)
+    log: deque = field(default_factory=lambda: deque(maxlen=LOG_ROWS))
     texts: list = field(default_factory=list)
 
     @property
