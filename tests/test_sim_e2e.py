@@ -221,3 +221,82 @@ def test_failure_injection_refused_unless_enabled_and_bad_input_ignored():
         assert await d.system.is_connected()
 
     fly(scenario)
+
+
+def test_geofence_upload_and_breach_action():
+    from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, Point, Polygon
+
+    from planner.geodesy import local_to_latlon
+
+    async def scenario(fleet, d):
+        await d.refresh()
+        lat0, lon0, _ = fleet.origin
+        home = fleet.home[0]
+        # A 20 m square around the vehicle's home (sim frame: x north, y east = heading 0 show frame y, x).
+        square = np.array([[-10, -10], [10, -10], [10, 10], [-10, 10]], float) + [home[1], home[0]]
+        latlon = local_to_latlon(square, lat0, lon0, 0.0)
+        fence = GeofenceData([Polygon([Point(float(a), float(b)) for a, b in latlon], FenceType.INCLUSION)], [])
+        await GeofenceAsync(d.system).upload_geofence(fence)
+        assert len(fleet.vehicles[0].fence) == 4
+        await d.param.set_param_int("GF_ACTION", 5)  # land on breach
+        await d.up(4.0)
+        await d.refresh()
+        p = d._pos.position
+        await d.off.set_position_ned(PositionNedYaw(p.north_m, p.east_m, p.down_m, 0.0))
+        await d.off.start()
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 12 and fleet.vehicles[0].sub != LAND:  # fly north out of the fence
+            await d.off.set_position_ned(PositionNedYaw(p.north_m + 30, p.east_m, p.down_m, 0.0))
+            await asyncio.sleep(0.05)
+        v = fleet.vehicles[0]
+        assert v.fence_breached and (v.main, v.sub) == (AUTO, LAND)
+        assert any("Geofence violated" in text for _, _, text in v.texts)
+        assert fleet.dyn.pos[0, 0] - home[0] < 14  # caught near the edge, not at the setpoint
+
+    fly(scenario)
+
+
+def test_messages_and_rates_match_the_recorded_px4_session():
+    """The API-link streams MAVSDK uses, at PX4's rates (recorded session, ../shared/data/px4/)."""
+    import collections
+    import gzip
+    import socket as socketlib
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from conftest import SHARED
+
+    recorded, span = collections.Counter(), [None, None]
+    with gzip.open(SHARED / "data" / "px4" / "px4-sih-offboard-session.jsonl.gz", "rt") as fh:
+        for line in fh:
+            r = json.loads(line)
+            if r.get("dir") == "px4->gcs":
+                recorded[r["msg"]] += 1
+                span[0] = r["t"] if span[0] is None else span[0]
+                span[1] = r["t"]
+    wall = span[1] - span[0]
+    px4_rate = {k: n / wall / 0.918 for k, n in recorded.items()}  # the recording ran at 0.918 x real time
+
+    sim = SimFleet(1).start()
+    try:
+        port = sim.endpoints[0][1]
+        s = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
+        s.settimeout(0.5)
+        parser = mav.MAVLink(None, 245, 190)
+        s.sendto(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav.MAVLink(None, 245, 190)), ("127.0.0.1", port))
+        seen, t0 = collections.Counter(), time.monotonic()
+        while time.monotonic() - t0 < 6.0:
+            try:
+                data = s.recv(65535)
+            except socketlib.timeout:
+                continue
+            for m in parser.parse_buffer(data) or []:
+                seen[m.get_type()] += 1
+        s.close()
+    finally:
+        sim.stop()
+    ours = {k: n / 6.0 for k, n in seen.items()}
+    for name in ("HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD"):
+        assert name in recorded and name in ours, name
+        assert ours[name] == pytest.approx(px4_rate[name], rel=0.35), (name, ours[name], px4_rate[name])
+    assert "BATTERY_STATUS" in ours and "HOME_POSITION" in ours and "EXTENDED_SYS_STATE" in ours

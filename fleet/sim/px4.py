@@ -281,6 +281,7 @@ class SimFleet:
 
     def _handle(self, v: Vehicle, m) -> None:
         kind = m.get_type()
+        gcs = (m.get_srcSystem(), m.get_srcComponent())  # replies of the mission protocol go to the sender
         target = getattr(m, "target_system", None)
         if target not in (None, 0, v.sysid):
             return  # not for us
@@ -313,24 +314,24 @@ class SimFleet:
             v.fence_upload = [None] * m.count
             if m.count == 0:
                 v.fence = []
-                self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
             else:
-                self._send(v, mav.MAVLink_mission_request_int_message(255, 190, 0, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(v, mav.MAVLink_mission_request_int_message(*gcs, 0, mav.MAV_MISSION_TYPE_FENCE))
         elif kind == "MISSION_ITEM_INT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE and v.fence_upload is not None:
             if m.seq < len(v.fence_upload):
                 v.fence_upload[m.seq] = (m.command, m.param1, m.x / 1e7, m.y / 1e7)
             if m.seq + 1 < len(v.fence_upload):
-                self._send(v, mav.MAVLink_mission_request_int_message(255, 190, m.seq + 1, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(v, mav.MAVLink_mission_request_int_message(*gcs, m.seq + 1, mav.MAV_MISSION_TYPE_FENCE))
             else:
                 v.fence, v.fence_upload, v.fence_breached = [i for i in v.fence_upload if i], None, False
-                self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
         elif kind == "MISSION_CLEAR_ALL" and m.mission_type in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_ALL):
             v.fence = []
-            self._send(v, mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_ACCEPTED, m.mission_type))
+            self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, m.mission_type))
         elif kind == "MISSION_REQUEST_LIST":
-            self._send(v, mav.MAVLink_mission_count_message(255, 190, 0, m.mission_type))
+            self._send(v, mav.MAVLink_mission_count_message(*gcs, 0, m.mission_type))
         elif kind == "PING" and m.target_system == 0:
-            self._send(v, mav.MAVLink_ping_message(m.time_usec, m.seq, 255, 190))
+            self._send(v, mav.MAVLink_ping_message(m.time_usec, m.seq, *gcs))
 
     def _ack(self, v: Vehicle, command: int, result: int) -> None:
         self._send(v, mav.MAVLink_command_ack_message(command, result))
