@@ -76,13 +76,21 @@ class Session:
                 problems.append(f"{name} reads back {got}, expected {value}")
         return problems
 
-    async def refresh(self) -> Telemetry:
-        pv = await self.tel.position_velocity_ned()
-        t = self.telemetry
-        t.t = time.monotonic()
-        t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
-        t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
-        return t
+    def start_telemetry(self) -> asyncio.Task:
+        """Follow the position stream; ``telemetry.t`` is when the latest message arrived, so its
+        age is the link's age."""
+        async def follow():
+            async for pv in self.tel.subscribe_position_velocity_ned():
+                t = self.telemetry
+                t.t = time.monotonic()
+                t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+                t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+
+        self._follower = asyncio.get_running_loop().create_task(follow())
+        return self._follower
+
+    def link_age_s(self) -> float:
+        return time.monotonic() - self.telemetry.t if self.telemetry.t else float("inf")
 
     async def refresh_status(self) -> None:
         t = self.telemetry

@@ -25,6 +25,8 @@ from planner.geodesy import latlon_to_local
 from planner.show import Show
 
 SLOT_TOLERANCE_M = 1.5
+LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
+DEVIATION_ALERT_M = 2.0
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
 
@@ -72,6 +74,8 @@ class Fleet:
         self.t0: float | None = None
         self._abort = asyncio.Event()
         self.mavsdk: Mavsdk | None = None
+        self.lost: set[int] = set()
+        self.deviating: set[int] = set()
 
     # --- connection and preflight -------------------------------------------------------------
 
@@ -92,6 +96,8 @@ class Fleet:
             raise PreflightError(f"only {len(systems)} of {len(self.urls)} drones answered within {timeout_s:g} s; check links and ports")
         ids = [await s.get_system_id() for s in systems]
         self.sessions = [Session(s, i) for i, s in sorted(zip(ids, systems), key=lambda p: p[0])]
+        for s in self.sessions:
+            s.start_telemetry()
 
     async def preflight(self) -> None:
         """Ready, params set, each drone on its own slot; otherwise refuse, naming every drone."""
@@ -182,13 +188,22 @@ class Fleet:
 
     async def _observe(self, flying: list[int], t: float) -> None:
         h = self.show.frame.heading_deg
-        tels = await asyncio.gather(*(self.sessions[k].refresh() for k in flying))
         planned = self.show.trajectory.evaluate(min(t, self.show.duration_s))
         flown = np.full_like(planned, np.nan)
-        for k, tel in zip(flying, tels):
-            flown[self.slot[k]] = ned_to_show(np.array(tel.pos_ned_m), h) + self.home_show_m[k]
-            if time.monotonic() - tel.t > 2.0:
-                self.record.alerts.append(f"drone {self.sessions[k].sysid}: telemetry {time.monotonic() - tel.t:.1f} s old")
+        for k in flying:
+            s = self.sessions[k]
+            age = s.link_age_s()
+            if age > LINK_ALERT_S:
+                if s.sysid not in self.lost:
+                    self.lost.add(s.sysid)
+                    self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link lost ({age:.1f} s without telemetry)")
+                continue
+            self.lost.discard(s.sysid)
+            flown[self.slot[k]] = ned_to_show(np.array(s.telemetry.pos_ned_m), h) + self.home_show_m[k]
+            error = float(np.linalg.norm(flown[self.slot[k]] - planned[self.slot[k]]))
+            if error > DEVIATION_ALERT_M and s.sysid not in self.deviating:
+                self.deviating.add(s.sysid)
+                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: {error:.1f} m off its plan")
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
@@ -220,6 +235,10 @@ class Fleet:
         self.record.alerts.append("some drones were still armed when the flight ended")
 
     async def close(self) -> None:
+        for s in self.sessions:
+            follower = getattr(s, "_follower", None)
+            if follower:
+                follower.cancel()
         if self.mavsdk is not None:
             done = self.mavsdk.destroy()
             if asyncio.iscoroutine(done):

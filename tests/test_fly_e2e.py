@@ -102,3 +102,33 @@ def test_preflight_failure_names_the_drone(digits):
             await fleet.preflight()
 
     run(digits, body)
+
+
+def test_a_silent_drone_raises_an_alert_and_the_show_goes_on(digits):
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(10.0)
+        cut = time.monotonic()
+        sim.vehicles[5].impairment.outage_until = sim.now() + 1e9  # drone 6 stops answering
+        while not any("drone 6: link lost" in a for a in fleet.record.alerts) and time.monotonic() - cut < 5:
+            await asyncio.sleep(0.05)
+        alert_after = time.monotonic() - cut
+        ticks_before = len(fleet.record.t_s)
+        await asyncio.sleep(4.0)
+        fleet.abort()
+        await task
+        sim.vehicles[5].impairment.outage_until = 0.0
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        silent_slot = fleet.record.slot_of_drone[6]
+        planned = np.stack(fleet.record.planned_m[ticks_before:])
+        flown = np.stack(fleet.record.flown_m[ticks_before:])
+        others = [j for j in range(planned.shape[1]) if j != silent_slot]
+        return alert_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max()
+
+    (alert_after, others_error), sim = run(digits, body)
+    assert alert_after < 2.0
+    assert others_error < 0.6  # the rest of the show went on as planned
+    assert not sim.dyn.armed.any()
