@@ -156,8 +156,7 @@ class Fleet:
         """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""
         period = 1.0 / self.rate_hz
         duration = self.show.duration_s
-        flying = list(self.slot)
-        last_led = {k: np.full(3, -100) for k in flying}
+        last_led = {k: np.full(3, -100) for k in self.slot}
         started = set()
         tick = 0
         while not self._abort.is_set():
@@ -165,6 +164,7 @@ class Fleet:
             t = max(0.0, now - self.t0)
             if t > duration + 1.0:
                 break
+            flying = list(self.slot)  # a drone taken out of the show gets no more setpoints
             sends = []
             for k in flying:
                 s = self.sessions[k]
@@ -213,7 +213,38 @@ class Fleet:
         await asyncio.gather(*(s.action.land() for s in self.sessions), return_exceptions=True)
 
     def abort(self) -> None:
+        """End the streaming loop; the caller then lands everyone (``fly`` does)."""
         self._abort.set()
+
+    # --- emergencies: each is a MAVSDK action, so it works on PX4 and on the simulator alike ---
+
+    async def hold_all(self) -> None:
+        self._abort.set()
+        await asyncio.gather(*(s.action.hold() for s in self.sessions), return_exceptions=True)
+
+    async def return_all(self) -> None:
+        self._abort.set()
+        await asyncio.gather(*(s.action.return_to_launch() for s in self.sessions), return_exceptions=True)
+
+    def _session(self, sysid: int) -> Session:
+        for s in self.sessions:
+            if s.sysid == sysid:
+                return s
+        raise InputError(f"no connected drone has system id {sysid}")
+
+    async def land_one(self, sysid: int) -> None:
+        """Take one drone out of the show: stop its setpoints and land it where it is."""
+        s = self._session(sysid)
+        self.slot = {k: j for k, j in self.slot.items() if self.sessions[k] is not s}
+        await s.action.land()
+
+    async def kill_one(self, sysid: int, confirm: bool = False) -> None:
+        """Cut one drone's motors (it falls): only with ``confirm``, and it leaves the show."""
+        if not confirm:
+            raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
+        s = self._session(sysid)
+        self.slot = {k: j for k, j in self.slot.items() if self.sessions[k] is not s}
+        await s.action.kill()
 
     async def fly(self) -> FlightRecord:
         await self.preflight()

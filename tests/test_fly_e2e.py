@@ -132,3 +132,30 @@ def test_a_silent_drone_raises_an_alert_and_the_show_goes_on(digits):
     assert alert_after < 2.0
     assert others_error < 0.6  # the rest of the show went on as planned
     assert not sim.dyn.armed.any()
+
+
+def test_emergencies_land_one_refuse_unconfirmed_kill_hold_all(digits):
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(9.0)
+        await fleet.land_one(3)
+        with pytest.raises(Exception, match="confirmation"):
+            await fleet.kill_one(4)
+        end = time.monotonic() + 20
+        while sim.dyn.armed[2] and time.monotonic() < end:
+            await asyncio.sleep(0.2)
+        landed_alone = not sim.dyn.armed[2] and sim.dyn.armed[[0, 1, 3]].all()
+        await fleet.hold_all()
+        await task
+        await asyncio.sleep(1.5)
+        modes = {v.mode_name for v in sim.vehicles if sim.dyn.armed[v.index]}
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        return landed_alone, modes
+
+    (landed_alone, modes), sim = run(digits, body)
+    assert landed_alone
+    assert modes == {"HOLD"}
+    assert not sim.dyn.armed.any()
