@@ -26,15 +26,11 @@ SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 
 @dataclass
 class Telemetry:
-    """Latest values; ``t`` is the monotonic time they were read."""
+    """Latest position and velocity (local NED); ``t`` is the monotonic time the message arrived."""
 
     t: float = 0.0
     pos_ned_m: tuple[float, float, float] = (float("nan"),) * 3
     vel_ned_mps: tuple[float, float, float] = (float("nan"),) * 3
-    armed: bool = False
-    mode: str = ""
-    battery: float = float("nan")
-    gps_fix: int = 0
 
 
 class Session:
@@ -92,20 +88,27 @@ class Session:
     def link_age_s(self) -> float:
         return time.monotonic() - self.telemetry.t if self.telemetry.t else float("inf")
 
-    async def refresh_status(self) -> None:
-        t = self.telemetry
-        t.armed = bool(await self.tel.armed())
-        t.mode = str(await self.tel.flight_mode())
-        t.battery = float((await self.tel.battery()).remaining_percent)
+    @staticmethod
+    def _setpoint_args(pos, vel, acc, yaw_deg: float):
+        return (PositionNedYaw(float(pos[0]), float(pos[1]), float(pos[2]), yaw_deg),
+                VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg),
+                AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])))
 
     async def setpoint(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
-        await self.offboard.set_position_velocity_acceleration_ned(
-            PositionNedYaw(float(pos[0]), float(pos[1]), float(pos[2]), yaw_deg),
-            VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg),
-            AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])),
-        )
+        await self.offboard.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
 
-    async def led(self, rgb) -> None:
+    def setpoint_now(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
+        """The same, called in place: MAVSDK only queues the message, so the streaming loop can do
+        this for every drone without a thread hop each (the asyncio wrapper's executor round
+        trip cost about 1.5 % of a core per drone at 20 Hz)."""
+        self.offboard._plugin.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+
+    def _led_message(self, rgb) -> MavlinkMessage:
         fields = {"target_system": self.sysid, "target_component": 1, "instance": 0, "pattern": 255, "custom_len": 3,
                   "custom_bytes": [int(rgb[0]), int(rgb[1]), int(rgb[2])] + [0] * 21}
-        await self.direct.send_message(MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields)))
+        return MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields))
+
+    def led_now(self, rgb) -> None:
+        """LED_CONTROL (ardupilotmega #186, pattern 255 = custom RGB) through MavlinkDirect, called in
+        place (MAVSDK only queues the message)."""
+        self.direct._plugin.send_message(self._led_message(rgb))

@@ -136,18 +136,20 @@ class Fleet:
 
     # --- flying ---------------------------------------------------------------------------------
 
-    def _local_setpoint(self, k: int, t: float):
-        traj, j = self.show.trajectory, self.slot[k]
-        h = self.show.frame.heading_deg
-        pos = show_to_ned(traj.evaluate(t)[j] - self.home_show_m[k], h)
-        vel = show_to_ned(traj.evaluate(t, 1)[j], h)
-        acc = show_to_ned(traj.evaluate(t, 2)[j], h)
-        return pos, vel, acc
+    def _local_setpoints(self, drones: list[int], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity, acceleration setpoints (each (len(drones), 3)) in each drone's own
+        NED frame, whose origin is its home."""
+        traj, h = self.show.trajectory, self.show.frame.heading_deg
+        slots = [self.slot[k] for k in drones]
+        homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
+        pos = show_to_ned(traj.evaluate(t)[slots] - homes, h)
+        return pos, show_to_ned(traj.evaluate(t, 1)[slots], h), show_to_ned(traj.evaluate(t, 2)[slots], h)
 
     async def start(self) -> None:
         """Arm, hold the first setpoint in offboard, then start the show clock for everyone."""
         flying = list(self.slot)
-        await asyncio.gather(*(self.sessions[k].setpoint(*self._local_setpoint(k, 0.0)) for k in flying))
+        pos, vel, acc = self._local_setpoints(flying, 0.0)
+        await asyncio.gather(*(self.sessions[k].setpoint(pos[n], vel[n], acc[n]) for n, k in enumerate(flying)))
         await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))
         await asyncio.gather(*(self.sessions[k].offboard.start() for k in flying))
         self.t0 = time.monotonic() + START_LEAD_S
@@ -165,10 +167,10 @@ class Fleet:
             if t > duration + 1.0:
                 break
             flying = list(self.slot)  # a drone taken out of the show gets no more setpoints
-            sends = []
-            for k in flying:
+            pos, vel, acc = self._local_setpoints(flying, min(t, duration))
+            for n, k in enumerate(flying):
                 s = self.sessions[k]
-                sends.append(s.setpoint(*self._local_setpoint(k, min(t, duration))))
+                s.setpoint_now(pos[n], vel[n], acc[n])
                 self.record.send_times.setdefault(s.sysid, []).append(now)
                 if now >= self.t0 and k not in started:
                     started.add(k)
@@ -178,9 +180,8 @@ class Fleet:
                 c = colors[self.slot[k]].astype(int)
                 if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
                     last_led[k] = c
-                    sends.append(self.sessions[k].led(c))
+                    self.sessions[k].led_now(c)
                     self.record.leds_sent += 1
-            await asyncio.gather(*sends)
             if now >= self.t0:
                 await self._observe(flying, t)
             tick += 1

@@ -193,6 +193,9 @@ def cmd_preview(args: argparse.Namespace) -> int:
 def cmd_sim(args: argparse.Namespace) -> int:
     from fleet.sim.px4 import SimFleet
 
+    if args.offline:
+        return sim_offline(load_show(args.offline))
+
     homes, origin, n = None, (47.397742, 8.545594, 488.0), args.drones
     if args.show:
         from fleet.frames import show_to_ned
@@ -220,6 +223,21 @@ def cmd_sim(args: argparse.Namespace) -> int:
                 time.sleep(1.0)
         except KeyboardInterrupt:
             print("stopped")
+    return 0
+
+
+def sim_offline(show) -> int:
+    """Fly a show through the 6-DOF dynamics without MAVLink; tracking error per drone."""
+    from fleet.sim.offline import fly_offline
+
+    t0 = time.perf_counter()
+    flight = fly_offline(show)
+    wall = time.perf_counter() - t0
+    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show simulated in {wall:.1f} s; "
+          f"min flown separation {flight.min_separation_m:.2f} m")
+    print(f"{'slot':>5} {'rms m':>7} {'max m':>7}")
+    for j, (rms, worst) in enumerate(zip(flight.rms_error_m, flight.max_error_m)):
+        print(f"{j:>5} {rms:>7.3f} {worst:>7.3f}")
     return 0
 
 
@@ -310,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
     s.add_argument("--stream-scale", type=float, default=1.0, help="telemetry rates as a fraction of PX4's")
+    s.add_argument("--offline", type=Path, metavar="SHOW", help="fly this show through the dynamics without MAVLink and report tracking error")
     s.set_defaults(run=cmd_sim)
 
     fl = sub.add_parser("fly", help="fly a show file over MAVSDK: real drones or PX4 SITL (--connect), or --sim N")

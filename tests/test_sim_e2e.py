@@ -300,3 +300,51 @@ def test_messages_and_rates_match_the_recorded_px4_session():
         assert name in recorded and name in ours, name
         assert ours[name] == pytest.approx(px4_rate[name], rel=0.35), (name, ours[name], px4_rate[name])
     assert "BATTERY_STATUS" in ours and "HOME_POSITION" in ours and "EXTENDED_SYS_STATE" in ours
+
+
+def test_nan_setpoints_and_commands_for_other_components_are_ignored():
+    """PX4 drops setpoints with NaN in the fields it is told to use and commands not meant for it."""
+    import socket as socketlib
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    sim = SimFleet(1).start()
+    try:
+        port = sim.endpoints[0][1]
+        out = mav.MAVLink(None, 245, 190)
+        s = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
+        s.settimeout(0.3)
+        send = lambda m: s.sendto(m.pack(out), ("127.0.0.1", port))  # noqa: E731
+        send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+        nan = float("nan")
+        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                                nan, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0))
+        send(mav.MAVLink_command_long_message(1, 42, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        send(mav.MAVLink_command_long_message(7, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        time.sleep(0.5)
+        v = sim.vehicles[0]
+        assert v.offboard_sp is None and v.last_setpoint < 0  # the NaN setpoint was dropped
+        assert not sim.dyn.armed[0]  # neither arm command was for this autopilot
+        send(mav.MAVLink_command_long_message(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        deadline = time.monotonic() + 2
+        while not sim.dyn.armed[0] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert sim.dyn.armed[0]  # the one addressed to it is obeyed
+        s.close()
+    finally:
+        sim.stop()
+
+
+def test_wind_pushes_and_the_controller_holds():
+    from fleet.sim.dynamics import Quadrotors
+
+    q = Quadrotors(2)
+    q.armed[:] = True
+    q.sp_pos[:] = [[0, 0, -10], [5, 0, -10]]
+    q.step(250 * 6)
+    q.wind[0] = [6.0, 0, 0]  # a 6 m/s gust on vehicle 0 only
+    q.step(50)
+    pushed = q.pos[0, 0] - 0.0
+    q.step(250 * 8)
+    assert pushed > 0.01  # it is pushed downwind...
+    assert abs(q.pos[0, 0]) < 0.3 and abs(q.pos[1, 0] - 5) < 0.05  # ...and the integrator brings it back
