@@ -196,11 +196,21 @@ def test_fault_injection_through_mavsdk():
         await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OFF, 0)
         await until(lambda: fleet.vehicles[0].sub == LAND, 3)
         await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OK, 0)
+        # Link lost: the vehicle goes silent, MAVSDK sees it disconnect, and it comes back when restored.
+        await d.failure.inject(FailureUnit.SYSTEM_MAVLINK_SIGNAL, FailureType.OFF, 0)
+        await until(lambda: fleet.vehicles[0].link_lost, 3)
+        await until(lambda: _not(d.system.is_connected()), 8)
+        fleet.vehicles[0].link_lost = False  # test side: the radio comes back
+        await until(d.system.is_connected, 8)
         z = fleet.dyn.pos[0, 2]
         await d.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 0)
         await until(lambda: fleet.dyn.pos[0, 2] > z + 2.0 or fleet.dyn.on_ground[0], 5)  # the drone falls
 
     fly(scenario)
+
+
+async def _not(awaitable) -> bool:
+    return not await awaitable
 
 
 def test_failure_injection_refused_unless_enabled_and_bad_input_ignored():

@@ -400,7 +400,11 @@ class SimFleet:
             if int(v.params["SYS_FAILURE_EN"]) != 1:
                 self.statustext(v, "Failure injection disabled (SYS_FAILURE_EN)", mav.MAV_SEVERITY_WARNING)
                 return self._ack(v, c, DENIED)
-            return self._ack(v, c, self._inject(v, int(p[0]), int(p[1]), int(p[2])))
+            unit, kind = int(p[0]), int(p[1])
+            self._ack(v, c, self._inject(v, unit, kind, int(p[2])))
+            if unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
+                v.link_lost = kind != mav.FAILURE_TYPE_OK  # after the ACK, as PX4 answers before going silent
+            return None
         return self._ack(v, c, UNSUPPORTED)
 
     def _inject(self, v: Vehicle, unit: int, kind: int, instance: int) -> int:
@@ -414,7 +418,7 @@ class SimFleet:
         elif unit == mav.FAILURE_UNIT_SYSTEM_BATTERY:
             v.battery_override = None if ok else (0.05 if kind == mav.FAILURE_TYPE_OFF else 0.12)
         elif unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
-            v.link_lost = not ok
+            pass  # applied by the caller once the ACK is out
         else:
             return UNSUPPORTED
         return ACCEPTED
