@@ -26,11 +26,16 @@ SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 
 @dataclass
 class Telemetry:
-    """Latest position and velocity (local NED); ``t`` is the monotonic time the message arrived."""
+    """Latest position and velocity (local NED); ``t`` is the monotonic time the message arrived.
+    Status (armed, mode, battery, GPS) is polled about once a second."""
 
     t: float = 0.0
     pos_ned_m: tuple[float, float, float] = (float("nan"),) * 3
     vel_ned_mps: tuple[float, float, float] = (float("nan"),) * 3
+    armed: bool = False
+    mode: str = ""
+    battery_pct: float = float("nan")
+    gps_ok: bool = False
 
 
 class Session:
@@ -84,6 +89,13 @@ class Session:
 
         self._follower = asyncio.get_running_loop().create_task(follow())
         return self._follower
+
+    async def refresh_status(self) -> None:
+        t = self.telemetry
+        t.armed = bool(await self.tel.armed())
+        t.mode = str(await self.tel.flight_mode()).split(".")[-1]
+        t.battery_pct = float((await self.tel.battery()).remaining_percent)
+        t.gps_ok = bool((await self.tel.health()).is_global_position_ok)
 
     def link_age_s(self) -> float:
         return time.monotonic() - self.telemetry.t if self.telemetry.t else float("inf")

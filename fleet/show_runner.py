@@ -26,6 +26,7 @@ from planner.show import Show
 
 SLOT_TOLERANCE_M = 1.5
 LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
+MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
 DEVIATION_ALERT_M = 2.0
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
@@ -33,6 +34,22 @@ START_LEAD_S = 2.0
 
 class PreflightError(InputError):
     """The fleet is not ready: names each drone and why."""
+
+
+@dataclass(frozen=True)
+class DroneState:
+    """One row of the fleet snapshot the GCS shows."""
+
+    sysid: int
+    slot: int | None
+    pos_show_m: tuple[float, float, float]
+    armed: bool
+    mode: str
+    battery_pct: float
+    gps_ok: bool
+    link_age_s: float
+    led_rgb: tuple[int, int, int]
+    tracking_error_m: float
 
 
 @dataclass
@@ -76,6 +93,8 @@ class Fleet:
         self.mavsdk: Mavsdk | None = None
         self.lost: set[int] = set()
         self.deviating: set[int] = set()
+        self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
+        self.errors: dict[int, float] = {}  # sysid -> latest tracking error
 
     # --- connection and preflight -------------------------------------------------------------
 
@@ -112,6 +131,10 @@ class Fleet:
                 problems.append(f"drone {s.sysid}: {why}")
         for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
+        await asyncio.gather(*(s.refresh_status() for s in self.sessions))
+        for s in self.sessions:
+            if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
+                problems.append(f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %")
         f = self.show.frame
         homes = []
         for s in self.sessions:
@@ -181,6 +204,7 @@ class Fleet:
                 if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
                     last_led[k] = c
                     self.sessions[k].led_now(c)
+                    self.leds[self.sessions[k].sysid] = tuple(int(x) for x in c)
                     self.record.leds_sent += 1
             if now >= self.t0:
                 await self._observe(flying, t)
@@ -202,12 +226,32 @@ class Fleet:
             self.lost.discard(s.sysid)
             flown[self.slot[k]] = ned_to_show(np.array(s.telemetry.pos_ned_m), h) + self.home_show_m[k]
             error = float(np.linalg.norm(flown[self.slot[k]] - planned[self.slot[k]]))
+            self.errors[s.sysid] = error
             if error > DEVIATION_ALERT_M and s.sysid not in self.deviating:
                 self.deviating.add(s.sysid)
                 self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: {error:.1f} m off its plan")
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
+
+    async def poll_status(self, period_s: float = 1.0) -> None:
+        """Keep armed/mode/battery/GPS fresh for the snapshot (run as a task while flying)."""
+        while True:
+            await asyncio.gather(*(s.refresh_status() for s in self.sessions), return_exceptions=True)
+            await asyncio.sleep(period_s)
+
+    def snapshot(self) -> list[DroneState]:
+        """Every drone as the operator sees it now (positions in the show frame)."""
+        h = self.show.frame.heading_deg
+        slot_of = {self.sessions[k].sysid: j for k, j in self.slot.items()}
+        out = []
+        for k, s in enumerate(self.sessions):
+            t = s.telemetry
+            home = self.home_show_m.get(k, np.zeros(3))
+            pos = ned_to_show(np.array(t.pos_ned_m), h) + home
+            out.append(DroneState(s.sysid, slot_of.get(s.sysid), tuple(float(x) for x in pos), t.armed, t.mode, t.battery_pct,
+                                  t.gps_ok, s.link_age_s(), self.leds.get(s.sysid, (0, 0, 0)), self.errors.get(s.sysid, float("nan"))))
+        return out
 
     async def land_all(self) -> None:
         """Land every drone where it is (the show's own end is already on the ground slots)."""
@@ -250,11 +294,13 @@ class Fleet:
     async def fly(self) -> FlightRecord:
         await self.preflight()
         await self.start()
+        status = asyncio.get_running_loop().create_task(self.poll_status())
         try:
             await self.stream()
         finally:
             await self.land_all()
             await self._wait_disarmed()
+            status.cancel()
         return self.record
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:

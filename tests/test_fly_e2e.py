@@ -98,8 +98,15 @@ def test_abort_mid_show_lands_everyone(digits):
 def test_preflight_failure_names_the_drone(digits):
     async def body(fleet, sim):
         sim.vehicles[3].gps_ok = False
-        with pytest.raises(PreflightError, match="drone 4"):
+        sim.vehicles[8].battery_override = 0.3
+        with pytest.raises(PreflightError) as info:
             await fleet.preflight()
+        message = str(info.value)
+        assert "drone 4: " in message and "drone 9: battery 30 %" in message
+        assert "\n" not in message
+        states = {s.sysid: s for s in fleet.snapshot()}
+        assert not states[4].gps_ok and states[9].battery_pct == pytest.approx(30) and states[1].gps_ok
+        assert states[1].link_age_s < 1.0 and not states[1].armed
 
     run(digits, body)
 
