@@ -80,7 +80,8 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[n
     examined = 0
     for s_lo, s_hi in zip(edges[:-1], edges[1:]):
         mid = start + 0.5 * (s_lo + s_hi) * delta
-        pairs = cKDTree(mid).query_pairs(radius + 2 * half, output_type="ndarray")
+        # Unbalanced, uncompacted trees build faster; each is queried once.
+        pairs = cKDTree(mid, balanced_tree=False, compact_nodes=False).query_pairs(radius + 2 * half, output_type="ndarray")
         if len(pairs) == 0:
             continue
         examined += len(pairs)
