@@ -358,3 +358,41 @@ def test_wind_pushes_and_the_controller_holds():
     q.step(250 * 8)
     assert pushed > 0.01  # it is pushed downwind...
     assert abs(q.pos[0, 0]) < 0.3 and abs(q.pos[1, 0] - 5) < 0.05  # ...and the integrator brings it back
+
+
+def test_link_impairment_loss_and_latency():
+    """Test-side impairment on one vehicle: half its packets lost, the rest 300 ms late."""
+    import socket as socketlib
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    def listen(sim, seconds):
+        s = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
+        s.settimeout(0.05)
+        heartbeat = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav.MAVLink(None, 245, 190))
+        t0, first, count = time.monotonic(), None, 0
+        while time.monotonic() - t0 < seconds:
+            s.sendto(heartbeat, ("127.0.0.1", sim.endpoints[0][1]))  # like a GCS, 20 Hz here so loss cannot hide us
+            try:
+                s.recv(65535)
+            except socketlib.timeout:
+                continue
+            first = first if first is not None else time.monotonic() - t0
+            count += 1
+        s.close()
+        return first, count
+
+    clean = SimFleet(1, stream_scale=0.2).start()
+    try:
+        _, baseline = listen(clean, 3.0)
+    finally:
+        clean.stop()
+    bad = SimFleet(1, stream_scale=0.2)
+    bad.vehicles[0].impairment.loss, bad.vehicles[0].impairment.latency_s = 0.5, 0.3
+    bad.start()
+    try:
+        first, impaired = listen(bad, 3.0)
+    finally:
+        bad.stop()
+    assert first is not None and first >= 0.25  # nothing arrives before the latency
+    assert 0.25 * baseline < impaired < 0.75 * baseline  # about half is lost (both directions count)
