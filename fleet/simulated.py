@@ -7,10 +7,14 @@ from fleet.sim.px4 import SimFleet
 from planner.show import Show
 
 
-def fleet_for_show(show: Show, speed: float = 1.0, stream_scale: float = 0.5) -> tuple[SimFleet, list[str]]:
-    """Vehicles on the show's slots (the sim's origin is the show's), and the MAVSDK URL of each."""
+def placement_for_show(show: Show) -> dict:
+    """SimFleet keywords that stand one vehicle on each of the show's ground slots, with the
+    simulator's origin at the show's."""
     f = show.frame
-    homes = show_to_ned(show.slots_m, f.heading_deg)
-    sim = SimFleet(show.drones, origin=(f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m), homes_ned_m=homes,
-                   speed=speed, stream_scale=stream_scale)
+    return {"origin": (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m), "homes_ned_m": show_to_ned(show.slots_m, f.heading_deg)}
+
+
+def fleet_for_show(show: Show, speed: float = 1.0, stream_scale: float = 0.5) -> tuple[SimFleet, list[str]]:
+    """Vehicles on the show's slots, and the MAVSDK URL of each."""
+    sim = SimFleet(show.drones, speed=speed, stream_scale=stream_scale, **placement_for_show(show))
     return sim, [f"udpout://127.0.0.1:{port}" for _, port in sim.endpoints]

@@ -105,7 +105,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     import json
 
-    from planner import showfile
     from planner.audit import check_report
 
     report = check_report(load_show(args.show))
@@ -196,21 +195,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.offline:
         return sim_offline(load_show(args.offline))
 
-    homes, origin, n = None, (47.397742, 8.545594, 488.0), args.drones
+    n, placement = args.drones, {}
     if args.show:
-        from fleet.frames import show_to_ned
+        from fleet.simulated import placement_for_show
 
         show = load_show(args.show)
-        f = show.frame
-        n, origin = show.drones, (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m)
-        homes = show_to_ned(show.slots_m, f.heading_deg)
+        n, placement = show.drones, placement_for_show(show)
     if n < 1:
         raise InputError(f"--drones {n}: give at least 1")
     binds = [args.bind_port + i for i in range(n)] if args.bind_port else None
     remotes = [args.base_port + i for i in range(n)] if args.base_port else None
     try:
-        fleet = SimFleet(n, bind_ports=binds, remote_ports=remotes, speed=args.speed, origin=origin, homes_ned_m=homes,
-                         stream_scale=args.stream_scale)
+        fleet = SimFleet(n, bind_ports=binds, remote_ports=remotes, speed=args.speed, stream_scale=args.stream_scale,
+                         **placement)
     except OSError as exc:
         raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
     with fleet:

@@ -135,7 +135,7 @@ def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarr
     are then sampled finely and each sample's distance is lowered by what the pair could close
     in half a fine step. The result is never above the true minimum.
     """
-    n, duration = len(stage.breaks_s), stage.duration_s
+    duration = stage.duration_s
     vmax = float(speeds.max(initial=0.0))
     dt = duration if vmax == 0 else max(radius / vmax, 1e-3)
     steps = max(1, int(np.ceil(duration / dt)))

@@ -75,7 +75,7 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
     slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
     lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
     staging = slots + lift
-    for step, f in zip(spec.steps, formations):
+    for f in formations:
         _check_clear_of_staging(f, spec.fleet.takeoff_altitude_m, sep, f"{spec.path}: {f.name}")
 
     stages, phases, repaired, reports = [], [], [], []

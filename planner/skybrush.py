@@ -415,7 +415,7 @@ def read_csv(data: bytes, source: str) -> Show:
         table = np.array(values)
         tables.append((name, table))
         end = max(end, table[-1, 0] / 1000)
-    for name, table in tables:
+    for _, table in tables:
         t = table[:, 0] / 1000
         p = from_nwu(table[:, 1:4])
         pieces = []

@@ -9,6 +9,7 @@ form for every drone at once, and the separation certificate works on the polyno
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -126,7 +127,7 @@ class Trajectory:
     def drones(self) -> int:
         return len(self.stages[0].start_m)
 
-    @property
+    @cached_property
     def starts_s(self) -> np.ndarray:
         """Start time of each stage, and the end of the show last: (stages + 1,)."""
         return np.concatenate([[0.0], np.cumsum([s.duration_s for s in self.stages])])

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -89,7 +87,6 @@ def test_lights_follow_formations_and_spares_stay_dark(letters):
 
 def test_tight_transition_is_repaired_and_certified():
     """Formations spaced under sqrt(2) x separation: the direct move comes too close, the repair fixes it."""
-    rng = np.random.default_rng(7)
     limits = Limits()
     # Two offset square lattices at 1.6 m, the second rotated 45 degrees: CAPT alone guarantees only 1.13 m.
     g = np.stack(np.meshgrid(np.arange(6), np.arange(6)), -1).reshape(-1, 2) * 1.6
