@@ -29,6 +29,8 @@ NEIGHBOURS = 8
 #: A reduced cost above -TOLERANCE_M2 counts as non-negative (float rounding in the potentials).
 TOLERANCE_M2 = 1e-6
 MAX_ROUNDS = 30
+#: The coarse problem that guides the first sparse graph has 1/COARSE_FACTOR of the drones.
+COARSE_FACTOR = 8
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,9 @@ def _problem(drones_m, goals_m, reserve_m) -> _Problem:
 
 
 def _unique(rows: np.ndarray, cols: np.ndarray, ncols: int) -> tuple[np.ndarray, np.ndarray]:
-    key = np.unique(rows.astype(np.int64) * ncols + cols)
+    """Distinct pairs, sorted by row then column."""
+    key = np.sort(rows.astype(np.int64) * ncols + cols)
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
     return key // ncols, key % ncols
 
 
@@ -123,22 +127,71 @@ def _initial_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
     if n * g <= DENSE_PAIRS:
         rows, cols = np.repeat(np.arange(n), g), np.tile(np.arange(g), n)
     else:
-        k = min(NEIGHBOURS, g)
+        k, kd = min(NEIGHBOURS, g), min(NEIGHBOURS, n)
         _, near_slot = cKDTree(slots).query(p.drones_m, k)
-        _, near_drone = cKDTree(p.drones_m).query(slots, min(NEIGHBOURS, n))
-        parts_r, parts_c = [np.repeat(np.arange(n), k), near_drone.ravel()], [near_slot.ravel(), np.repeat(np.arange(g), near_drone.shape[1])]
-        # Rank matchings along the axes: where the optimum is a long way from nearest neighbours
-        # (a horizontal grid onto a vertical picture), sorted order along x is close to it.
-        for axis in range(3):
-            by_drone = np.argsort(p.drones_m[:, axis], kind="stable")
-            by_slot = np.argsort(slots[:, axis], kind="stable")
-            rank = np.minimum((np.arange(n) * g) // n, g - 1)
-            for shift in (-2, -1, 0, 1, 2):
-                parts_r.append(by_drone)
-                parts_c.append(by_slot[np.clip(rank + shift, 0, g - 1)])
-        rows, cols = np.concatenate(parts_r), np.concatenate(parts_c)
+        _, near_drone = cKDTree(p.drones_m).query(slots, kd)
+        rows = [np.repeat(np.arange(n), k), near_drone.ravel()]
+        cols = [near_slot.ravel(), np.repeat(np.arange(g), kd)]
+        if not p.own_only and n >= 4 * COARSE_FACTOR:
+            guided_r, guided_c = _guided_edges(p, min(3 * k, g))
+            rows.append(guided_r)
+            cols.append(guided_c)
+        if not p.own_only:  # drones and slots in order along x: the graph always has a matching
+            rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
+            cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
     own_r, own_c = p.own_edges()
     return _unique(np.concatenate([rows, own_r]), np.concatenate([cols, own_c]), len(p.slots_m))
+
+
+def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs near where a coarse optimum sends each drone (and each slot's likely drone).
+
+    The optimum can be far from nearest neighbours (a horizontal ground grid onto a vertical
+    picture). A random sample of the drones and slots, solved by this same method, shows how the
+    formation moves; every drone is then paired with the slots around where its nearest sampled
+    drone's move would take it.
+    """
+    n, g = len(p.drones_m), p.geometric
+    rng = np.random.default_rng(0)
+    few = max(n // COARSE_FACTOR, 1)
+    sub_rows = np.sort(rng.choice(n, few, replace=False))
+    sub_cols = np.sort(rng.choice(g, min(g, -(-few * g // n)), replace=False))
+    sub = _Problem(p.drones_m[sub_rows], p.slots_m[sub_cols], p.bonus_m2[sub_cols], int((sub_cols < p.n_goals).sum()), False)
+    col_of_sub, _ = _solve(sub)
+    move = sub.slots_m[col_of_sub] - sub.drones_m
+    _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
+    _, ahead = cKDTree(p.slots_m[:g]).query(p.drones_m + move[nearest], k)
+    _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
+    _, behind = cKDTree(p.drones_m).query(p.slots_m[:g] - move[nearest], min(k, n))
+    return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])])
+
+
+def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: int):
+    """For each query q, the k smallest ``|p_i - q|^2 - potential_i`` and their i (exact).
+
+    A nearest-neighbour search once each point is lifted by ``sqrt(top - potential_i)``. The
+    potentials of an optimal assignment grow like a quadratic in the position (a shift and
+    stretch of the formation), which would make the lift huge and the search slow; that
+    quadratic ``p'Qp + 2p't`` is fitted, taken out exactly by a linear change of coordinates
+    (``|S p - S^-1 (q + t)|^2`` with ``S^2 = I - Q``), and only the small remainder is lifted.
+    """
+    basis = np.column_stack([points**2, 2 * points[:, [0, 0, 1]] * points[:, [1, 2, 2]], 2 * points, np.ones(len(points))])
+    coef = np.linalg.lstsq(basis, potential, rcond=None)[0]
+    quad = np.array([[coef[0], coef[3], coef[4]], [coef[3], coef[1], coef[5]], [coef[4], coef[5], coef[2]]])
+    lam, vec = np.linalg.eigh(np.eye(3) - quad)
+    lam = np.clip(lam, 0.05, 20.0)
+    quad = np.eye(3) - (vec * lam) @ vec.T
+    shift = coef[6:9]
+    rest = potential - np.einsum("ij,jk,ik->i", points, quad, points) - 2 * points @ shift
+    top = rest.max()
+    stretch, shrink = (vec * np.sqrt(lam)) @ vec.T, (vec / np.sqrt(lam)) @ vec.T
+    tree = cKDTree(np.column_stack([points @ stretch, np.sqrt(np.maximum(top - rest, 0.0))]))
+    moved = (queries + shift) @ shrink
+    d, idx = tree.query(np.column_stack([moved, np.zeros(len(queries))]), k)
+    d, idx = d.reshape(len(queries), -1), idx.reshape(len(queries), -1)
+    offset = (queries**2).sum(1) - (moved**2).sum(1) - top
+    return d**2 + offset[:, None], idx
 
 
 def _price(p: _Problem, u: np.ndarray, v: np.ndarray, k: int):
@@ -149,16 +202,10 @@ def _price(p: _Problem, u: np.ndarray, v: np.ndarray, k: int):
     """
     g = p.geometric
     shift = p.bonus_m2[:g] - v[:g]  # reduced cost = |a - b|^2 - u + shift
-    top = u.max()
-    lifted_rows = cKDTree(np.column_stack([p.drones_m, np.sqrt(np.maximum(top - u, 0.0))]))
-    d, near = lifted_rows.query(np.column_stack([p.slots_m[:g], np.zeros(g)]), k)
-    d, near = d.reshape(g, -1), near.reshape(g, -1)
-    col_reduced = d**2 - top + shift[:, None]
-    low = shift.min()
-    lifted_cols = cKDTree(np.column_stack([p.slots_m[:g], np.sqrt(np.maximum(shift - low, 0.0))]))
-    e, near_col = lifted_cols.query(np.column_stack([p.drones_m, np.zeros(len(u))]), k)
-    e, near_col = e.reshape(len(u), -1), near_col.reshape(len(u), -1)
-    row_reduced = e**2 + low - u[:, None]
+    col_reduced, near = _least(p.drones_m, u, p.slots_m[:g], min(k, len(u)))
+    col_reduced += shift[:, None]
+    row_reduced, near_col = _least(p.slots_m[:g], -shift, p.drones_m, min(k, g))
+    row_reduced -= u[:, None]
     worst = float(min(col_reduced[:, 0].min(), row_reduced[:, 0].min()))
     rows = np.concatenate([near.ravel(), np.repeat(np.arange(len(u)), near_col.shape[1])])
     cols = np.concatenate([np.repeat(np.arange(g), near.shape[1]), near_col.ravel()])
@@ -170,10 +217,11 @@ def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
     rows, cols = _initial_edges(p)
     dense = n * p.geometric <= DENSE_PAIRS
     pairs = n * p.geometric + (n if p.own_only else 0)
+    worst, v = -np.inf, None
     for rounds in range(1, MAX_ROUNDS + 1):
         cost = p.cost(rows, cols)
         try:
-            col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols))
+            col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols), v, -worst)
         except Unmatchable as e:  # more neighbours for the drone that could not be placed
             _, extra = cKDTree(p.slots_m[: p.geometric]).query(p.drones_m[e.row], min(8 * NEIGHBOURS, p.geometric))
             rows, cols = _unique(np.append(rows, np.full(len(extra), e.row)), np.append(cols, extra), ncols)

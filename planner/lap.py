@@ -123,7 +123,7 @@ def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col):  # pragm
 
 
 @njit(cache=True)
-def _auction(indptr, indices, cost, ncols, eps_final, price, col_of_row, row_of_col):  # pragma: no cover - compiled
+def _auction(indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col):  # pragma: no cover - compiled
     """Forward auction with epsilon scaling (Bertsekas): a fast warm start of matches and prices.
 
     Returns False if a phase runs out of its bid budget (no perfect matching, or a price war).
@@ -134,7 +134,7 @@ def _auction(indptr, indices, cost, ncols, eps_final, price, col_of_row, row_of_
     for e in range(len(cost)):
         lo = min(lo, cost[e])
         hi = max(hi, cost[e])
-    eps = max((hi - lo) / 8.0, eps_final)
+    eps = max(min((hi - lo) / 8.0, eps_start), eps_final)
     free = np.empty(nrows, np.int64)
     while True:
         for i in range(nrows):
@@ -188,30 +188,40 @@ class Unmatchable(ArithmeticError):
         self.row = row
 
 
-def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tuple[int, int]):
+def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tuple[int, int], v0: np.ndarray | None = None, slack: float = np.inf):
     """Minimum-cost matching of every row on the edges ``(rows[e], cols[e])``.
+
+    ``v0``, column duals of a similar problem (the same one with fewer edges), makes a warm start;
+    ``slack`` is how far they are from feasible (the most negative reduced cost).
 
     Returns ``(col_of_row, u, v, explored)``; ``explored`` counts columns settled by the
     augmenting searches (a measure of the work done). Raises Unmatchable if no matching covers
-    every row. Edges must be unique.
+    every row. Edges must be unique; sorted by row then column saves a sort.
     """
     nrows, ncols = shape
-    order = np.lexsort((cols, rows))
-    rows, cols, cost = rows[order], np.ascontiguousarray(cols[order], dtype=np.int64), np.ascontiguousarray(cost[order], dtype=np.float64)
+    key = rows.astype(np.int64) * ncols + cols
+    if not (key[1:] > key[:-1]).all():
+        order = np.argsort(key, kind="stable")
+        rows, cols, cost = rows[order], cols[order], cost[order]
+    cols, cost = np.ascontiguousarray(cols, dtype=np.int64), np.ascontiguousarray(cost, dtype=np.float64)
     indptr = np.searchsorted(rows, np.arange(nrows + 1)).astype(np.int64)
     u, v = np.zeros(nrows), np.zeros(ncols)
     col_of_row = np.full(nrows, -1, np.int64)
     row_of_col = np.full(ncols, -1, np.int64)
-    price = np.zeros(ncols)
-    if _auction(indptr, cols, cost, ncols, WARM_EPSILON * max(np.ptp(cost), 1.0), price, col_of_row, row_of_col):
+    spread = max(np.ptp(cost), 1.0)
+    starts = [(np.zeros(ncols), np.inf)] if v0 is None else [(-v0, slack), (np.zeros(ncols), np.inf)]
+    for price, eps in starts:
+        if not _auction(indptr, cols, cost, ncols, eps, WARM_EPSILON * spread, price, col_of_row, row_of_col):
+            continue
         v = -price
         explored = _solve(indptr, cols, cost, ncols, u, v, col_of_row, row_of_col)
         # The certificate needs v = 0 on free columns; a warm start may break that: start cold.
         if explored >= 0 and (v[row_of_col < 0] >= 0).all():
             return col_of_row, u, v, explored
-        u, v = np.zeros(nrows), np.zeros(ncols)
-        col_of_row[:] = -1
-        row_of_col[:] = -1
+        break
+    u, v = np.zeros(nrows), np.zeros(ncols)
+    col_of_row[:] = -1
+    row_of_col[:] = -1
     explored = _solve(indptr, cols, cost, ncols, u, v, col_of_row, row_of_col)
     if explored < 0:
         raise Unmatchable(-1 - explored)

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
+from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from planner.assignment import assign
@@ -95,3 +96,122 @@ def test_capt_separation_holds_for_optimal_straight_lines(n, seed):
     stage = line("t", start, a.targets(goal), Limits())
     report = certify_stages([stage], d / np.sqrt(2))
     assert report.ok, report.min_distance_m
+
+
+# --- Large problems: the sparse solver and its dual certificate --------------------------------
+
+def dense_optimum(drones, goals, reserve=None):
+    """scipy's optimum of the same problem on the full matrix (goal columns carry a bonus)."""
+    if reserve is None or len(drones) == len(goals):
+        cost = cdist(drones, goals, "sqeuclidean")
+        r, c = linear_sum_assignment(cost.T)
+        return cost.T[r, c].sum()
+    cost = cdist(drones, np.vstack([goals, reserve]), "sqeuclidean")
+    bonus = cost.max() * 10 + 1
+    cost[:, : len(goals)] -= bonus
+    r, c = linear_sum_assignment(cost)
+    return cost[r, c].sum() + bonus * len(goals)
+
+
+def all_reduced_costs_floor(p, u, v, block=256):
+    """min over every drone-slot pair of c - u - v, by brute force in blocks of rows."""
+    g = p.geometric
+    worst = np.inf
+    for s in range(0, len(u), block):
+        c = cdist(p.drones_m[s : s + block], p.slots_m[:g], "sqeuclidean") + p.bonus_m2[:g]
+        worst = min(worst, (c - u[s : s + block, None] - v[None, :g]).min())
+    return worst
+
+
+def instance(kind, n, rng):
+    if kind == "uniform":
+        return rng.uniform(0, 100, (n, 3)), rng.uniform(0, 100, (n, 3)) + [30, 0, 50]
+    if kind == "clustered":
+        centres = rng.uniform(0, 200, (5, 3))
+        return (centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)),
+                centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)) + [0, 0, 40])
+    if kind == "collinear":
+        t, s = rng.uniform(0, 500, n), rng.uniform(0, 500, n)
+        return np.c_[t, 2 * t, np.zeros(n)], np.c_[s, 2 * s, np.zeros(n)] + [0, 0, 0.0]
+    if kind == "lattices":  # integer grids: huge numbers of equal distances and tied optima
+        side = int(np.ceil(np.sqrt(n)))
+        grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 2.0
+        return np.c_[grid, np.zeros(n)], np.c_[grid[:, :1], np.full(n, 10.0), grid[:, 1:] + 20][rng.permutation(n)]
+    if kind == "duplicates":  # many drones on the very same points
+        pts = rng.uniform(0, 50, (n // 10, 3))
+        return pts[rng.integers(0, len(pts), n)], rng.uniform(0, 50, (n, 3)) + [0, 0, 20]
+    raise ValueError(kind)
+
+
+@pytest.mark.parametrize("kind", ["uniform", "clustered", "collinear", "lattices", "duplicates"])
+def test_sparse_assignment_returns_the_dense_optimum(kind):
+    rng = np.random.default_rng(len(kind))
+    n = 900
+    drones, goals = instance(kind, n, rng)
+    a = assign(drones, goals)
+    assert a.certificate.edges < n * n / 4  # it really was sparse
+    assert a.certificate.optimal and a.certificate.pairs == n * n
+    assert np.isclose(a.cost_m2, dense_optimum(drones, goals), rtol=1e-10, atol=1e-6)
+    assert sorted(a.goal_of_drone) == list(range(n))
+
+
+def test_sparse_assignment_with_spares_and_reserve_slots_is_optimal():
+    rng = np.random.default_rng(7)
+    drones, goals = rng.uniform(0, 120, (700, 3)), rng.uniform(0, 120, (600, 3)) + [0, 0, 40]
+    reserve = drones + [0, 0, 6]
+    a = assign(drones, goals, reserve)
+    assert a.certificate.optimal
+    assert np.isclose(a.cost_m2, dense_optimum(drones, goals, reserve), rtol=1e-10)
+    assert sorted(a.goal_of_drone[a.flying]) == list(range(600))
+    assert len(set(a.reserve_of_drone[~a.flying])) == 100
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 60), st.integers(0, 3), st.integers(0, 2**31))
+def test_sparse_path_equals_dense_on_small_problems(m, spares, seed):
+    """Every problem forced down the sparse path (candidates, pricing rounds, coarse guide)."""
+    import planner.assignment as module
+
+    rng = np.random.default_rng(seed)
+    drones, goals = rng.uniform(0, 30, (m + spares, 3)), rng.uniform(0, 30, (m, 3))
+    reserve = rng.uniform(0, 30, (m + spares, 3)) if spares else None
+    saved = module.DENSE_PAIRS
+    module.DENSE_PAIRS = 0
+    try:
+        a = assign(drones, goals, reserve)
+    finally:
+        module.DENSE_PAIRS = saved
+    assert a.certificate.optimal
+    expected = dense_optimum(drones, goals, reserve) if reserve is not None else brute_or_dense(drones, goals)
+    assert np.isclose(a.cost_m2, expected, rtol=1e-9, atol=1e-6)
+
+
+def brute_or_dense(drones, goals):
+    """Spares stay put (cost 0): the cheapest choice of len(goals) drones."""
+    cost = cdist(drones, goals, "sqeuclidean")
+    r, c = linear_sum_assignment(cost)
+    return cost[r, c].sum()
+
+
+def test_the_certificate_prices_every_pair_exactly_and_rejects_a_missing_optimal_pair():
+    from planner.assignment import NEIGHBOURS, TOLERANCE_M2, _price, _problem
+    from planner.lap import solve_sparse
+
+    rng = np.random.default_rng(3)
+    n = 600
+    drones, goals = rng.uniform(0, 80, (n, 3)), rng.uniform(0, 80, (n, 3)) + [20, 0, 30]
+    p = _problem(drones, goals, None)
+    rows, cols = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)
+    best, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), p.shape)
+    worst, _, _ = _price(p, u, v, NEIGHBOURS)
+    assert worst >= -TOLERANCE_M2
+    assert np.isclose(worst, all_reduced_costs_floor(p, u, v), atol=1e-6)
+
+    # Take one optimal pair out of the graph: the solve on what is left is optimal there, but the
+    # certificate over all pairs must refuse it, and the lifted search must agree with brute force.
+    keep = ~((rows == 17) & (cols == best[17]))
+    col_of_row, u, v, _ = solve_sparse(rows[keep], cols[keep], p.cost(rows[keep], cols[keep]), p.shape)
+    assert col_of_row[17] != best[17]
+    worst, _, _ = _price(p, u, v, NEIGHBOURS)
+    assert worst < -TOLERANCE_M2
+    assert np.isclose(worst, all_reduced_costs_floor(p, u, v), rtol=1e-9, atol=1e-6)
