@@ -18,9 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from planner.errors import InputError
-from planner.lap import Unmatchable, solve_sparse
+from planner.lap import solve_sparse
 
 #: Problems with at most this many pairs are solved on all of them.
 DENSE_PAIRS = 250_000
@@ -121,27 +122,34 @@ def _unique(rows: np.ndarray, cols: np.ndarray, ncols: int) -> tuple[np.ndarray,
     return key // ncols, key % ncols
 
 
-def _initial_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+def _dense_graph(p: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every pair, with its cost."""
+    n, g = len(p.drones_m), p.geometric
+    rows, cols = np.repeat(np.arange(n), g), np.tile(np.arange(g), n)
+    cost = (cdist(p.drones_m, p.slots_m[:g], "sqeuclidean") + p.bonus_m2[:g]).ravel()
+    own_r, own_c = p.own_edges()
+    return np.concatenate([rows, own_r]), np.concatenate([cols, own_c]), np.concatenate([cost, p.cost(own_r, own_c)])
+
+
+def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+    """The first candidate graph: nearest neighbours both ways, where a coarse optimum leads, and
+    (so the graph always has a matching of every drone) drones and slots in order along x."""
     n, g = len(p.drones_m), p.geometric
     slots = p.slots_m[:g]
-    if n * g <= DENSE_PAIRS:
-        rows, cols = np.repeat(np.arange(n), g), np.tile(np.arange(g), n)
-    else:
-        k, kd = min(NEIGHBOURS, g), min(NEIGHBOURS, n)
-        _, near_slot = cKDTree(slots).query(p.drones_m, k)
-        _, near_drone = cKDTree(p.drones_m).query(slots, kd)
-        rows = [np.repeat(np.arange(n), k), near_drone.ravel()]
-        cols = [near_slot.ravel(), np.repeat(np.arange(g), kd)]
-        if not p.own_only and n >= 4 * COARSE_FACTOR:
+    k, kd = min(NEIGHBOURS, g), min(NEIGHBOURS, n)
+    _, near_slot = cKDTree(slots).query(p.drones_m, k)
+    _, near_drone = cKDTree(p.drones_m).query(slots, kd)
+    rows = [np.repeat(np.arange(n), k), near_drone.ravel()]
+    cols = [near_slot.ravel(), np.repeat(np.arange(g), kd)]
+    if not p.own_only:
+        if n >= 4 * COARSE_FACTOR:
             guided_r, guided_c = _guided_edges(p, min(3 * k, g))
             rows.append(guided_r)
             cols.append(guided_c)
-        if not p.own_only:  # drones and slots in order along x: the graph always has a matching
-            rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
-            cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
+        cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
     own_r, own_c = p.own_edges()
-    return _unique(np.concatenate([rows, own_r]), np.concatenate([cols, own_c]), len(p.slots_m))
+    return _unique(np.concatenate(rows + [own_r]), np.concatenate(cols + [own_c]), len(p.slots_m))
 
 
 def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -214,21 +222,15 @@ def _price(p: _Problem, u: np.ndarray, v: np.ndarray, k: int):
 
 def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
     n, ncols = p.shape
-    rows, cols = _initial_edges(p)
-    dense = n * p.geometric <= DENSE_PAIRS
     pairs = n * p.geometric + (n if p.own_only else 0)
+    if n * p.geometric <= DENSE_PAIRS:
+        rows, cols, cost = _dense_graph(p)
+        col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols))
+        return col_of_row, OptimalityCertificate(pairs, len(rows), 1, float((cost - u[rows] - v[cols]).min()))
+    rows, cols = _sparse_edges(p)
     worst, v = -np.inf, None
     for rounds in range(1, MAX_ROUNDS + 1):
-        cost = p.cost(rows, cols)
-        try:
-            col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols), v, -worst)
-        except Unmatchable as e:  # more neighbours for the drone that could not be placed
-            _, extra = cKDTree(p.slots_m[: p.geometric]).query(p.drones_m[e.row], min(8 * NEIGHBOURS, p.geometric))
-            rows, cols = _unique(np.append(rows, np.full(len(extra), e.row)), np.append(cols, extra), ncols)
-            continue
-        if dense:
-            worst = float((cost - u[rows] - v[cols]).min())
-            return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, worst)
+        col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst)
         worst, near_r, near_c = _price(p, u, v, NEIGHBOURS)
         if worst >= -TOLERANCE_M2:
             return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, worst)
