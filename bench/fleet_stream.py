@@ -72,7 +72,7 @@ def run(n: int, seconds: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.dls"
         path.write_bytes(showfile.dumps(show))
-        sim = SimProcess(path)
+        sim = SimProcess(path, n)
         try:
             record, cpu, wall = asyncio.run(stream(show, sim.urls, seconds))
         finally:

@@ -189,6 +189,19 @@ def cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def shard_range(shard: str | None, n: int) -> tuple[int, int]:
+    """Vehicles [first, last) of shard "K/COUNT" (1-based) of an n-vehicle fleet."""
+    if not shard:
+        return 0, n
+    try:
+        k, count = (int(x) for x in shard.split("/"))
+    except ValueError:
+        k = count = 0
+    if not 1 <= k <= count <= n:
+        raise InputError(f"--shard {shard}: give K/COUNT with 1 <= K <= COUNT <= {n}, e.g. 2/4")
+    return (k - 1) * n // count, k * n // count
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from fleet.sim.px4 import SimFleet
 
@@ -203,11 +216,15 @@ def cmd_sim(args: argparse.Namespace) -> int:
         n, placement = show.drones, placement_for_show(show)
     if n < 1:
         raise InputError(f"--drones {n}: give at least 1")
-    binds = [args.bind_port + i for i in range(n)] if args.bind_port else None
-    remotes = [args.base_port + i for i in range(n)] if args.base_port else None
+    first, last = shard_range(args.shard, n)
+    if "homes_ned_m" in placement:
+        placement["homes_ned_m"] = placement["homes_ned_m"][first:last]
+    n = last - first
+    binds = [args.bind_port + first + i for i in range(n)] if args.bind_port else None
+    remotes = [args.base_port + first + i for i in range(n)] if args.base_port else None
     try:
         fleet = SimFleet(n, bind_ports=binds, remote_ports=remotes, speed=args.speed, stream_scale=args.stream_scale,
-                         **placement)
+                         first_sysid=first + 1, **placement)
     except OSError as exc:
         raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
     with fleet:
@@ -325,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
     s.add_argument("--stream-scale", type=float, default=1.0, help="telemetry rates as a fraction of PX4's")
+    s.add_argument("--shard", metavar="K/COUNT", help="run only the K-th of COUNT equal parts of the fleet (one process each)")
     s.add_argument("--offline", type=Path, metavar="SHOW", help="fly this show through the dynamics without MAVLink and report tracking error")
     s.set_defaults(run=cmd_sim)
 

@@ -16,41 +16,60 @@ from gcs.flight_report import render_report, summary
 from planner.errors import InputError
 
 
-class SimProcess:
-    """``dls sim --show SHOW`` in a child process; its vehicles' ports are read from its output."""
+#: Vehicles per simulator process: past about this many one Python process falls behind PX4's
+#: telemetry rates (bench/sim_fleet.py).
+VEHICLES_PER_PROCESS = 50
 
-    def __init__(self, show_path: Path, base_port: int = 0) -> None:
-        cmd = [sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", "0.5",
-               "--base-port", str(base_port or 0)]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+class SimProcess:
+    """``dls sim --show SHOW`` in child processes (one per VEHICLES_PER_PROCESS vehicles, each a
+    shard with its own system ids); the vehicles' ports are read from their output."""
+
+    def __init__(self, show_path: Path, drones: int, base_port: int = 0) -> None:
+        count = max(1, -(-drones // VEHICLES_PER_PROCESS))
+        self.procs = [
+            subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", "0.5",
+                              "--base-port", str(base_port or 0), "--shard", f"{k}/{count}"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for k in range(1, count + 1)
+        ]
         self.ports: list[int] = []
-        end = time.monotonic() + 30
-        for line in self.proc.stdout:
+        for proc in self.procs:
+            ports = self._read_ports(proc)
+            if not ports:
+                err = proc.stderr.read() if proc.poll() is not None else ""
+                self.stop()
+                raise InputError(f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})")
+            self.ports += ports
+
+    @staticmethod
+    def _read_ports(proc: subprocess.Popen) -> list[int]:
+        ports, end = [], time.monotonic() + 30
+        for line in proc.stdout:
             m = re.match(r"vehicle \d+: udp 127\.0\.0\.1:(\d+)", line)
             if m:
-                self.ports.append(int(m.group(1)))
+                ports.append(int(m.group(1)))
             if line.startswith("running") or time.monotonic() > end:
                 break
-        if not self.ports:
-            err = self.proc.stderr.read() if self.proc.poll() is not None else ""
-            self.stop()
-            raise InputError(f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})")
+        return ports
 
     @property
     def urls(self) -> list[str]:
         return [f"udpout://127.0.0.1:{p}" for p in self.ports]
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in self.procs:
             try:
-                self.proc.wait(timeout=10)
+                proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                self.proc.kill()
+                proc.kill()
 
 
 def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0) -> int:
-    proc = SimProcess(show_path) if sim else None
+    proc = SimProcess(show_path, show.drones) if sim else None
     try:
         urls = proc.urls if proc else urls
         record = asyncio.run(_fly(show, urls, rate_hz))

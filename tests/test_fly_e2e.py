@@ -166,3 +166,43 @@ def test_emergencies_land_one_refuse_unconfirmed_kill_hold_all(digits):
     assert landed_alone
     assert modes == {"HOLD"}
     assert not sim.dyn.armed.any()
+
+
+def test_a_fleet_sharded_over_simulator_processes_is_one_fleet(digits, tmp_path, monkeypatch):
+    """Past VEHICLES_PER_PROCESS the simulator runs in several processes (shards with their own
+    system ids); the GCS sees one fleet, every drone on a slot, ids all distinct."""
+    import gcs.fly
+    from planner import showfile
+
+    monkeypatch.setattr(gcs.fly, "VEHICLES_PER_PROCESS", 6)
+    path = tmp_path / "digits.dls"
+    path.write_bytes(showfile.dumps(digits))
+    sim = gcs.fly.SimProcess(path, digits.drones)
+    try:
+        assert len(sim.procs) == 3 and len(sim.ports) == 16
+
+        async def main():
+            fleet = Fleet(digits, sim.urls)
+            try:
+                await fleet.connect()
+                await fleet.preflight()
+                return sorted(s.sysid for s in fleet.sessions), dict(fleet.record.slot_of_drone)
+            finally:
+                await fleet.close()
+
+        sysids, slots = asyncio.run(main())
+    finally:
+        sim.stop()
+    assert sysids == list(range(1, 17))
+    assert sorted(slots.values()) == list(range(16))
+
+
+def test_shard_arguments_are_checked():
+    from gcs.cli import shard_range
+    from planner.errors import InputError
+
+    assert [shard_range(f"{k}/3", 16) for k in (1, 2, 3)] == [(0, 5), (5, 10), (10, 16)]
+    assert shard_range(None, 16) == (0, 16)
+    for bad in ("0/3", "4/3", "2", "a/b", "1/17"):
+        with pytest.raises(InputError, match="--shard"):
+            shard_range(bad, 16)

@@ -100,6 +100,7 @@ class Vehicle:
     offboard_since: float = 0.0
     failsafe: bool = False
     landed_since: float | None = None
+    first_sysid: int = 1  # system id of vehicle 0 of its SimFleet (shards of one fleet count on)
     hold_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rtl_phase: int = 0
     gps_ok: bool = True
@@ -117,7 +118,7 @@ class Vehicle:
 
     @property
     def sysid(self) -> int:
-        return self.index + 1
+        return self.first_sysid + self.index
 
     @property
     def mode_name(self) -> str:
@@ -132,10 +133,11 @@ class SimFleet:
     def __init__(self, n: int, bind_ports: list[int] | None = None, remote_ports: list[int] | None = None,
                  origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0), spacing_m: float = 3.0,
                  speed: float = 1.0, stream_scale: float = 1.0, host: str = "127.0.0.1", seed: int = 0,
-                 homes_ned_m: np.ndarray | None = None) -> None:
+                 homes_ned_m: np.ndarray | None = None, first_sysid: int = 1) -> None:
         """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
         (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
-        setpoints relative to its own home."""
+        setpoints relative to its own home. Vehicle i has system id ``first_sysid + i``, so one
+        large fleet can run as several SimFleets in several processes."""
         self.n, self.speed, self.origin, self.host = n, speed, origin, host
         self.dyn = Quadrotors(n)
         if homes_ned_m is None:
@@ -152,16 +154,16 @@ class SimFleet:
             s.bind((host, bind_ports[i] if bind_ports else 0))
             s.setblocking(False)
             remote = (host, remote_ports[i]) if remote_ports else None
-            v = Vehicle(i, s, remote)
+            v = Vehicle(i, s, remote, first_sysid=first_sysid)
             for name, hz in STREAMS.items():
                 v.interval[name] = hz * (stream_scale if name != "HEARTBEAT" else 1.0)
             v.hold_ned = self.home[i].copy()
             self.vehicles.append(v)
             self.sel.register(s, selectors.EVENT_READ, v)
-        self.mavs = [mav.MAVLink(None, srcSystem=i + 1, srcComponent=1) for i in range(n)]
+        self.mavs = [mav.MAVLink(None, srcSystem=first_sysid + i, srcComponent=1) for i in range(n)]
         for m in self.mavs:
             m.robust_parsing = True
-        self.parsers = [mav.MAVLink(None, srcSystem=i + 1, srcComponent=1) for i in range(n)]
+        self.parsers = [mav.MAVLink(None, srcSystem=first_sysid + i, srcComponent=1) for i in range(n)]
         for p in self.parsers:
             p.robust_parsing = True
         self.t0 = time.monotonic()
