@@ -133,7 +133,7 @@ def _dense_graph(p: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
     """The first candidate graph: nearest neighbours both ways, where a coarse optimum leads, and
-    (so the graph always has a matching of every drone) drones and slots in order along x."""
+    a matching of every drone (so the graph always has one)."""
     n, g = len(p.drones_m), p.geometric
     slots = p.slots_m[:g]
     k, kd = min(NEIGHBOURS, g), min(NEIGHBOURS, n)
@@ -146,8 +146,9 @@ def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
             guided_r, guided_c = _guided_edges(p, min(3 * k, g))
             rows.append(guided_r)
             cols.append(guided_c)
-        rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
-        cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
+        else:  # drones and slots in order along x: a matching of every drone
+            rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
+            cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
     own_r, own_c = p.own_edges()
     return _unique(np.concatenate(rows + [own_r]), np.concatenate(cols + [own_c]), len(p.slots_m))
 
@@ -169,10 +170,31 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     col_of_sub, _ = _solve(sub)
     move = sub.slots_m[col_of_sub] - sub.drones_m
     _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
-    _, ahead = cKDTree(p.slots_m[:g]).query(p.drones_m + move[nearest], k)
+    predicted = p.drones_m + move[nearest]
+    _, ahead = cKDTree(p.slots_m[:g]).query(predicted, k)
     _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
     _, behind = cKDTree(p.drones_m).query(p.slots_m[:g] - move[nearest], min(k, n))
-    return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])])
+    greedy = _greedy_matching(predicted, p.slots_m[:g])  # so the graph has a matching of every drone
+    return (np.concatenate([np.repeat(np.arange(n), k), behind.ravel(), np.arange(n)]),
+            np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1]), greedy]))
+
+
+def _greedy_matching(wanted_m: np.ndarray, slots_m: np.ndarray) -> np.ndarray:
+    """A slot for every point, near where it wants to go: each round, every unmatched point asks
+    for the nearest free slot and the closest asker gets it."""
+    slot_of = np.full(len(wanted_m), -1)
+    free = np.ones(len(slots_m), bool)
+    todo = np.arange(len(wanted_m))
+    while len(todo):
+        open_slots = np.flatnonzero(free)
+        d, pick = cKDTree(slots_m[open_slots]).query(wanted_m[todo])
+        pick = open_slots[pick]
+        order = np.lexsort((d, pick))
+        won = order[np.concatenate([[True], pick[order][1:] != pick[order][:-1]])]
+        slot_of[todo[won]] = pick[won]
+        free[pick[won]] = False
+        todo = np.delete(todo, won)
+    return slot_of
 
 
 def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: int):
@@ -220,6 +242,30 @@ def _price(p: _Problem, u: np.ndarray, v: np.ndarray, k: int):
     return worst, rows, cols
 
 
+class _Swaps:
+    """Cheap pricing between full rounds: the pairs a swap with a neighbour would make.
+
+    A drone's neighbours may take its slot, and it may take its slot's neighbouring slots; these
+    pairs hold most violations while the duals are far off, at a fraction of a full pricing.
+    """
+
+    def __init__(self, p: _Problem, k: int = 2 * NEIGHBOURS):
+        g = p.geometric
+        self.p = p
+        self.drone_near = cKDTree(p.drones_m).query(p.drones_m, min(k, len(p.drones_m)))[1]
+        self.slot_near = cKDTree(p.slots_m[:g]).query(p.slots_m[:g], min(k, g))[1]
+
+    def violations(self, col_of_row: np.ndarray, u: np.ndarray, v: np.ndarray):
+        g = self.p.geometric
+        mine = np.flatnonzero(col_of_row < g)
+        taken = col_of_row[mine]
+        rows = np.concatenate([self.drone_near[mine].ravel(), np.repeat(mine, self.slot_near.shape[1])])
+        cols = np.concatenate([np.repeat(taken, self.drone_near.shape[1]), self.slot_near[taken].ravel()])
+        reduced = self.p.cost(rows, cols) - u[rows] - v[cols]
+        bad = reduced < -TOLERANCE_M2
+        return float(reduced.min(initial=0.0)), rows[bad], cols[bad]
+
+
 def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
     n, ncols = p.shape
     pairs = n * p.geometric + (n if p.own_only else 0)
@@ -228,12 +274,16 @@ def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
         col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols))
         return col_of_row, OptimalityCertificate(pairs, len(rows), 1, float((cost - u[rows] - v[cols]).min()))
     rows, cols = _sparse_edges(p)
-    worst, v = -np.inf, None
+    local = _Swaps(p)
+    worst, v, col_of_row = -np.inf, None, None
     for rounds in range(1, MAX_ROUNDS + 1):
-        col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst)
-        worst, near_r, near_c = _price(p, u, v, NEIGHBOURS)
-        if worst >= -TOLERANCE_M2:
-            return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, worst)
+        col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst, col_of_row)
+        slack, near_r, near_c = local.violations(col_of_row, u, v)
+        if len(near_r) < n // 100:  # little left to gain nearby: price every pair
+            slack, near_r, near_c = _price(p, u, v, NEIGHBOURS)
+            if slack >= -TOLERANCE_M2:
+                return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, slack)
+        worst = slack
         rows, cols = _unique(np.concatenate([rows, near_r]), np.concatenate([cols, near_c]), ncols)
     raise ArithmeticError(f"assignment did not converge in {MAX_ROUNDS} rounds (worst reduced cost {worst:.3g} m^2)")
 

@@ -126,6 +126,8 @@ def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col):  # pragm
 def _auction(indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col):  # pragma: no cover - compiled
     """Forward auction with epsilon scaling (Bertsekas): a fast warm start of matches and prices.
 
+    Matches given on entry are kept while they satisfy epsilon-complementary slackness, at the
+    start of every phase: a warm start from a previous solve rebids only where it changed.
     Returns False if a phase runs out of its bid budget (no perfect matching, or a price war).
     """
     nrows = len(indptr) - 1
@@ -137,14 +139,24 @@ def _auction(indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_r
     eps = max(min((hi - lo) / 8.0, eps_start), eps_final)
     free = np.empty(nrows, np.int64)
     while True:
-        for i in range(nrows):
-            col_of_row[i] = -1
-        for j in range(ncols):
-            row_of_col[j] = -1
-        for i in range(nrows):
-            free[i] = nrows - 1 - i
-        nfree = nrows
-        budget = 50 * nrows + 1000
+        nfree = 0
+        for i in range(nrows - 1, -1, -1):
+            j = col_of_row[i]
+            if j >= 0:
+                best = -np.inf
+                mine = -np.inf
+                for e in range(indptr[i], indptr[i + 1]):
+                    w = -cost[e] - price[indices[e]]
+                    best = max(best, w)
+                    if indices[e] == j:
+                        mine = w
+                if mine >= best - eps:
+                    continue
+                col_of_row[i] = -1
+                row_of_col[j] = -1
+            free[nfree] = i
+            nfree += 1
+        budget = 400 * nrows + 1000
         while nfree > 0:
             budget -= 1
             if budget < 0:
@@ -188,11 +200,13 @@ class Unmatchable(ArithmeticError):
         self.row = row
 
 
-def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tuple[int, int], v0: np.ndarray | None = None, slack: float = np.inf):
+def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tuple[int, int], v0: np.ndarray | None = None,
+                 slack: float = np.inf, match0: np.ndarray | None = None):
     """Minimum-cost matching of every row on the edges ``(rows[e], cols[e])``.
 
     ``v0``, column duals of a similar problem (the same one with fewer edges), makes a warm start;
-    ``slack`` is how far they are from feasible (the most negative reduced cost).
+    ``slack`` is how far they are from feasible (the most negative reduced cost) and ``match0``
+    (column of each row) its matching, kept where it still satisfies the optimality conditions.
 
     Returns ``(col_of_row, u, v, explored)``; ``explored`` counts columns settled by the
     augmenting searches (a measure of the work done). Raises Unmatchable if no matching covers
@@ -209,8 +223,13 @@ def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tu
     col_of_row = np.full(nrows, -1, np.int64)
     row_of_col = np.full(ncols, -1, np.int64)
     spread = max(np.ptp(cost), 1.0)
-    starts = [(np.zeros(ncols), np.inf)] if v0 is None else [(-v0, slack), (np.zeros(ncols), np.inf)]
-    for price, eps in starts:
+    starts = [(np.zeros(ncols), np.inf, None)] if v0 is None else [(-v0, slack, match0), (np.zeros(ncols), np.inf, None)]
+    for price, eps, match in starts:
+        col_of_row[:] = -1
+        row_of_col[:] = -1
+        if match is not None:
+            col_of_row[:] = match
+            row_of_col[match] = np.arange(nrows)
         if not _auction(indptr, cols, cost, ncols, eps, WARM_EPSILON * spread, price, col_of_row, row_of_col):
             continue
         v = -price
