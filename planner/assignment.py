@@ -279,7 +279,7 @@ def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
     for rounds in range(1, MAX_ROUNDS + 1):
         col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst, col_of_row)
         slack, near_r, near_c = local.violations(col_of_row, u, v)
-        if len(near_r) < n // 100:  # little left to gain nearby: price every pair
+        if len(near_r) <= n // 100:  # little left to gain nearby: price every pair
             slack, near_r, near_c = _price(p, u, v, NEIGHBOURS)
             if slack >= -TOLERANCE_M2:
                 return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, slack)
