@@ -146,9 +146,10 @@ def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
             guided_r, guided_c = _guided_edges(p, min(3 * k, g))
             rows.append(guided_r)
             cols.append(guided_c)
-        else:  # drones and slots in order along x: a matching of every drone
-            rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
-            cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
+        # Drones and slots in order along x: a matching of every drone, and close to the optimum
+        # where only x matters (a horizontal grid onto a vertical picture).
+        rows.append(np.argsort(p.drones_m[:, 0], kind="stable"))
+        cols.append(np.argsort(slots[:, 0], kind="stable")[(np.arange(n) * g) // n])
     own_r, own_c = p.own_edges()
     return _unique(np.concatenate(rows + [own_r]), np.concatenate(cols + [own_c]), len(p.slots_m))
 
@@ -174,27 +175,7 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     _, ahead = cKDTree(p.slots_m[:g]).query(predicted, k)
     _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
     _, behind = cKDTree(p.drones_m).query(p.slots_m[:g] - move[nearest], min(k, n))
-    greedy = _greedy_matching(predicted, p.slots_m[:g])  # so the graph has a matching of every drone
-    return (np.concatenate([np.repeat(np.arange(n), k), behind.ravel(), np.arange(n)]),
-            np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1]), greedy]))
-
-
-def _greedy_matching(wanted_m: np.ndarray, slots_m: np.ndarray) -> np.ndarray:
-    """A slot for every point, near where it wants to go: each round, every unmatched point asks
-    for the nearest free slot and the closest asker gets it."""
-    slot_of = np.full(len(wanted_m), -1)
-    free = np.ones(len(slots_m), bool)
-    todo = np.arange(len(wanted_m))
-    while len(todo):
-        open_slots = np.flatnonzero(free)
-        d, pick = cKDTree(slots_m[open_slots]).query(wanted_m[todo])
-        pick = open_slots[pick]
-        order = np.lexsort((d, pick))
-        won = order[np.concatenate([[True], pick[order][1:] != pick[order][:-1]])]
-        slot_of[todo[won]] = pick[won]
-        free[pick[won]] = False
-        todo = np.delete(todo, won)
-    return slot_of
+    return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])])
 
 
 def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: int):
@@ -279,7 +260,7 @@ def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
     for rounds in range(1, MAX_ROUNDS + 1):
         col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst, col_of_row)
         slack, near_r, near_c = local.violations(col_of_row, u, v)
-        if len(near_r) <= n // 100:  # little left to gain nearby: price every pair
+        if len(near_r) <= n // 20:  # little left to gain nearby: price every pair
             slack, near_r, near_c = _price(p, u, v, NEIGHBOURS)
             if slack >= -TOLERANCE_M2:
                 return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, slack)
