@@ -8,8 +8,10 @@ Small problems are solved on every pair. Large ones never build the N x M matrix
 (planner.lap) runs on a sparse graph of candidate pairs and returns dual potentials; every pair
 left out is then priced at once by a nearest-neighbour query in a lifted space
 (``|a - b|^2 - u = |(a, sqrt(U - u)) - (b, 0)|^2 - U``), pairs with a negative reduced cost are
-added, and the graph is solved again until none is left. The result is optimal for the full
-problem, and its certificate says so.
+added, and the graph is solved again until none is left (between full pricings the pairs a swap
+with a neighbour would make are priced first: cheap, and they hold most violations early on).
+The first graph is guided by a coarse problem (a sample of the drones, solved the same way).
+The result is optimal for the full problem, and its certificate says so.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ DENSE_PAIRS = 250_000
 NEIGHBOURS = 8
 #: A reduced cost above -TOLERANCE_M2 counts as non-negative (float rounding in the potentials).
 TOLERANCE_M2 = 1e-6
-MAX_ROUNDS = 30
+MAX_ROUNDS = 100
 #: The coarse problem that guides the first sparse graph has 1/COARSE_FACTOR of the drones.
 COARSE_FACTOR = 8
 
