@@ -93,7 +93,8 @@ class Session:
     async def refresh_status(self) -> None:
         t = self.telemetry
         t.armed = bool(await self.tel.armed())
-        t.mode = str(await self.tel.flight_mode()).split(".")[-1]
+        mode = await self.tel.flight_mode()
+        t.mode = getattr(mode, "name", str(mode))  # an IntEnum: str() would give its number
         t.battery_pct = float((await self.tel.battery()).remaining_percent)
         t.gps_ok = bool((await self.tel.health()).is_global_position_ok)
 

@@ -91,10 +91,11 @@ class Fleet:
         self.t0: float | None = None
         self._abort = asyncio.Event()
         self.mavsdk: Mavsdk | None = None
-        self.lost: set[int] = set()
+        self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
         self.deviating: set[int] = set()
         self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
         self.errors: dict[int, float] = {}  # sysid -> latest tracking error
+        self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
 
     # --- connection and preflight -------------------------------------------------------------
 
@@ -220,10 +221,13 @@ class Fleet:
             age = s.link_age_s()
             if age > LINK_ALERT_S:
                 if s.sysid not in self.lost:
-                    self.lost.add(s.sysid)
+                    self.lost[s.sysid] = t - age
                     self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link lost ({age:.1f} s without telemetry)")
                 continue
-            self.lost.discard(s.sysid)
+            if s.sysid in self.lost:
+                task = asyncio.get_running_loop().create_task(self._report_return(s, t, t - self.lost.pop(s.sysid)))
+                self._tasks.add(task)
+                task.add_done_callback(self._tasks.discard)
             flown[self.slot[k]] = ned_to_show(np.array(s.telemetry.pos_ned_m), h) + self.home_show_m[k]
             error = float(np.linalg.norm(flown[self.slot[k]] - planned[self.slot[k]]))
             self.errors[s.sysid] = error
@@ -233,6 +237,16 @@ class Fleet:
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
+
+    async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
+        """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""
+        await asyncio.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
+        try:
+            await asyncio.wait_for(s.refresh_status(), 2.0)
+            mode = s.telemetry.mode
+        except Exception:  # noqa: BLE001 - the alert matters more than the mode
+            mode = "unknown"
+        self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {mode}")
 
     async def poll_status(self, period_s: float = 1.0) -> None:
         """Keep armed/mode/battery/GPS fresh for the snapshot (run as a task while flying)."""

@@ -111,7 +111,7 @@ def test_preflight_failure_names_the_drone(digits):
     run(digits, body)
 
 
-def test_a_silent_drone_raises_an_alert_and_the_show_goes_on(digits):
+def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits):
     async def body(fleet, sim):
         await fleet.preflight()
         await fleet.start()
@@ -124,9 +124,15 @@ def test_a_silent_drone_raises_an_alert_and_the_show_goes_on(digits):
         alert_after = time.monotonic() - cut
         ticks_before = len(fleet.record.t_s)
         await asyncio.sleep(4.0)
+        sim.vehicles[5].impairment.outage_until = 0.0  # it comes back, after PX4's failsafe acted
+        back = time.monotonic()
+        while not any("drone 6: link back" in a for a in fleet.record.alerts) and time.monotonic() - back < 5:
+            await asyncio.sleep(0.05)
         fleet.abort()
         await task
-        sim.vehicles[5].impairment.outage_until = 0.0
+        assert sim.vehicles[5].mode_name in ("LAND", "RTL") or not sim.dyn.armed[5]
+        # The show set COM_OBL_RC_ACT=4: the failsafe landed it, and the alert says so.
+        assert any("drone 6: link back after" in a and a.endswith("mode LAND") for a in fleet.record.alerts)
         await fleet.land_all()
         await fleet._wait_disarmed()
         silent_slot = fleet.record.slot_of_drone[6]
