@@ -52,11 +52,33 @@ class OptimalityCertificate:
 
 
 @dataclass(frozen=True)
+class WarmStart:
+    """A matching and column duals believed (near) optimal for a problem, to start its solve from.
+
+    Only speed depends on it: the result is solved and certified as without it.
+    """
+
+    col_of_row: np.ndarray  # (N,) slot of each drone
+    slot_dual_m2: np.ndarray  # (K,) column potentials
+
+
+@dataclass(frozen=True)
 class Assignment:
     goal_of_drone: np.ndarray  # (N,) index into the goals, -1 for idle drones
     reserve_of_drone: np.ndarray  # (N,) index into the reserve slots, -1 for flying drones
     cost_m2: float  # sum of squared distances to goals and reserve slots
     certificate: OptimalityCertificate
+    drone_dual_m2: np.ndarray  # (N,) the potentials that prove it optimal
+    slot_dual_m2: np.ndarray
+
+    def reversed(self) -> WarmStart | None:
+        """Start for the way back (every drone from its goal to where it came from, in drone
+        order): with as many goals as drones that problem is this one transposed, so drone i back
+        to start i is optimal and the duals swap sides."""
+        n = len(self.goal_of_drone)
+        if not self.flying.all() or len(self.slot_dual_m2) != n:
+            return None
+        return WarmStart(np.arange(n), self.drone_dual_m2.copy())
 
     @property
     def flying(self) -> np.ndarray:
@@ -133,7 +155,7 @@ def _dense_graph(p: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.concatenate([rows, own_r]), np.concatenate([cols, own_c]), np.concatenate([cost, p.cost(own_r, own_c)])
 
 
-def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
+def _sparse_edges(p: _Problem, guided: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The first candidate graph: nearest neighbours both ways, where a coarse optimum leads, and
     a matching of every drone (so the graph always has one)."""
     n, g = len(p.drones_m), p.geometric
@@ -144,7 +166,7 @@ def _sparse_edges(p: _Problem) -> tuple[np.ndarray, np.ndarray]:
     rows = [np.repeat(np.arange(n), k), near_drone.ravel()]
     cols = [near_slot.ravel(), np.repeat(np.arange(g), kd)]
     if not p.own_only:
-        if n >= 4 * COARSE_FACTOR:
+        if guided and n >= 4 * COARSE_FACTOR:
             guided_r, guided_c = _guided_edges(p, min(3 * k, g))
             rows.append(guided_r)
             cols.append(guided_c)
@@ -170,7 +192,7 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     sub_rows = np.sort(rng.choice(n, few, replace=False))
     sub_cols = np.sort(rng.choice(g, min(g, -(-few * g // n)), replace=False))
     sub = _Problem(p.drones_m[sub_rows], p.slots_m[sub_cols], p.bonus_m2[sub_cols], int((sub_cols < p.n_goals).sum()), False)
-    col_of_sub, _ = _solve(sub)
+    col_of_sub = _solve(sub)[0]
     move = sub.slots_m[col_of_sub] - sub.drones_m
     _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
     predicted = p.drones_m + move[nearest]
@@ -249,34 +271,43 @@ class _Swaps:
         return float(reduced.min(initial=0.0)), rows[bad], cols[bad]
 
 
-def _solve(p: _Problem) -> tuple[np.ndarray, OptimalityCertificate]:
+def _solve(p: _Problem, warm: WarmStart | None = None):
+    """(column of each row, certificate, row duals, column duals)."""
     n, ncols = p.shape
     pairs = n * p.geometric + (n if p.own_only else 0)
+    if warm is not None and (len(warm.col_of_row) != n or len(warm.slot_dual_m2) != ncols):
+        warm = None
+    v, col_of_row = (None, None) if warm is None else (warm.slot_dual_m2, warm.col_of_row)
     if n * p.geometric <= DENSE_PAIRS:
         rows, cols, cost = _dense_graph(p)
-        col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols))
-        return col_of_row, OptimalityCertificate(pairs, len(rows), 1, float((cost - u[rows] - v[cols]).min()))
-    rows, cols = _sparse_edges(p)
+        col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols), v, 0.0, col_of_row)
+        return col_of_row, OptimalityCertificate(pairs, len(rows), 1, float((cost - u[rows] - v[cols]).min())), u, v
+    if warm is None:
+        rows, cols = _sparse_edges(p)
+        worst = -np.inf
+    else:  # the warm matching and the nearest neighbours; pricing adds what is missing
+        near_r, near_c = _sparse_edges(p, guided=False)
+        rows, cols = _unique(np.concatenate([near_r, np.arange(n)]), np.concatenate([near_c, col_of_row]), ncols)
+        worst = 0.0
     local = _Swaps(p)
-    worst, v, col_of_row = -np.inf, None, None
     for rounds in range(1, MAX_ROUNDS + 1):
         col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst, col_of_row)
         slack, near_r, near_c = local.violations(col_of_row, u, v)
         if len(near_r) <= n // 20:  # little left to gain nearby: price every pair
             slack, near_r, near_c = _price(p, u, v, NEIGHBOURS)
             if slack >= -TOLERANCE_M2:
-                return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, slack)
+                return col_of_row, OptimalityCertificate(pairs, len(rows), rounds, slack), u, v
         worst = slack
         rows, cols = _unique(np.concatenate([rows, near_r]), np.concatenate([cols, near_c]), ncols)
     raise ArithmeticError(f"assignment did not converge in {MAX_ROUNDS} rounds (worst reduced cost {worst:.3g} m^2)")
 
 
-def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | None = None) -> Assignment:
+def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | None = None, warm: WarmStart | None = None) -> Assignment:
     """Every goal gets exactly one drone; with more drones than goals the spares go to reserve slots.
 
     Goals and reserve slots are matched in one problem, which keeps the CAPT property for the idle
     drones too: they are part of the optimal squared-distance matching instead of obstacles.
-    Without reserve slots, spare drones stay where they are.
+    Without reserve slots, spare drones stay where they are. ``warm`` may speed the solve up.
     """
     drones_m, goals_m = np.asarray(drones_m, float), np.asarray(goals_m, float)
     n, m = len(drones_m), len(goals_m)
@@ -285,8 +316,8 @@ def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | No
     if reserve_m is not None and len(reserve_m) < n - m:
         raise InputError(f"{n - m} spare drones need as many reserve slots, only {len(reserve_m)} given")
     p = _problem(drones_m, goals_m, None if reserve_m is None else np.asarray(reserve_m, float))
-    col_of_row, certificate = _solve(p)
+    col_of_row, certificate, u, v = _solve(p, warm)
     goal_of = np.where(col_of_row < m, col_of_row, -1).astype(np.intp)
     reserve_of = np.where(col_of_row >= m, col_of_row - m, -1).astype(np.intp)
     cost = float(((drones_m - p.slots_m[col_of_row]) ** 2).sum())
-    return Assignment(goal_of, reserve_of, cost, certificate)
+    return Assignment(goal_of, reserve_of, cost, certificate, u, v)

@@ -110,7 +110,9 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         lights.key(end, colors)
         add([HoldStage(f.name, plan.end_m, step.hold_s)], f.name, "hold")
         pos, members = plan.end_m, flying
-    back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch)
+    # With one formation the way back is the way there transposed: start from its duals.
+    warm = plan.assignment.reversed() if len(formations) == 1 else None
+    back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch, warm)
     start, end = add(back.stages, "return", "return", back.report)
     lights.key(start, lights.current)
     lights.key(end, np.zeros((n, 3), dtype=np.uint8))

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.assignment import Assignment, assign
+from planner.assignment import Assignment, WarmStart, assign
 from planner.errors import InputError
 from planner.limits import Limits
 from planner.profiling import Stopwatch, timer
@@ -72,15 +72,17 @@ def plan_transition(
     limits: Limits,
     downwash_ratio: float = 1.0,
     stopwatch: Stopwatch | None = None,
+    warm: WarmStart | None = None,
 ) -> TransitionPlan:
     """Move N drones from ``start_m`` onto ``goals_m`` (spares to ``reserve_m``), certified.
 
-    ``start_members`` marks the drones that start in a formation (those the repair may expand).
+    ``start_members`` marks the drones that start in a formation (those the repair may expand);
+    ``warm`` starts the assignment from a related one.
     """
     clock = timer(stopwatch)
     sep = limits.min_separation_m
     with clock("assignment"):
-        a = assign(start_m, goals_m, reserve_m)
+        a = assign(start_m, goals_m, reserve_m, warm)
     with clock("trajectories"):
         end = a.targets(goals_m, reserve_m if reserve_m is not None else start_m)
         direct = (line(name, start_m, end, limits),)

@@ -215,3 +215,20 @@ def test_the_certificate_prices_every_pair_exactly_and_rejects_a_missing_optimal
     worst, _, _ = _price(p, u, v, NEIGHBOURS)
     assert worst < -TOLERANCE_M2
     assert np.isclose(worst, all_reduced_costs_floor(p, u, v), rtol=1e-9, atol=1e-6)
+
+
+@pytest.mark.parametrize("n", [120, 900])  # dense and sparse paths
+def test_the_way_back_starts_from_the_way_there_and_stays_optimal(n):
+    from planner.assignment import WarmStart
+
+    rng = np.random.default_rng(n)
+    ground, sky = rng.uniform(0, 100, (n, 3)), rng.uniform(0, 100, (n, 3)) + [0, 0, 60]
+    there = assign(ground, sky)
+    at = sky[there.goal_of_drone]
+    back = assign(at, ground, warm=there.reversed())
+    assert back.certificate.optimal
+    assert np.array_equal(back.goal_of_drone, np.arange(n))  # everyone home, as the transpose says
+    assert np.isclose(back.cost_m2, there.cost_m2)
+    # A wrong start only costs time: the answer is still the optimum.
+    bad = WarmStart(rng.permutation(n), rng.normal(0, 1e3, n))
+    assert np.isclose(assign(at, ground, warm=bad).cost_m2, back.cost_m2, rtol=1e-12)
