@@ -62,9 +62,11 @@ def _closest_on_interval(start, delta, i, j, s_lo, s_hi):
     return np.linalg.norm(da + s[:, None] * dd, axis=1), s
 
 
-def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Every pair that comes within ``radius`` during s in [0, 1]: (i, j, distance, s), each pair's
-    closest approach once. Also returns how many pair-slices were examined."""
+    closest approach once. Also returns how many pair-slices were examined. With ``stop_below``,
+    the search ends at the first slice with a pair closer than that (slices from s = 1 down:
+    drones crowd near the formation they arrive in)."""
     n = len(start)
     if n <= ALL_PAIRS_UP_TO:
         i, j = np.triu_indices(n, 1)
@@ -78,7 +80,7 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[n
     half = lengths.max(initial=0.0) / (2 * slices)
     found_i, found_j, found_d, found_s = [], [], [], []
     examined = 0
-    for s_lo, s_hi in zip(edges[:-1], edges[1:]):
+    for s_lo, s_hi in zip(edges[-2::-1], edges[:0:-1]):
         mid = start + 0.5 * (s_lo + s_hi) * delta
         # Unbalanced, uncompacted trees build faster; each is queried once.
         pairs = cKDTree(mid, balanced_tree=False, compact_nodes=False).query_pairs(radius + 2 * half, output_type="ndarray")
@@ -89,6 +91,8 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float) -> tuple[n
         dist, s = _closest_on_interval(start, delta, i, j, s_lo, s_hi)
         near = dist < radius
         found_i.append(i[near]), found_j.append(j[near]), found_d.append(dist[near]), found_s.append(s[near])
+        if (dist < stop_below).any():
+            break
     i, j, d, s = (np.concatenate(x) if x else np.empty(0) for x in (found_i, found_j, found_d, found_s))
     i, j = i.astype(np.int64), j.astype(np.int64)
     if len(i) == 0:
@@ -174,8 +178,11 @@ def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarr
     return i[first], j[first], d[first], t[first], examined
 
 
-def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
-    """The exact minimum over one stage (times relative to the stage's start)."""
+def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False) -> SeparationReport:
+    """The exact minimum over one stage (times relative to the stage's start).
+
+    ``first_violation``: a straight-line stage may stop at the first pair found too close (the
+    report then holds some violations, not all, and its minimum is only an upper bound)."""
     radius = 1.5 * threshold_m
     while True:
         if isinstance(stage, PolyStage):
@@ -186,7 +193,8 @@ def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0) -> Sep
             i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
             t, examined = np.zeros(len(i)), len(i)
         else:
-            i, j, d, s, examined = line_closest(_metric(stage.start_m, downwash_ratio), _metric(stage.delta_m, downwash_ratio), radius)
+            i, j, d, s, examined = line_closest(_metric(stage.start_m, downwash_ratio), _metric(stage.delta_m, downwash_ratio), radius,
+                                                threshold_m - 1e-9 if first_violation else 0.0)
             t = s  # progress for now; only the reported rows are turned into times below
         if len(i) or radius > 1e6 or len(stage.start_m) < 2:
             break
@@ -223,11 +231,12 @@ def merge(reports, time_offsets_s, stage_offsets) -> SeparationReport:
                             best.downwash_ratio, sum(r.pairs_checked for r in reports))
 
 
-def certify_stages(stages, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:
-    """Minimum pairwise distance over consecutive stages, and every pair closer than the threshold."""
+def certify_stages(stages, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False) -> SeparationReport:
+    """Minimum pairwise distance over consecutive stages, and every pair closer than the threshold
+    (or, with ``first_violation``, enough to know that there is one)."""
     stages = list(stages)
     starts = np.concatenate([[0.0], np.cumsum([s.duration_s for s in stages])])[:-1]
-    return merge((certify_stage(s, threshold_m, downwash_ratio) for s in stages), starts, range(len(stages)))
+    return merge((certify_stage(s, threshold_m, downwash_ratio, first_violation) for s in stages), starts, range(len(stages)))
 
 
 def certify(trajectory: Trajectory, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:

@@ -86,8 +86,8 @@ def plan_transition(
     with clock("trajectories"):
         end = a.targets(goals_m, reserve_m if reserve_m is not None else start_m)
         direct = (line(name, start_m, end, limits),)
-    with clock("certificate"):
-        report = certify_stages(direct, sep, downwash_ratio)
+    with clock("certificate"):  # complete if it passes; if not, one violation is enough to repair
+        report = certify_stages(direct, sep, downwash_ratio, first_violation=True)
     if report.ok:
         return TransitionPlan(direct, a, end, False, report)
 
