@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from planner.kinematics import poly_maxima
@@ -52,14 +53,22 @@ ALL_PAIRS_UP_TO = 300
 SUBSEGMENT = 2.0
 
 
-def _closest_on_interval(start, delta, i, j, s_lo, s_hi):
+@njit(cache=True)
+def _closest_on_interval(start, delta, i, j, s_lo, s_hi):  # pragma: no cover - compiled
     """Exact closest approach of pairs (i, j) for progress s in [s_lo, s_hi]: (distance, s)."""
-    da, dd = start[i] - start[j], delta[i] - delta[j]
-    dd2 = np.einsum("ij,ij->i", dd, dd)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(dd2 > 0, -np.einsum("ij,ij->i", da, dd) / dd2, s_lo)
-    s = np.clip(s, s_lo, s_hi)
-    return np.linalg.norm(da + s[:, None] * dd, axis=1), s
+    dist = np.empty(len(i))
+    when = np.empty(len(i))
+    for k in range(len(i)):
+        a, b = i[k], j[k]
+        da0, da1, da2 = start[a, 0] - start[b, 0], start[a, 1] - start[b, 1], start[a, 2] - start[b, 2]
+        dd0, dd1, dd2 = delta[a, 0] - delta[b, 0], delta[a, 1] - delta[b, 1], delta[a, 2] - delta[b, 2]
+        dd = dd0 * dd0 + dd1 * dd1 + dd2 * dd2
+        s = s_lo if dd == 0.0 else -(da0 * dd0 + da1 * dd1 + da2 * dd2) / dd
+        s = min(max(s, s_lo), s_hi)
+        e0, e1, e2 = da0 + s * dd0, da1 + s * dd1, da2 + s * dd2
+        dist[k] = np.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        when[k] = s
+    return dist, when
 
 
 def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
