@@ -289,10 +289,10 @@ def _solve(p: _Problem, warm: WarmStart | None = None):
         near_r, near_c = _sparse_edges(p, guided=False)
         rows, cols = _unique(np.concatenate([near_r, np.arange(n)]), np.concatenate([near_c, col_of_row]), ncols)
         worst = 0.0
-    local = _Swaps(p)
+    local = None if warm is not None else _Swaps(p)  # a warm start is expected to be right: price at once
     for rounds in range(1, MAX_ROUNDS + 1):
         col_of_row, u, v, _ = solve_sparse(rows, cols, p.cost(rows, cols), (n, ncols), v, -worst, col_of_row)
-        slack, near_r, near_c = local.violations(col_of_row, u, v)
+        slack, near_r, near_c = local.violations(col_of_row, u, v) if local else (0.0, (), ())
         if len(near_r) <= n // 20:  # little left to gain nearby: price every pair
             slack, near_r, near_c = _price(p, u, v, NEIGHBOURS)
             if slack >= -TOLERANCE_M2:
