@@ -275,8 +275,9 @@ def _solve(p: _Problem, warm: WarmStart | None = None):
     """(column of each row, certificate, row duals, column duals)."""
     n, ncols = p.shape
     pairs = n * p.geometric + (n if p.own_only else 0)
-    if warm is not None and (len(warm.col_of_row) != n or len(warm.slot_dual_m2) != ncols):
-        warm = None
+    if warm is not None and (len(warm.col_of_row) != n or len(warm.slot_dual_m2) != ncols
+                             or not ((warm.col_of_row >= 0) & (warm.col_of_row < ncols)).all()):
+        warm = None  # not for this problem
     v, col_of_row = (None, None) if warm is None else (warm.slot_dual_m2, warm.col_of_row)
     if n * p.geometric <= DENSE_PAIRS:
         rows, cols, cost = _dense_graph(p)

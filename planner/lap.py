@@ -1,7 +1,8 @@
 """Exact linear assignment on a sparse graph, with the dual potentials that prove it optimal.
 
 A shortest-augmenting-path solver (Jonker-Volgenant family: greedy tight matches, then one
-Dijkstra per free row) compiled with numba. Rows must all be matched; columns may stay free.
+Dijkstra per free row) compiled with numba, started from an epsilon-scaling auction (Bertsekas)
+that does most of the matching fast. Rows must all be matched; columns may stay free.
 Unlike scipy's solvers it returns the duals ``u`` (rows) and ``v`` (columns): reduced costs
 ``c - u - v`` are >= 0 on every edge, 0 on matched edges, and ``v`` is 0 on free columns and
 <= 0 elsewhere. With those, optimality over pairs that were never in the graph can be checked
@@ -227,7 +228,7 @@ def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tu
     for price, eps, match in starts:
         col_of_row[:] = -1
         row_of_col[:] = -1
-        if match is not None:
+        if match is not None and len(match) == nrows and (match >= 0).all() and len(np.unique(match)) == nrows:
             col_of_row[:] = match
             row_of_col[match] = np.arange(nrows)
         if not _auction(indptr, cols, cost, ncols, eps, WARM_EPSILON * spread, price, col_of_row, row_of_col):
