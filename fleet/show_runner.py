@@ -327,6 +327,8 @@ class Fleet:
         self.record.alerts.append("some drones were still armed when the flight ended")
 
     async def close(self) -> None:
+        for task in list(self._tasks):
+            task.cancel()
         for s in self.sessions:
             follower = getattr(s, "_follower", None)
             if follower:
