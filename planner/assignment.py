@@ -17,6 +17,7 @@ The result is optimal for the full problem, and its certificate says so.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -117,6 +118,15 @@ class _Problem:
         """Columns any drone may take (goals, and reserve slots unless ``own_only``)."""
         return self.n_goals if self.own_only else len(self.slots_m)
 
+    @cached_property
+    def drone_tree(self) -> cKDTree:
+        return cKDTree(self.drones_m)
+
+    @cached_property
+    def slot_tree(self) -> cKDTree:
+        """Of the geometric columns."""
+        return cKDTree(self.slots_m[: self.geometric])
+
     def cost(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         return ((self.drones_m[rows] - self.slots_m[cols]) ** 2).sum(1) + self.bonus_m2[cols]
 
@@ -161,8 +171,8 @@ def _sparse_edges(p: _Problem, guided: bool = True) -> tuple[np.ndarray, np.ndar
     n, g = len(p.drones_m), p.geometric
     slots = p.slots_m[:g]
     k, kd = min(NEIGHBOURS, g), min(NEIGHBOURS, n)
-    _, near_slot = cKDTree(slots).query(p.drones_m, k)
-    _, near_drone = cKDTree(p.drones_m).query(slots, kd)
+    _, near_slot = p.slot_tree.query(p.drones_m, k)
+    _, near_drone = p.drone_tree.query(slots, kd)
     rows = [np.repeat(np.arange(n), k), near_drone.ravel()]
     cols = [near_slot.ravel(), np.repeat(np.arange(g), kd)]
     if not p.own_only:
@@ -196,9 +206,9 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     move = sub.slots_m[col_of_sub] - sub.drones_m
     _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
     predicted = p.drones_m + move[nearest]
-    _, ahead = cKDTree(p.slots_m[:g]).query(predicted, k)
+    _, ahead = p.slot_tree.query(predicted, k)
     _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
-    _, behind = cKDTree(p.drones_m).query(p.slots_m[:g] - move[nearest], min(k, n))
+    _, behind = p.drone_tree.query(p.slots_m[:g] - move[nearest], min(k, n))
     return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])])
 
 
@@ -257,8 +267,8 @@ class _Swaps:
     def __init__(self, p: _Problem, k: int = 2 * NEIGHBOURS):
         g = p.geometric
         self.p = p
-        self.drone_near = cKDTree(p.drones_m).query(p.drones_m, min(k, len(p.drones_m)))[1]
-        self.slot_near = cKDTree(p.slots_m[:g]).query(p.slots_m[:g], min(k, g))[1]
+        self.drone_near = p.drone_tree.query(p.drones_m, min(k, len(p.drones_m)))[1]
+        self.slot_near = p.slot_tree.query(p.slots_m[:g], min(k, g))[1]
 
     def violations(self, col_of_row: np.ndarray, u: np.ndarray, v: np.ndarray):
         g = self.p.geometric
