@@ -47,8 +47,9 @@ def _metric(points: np.ndarray, ratio: float) -> np.ndarray:
     return points if ratio == 1.0 else points * np.array([1.0, 1.0, 1.0 / ratio])
 
 
-#: Below this many drones a stage's pairs are all checked in closed form (cheaper than culling).
-ALL_PAIRS_UP_TO = 300
+#: Up to this many drones a stage's pairs are all checked in closed form (cheaper than culling:
+#: about 8 ns a pair here, against KD-tree slices that grow with the path lengths).
+ALL_PAIRS_UP_TO = 3000
 #: Longest sub-segment per slice, in culling radii (fewer slices against more pairs per slice).
 SUBSEGMENT = 2.0
 
@@ -71,17 +72,61 @@ def _closest_on_interval(start, delta, i, j, s_lo, s_hi):  # pragma: no cover - 
     return dist, when
 
 
+@njit(cache=True, fastmath=True)
+def _closest_to(a, x, y, z, u, v, w, dist2, when):  # pragma: no cover - compiled
+    """Squared closest approach over s in [0, 1] of drone a to every later drone (SIMD loop)."""
+    for b in range(a + 1, len(x)):
+        da0, da1, da2 = x[a] - x[b], y[a] - y[b], z[a] - z[b]
+        dd0, dd1, dd2 = u[a] - u[b], v[a] - v[b], w[a] - w[b]
+        dd = dd0 * dd0 + dd1 * dd1 + dd2 * dd2 + 1e-300
+        dot = da0 * dd0 + da1 * dd1 + da2 * dd2
+        s = min(max(-dot / dd, 0.0), 1.0)
+        dist2[b] = da0 * da0 + da1 * da1 + da2 * da2 + s * (2.0 * dot + s * dd)
+        when[b] = s
+
+
+@njit(cache=True)
+def _all_pairs_closest(start, delta, radius):  # pragma: no cover - compiled
+    """Every pair closer than ``radius`` at its closest approach, and the closest pair of all."""
+    n = len(start)
+    x, y, z = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
+    u, v, w = delta[:, 0].copy(), delta[:, 1].copy(), delta[:, 2].copy()
+    dist2, when = np.empty(n), np.empty(n)
+    out_i = [np.int64(0) for _ in range(0)]
+    out_j = [np.int64(0) for _ in range(0)]
+    out_d = [0.0 for _ in range(0)]
+    out_s = [0.0 for _ in range(0)]
+    best, best_i, best_j, best_s = np.inf, -1, -1, 0.0
+    r2 = radius * radius
+    for a in range(n):
+        _closest_to(a, x, y, z, u, v, w, dist2, when)
+        for b in range(a + 1, n):
+            e = dist2[b]
+            if e < r2:
+                out_i.append(a)
+                out_j.append(b)
+                out_d.append(np.sqrt(max(e, 0.0)))
+                out_s.append(when[b])
+            if e < best:
+                best, best_i, best_j, best_s = e, a, b, when[b]
+    if best_i >= 0 and best >= r2:
+        out_i.append(best_i)
+        out_j.append(best_j)
+        out_d.append(np.sqrt(max(best, 0.0)))
+        out_s.append(best_s)
+    return np.array(out_i, np.int64), np.array(out_j, np.int64), np.array(out_d, np.float64), np.array(out_s, np.float64)
+
+
 def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Every pair that comes within ``radius`` during s in [0, 1]: (i, j, distance, s), each pair's
-    closest approach once. Also returns how many pair-slices were examined. With ``stop_below``,
+    closest approach once (up to ALL_PAIRS_UP_TO drones, the closest pair too even if farther).
+    Also returns how many pair-slices were examined. With ``stop_below``,
     the search ends at the first slice with a pair closer than that (slices from s = 1 down:
     drones crowd near the formation they arrive in)."""
     n = len(start)
     if n <= ALL_PAIRS_UP_TO:
-        i, j = np.triu_indices(n, 1)
-        d, s = _closest_on_interval(start, delta, i, j, 0.0, 1.0)
-        near = d < radius
-        return i[near].astype(np.int64), j[near].astype(np.int64), d[near], s[near], len(i)
+        i, j, d, s = _all_pairs_closest(np.ascontiguousarray(start, float), np.ascontiguousarray(delta, float), radius)
+        return i, j, d, s, n * (n - 1) // 2
     lengths = np.linalg.norm(delta, axis=1)
     # Sub-segments at most SUBSEGMENT x radius long: the KD-tree query radius grows by as much.
     slices = max(1, int(np.ceil(lengths.max(initial=0.0) / (SUBSEGMENT * radius))))
@@ -198,7 +243,8 @@ def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0, first_
             vxy, vz, _, _ = poly_maxima(stage)
             speeds = np.hypot(vxy, vz)  # an upper bound of each drone's speed
             i, j, d, t, examined = poly_closest(stage, radius, downwash_ratio, speeds)
-        elif isinstance(stage, HoldStage) or stage.duration_s == 0:
+        elif isinstance(stage, HoldStage) or stage.duration_s == 0 or (stage.delta_m == stage.delta_m[:1]).all():
+            # Held, or moved as one rigid body (takeoff, landing): every distance stays constant.
             i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
             t, examined = np.zeros(len(i)), len(i)
         else:

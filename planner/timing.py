@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from planner.errors import InputError
@@ -78,13 +79,23 @@ class Profile:
             return np.zeros_like(s)
         at_breaks = self.evaluate(self.breaks_s)
         k = np.clip(np.searchsorted(at_breaks, s, side="left") - 1, 0, len(self.coeffs) - 1)
-        c = self.coeffs[k]
-        lo, hi = np.zeros_like(s), np.diff(self.breaks_s)[k]
-        for _ in range(52):  # bisection inside the cubic piece, to double precision
+        return self.breaks_s[k] + _first_reach(self.coeffs[k], np.diff(self.breaks_s)[k], s.ravel()).reshape(s.shape)
+
+
+@njit(cache=True)
+def _first_reach(c, width, s):  # pragma: no cover - compiled
+    """Bisection to double precision for the first tau in [0, width] where the cubic c reaches s."""
+    out = np.empty(len(s))
+    for k in range(len(s)):
+        lo, hi = 0.0, width[k]
+        for _ in range(60):
             mid = 0.5 * (lo + hi)
-            below = c[..., 0] + mid * (c[..., 1] + mid * (c[..., 2] + mid * c[..., 3])) < s
-            lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-        return self.breaks_s[k] + hi
+            if c[k, 0] + mid * (c[k, 1] + mid * (c[k, 2] + mid * c[k, 3])) < s[k]:
+                lo = mid
+            else:
+                hi = mid
+        out[k] = hi
+    return out
 
 
 REST = Profile(np.zeros(1), np.zeros((0, 4)))
