@@ -24,10 +24,10 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from planner.errors import InputError
-from planner.lap import solve_sparse
+from planner.lap import solve_dense, solve_sparse, worst_reduced_cost
 
 #: Problems with at most this many pairs are solved on all of them.
-DENSE_PAIRS = 250_000
+DENSE_PAIRS = 1_100_000
 #: Candidate pairs per drone and per slot in the first sparse graph, and per violation found.
 NEIGHBOURS = 8
 #: A reduced cost above -TOLERANCE_M2 counts as non-negative (float rounding in the potentials).
@@ -156,13 +156,19 @@ def _unique(rows: np.ndarray, cols: np.ndarray, ncols: int) -> tuple[np.ndarray,
     return key // ncols, key % ncols
 
 
-def _dense_graph(p: _Problem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every pair, with its cost."""
-    n, g = len(p.drones_m), p.geometric
-    rows, cols = np.repeat(np.arange(n), g), np.tile(np.arange(g), n)
-    cost = (cdist(p.drones_m, p.slots_m[:g], "sqeuclidean") + p.bonus_m2[:g]).ravel()
+def _dense_matrix(p: _Problem) -> np.ndarray:
+    """Every pair's cost (inf for the reserve slots a drone may not take)."""
+    g = p.geometric
+    cost = cdist(p.drones_m, p.slots_m[:g], "sqeuclidean")
+    if p.bonus_m2.any():
+        cost += p.bonus_m2[:g]
+    if not p.own_only:
+        return cost
     own_r, own_c = p.own_edges()
-    return np.concatenate([rows, own_r]), np.concatenate([cols, own_c]), np.concatenate([cost, p.cost(own_r, own_c)])
+    full = np.full(p.shape, np.inf)
+    full[:, :g] = cost
+    full[own_r, own_c] = p.cost(own_r, own_c)
+    return full
 
 
 def _sparse_edges(p: _Problem, guided: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -290,9 +296,9 @@ def _solve(p: _Problem, warm: WarmStart | None = None):
         warm = None  # not for this problem
     v, col_of_row = (None, None) if warm is None else (warm.slot_dual_m2, warm.col_of_row)
     if n * p.geometric <= DENSE_PAIRS:
-        rows, cols, cost = _dense_graph(p)
-        col_of_row, u, v, _ = solve_sparse(rows, cols, cost, (n, ncols), v, 0.0, col_of_row)
-        return col_of_row, OptimalityCertificate(pairs, len(rows), 1, float((cost - u[rows] - v[cols]).min())), u, v
+        cost = _dense_matrix(p)
+        col_of_row, u, v, _ = solve_dense(cost, v, 0.0, col_of_row)
+        return col_of_row, OptimalityCertificate(pairs, pairs, 1, worst_reduced_cost(cost, u, v)), u, v
     if warm is None:
         rows, cols = _sparse_edges(p)
         worst = -np.inf

@@ -158,6 +158,9 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below
 
 
 def _hold_closest(pos: np.ndarray, radius: float):
+    if len(pos) <= ALL_PAIRS_UP_TO:
+        i, j, d, _ = _all_pairs_closest(np.ascontiguousarray(pos, float), np.zeros((len(pos), 3)), radius)
+        return i, j, d
     pairs = cKDTree(pos).query_pairs(radius, output_type="ndarray")
     if len(pairs) == 0:
         empty = np.empty(0)

@@ -143,19 +143,29 @@ def instance(kind, n, rng):
     raise ValueError(kind)
 
 
+@pytest.fixture(params=["full matrix", "sparse graph"])
+def solver_path(request, monkeypatch):
+    """Run a test through both ways of solving: all pairs at once, or candidate graph and pricing."""
+    import planner.assignment as module
+
+    monkeypatch.setattr(module, "DENSE_PAIRS", 10**9 if request.param == "full matrix" else 0)
+    return request.param
+
+
 @pytest.mark.parametrize("kind", ["uniform", "clustered", "collinear", "lattices", "duplicates"])
-def test_sparse_assignment_returns_the_dense_optimum(kind):
+def test_assignment_returns_the_dense_optimum_on_hard_instances(kind, solver_path):
     rng = np.random.default_rng(len(kind))
     n = 900
     drones, goals = instance(kind, n, rng)
     a = assign(drones, goals)
-    assert a.certificate.edges < n * n / 4  # it really was sparse
+    if solver_path == "sparse graph":
+        assert a.certificate.edges < n * n / 4
     assert a.certificate.optimal and a.certificate.pairs == n * n
     assert np.isclose(a.cost_m2, dense_optimum(drones, goals), rtol=1e-10, atol=1e-6)
     assert sorted(a.goal_of_drone) == list(range(n))
 
 
-def test_sparse_assignment_with_spares_and_reserve_slots_is_optimal():
+def test_assignment_with_spares_and_reserve_slots_is_optimal(solver_path):
     rng = np.random.default_rng(7)
     drones, goals = rng.uniform(0, 120, (700, 3)), rng.uniform(0, 120, (600, 3)) + [0, 0, 40]
     reserve = drones + [0, 0, 6]
@@ -217,8 +227,8 @@ def test_the_certificate_prices_every_pair_exactly_and_rejects_a_missing_optimal
     assert np.isclose(worst, all_reduced_costs_floor(p, u, v), rtol=1e-9, atol=1e-6)
 
 
-@pytest.mark.parametrize("n", [120, 900])  # dense and sparse paths
-def test_the_way_back_starts_from_the_way_there_and_stays_optimal(n):
+@pytest.mark.parametrize("n", [120, 900])
+def test_the_way_back_starts_from_the_way_there_and_stays_optimal(n, solver_path):
     from planner.assignment import WarmStart
 
     rng = np.random.default_rng(n)
