@@ -36,6 +36,32 @@ class PreflightError(InputError):
     """The fleet is not ready: names each drone and why."""
 
 
+def check_show(show: Show, connected: int) -> None:
+    """The show itself may fly with this many drones."""
+    if not show.separation.ok or show.kinematics.violations(show.limits):
+        raise PreflightError(f"show {show.name!r} does not pass its certificate; run dls check on it")
+    if connected < show.drones:
+        raise PreflightError(f"the show needs {show.drones} drones, {connected} are connected")
+
+
+def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> tuple[dict[int, int], list[str]]:
+    """Ground setup: drones are interchangeable, so each show slot gets the drone standing nearest
+    in the optimal assignment; returns (slot of each drone index, problems naming drones too far
+    from their slot). Drones left over are spares and stay on the ground."""
+    if len(homes_m) < len(slots_m):
+        return {}, [f"{len(slots_m)} slots need as many drones, {len(homes_m)} reported a home"]
+    a = assign(homes_m, slots_m)
+    slot_of, problems = {}, []
+    for k, j in enumerate(a.goal_of_drone):
+        if j < 0:
+            continue
+        off = float(np.linalg.norm(homes_m[k, :2] - slots_m[j, :2]))
+        if off > SLOT_TOLERANCE_M:
+            problems.append(f"drone {sysids[k]}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)")
+        slot_of[k] = int(j)
+    return slot_of, problems
+
+
 @dataclass(frozen=True)
 class DroneState:
     """One row of the fleet snapshot the GCS shows."""
@@ -64,6 +90,33 @@ class FlightRecord:
     leds_sent: int = 0
     alerts: list[str] = field(default_factory=list)
     slot_of_drone: dict[int, int] = field(default_factory=dict)
+
+    @staticmethod
+    def merge(records: list[FlightRecord]) -> FlightRecord:
+        """One record from those of fleet shards (each flew some of the slots, on the same show
+        clock but its own ticks): the others' flown positions are interpolated to the first's ticks."""
+        records = [r for r in records if r.t_s] or records[:1]
+        base = records[0]
+        out = FlightRecord(list(base.t_s), list(base.planned_m))
+        flown = np.stack(base.flown_m) if base.flown_m else np.empty((0, 0, 3))
+        t = np.asarray(base.t_s)
+        for r in records[1:]:
+            tr, fr = np.asarray(r.t_s), np.stack(r.flown_m)
+            k = np.clip(np.searchsorted(tr, t), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(t), int)
+            lo = np.maximum(k - 1, 0)
+            w = np.clip((t - tr[lo]) / np.maximum(tr[k] - tr[lo], 1e-9), 0.0, 1.0)[:, None, None]
+            other = fr[lo] + (fr[k] - fr[lo]) * w
+            outside = (t < tr[0]) | (t > tr[-1])
+            other[outside] = np.nan
+            flown = np.where(np.isnan(flown), other, flown)
+        out.flown_m = list(flown)
+        for r in records:
+            out.send_times.update(r.send_times)
+            out.start_skew_s.update(r.start_skew_s)
+            out.slot_of_drone.update(r.slot_of_drone)
+            out.leds_sent += r.leds_sent
+            out.alerts += r.alerts
+        return out
 
     def tracking_error(self) -> np.ndarray:
         """RMS error per show slot over the flight (m)."""
@@ -121,10 +174,16 @@ class Fleet:
 
     async def preflight(self) -> None:
         """Ready, params set, each drone on its own slot; otherwise refuse, naming every drone."""
-        if not self.show.separation.ok or self.show.kinematics.violations(self.show.limits):
-            raise PreflightError(f"show {self.show.name!r} does not pass its certificate; run dls check on it")
-        if len(self.sessions) < self.show.drones:
-            raise PreflightError(f"the show needs {self.show.drones} drones, {len(self.sessions)} are connected")
+        check_show(self.show, len(self.sessions))
+        problems, homes = await self.check_drones()
+        slots, more = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
+        self.take_slots(slots, homes)
+        if problems + more:
+            raise PreflightError("preflight failed: " + "; ".join(problems + more))
+
+    async def check_drones(self) -> tuple[list[str], np.ndarray]:
+        """Each drone armable with GPS and home, show parameters set, battery enough: the problems
+        (naming the drone), and every drone's home in the show frame (N, 3)."""
         problems = []
         reasons = await asyncio.gather(*(s.wait_ready() for s in self.sessions))
         for s, why in zip(self.sessions, reasons):
@@ -141,21 +200,12 @@ class Fleet:
         for s in self.sessions:
             lat, lon = await s.home_latlon()
             homes.append(latlon_to_local(np.array([[lat, lon]]), f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)[0])
-        homes = np.column_stack([np.array(homes), np.zeros(len(homes))])
-        slots = self.show.slots_m
-        a = assign(homes, slots) if len(homes) >= len(slots) else None
-        if a is not None:
-            for k, s in enumerate(self.sessions):
-                j = a.goal_of_drone[k]
-                if j < 0:
-                    continue  # a spare on the ground
-                off = float(np.linalg.norm(homes[k, :2] - slots[j, :2]))
-                if off > SLOT_TOLERANCE_M:
-                    problems.append(f"drone {s.sysid}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)")
-                self.slot[k] = int(j)
-                self.home_show_m[k] = homes[k]
-        if problems:
-            raise PreflightError("preflight failed: " + "; ".join(problems))
+        return problems, np.column_stack([np.array(homes).reshape(-1, 2), np.zeros(len(homes))])
+
+    def take_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
+        """Fly session k from show slot ``slot_of[k]``; ``homes`` (show frame) are their origins."""
+        self.slot = dict(slot_of)
+        self.home_show_m = {k: homes[k] for k in slot_of}
         self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.slot.items()}
 
     # --- flying ---------------------------------------------------------------------------------
@@ -171,12 +221,17 @@ class Fleet:
 
     async def start(self) -> None:
         """Arm, hold the first setpoint in offboard, then start the show clock for everyone."""
+        await self.arm()
+        self.t0 = time.monotonic() + START_LEAD_S
+
+    async def arm(self) -> None:
+        """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
+        follow at once (PX4 leaves offboard after COM_OF_LOSS_T without setpoints)."""
         flying = list(self.slot)
         pos, vel, acc = self._local_setpoints(flying, 0.0)
         await asyncio.gather(*(self.sessions[k].setpoint(pos[n], vel[n], acc[n]) for n, k in enumerate(flying)))
         await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))
         await asyncio.gather(*(self.sessions[k].offboard.start() for k in flying))
-        self.t0 = time.monotonic() + START_LEAD_S
 
     async def stream(self) -> None:
         """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""

@@ -262,7 +262,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
     if args.rate < 1:
         raise InputError(f"--rate {args.rate}: give at least 1 setpoint per second (PX4 needs more than 2)")
-    return fly_show(load_show(args.show), args.show, args.out, urls=args.connect, sim=args.sim, rate_hz=args.rate)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers}: give at least 1 worker process")
+    return fly_show(load_show(args.show), args.show, args.out, urls=args.connect, sim=args.sim, rate_hz=args.rate, workers=args.workers)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -351,6 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
     fl.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
+    fl.add_argument("--workers", type=int, help="GCS worker processes sharing the MAVSDK sessions "
+                    "(default: one per 100 drones, none up to 100)")
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
     fl.set_defaults(run=cmd_fly)
 

@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from fleet.shards import SESSIONS_PER_WORKER, ShardedFleet
 from fleet.show_runner import Fleet
 from gcs.files import atomic_path
 from gcs.flight_report import render_report, summary
@@ -68,11 +69,11 @@ class SimProcess:
                 proc.kill()
 
 
-def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0) -> int:
+def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0, workers: int | None = None) -> int:
     proc = SimProcess(show_path, show.drones) if sim else None
     try:
         urls = proc.urls if proc else urls
-        record = asyncio.run(_fly(show, urls, rate_hz))
+        record = asyncio.run(_fly(show, urls, rate_hz, workers))
     finally:
         if proc:
             proc.stop()
@@ -88,8 +89,15 @@ def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, r
     return 0
 
 
-async def _fly(show, urls: list[str], rate_hz: float):
-    fleet = Fleet(show, urls, rate_hz)
+def open_fleet(show, urls: list[str], rate_hz: float, workers: int | None = None) -> Fleet | ShardedFleet:
+    """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
+    if workers is None and len(urls) <= SESSIONS_PER_WORKER:
+        return Fleet(show, urls, rate_hz)
+    return ShardedFleet(show, urls, rate_hz, workers)
+
+
+async def _fly(show, urls: list[str], rate_hz: float, workers: int | None = None):
+    fleet = open_fleet(show, urls, rate_hz, workers)
     try:
         await fleet.connect()
         return await fleet.fly()

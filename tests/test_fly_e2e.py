@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import SHOWS
+from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.simulated import fleet_for_show
 from planner.show import plan_show
@@ -22,12 +23,12 @@ def digits():
     return plan_show(load_spec(SHOWS / "numbers.toml"))
 
 
-def run(show, body, **sim_options):
+def run(show, body, workers=None, **sim_options):
     sim, urls = fleet_for_show(show, **sim_options)
     sim.start()
 
     async def main():
-        fleet = Fleet(show, urls)
+        fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
         try:
             await fleet.connect()
             return await body(fleet, sim)
@@ -75,6 +76,40 @@ def test_sixteen_drones_fly_the_digits_show(digits):
             assert np.abs(np.array(seen, int) - program[slot].astype(int)).max() <= 8, (phase.name, v.sysid)
     assert max(record.start_skew_s.values()) < 0.1
     assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
+
+
+def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
+    """Three GCS processes share the sessions; one ground setup, one show clock, one snapshot."""
+    seen = {}
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 12.0)
+        seen["snapshot"] = fleet.snapshot()
+        await task
+        return await fleet.finish()
+
+    record, sim = run(digits, body, workers=3)
+    assert sorted(s.sysid for s in seen["snapshot"]) == sorted(v.sysid for v in sim.vehicles)
+    assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"])
+    assert sorted(record.slot_of_drone.values()) == list(range(16))  # one assignment over all workers
+    assert max(record.start_skew_s.values()) < 0.1  # one T for every worker
+    assert record.tracking_error().max() < 0.5
+    assert record.min_flown_separation() >= 1.5  # across workers too: tracks merged on one clock
+    assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+    from fleet.frames import show_to_ned
+
+    landing = show_to_ned(digits.landing_slots_m, digits.frame.heading_deg)
+    for v in sim.vehicles:
+        assert np.linalg.norm(sim.dyn.pos[v.index, :2] - landing[record.slot_of_drone[v.sysid], :2]) < 0.5
+
+
+def test_shards_are_contiguous_and_near_equal():
+    parts = shard(list(range(250)), 3)
+    assert [len(p) for p in parts] == [83, 84, 83] and sum(parts, []) == list(range(250))
+    assert shard([7, 8], 2) == [[7], [8]]
 
 
 def test_abort_mid_show_lands_everyone(digits):

@@ -1,0 +1,298 @@
+"""A fleet too big for one process: its MAVSDK sessions sharded over worker processes.
+
+Each worker runs an ordinary ``Fleet`` over its share of the links (its own MAVSDK instance,
+asyncio loop and streaming loop); this process keeps what must be global: the ground setup (one
+optimal assignment of every drone to the show's slots), the synchronised start (one instant T on
+CLOCK_MONOTONIC, which every process on the machine reads alike), the fleet snapshot and alerts,
+and the emergency commands, which it forwards. ``ShardedFleet`` has the ``Fleet`` interface, so
+the GCS and scripts use either.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import multiprocessing
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
+from planner.errors import InputError
+from planner.show import Show
+
+#: Sessions per worker process: one asyncio loop keeps 20 Hz for all of them with room to spare.
+SESSIONS_PER_WORKER = 100
+#: How often a streaming worker sends its drones' state to the coordinator.
+STATE_PERIOD_S = 0.5
+
+
+def shard(items: list, count: int) -> list[list]:
+    """``count`` contiguous, near-equal parts (system ids stay together)."""
+    edges = np.linspace(0, len(items), count + 1).round().astype(int)
+    return [items[a:b] for a, b in zip(edges[:-1], edges[1:])]
+
+
+class _Worker:
+    """This side of one worker: requests answered in order, state pushed while streaming."""
+
+    def __init__(self, ctx, show: Show, urls: list[str], rate_hz: float, on_state) -> None:
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz), daemon=True)
+        self.proc.start()
+        child.close()
+        self.urls, self.on_state = urls, on_state
+        self.replies: asyncio.Queue = asyncio.Queue()
+        self.reader = asyncio.get_running_loop().create_task(self._read())
+
+    async def _read(self) -> None:
+        loop = asyncio.get_running_loop()
+        while True:
+            try:
+                kind, payload = await loop.run_in_executor(None, self.conn.recv)
+            except (EOFError, OSError):
+                await self.replies.put(("error", "the worker process ended"))
+                return
+            if kind == "state":
+                self.on_state(self, payload)
+            else:
+                await self.replies.put((kind, payload))
+
+    async def request(self, command: str, *args, timeout_s: float = 120.0):
+        self.conn.send((command, args))
+        kind, payload = await asyncio.wait_for(self.replies.get(), timeout_s)
+        if kind == "error":
+            raise PreflightError(payload) if command in ("connect", "check") else InputError(payload)
+        return payload
+
+    def stop(self) -> None:
+        self.reader.cancel()
+        try:
+            self.conn.send(("close", ()))
+        except (BrokenPipeError, OSError):
+            pass
+        self.proc.join(10)
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.conn.close()
+
+
+class ShardedFleet:
+    """``Fleet`` over ``workers`` processes (default: one per SESSIONS_PER_WORKER links)."""
+
+    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0, workers: int | None = None) -> None:
+        self.show, self.urls, self.rate_hz = show, urls, rate_hz
+        self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
+        self.workers: list[_Worker] = []
+        self.sysids: list[list[int]] = []  # per worker, in its session order
+        self.t0: float | None = None
+        self.record = FlightRecord()
+        self._states: dict[int, list[DroneState]] = {}
+        self._alerts: dict[int, list[str]] = {}
+        self._streaming: set[int] = set()
+        self._ended = asyncio.Event()
+
+    def _on_state(self, worker: _Worker, payload) -> None:
+        k = self.workers.index(worker)
+        states, alerts, streaming = payload
+        self._states[k] = states
+        self._alerts[k] = alerts
+        if not streaming:
+            self._streaming.discard(k)
+            if not self._streaming:
+                self._ended.set()
+
+    async def _all(self, command: str, *per_worker_args, timeout_s: float = 120.0):
+        args = per_worker_args or [()] * len(self.workers)
+        return await asyncio.gather(*(w.request(command, *a, timeout_s=timeout_s) for w, a in zip(self.workers, args)))
+
+    async def connect(self, timeout_s: float = 20.0) -> None:
+        ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
+        self.workers = [_Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)]
+        try:
+            self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
+        except PreflightError as e:
+            connected = sum(len(ids) for ids in self.sysids)
+            raise PreflightError(f"{e} (in one of {len(self.workers)} worker processes, {connected} drones seen elsewhere)") from None
+
+    @property
+    def _index(self) -> list[tuple[int, int]]:
+        """(worker, session index in it) of every drone, in one global order."""
+        return [(w, k) for w, ids in enumerate(self.sysids) for k in range(len(ids))]
+
+    async def preflight(self) -> None:
+        check_show(self.show, sum(len(ids) for ids in self.sysids))
+        checks = await self._all("check")
+        problems = [p for found, _ in checks for p in found]
+        homes = np.vstack([h for _, h in checks])
+        slot_of, more = match_slots(homes, self.show.slots_m, [i for ids in self.sysids for i in ids])
+        index = self._index
+        offset = np.cumsum([0] + [len(ids) for ids in self.sysids])
+        per_worker = [({}, homes[offset[w]:offset[w + 1]]) for w in range(len(self.workers))]
+        for g, j in slot_of.items():
+            w, k = index[g]
+            per_worker[w][0][k] = j
+        await self._all("slots", *per_worker)
+        self.record.slot_of_drone = {self.sysids[w][k]: j for g, j in slot_of.items() for w, k in [index[g]]}
+        if problems + more:
+            raise PreflightError("preflight failed: " + "; ".join(problems + more))
+
+    async def start(self) -> None:
+        """Every worker arms its drones and holds them on the first setpoint; then one T for all."""
+        self._streaming = set(range(len(self.workers)))
+        self._ended.clear()
+        await self._all("arm")
+        self.t0 = time.monotonic() + START_LEAD_S
+        await self._all("go", *[(self.t0,)] * len(self.workers))
+
+    async def stream(self) -> None:
+        """Until every worker's show has ended (or was aborted)."""
+        await self._ended.wait()
+
+    def snapshot(self) -> list[DroneState]:
+        return [s for k in sorted(self._states) for s in self._states[k]]
+
+    @property
+    def alerts(self) -> list[str]:
+        return [a for k in sorted(self._alerts) for a in self._alerts[k]]
+
+    def abort(self) -> None:
+        for w in self.workers:
+            w.conn.send(("abort", ()))
+
+    async def land_all(self) -> None:
+        await self._all("land_all")
+
+    async def hold_all(self) -> None:
+        await self._all("hold_all")
+
+    async def return_all(self) -> None:
+        await self._all("return_all")
+
+    def _worker_of(self, sysid: int) -> _Worker:
+        for w, ids in zip(self.workers, self.sysids):
+            if sysid in ids:
+                return w
+        raise InputError(f"no connected drone has system id {sysid}")
+
+    async def land_one(self, sysid: int) -> None:
+        await self._worker_of(sysid).request("land_one", sysid)
+
+    async def kill_one(self, sysid: int, confirm: bool = False) -> None:
+        if not confirm:
+            raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
+        await self._worker_of(sysid).request("kill_one", sysid)
+
+    async def finish(self) -> FlightRecord:
+        """Land everyone, wait until all are disarmed, and merge the workers' flight records."""
+        records = await self._all("finish", timeout_s=180.0)
+        merged = FlightRecord.merge(records)
+        self.record = replace(merged, slot_of_drone=self.record.slot_of_drone)
+        return self.record
+
+    async def fly(self) -> FlightRecord:
+        await self.preflight()
+        await self.start()
+        try:
+            await self.stream()
+        finally:
+            record = await self.finish()
+        return record
+
+    async def close(self) -> None:
+        for w in self.workers:
+            w.stop()
+        self.workers = []
+
+
+def _serve(conn, show: Show, urls: list[str], rate_hz: float) -> None:  # pragma: no cover - runs in the worker
+    asyncio.run(_Serve(conn, show, urls, rate_hz).run())
+
+
+class _Serve:
+    """The worker's side: one Fleet, driven by the coordinator's commands."""
+
+    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float) -> None:
+        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz)
+        self.streaming: asyncio.Task | None = None
+
+    def _state(self) -> None:
+        streaming = self.streaming is not None and not self.streaming.done()
+        self.conn.send(("state", (self.fleet.snapshot(), list(self.fleet.record.alerts), streaming)))
+
+    async def _push_state(self) -> None:
+        while self.streaming is not None and not self.streaming.done():
+            self._state()
+            await asyncio.sleep(STATE_PERIOD_S)
+        self._state()
+
+    async def run(self) -> None:
+        loop = asyncio.get_running_loop()
+        tasks = set()
+        try:
+            while True:
+                try:
+                    command, args = await loop.run_in_executor(None, self.conn.recv)
+                except (EOFError, OSError):
+                    break  # the coordinator is gone
+                if command == "close":
+                    break
+                if command == "abort":
+                    self.fleet.abort()
+                    continue
+                try:
+                    reply = await getattr(self, f"do_{command}")(*args)
+                except Exception as e:  # noqa: BLE001 - every failure goes back as one line
+                    self.conn.send(("error", str(e) or type(e).__name__))
+                    continue
+                self.conn.send(("reply", reply))
+                if command == "go":
+                    tasks.add(loop.create_task(self._push_state()))
+        finally:
+            for task in tasks:
+                task.cancel()
+            await self.fleet.close()
+
+    async def do_connect(self, timeout_s: float) -> list[int]:
+        await self.fleet.connect(timeout_s)
+        return [s.sysid for s in self.fleet.sessions]
+
+    async def do_check(self):
+        return await self.fleet.check_drones()
+
+    async def do_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
+        self.fleet.take_slots(slot_of, homes)
+
+    async def do_arm(self) -> None:
+        await self.fleet.arm()
+        # Hold the first setpoint until the coordinator names T: stream from now on.
+        self.fleet.t0 = time.monotonic() + 3600.0
+        self.streaming = asyncio.get_running_loop().create_task(self.fleet.stream())
+        self.status = asyncio.get_running_loop().create_task(self.fleet.poll_status())
+
+    async def do_go(self, t0: float) -> None:
+        self.fleet.t0 = t0
+
+    async def do_land_all(self) -> None:
+        await self.fleet.land_all()
+
+    async def do_hold_all(self) -> None:
+        await self.fleet.hold_all()
+
+    async def do_return_all(self) -> None:
+        await self.fleet.return_all()
+
+    async def do_land_one(self, sysid: int) -> None:
+        await self.fleet.land_one(sysid)
+
+    async def do_kill_one(self, sysid: int) -> None:
+        await self.fleet.kill_one(sysid, confirm=True)
+
+    async def do_finish(self) -> FlightRecord:
+        if self.streaming is not None:
+            self.fleet.abort()
+            await self.streaming
+        await self.fleet.land_all()
+        await self.fleet._wait_disarmed()
+        self.status.cancel()
+        return self.fleet.record
