@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20]
 
-Per N: GCS CPU per drone (this process only, the simulator is a child), achieved setpoint rate,
+Per N: GCS CPU per drone (this process and its GCS workers; not the simulator), achieved setpoint rate,
 p50/p99 setpoint interval. Target: 200 drones at 20 Hz, p99 <= 60 ms, <= 0.5 % of a core per drone.
 """
 
@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import resource
 import tempfile
 import time
@@ -18,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.show_runner import Fleet
-from gcs.fly import SimProcess
+from fleet.shards import SESSIONS_PER_WORKER
+from gcs.fly import SimProcess, open_fleet
 from planner import showfile
 from planner.show import plan_show
 from planner.spec import parse_spec
@@ -41,45 +42,51 @@ hold_s = {hold}
 """
 
 
-def cpu_s() -> float:
+def cpu_s(pids: list[int]) -> float:
+    """CPU seconds used so far by this process and the given ones (the GCS workers)."""
     r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+    total = r.ru_utime + r.ru_stime
+    for pid in pids:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        total += (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return total
 
 
-async def stream(show, urls, seconds: float):
-    fleet = Fleet(show, urls, rate_hz=20.0)
+async def stream(show, urls, seconds: float, workers: int | None):
+    fleet = open_fleet(show, urls, 20.0, workers)
     try:
         await fleet.connect(timeout_s=60)
         await fleet.preflight()
         await fleet.start()
-        c0, w0 = cpu_s(), time.monotonic()
+        pids = [w.proc.pid for w in getattr(fleet, "workers", [])]
+        c0, w0 = cpu_s(pids), time.monotonic()
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(seconds)
+        cpu, wall = cpu_s(pids) - c0, time.monotonic() - w0
         fleet.abort()
         await task
-        cpu, wall = cpu_s() - c0, time.monotonic() - w0
-        await fleet.land_all()
-        await fleet._wait_disarmed(120)
-        return fleet.record, cpu, wall
+        record = await fleet.finish(120)
+        return record, cpu, wall
     finally:
         await fleet.close()
 
 
-def run(n: int, seconds: float) -> dict:
+def run(n: int, seconds: float, workers: int | None = None, stream_scale: float = 0.5) -> dict:
     size = max(20.0, 2.6 * np.sqrt(n) * 3)
     spec = parse_spec(SPEC.format(n=n, size=size, z=size / 2 + 12, hold=seconds), Path("bench.toml"))
     show = plan_show(spec)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.dls"
         path.write_bytes(showfile.dumps(show))
-        sim = SimProcess(path, n)
+        sim = SimProcess(path, n, stream_scale=stream_scale)
         try:
-            record, cpu, wall = asyncio.run(stream(show, sim.urls, seconds))
+            record, cpu, wall = asyncio.run(stream(show, sim.urls, seconds, workers))
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
     rates = [len(v) / (v[-1] - v[0]) for v in record.send_times.values() if len(v) > 2]
-    return {"drones": n, "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3), "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
+    return {"drones": n, "gcs_processes": 1 if workers is None and n <= SESSIONS_PER_WORKER else (workers or -(-n // SESSIONS_PER_WORKER)),
+            "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3), "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
             "rate_hz_min": round(float(min(rates)), 2), "interval_p50_ms": round(float(np.percentile(gaps, 50)) * 1000, 1),
             "interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1000, 1), "alerts": len(record.alerts)}
 
@@ -89,14 +96,16 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 50, 100, 200])
     parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--workers", type=int, help="GCS worker processes (default: one per 250 drones, none up to 250)")
+    parser.add_argument("--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's")
     args = parser.parse_args()
-    rows = [run(n, args.seconds) for n in args.drones]
+    rows = [run(n, args.seconds, args.workers, args.stream_scale) for n in args.drones]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'drones':>6} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}")
+    print(f"{'drones':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}")
     for r in rows:
-        print(f"{r['drones']:>6} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
+        print(f"{r['drones']:>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
               f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6}")
 
 

@@ -21,8 +21,9 @@ from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, Pre
 from planner.errors import InputError
 from planner.show import Show
 
-#: Sessions per worker process: one asyncio loop keeps 20 Hz for all of them with room to spare.
-SESSIONS_PER_WORKER = 100
+#: Sessions per worker process. One asyncio loop streamed 200 drones at 20 Hz on under half a
+#: core (bench/fleet_stream.py); extra processes only pay where cores are free for them.
+SESSIONS_PER_WORKER = 250
 #: How often a streaming worker sends its drones' state to the coordinator.
 STATE_PERIOD_S = 0.5
 
@@ -62,7 +63,8 @@ class _Worker:
         self.conn.send((command, args))
         kind, payload = await asyncio.wait_for(self.replies.get(), timeout_s)
         if kind == "error":
-            raise PreflightError(payload) if command in ("connect", "check") else InputError(payload)
+            where = f"GCS worker for links {self.urls[0]} .. {self.urls[-1]}: {payload}"
+            raise PreflightError(where) if command in ("connect", "check") else InputError(where)
         return payload
 
     def stop(self) -> None:
@@ -109,11 +111,7 @@ class ShardedFleet:
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [_Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)]
-        try:
-            self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
-        except PreflightError as e:
-            connected = sum(len(ids) for ids in self.sysids)
-            raise PreflightError(f"{e} (in one of {len(self.workers)} worker processes, {connected} drones seen elsewhere)") from None
+        self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
 
     @property
     def _index(self) -> list[tuple[int, int]]:
@@ -183,9 +181,9 @@ class ShardedFleet:
             raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
         await self._worker_of(sysid).request("kill_one", sysid)
 
-    async def finish(self) -> FlightRecord:
+    async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
         """Land everyone, wait until all are disarmed, and merge the workers' flight records."""
-        records = await self._all("finish", timeout_s=180.0)
+        records = await self._all("finish", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 120.0)
         merged = FlightRecord.merge(records)
         self.record = replace(merged, slot_of_drone=self.record.slot_of_drone)
         return self.record
@@ -288,11 +286,9 @@ class _Serve:
     async def do_kill_one(self, sysid: int) -> None:
         await self.fleet.kill_one(sysid, confirm=True)
 
-    async def do_finish(self) -> FlightRecord:
+    async def do_finish(self, timeout_s: float) -> FlightRecord:
         if self.streaming is not None:
             self.fleet.abort()
             await self.streaming
-        await self.fleet.land_all()
-        await self.fleet._wait_disarmed()
-        self.status.cancel()
-        return self.fleet.record
+            self.status.cancel()
+        return await self.fleet.finish(timeout_s)

@@ -367,9 +367,14 @@ class Fleet:
         try:
             await self.stream()
         finally:
-            await self.land_all()
-            await self._wait_disarmed()
+            await self.finish()
             status.cancel()
+        return self.record
+
+    async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
+        """Land everyone and wait until all are disarmed: every end of a show comes here."""
+        await self.land_all()
+        await self._wait_disarmed(timeout_s)
         return self.record
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:

@@ -26,10 +26,10 @@ class SimProcess:
     """``dls sim --show SHOW`` in child processes (one per VEHICLES_PER_PROCESS vehicles, each a
     shard with its own system ids); the vehicles' ports are read from their output."""
 
-    def __init__(self, show_path: Path, drones: int, base_port: int = 0) -> None:
+    def __init__(self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5) -> None:
         count = max(1, -(-drones // VEHICLES_PER_PROCESS))
         self.procs = [
-            subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", "0.5",
+            subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", str(stream_scale),
                               "--base-port", str(base_port or 0), "--shard", f"{k}/{count}"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             for k in range(1, count + 1)

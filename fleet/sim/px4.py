@@ -546,10 +546,10 @@ class SimFleet:
 
     def _log(self) -> None:
         d = self.dyn
+        pos, vel, sp, armed = d.pos.tolist(), d.vel.tolist(), np.nan_to_num(d.sp_pos).tolist(), d.armed.tolist()
         for v in self.vehicles:
             i = v.index
-            v.log.append(LogRow(d.t, tuple(d.pos[i]), tuple(d.vel[i]), tuple(np.nan_to_num(d.sp_pos[i])), v.mode_name,
-                                bool(d.armed[i]), v.led))
+            v.log.append(LogRow(d.t, tuple(pos[i]), tuple(vel[i]), tuple(sp[i]), v.mode_name, armed[i], v.led))
 
     # --- telemetry ---------------------------------------------------------------------------
 
