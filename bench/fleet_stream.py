@@ -96,7 +96,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 50, 100, 200])
     parser.add_argument("--seconds", type=float, default=20.0)
-    parser.add_argument("--workers", type=int, help="GCS worker processes (default: one per 250 drones, none up to 250)")
+    parser.add_argument("--workers", type=int, help="GCS worker processes (default: one per 50 drones, none up to 50)")
     parser.add_argument("--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's")
     args = parser.parse_args()
     rows = [run(n, args.seconds, args.workers, args.stream_scale) for n in args.drones]

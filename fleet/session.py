@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
-from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 GCS_SYSID, GCS_COMPID = 245, 190
@@ -65,14 +65,14 @@ class Session:
     async def apply_show_params(self) -> list[str]:
         """Set the failsafe parameters a show needs and read them back; problems as sentences."""
         problems = []
-        for name, value in SHOW_PARAMS_INT.items():
-            await self.param.set_param_int(name, value)
-            got = await self.param.get_param_int(name)
-            if got != value:
-                problems.append(f"{name} reads back {got}, expected {value}")
-        for name, value in SHOW_PARAMS_FLOAT.items():
-            await self.param.set_param_float(name, value)
-            got = await self.param.get_param_float(name)
+        for name, value in {**SHOW_PARAMS_INT, **SHOW_PARAMS_FLOAT}.items():
+            integer = name in SHOW_PARAMS_INT
+            try:
+                await (self.param.set_param_int if integer else self.param.set_param_float)(name, value)
+                got = await (self.param.get_param_int if integer else self.param.get_param_float)(name)
+            except ParamError as e:  # a timeout or refusal is this drone's problem, named with it
+                problems.append(f"setting {name} failed ({e.result.name})")
+                continue
             if abs(got - value) > 1e-6:
                 problems.append(f"{name} reads back {got}, expected {value}")
         return problems

@@ -21,9 +21,11 @@ from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, Pre
 from planner.errors import InputError
 from planner.show import Show
 
-#: Sessions per worker process. One asyncio loop streamed 200 drones at 20 Hz on under half a
-#: core (bench/fleet_stream.py); extra processes only pay where cores are free for them.
-SESSIONS_PER_WORKER = 250
+#: Sessions per worker process. MAVSDK 4 broadcasts each system's PING on every connection of
+#: its instance, so one instance with N links sends N^2/5 pings a second (8,000 at 200 drones)
+#: and every drone answers its share; shards of 50 cut that fourfold at 200 (bench/fleet_stream.py:
+#: p99 65 ms and 292 alerts against 75-87 ms and 1,100+ in one or two processes, on 2 cores).
+SESSIONS_PER_WORKER = 50
 #: How often a streaming worker sends its drones' state to the coordinator.
 STATE_PERIOD_S = 0.5
 

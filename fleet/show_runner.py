@@ -48,17 +48,19 @@ def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> 
     """Ground setup: drones are interchangeable, so each show slot gets the drone standing nearest
     in the optimal assignment; returns (slot of each drone index, problems naming drones too far
     from their slot). Drones left over are spares and stay on the ground."""
-    if len(homes_m) < len(slots_m):
-        return {}, [f"{len(slots_m)} slots need as many drones, {len(homes_m)} reported a home"]
-    a = assign(homes_m, slots_m)
-    slot_of, problems = {}, []
-    for k, j in enumerate(a.goal_of_drone):
+    known = np.flatnonzero(np.isfinite(homes_m).all(axis=1))
+    problems = [f"drone {sysids[k]}: no home position yet" for k in sorted(set(range(len(homes_m))) - set(known))]
+    if len(known) < len(slots_m):
+        return {}, problems + [f"{len(slots_m)} slots need as many drones, {len(known)} reported a home"]
+    a = assign(homes_m[known], slots_m)
+    slot_of = {}
+    for k, j in zip(known, a.goal_of_drone):
         if j < 0:
             continue
         off = float(np.linalg.norm(homes_m[k, :2] - slots_m[j, :2]))
         if off > SLOT_TOLERANCE_M:
             problems.append(f"drone {sysids[k]}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)")
-        slot_of[k] = int(j)
+        slot_of[int(k)] = int(j)
     return slot_of, problems
 
 

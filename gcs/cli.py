@@ -354,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
     fl.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
     fl.add_argument("--workers", type=int, help="GCS worker processes sharing the MAVSDK sessions "
-                    "(default: one per 250 drones, none up to 250)")
+                    "(default: one per 50 drones, none up to 50)")
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
     fl.set_defaults(run=cmd_fly)
 

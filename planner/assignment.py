@@ -330,6 +330,8 @@ def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | No
     n, m = len(drones_m), len(goals_m)
     if n < m:
         raise InputError(f"{m} goal points need {m} drones but the fleet has {n}; add drones or use fewer goal points")
+    if not (np.isfinite(drones_m).all() and np.isfinite(goals_m).all() and (reserve_m is None or np.isfinite(reserve_m).all())):
+        raise InputError("drone, goal and reserve positions must all be finite numbers (a NaN or inf position was given)")
     if reserve_m is not None and len(reserve_m) < n - m:
         raise InputError(f"{n - m} spare drones need as many reserve slots, only {len(reserve_m)} given")
     p = _problem(drones_m, goals_m, None if reserve_m is None else np.asarray(reserve_m, float))

@@ -74,6 +74,13 @@ def test_more_goals_than_drones_is_a_clear_error():
         assign(np.zeros((3, 3)), np.arange(15.0).reshape(5, 3))
 
 
+def test_a_position_that_is_not_a_number_is_a_clear_error():
+    drones = np.arange(9.0).reshape(3, 3)
+    drones[1, 2] = np.nan
+    with pytest.raises(InputError, match="must all be finite"):
+        assign(drones, np.arange(9.0).reshape(3, 3))
+
+
 def spaced_points(rng, n, spacing):
     """n points on a jittered lattice, at least ``spacing`` apart."""
     side = int(np.ceil(n ** (1 / 3))) + 1

@@ -247,3 +247,16 @@ def test_shard_arguments_are_checked():
     for bad in ("0/3", "4/3", "2", "a/b", "1/17"):
         with pytest.raises(InputError, match="--shard"):
             shard_range(bad, 16)
+
+
+def test_ground_setup_names_a_drone_without_a_home_and_matches_the_rest():
+    from fleet.show_runner import match_slots
+
+    slots = np.array([[0.0, 0, 0], [3, 0, 0], [6, 0, 0]])
+    homes = np.array([[6.1, 0, 0], [np.nan, np.nan, 0], [0.2, 0, 0], [2.9, 0.1, 0]])
+    slot_of, problems = match_slots(homes, slots, [11, 12, 13, 14])
+    assert slot_of == {0: 2, 2: 0, 3: 1}
+    assert problems == ["drone 12: no home position yet"]
+    far = homes.copy()
+    far[3] = [3.0, 4.0, 0]
+    assert match_slots(far, slots, [11, 12, 13, 14])[1][-1].startswith("drone 14: 4.0 m from the nearest free slot 1")

@@ -10,6 +10,7 @@ vehicles a step costs about 20 us, against 0.7 ms for the same arithmetic on num
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,6 +77,11 @@ class Quadrotors:
 
     def yaw(self) -> np.ndarray:
         return np.arctan2(self.rot[:, 1, 0], self.rot[:, 0, 0])
+
+    def euler_of(self, i: int) -> tuple[float, float, float]:
+        """Roll, pitch, yaw of vehicle i (one vehicle's telemetry message needs no fleet arrays)."""
+        r = self.rot[i]
+        return (math.atan2(r[2, 1], r[2, 2]), -math.asin(min(max(r[2, 0], -1.0), 1.0)), math.atan2(r[1, 0], r[0, 0]))
 
     def euler(self) -> np.ndarray:
         r = self.rot

@@ -171,6 +171,7 @@ class SimFleet:
         self._thread: threading.Thread | None = None
         self.lock = threading.Lock()
         self.bad_packets = 0
+        self._next_due = 0.0  # sim time of the next telemetry message due on any vehicle
 
     # --- public ------------------------------------------------------------------------------
 
@@ -384,6 +385,7 @@ class SimFleet:
                 return self._ack(v, c, UNSUPPORTED)
             us = p[1]
             v.interval[name] = STREAMS[name] if us == 0 else (0.0 if us < 0 else 1e6 / us)
+            self._next_due = 0.0
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_REQUEST_MESSAGE:
             msg_id = int(p[0])
@@ -455,7 +457,7 @@ class SimFleet:
         pos = vals[:3] + self.home[v.index] if not mask & 0b111 else np.full(3, np.nan)
         vel = vals[3:6] if not mask & 0b111000 else np.zeros(3)
         acc = vals[6:9] if not mask & 0b111000000 else np.zeros(3)
-        v.offboard_sp = (pos, vel, acc, vals[9] if not mask & (1 << 10) else float(self.dyn.yaw()[v.index]))
+        v.offboard_sp = (pos, vel, acc, vals[9] if not mask & (1 << 10) else self.dyn.euler_of(v.index)[2])
 
     # --- control and failsafes ---------------------------------------------------------------
 
@@ -561,14 +563,19 @@ class SimFleet:
 
     def _streams(self) -> None:
         now = self.dyn.t
+        if now < self._next_due:
+            return  # nothing due anywhere: skip the walk over every vehicle's streams
+        soonest = np.inf
         for v in self.vehicles:
             for name, hz in v.interval.items():
                 if hz <= 0:
                     continue
                 due = v.next_send.get(name, 0.0)
                 if now >= due:
-                    v.next_send[name] = max(due + 1.0 / hz, now)
+                    due = v.next_send[name] = max(due + 1.0 / hz, now)
                     self._send(v, self._stream_message(v, name))
+                soonest = min(soonest, due)
+        self._next_due = soonest
 
     def _led_msg(self, v: Vehicle):
         r, g, b = v.led
@@ -614,9 +621,9 @@ class SimFleet:
             alt = self.origin[2] - d.pos[i, 2]
             return mav.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
                                                            int(-d.pos[i, 2] * 1000), *(int(x * 100) for x in d.vel[i]),
-                                                           int((math.degrees(d.yaw()[i]) % 360) * 100))
+                                                           int((math.degrees(d.euler_of(i)[2]) % 360) * 100))
         if name == "ATTITUDE":
-            r, p, y = d.euler()[i]
+            r, p, y = d.euler_of(i)
             w = d.omega[i]
             return mav.MAVLink_attitude_message(ms, float(r), float(p), float(y), *map(float, w))
         if name == "GPS_RAW_INT":
@@ -643,7 +650,7 @@ class SimFleet:
                                                 float(-d.pos[i, 2]), float(-d.pos[i, 2]), float("nan"))
         if name == "VFR_HUD":
             return mav.MAVLink_vfr_hud_message(float(np.linalg.norm(d.vel[i, :2])), float(np.linalg.norm(d.vel[i, :2])),
-                                               int(math.degrees(d.yaw()[i]) % 360), 50 if d.armed[i] else 0,
+                                               int(math.degrees(d.euler_of(i)[2]) % 360), 50 if d.armed[i] else 0,
                                                float(self.origin[2] - d.pos[i, 2]), float(-d.vel[i, 2]))
         if name == "NAMED_VALUE_INT":
             return self._led_msg(v)
