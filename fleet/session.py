@@ -14,7 +14,7 @@ from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 GCS_SYSID, GCS_COMPID = 245, 190
 
@@ -22,6 +22,10 @@ GCS_SYSID, GCS_COMPID = 245, 190
 #: is RTL, a climb and a straight line home through the formation); no GCS-loss action.
 SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 4, "NAV_DLL_ACT": 0}
 SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
+#: Streams the GCS does not use in flight, slowed from PX4's onboard-link defaults (ATTITUDE
+#: 100 Hz, GLOBAL_POSITION_INT 50 Hz): two thirds of each drone's traffic, which a fleet's link
+#: and the GCS pay for. LOCAL_POSITION_NED stays at its rate: it measures the tracking error.
+SHOW_RATES_HZ = {"attitude_euler": 5.0, "position": 5.0}
 
 
 @dataclass
@@ -76,6 +80,15 @@ class Session:
             if abs(got - value) > 1e-6:
                 problems.append(f"{name} reads back {got}, expected {value}")
         return problems
+
+    async def apply_show_rates(self) -> None:
+        """Slow the streams a show does not need; a drone that refuses keeps its rates (only the
+        link's load depends on it)."""
+        for name, hz in SHOW_RATES_HZ.items():
+            try:
+                await getattr(self.tel, f"set_rate_{name}")(hz)
+            except TelemetryError:
+                pass
 
     def start_telemetry(self) -> asyncio.Task:
         """Follow the position stream; ``telemetry.t`` is when the latest message arrived, so its

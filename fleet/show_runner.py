@@ -193,6 +193,7 @@ class Fleet:
                 problems.append(f"drone {s.sysid}: {why}")
         for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
+        await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         await asyncio.gather(*(s.refresh_status() for s in self.sessions))
         for s in self.sessions:
             if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
@@ -242,6 +243,7 @@ class Fleet:
         last_led = {k: np.full(3, -100) for k in self.slot}
         started = set()
         tick = 0
+        deadline = time.monotonic()
         while not self._abort.is_set():
             now = time.monotonic()
             t = max(0.0, now - self.t0)
@@ -267,7 +269,10 @@ class Fleet:
             if now >= self.t0:
                 await self._observe(flying, t)
             tick += 1
-            await asyncio.sleep(max(0.0, period - (time.monotonic() - now)))
+            # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
+            # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
+            deadline = max(deadline + period, time.monotonic() - period)
+            await asyncio.sleep(max(0.0, deadline - time.monotonic()))
 
     async def _observe(self, flying: list[int], t: float) -> None:
         h = self.show.frame.heading_deg
