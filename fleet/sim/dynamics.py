@@ -75,19 +75,10 @@ class Quadrotors:
     def on_ground(self) -> np.ndarray:
         return self.pos[:, 2] >= -1e-3
 
-    def yaw(self) -> np.ndarray:
-        return np.arctan2(self.rot[:, 1, 0], self.rot[:, 0, 0])
-
     def euler_of(self, i: int) -> tuple[float, float, float]:
         """Roll, pitch, yaw of vehicle i (one vehicle's telemetry message needs no fleet arrays)."""
         r = self.rot[i]
         return (math.atan2(r[2, 1], r[2, 2]), -math.asin(min(max(r[2, 0], -1.0), 1.0)), math.atan2(r[1, 0], r[0, 0]))
-
-    def euler(self) -> np.ndarray:
-        r = self.rot
-        roll = np.arctan2(r[:, 2, 1], r[:, 2, 2])
-        pitch = -np.arcsin(np.clip(r[:, 2, 0], -1, 1))
-        return np.column_stack([roll, pitch, self.yaw()])
 
     def step(self, steps: int = 1) -> None:
         af, k = self.af, self.k
@@ -97,12 +88,6 @@ class Quadrotors:
                    np.array(af.inertia_kgm2), af.max_rotor_rad_s, af.linear_drag, af.flight_time_s, gains, self.mix, self.unmix)
         self._steps += steps
         self.t += steps * self.dt
-
-
-def _yaw_matrix(yaw: np.ndarray) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    z, o = np.zeros_like(yaw), np.ones_like(yaw)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], 1)
 
 
 @njit(cache=True)
