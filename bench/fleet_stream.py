@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fleet.shards import SESSIONS_PER_WORKER
 from gcs.fly import SimProcess, open_fleet
 from planner import showfile
 from planner.show import plan_show
@@ -66,7 +65,7 @@ async def stream(show, urls, seconds: float, workers: int | None):
         fleet.abort()
         await task
         record = await fleet.finish(120)
-        return record, cpu, wall
+        return record, cpu, wall, max(1, len(pids))
     finally:
         await fleet.close()
 
@@ -80,13 +79,12 @@ def run(n: int, seconds: float, workers: int | None = None, stream_scale: float 
         path.write_bytes(showfile.dumps(show))
         sim = SimProcess(path, n, stream_scale=stream_scale)
         try:
-            record, cpu, wall = asyncio.run(stream(show, sim.urls, seconds, workers))
+            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers))
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
     rates = [len(v) / (v[-1] - v[0]) for v in record.send_times.values() if len(v) > 2]
-    return {"drones": n, "gcs_processes": 1 if workers is None and n <= SESSIONS_PER_WORKER else (workers or -(-n // SESSIONS_PER_WORKER)),
-            "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3), "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
+    return {"drones": n, "gcs_processes": processes, "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3), "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
             "rate_hz_min": round(float(min(rates)), 2), "interval_p50_ms": round(float(np.percentile(gaps, 50)) * 1000, 1),
             "interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1000, 1), "alerts": len(record.alerts)}
 

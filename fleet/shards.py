@@ -13,8 +13,6 @@ from __future__ import annotations
 import asyncio
 import multiprocessing
 import time
-from dataclasses import replace
-
 import numpy as np
 
 from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
@@ -101,6 +99,7 @@ class ShardedFleet:
         states, alerts, streaming = payload
         self._states[k] = states
         self._alerts[k] = alerts
+        self.record.alerts = [a for w in sorted(self._alerts) for a in self._alerts[w]]  # live, as in Fleet
         if not streaming:
             self._streaming.discard(k)
             if not self._streaming:
@@ -115,25 +114,17 @@ class ShardedFleet:
         self.workers = [_Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
 
-    @property
-    def _index(self) -> list[tuple[int, int]]:
-        """(worker, session index in it) of every drone, in one global order."""
-        return [(w, k) for w, ids in enumerate(self.sysids) for k in range(len(ids))]
-
     async def preflight(self) -> None:
-        check_show(self.show, sum(len(ids) for ids in self.sysids))
+        sysids = [i for ids in self.sysids for i in ids]  # drones in one global order, worker by worker
+        check_show(self.show, len(sysids))
         checks = await self._all("check")
         problems = [p for found, _ in checks for p in found]
         homes = np.vstack([h for _, h in checks])
-        slot_of, more = match_slots(homes, self.show.slots_m, [i for ids in self.sysids for i in ids])
-        index = self._index
+        slot_of, more = match_slots(homes, self.show.slots_m, sysids)
         offset = np.cumsum([0] + [len(ids) for ids in self.sysids])
-        per_worker = [({}, homes[offset[w]:offset[w + 1]]) for w in range(len(self.workers))]
-        for g, j in slot_of.items():
-            w, k = index[g]
-            per_worker[w][0][k] = j
-        await self._all("slots", *per_worker)
-        self.record.slot_of_drone = {self.sysids[w][k]: j for g, j in slot_of.items() for w, k in [index[g]]}
+        await self._all("slots", *[({g - a: j for g, j in slot_of.items() if a <= g < b}, homes[a:b])
+                                   for a, b in zip(offset[:-1], offset[1:])])
+        self.record.slot_of_drone = {sysids[g]: j for g, j in slot_of.items()}
         if problems + more:
             raise PreflightError("preflight failed: " + "; ".join(problems + more))
 
@@ -151,10 +142,6 @@ class ShardedFleet:
 
     def snapshot(self) -> list[DroneState]:
         return [s for k in sorted(self._states) for s in self._states[k]]
-
-    @property
-    def alerts(self) -> list[str]:
-        return [a for k in sorted(self._alerts) for a in self._alerts[k]]
 
     def abort(self) -> None:
         for w in self.workers:
@@ -186,8 +173,7 @@ class ShardedFleet:
     async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
         """Land everyone, wait until all are disarmed, and merge the workers' flight records."""
         records = await self._all("finish", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 120.0)
-        merged = FlightRecord.merge(records)
-        self.record = replace(merged, slot_of_drone=self.record.slot_of_drone)
+        self.record = FlightRecord.merge(records)  # each worker's record holds its share of the slots
         return self.record
 
     async def fly(self) -> FlightRecord:
@@ -215,6 +201,7 @@ class _Serve:
     def __init__(self, conn, show: Show, urls: list[str], rate_hz: float) -> None:
         self.conn, self.fleet = conn, Fleet(show, urls, rate_hz)
         self.streaming: asyncio.Task | None = None
+        self.status: asyncio.Task | None = None
 
     def _state(self) -> None:
         streaming = self.streaming is not None and not self.streaming.done()
