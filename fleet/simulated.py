@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fleet.frames import show_to_ned
+from fleet.ports import free_port_block, listen_urls
 from fleet.sim.px4 import SimFleet
 from planner.show import Show
 
@@ -15,6 +16,9 @@ def placement_for_show(show: Show) -> dict:
 
 
 def fleet_for_show(show: Show, speed: float = 1.0, stream_scale: float = 0.5) -> tuple[SimFleet, list[str]]:
-    """Vehicles on the show's slots, and the MAVSDK URL of each."""
-    sim = SimFleet(show.drones, speed=speed, stream_scale=stream_scale, **placement_for_show(show))
-    return sim, [f"udpout://127.0.0.1:{port}" for _, port in sim.endpoints]
+    """Vehicles on the show's slots, each writing to its own free GCS port (as PX4 SITL does), and
+    the MAVSDK URL that listens there."""
+    base = free_port_block(show.drones)
+    sim = SimFleet(show.drones, remote_ports=[base + i for i in range(show.drones)], speed=speed, stream_scale=stream_scale,
+                   **placement_for_show(show))
+    return sim, listen_urls(base, show.drones)

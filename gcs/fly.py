@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+from fleet.ports import free_port_block, listen_urls
 from fleet.shards import SESSIONS_PER_WORKER, ShardedFleet
 from fleet.show_runner import Fleet
 from gcs.files import atomic_path
@@ -24,13 +25,15 @@ VEHICLES_PER_PROCESS = 50
 
 class SimProcess:
     """``dls sim --show SHOW`` in child processes (one per VEHICLES_PER_PROCESS vehicles, each a
-    shard with its own system ids); the vehicles' ports are read from their output."""
+    shard with its own system ids); vehicle i writes to GCS port ``base_port + i`` (by default a
+    free block), as PX4 SITL does; the vehicles' own ports are read from their output."""
 
     def __init__(self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5) -> None:
         count = max(1, -(-drones // VEHICLES_PER_PROCESS))
+        self.base_port, self.drones = base_port or free_port_block(drones), drones
         self.procs = [
             subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", str(stream_scale),
-                              "--base-port", str(base_port or 0), "--shard", f"{k}/{count}"],
+                              "--base-port", str(self.base_port), "--shard", f"{k}/{count}"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             for k in range(1, count + 1)
         ]
@@ -56,7 +59,7 @@ class SimProcess:
 
     @property
     def urls(self) -> list[str]:
-        return [f"udpout://127.0.0.1:{p}" for p in self.ports]
+        return listen_urls(self.base_port, self.drones)
 
     def stop(self) -> None:
         for proc in self.procs:

@@ -1,7 +1,7 @@
 """The simulator through real MAVSDK 4 over real UDP: what a PX4 drone must do for our GCS.
 
-Each test starts its own fleet on ports the OS chose (the vehicles bind port 0 and MAVSDK dials
-them with udpout://), so nothing else on loopback can interfere.
+Each test starts its own fleet on ports the OS chose (the vehicles bind port 0 and write to a GCS
+port checked free, where MAVSDK listens with udpin://), so nothing else on loopback can interfere.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, Posi
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
+from fleet.ports import free_port_block
 from fleet.sim.px4 import AUTO, LAND, LOITER, OFFBOARD, RTL, SimFleet
 
 pytestmark = pytest.mark.timeout(120)
@@ -71,16 +72,17 @@ async def until(predicate, timeout, drone=None):
 
 
 async def connect(fleet: SimFleet, sysid: int = 1):
-    port = dict(fleet.endpoints)[sysid]
+    port = fleet.vehicles[sysid - 1].remote[1]
     m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    await m.add_any_connection(f"udpout://127.0.0.1:{port}")
+    await m.add_any_connection(f"udpin://127.0.0.1:{port}")
     system = await m.first_autopilot(timeout_s=10)
     return m, Drone(system)
 
 
 def fly(coro_fn, drones=1, speed=1.0):
     async def main():
-        fleet = SimFleet(drones, speed=speed, stream_scale=0.5).start()
+        base = free_port_block(drones)
+        fleet = SimFleet(drones, remote_ports=[base + i for i in range(drones)], speed=speed, stream_scale=0.5).start()
         m = None
         try:
             m, drone = await connect(fleet)
