@@ -23,9 +23,12 @@ GCS_SYSID, GCS_COMPID = 245, 190
 SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 4, "NAV_DLL_ACT": 0}
 SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 #: Streams the GCS does not use in flight, slowed from PX4's onboard-link defaults (ATTITUDE
-#: 100 Hz, GLOBAL_POSITION_INT 50 Hz): two thirds of each drone's traffic, which a fleet's link
-#: and the GCS pay for. LOCAL_POSITION_NED stays at its rate: it measures the tracking error.
-SHOW_RATES_HZ = {"attitude_euler": 5.0, "position": 5.0}
+#: 100 Hz, GLOBAL_POSITION_INT 50 Hz, ALTITUDE and VFR_HUD 10 Hz, GPS_RAW_INT 8 Hz,
+#: EXTENDED_SYS_STATE 5 Hz): three quarters of each drone's traffic, which a fleet's radio link and
+#: the GCS pay for. LOCAL_POSITION_NED keeps its rate (it measures the tracking error), SYS_STATUS
+#: too (battery and health alerts).
+SHOW_RATES_HZ = {"attitude_euler": 5.0, "position": 5.0, "altitude": 1.0, "fixedwing_metrics": 1.0, "gps_info": 1.0,
+                 "in_air": 1.0}
 
 
 @dataclass
@@ -90,26 +93,33 @@ class Session:
             except TelemetryError:
                 pass
 
-    def start_telemetry(self) -> asyncio.Task:
-        """Follow the position stream; ``telemetry.t`` is when the latest message arrived, so its
-        age is the link's age."""
-        async def follow():
-            async for pv in self.tel.subscribe_position_velocity_ned():
-                t = self.telemetry
-                t.t = time.monotonic()
-                t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
-                t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+    def start_telemetry(self) -> None:
+        """Follow the position stream. MAVSDK calls ``store`` on its own thread and it only keeps
+        the latest values (``telemetry.t``: when the message arrived, so its age is the link's).
+        The asyncio wrapper woke the event loop for every message instead: 750 wake-ups a second
+        for 50 drones, in the loop that must tick the setpoints on time."""
+        def store(pv, _user_data) -> None:
+            t = self.telemetry
+            t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
+            t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
+            t.t = time.monotonic()
 
-        self._follower = asyncio.get_running_loop().create_task(follow())
-        return self._follower
+        self._position_handle = self.tel._plugin.subscribe_position_velocity_ned(store)
 
-    async def refresh_status(self) -> None:
-        t = self.telemetry
-        t.armed = bool(await self.tel.armed())
-        mode = await self.tel.flight_mode()
+    def stop_telemetry(self) -> None:
+        handle, self._position_handle = getattr(self, "_position_handle", None), None
+        if handle is not None:
+            self.tel._plugin.unsubscribe_position_velocity_ned(handle)
+
+    def refresh_status(self) -> None:
+        """Armed, mode, battery and GPS: MAVSDK's latest values, read from its cache in place (no
+        message is sent, so no executor round trip is needed)."""
+        tel, t = self.tel._plugin, self.telemetry
+        t.armed = bool(tel.armed())
+        mode = tel.flight_mode()
         t.mode = getattr(mode, "name", str(mode))  # an IntEnum: str() would give its number
-        t.battery_pct = float((await self.tel.battery()).remaining_percent)
-        t.gps_ok = bool((await self.tel.health()).is_global_position_ok)
+        t.battery_pct = float(tel.battery().remaining_percent)
+        t.gps_ok = bool(tel.health().is_global_position_ok)
 
     def link_age_s(self) -> float:
         return time.monotonic() - self.telemetry.t if self.telemetry.t else float("inf")

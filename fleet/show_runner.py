@@ -10,6 +10,7 @@ changes, not every tick. Every end, normal or aborted, lands every drone.
 from __future__ import annotations
 
 import asyncio
+import gc
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -194,7 +195,8 @@ class Fleet:
         for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
-        await asyncio.gather(*(s.refresh_status() for s in self.sessions))
+        for s in self.sessions:
+            s.refresh_status()
         for s in self.sessions:
             if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
                 problems.append(f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %")
@@ -238,6 +240,16 @@ class Fleet:
 
     async def stream(self) -> None:
         """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""
+        # What exists now (modules, show, sessions) lives through the show: a full collection
+        # walking it stalled a 50-drone loop by 0.2 s on a busy machine. While streaming, only
+        # newer objects are collected.
+        gc.freeze()
+        try:
+            await self._ticks()
+        finally:
+            gc.unfreeze()
+
+    async def _ticks(self) -> None:
         period = 1.0 / self.rate_hz
         duration = self.show.duration_s
         last_led = {k: np.full(3, -100) for k in self.slot}
@@ -303,17 +315,14 @@ class Fleet:
     async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""
         await asyncio.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
-        try:
-            await asyncio.wait_for(s.refresh_status(), 2.0)
-            mode = s.telemetry.mode
-        except Exception:  # noqa: BLE001 - the alert matters more than the mode
-            mode = "unknown"
-        self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {mode}")
+        s.refresh_status()
+        self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {s.telemetry.mode}")
 
     async def poll_status(self, period_s: float = 1.0) -> None:
         """Keep armed/mode/battery/GPS fresh for the snapshot (run as a task while flying)."""
         while True:
-            await asyncio.gather(*(s.refresh_status() for s in self.sessions), return_exceptions=True)
+            for s in self.sessions:
+                s.refresh_status()
             await asyncio.sleep(period_s)
 
     def snapshot(self) -> list[DroneState]:
@@ -387,8 +396,9 @@ class Fleet:
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            armed = await asyncio.gather(*(s.tel.armed() for s in self.sessions))
-            if not any(armed):
+            for s in self.sessions:
+                s.refresh_status()
+            if not any(s.telemetry.armed for s in self.sessions):
                 return
             await asyncio.sleep(0.5)
         self.record.alerts.append("some drones were still armed when the flight ended")
@@ -397,9 +407,7 @@ class Fleet:
         for task in list(self._tasks):
             task.cancel()
         for s in self.sessions:
-            follower = getattr(s, "_follower", None)
-            if follower:
-                follower.cancel()
+            s.stop_telemetry()
         if self.mavsdk is not None:
             done = self.mavsdk.destroy()
             if asyncio.iscoroutine(done):

@@ -76,6 +76,11 @@ def test_sixteen_drones_fly_the_digits_show(digits):
             assert np.abs(np.array(seen, int) - program[slot].astype(int)).max() <= 8, (phase.name, v.sysid)
     assert max(record.start_skew_s.values()) < 0.1
     assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
+    # Preflight slowed the streams a show does not use on every drone, not the tracking stream.
+    for v in sim.vehicles:
+        slowed = {k: round(v.interval[k], 3) for k in ("ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD", "GPS_RAW_INT")}
+        assert slowed == {"ATTITUDE": 5.0, "GLOBAL_POSITION_INT": 5.0, "ALTITUDE": 1.0, "VFR_HUD": 1.0, "GPS_RAW_INT": 1.0}
+        assert v.interval["LOCAL_POSITION_NED"] == 15.0  # PX4's 30 Hz at the simulator's stream scale of 0.5
 
 
 def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
