@@ -347,6 +347,42 @@ def test_nan_setpoints_and_commands_for_other_components_are_ignored():
         sim.stop()
 
 
+def test_broadcast_pings_are_answered_to_their_sender_and_damaged_ones_dropped():
+    """PX4 answers a PING addressed to everyone with one addressed to the sender; the simulator
+    reads PINGs straight from their bytes (a GCS sends thousands at once), so check the frames."""
+    import socket as socketlib
+
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    sim = SimFleet(1).start()
+    try:
+        port = sim.endpoints[0][1]
+        out, parser = mav.MAVLink(None, 245, 190), mav.MAVLink(None, 245, 190)
+        s = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
+        s.settimeout(0.3)
+        pings = [(1734000000000000, 0), (1734000000000123, 77), (0, 2 ** 32 - 1)]  # payloads trimmed to 7, 9, 12 bytes
+        for time_usec, seq in pings:
+            s.sendto(mav.MAVLink_ping_message(time_usec, seq, 0, 0).pack(out), ("127.0.0.1", port))
+        s.sendto(mav.MAVLink_ping_message(5, 5, 1, 1).pack(out), ("127.0.0.1", port))  # a reply to someone: no answer
+        damaged = bytearray(mav.MAVLink_ping_message(9, 9, 0, 0).pack(out))
+        damaged[-1] ^= 0xFF
+        bad_before = sim.bad_packets
+        s.sendto(bytes(damaged), ("127.0.0.1", port))
+        replies, end = [], time.monotonic() + 2.0
+        while time.monotonic() < end and len(replies) < 4:
+            try:
+                data = s.recv(65535)
+            except TimeoutError:
+                continue
+            replies += [m for m in parser.parse_buffer(data) or [] if m.get_type() == "PING"]
+        s.close()
+        assert [(m.time_usec, m.seq, m.target_system, m.target_component) for m in replies] == [(t, q, 245, 190) for t, q in pings]
+        assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 1 for m in replies)
+        assert sim.bad_packets == bad_before + 1
+    finally:
+        sim.stop()
+
+
 def test_wind_pushes_and_the_controller_holds():
     from fleet.sim.dynamics import Quadrotors
 

@@ -53,6 +53,7 @@ STREAMS = {
 MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "LOCAL_POSITION_NED": 32,
            "GLOBAL_POSITION_INT": 33, "VFR_HUD": 74, "ALTITUDE": 141, "BATTERY_STATUS": 147, "HOME_POSITION": 242,
            "EXTENDED_SYS_STATE": 245, "NAMED_VALUE_INT": 252}
+PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
 #: Flight-log rows kept per vehicle: an hour at the control rate.
 LOG_ROWS = int(CONTROL_HZ * 3600)
@@ -223,13 +224,18 @@ class SimFleet:
     # --- wire --------------------------------------------------------------------------------
 
     def _send(self, v: Vehicle, msg) -> None:
+        if self._link_up(v):
+            self._transmit(v, msg.pack(self.mavs[v.index]))
+
+    def _link_up(self, v: Vehicle) -> bool:
+        """Whether a message from ``v`` gets onto the wire now (test-side impairments)."""
         if v.remote is None or v.link_lost:
-            return
-        now = self.dyn.t
+            return False
         imp = v.impairment
-        if now < imp.outage_until or (imp.loss and self.rng.random() < imp.loss):
-            return
-        data = msg.pack(self.mavs[v.index])
+        return not (self.dyn.t < imp.outage_until or (imp.loss and self.rng.random() < imp.loss))
+
+    def _transmit(self, v: Vehicle, data: bytes) -> None:
+        imp = v.impairment
         if imp.latency_s > 0:
             v.delayed.append((time.monotonic() + imp.latency_s, data))
             return
@@ -264,6 +270,8 @@ class SimFleet:
                 if v.link_lost or self.dyn.t < imp.outage_until or (imp.loss and self.rng.random() < imp.loss):
                     continue
                 v.remote = addr
+                if self._ping(v, data):
+                    continue
                 try:
                     msgs = self.parsers[v.index].parse_buffer(data) or []
                 except Exception:  # malformed MAVLink is dropped, as PX4 does
@@ -275,6 +283,32 @@ class SimFleet:
                         continue
                     with self.lock:
                         self._handle(v, m)
+
+    def _ping(self, v: Vehicle, data: bytes) -> bool:
+        """Handle a datagram that is one unsigned MAVLink 2 PING straight from its bytes; False for
+        anything else. MAVSDK sends every system's PING on every link of its instance: 2,500 at
+        once every 5 s for 50 drones. One PX4 per drone answers its 50 at ease; through pymavlink,
+        50 simulated ones in one process stalled half a second on them, telemetry and all."""
+        n = len(data)
+        if n < 12 or data[0] != 0xFD or data[7] != PING_ID or data[8] or data[9] or data[2] & 1 or n != 12 + data[1] or data[1] > 14:
+            return False
+        crc = mav.x25crc(data[1:n - 2])
+        crc.accumulate(PING_CRC_EXTRA)
+        if crc.crc != data[n - 2] | data[n - 1] << 8:
+            self.bad_packets += 1
+            return True
+        time_usec, seq, target, _ = struct.unpack("<QIBB", data[10:n - 2] + bytes(14 - data[1]))
+        if target != 0 or not self._link_up(v):  # PX4 answers broadcast pings only
+            return True
+        with self.lock:
+            out = self.mavs[v.index]
+            payload = struct.pack("<QIBB", time_usec, seq, data[5], data[6]).rstrip(b"\0") or b"\0"
+            frame = bytes((0xFD, len(payload), 0, 0, out.seq, v.sysid, 1, PING_ID, 0, 0)) + payload
+            out.seq = (out.seq + 1) % 256
+        crc = mav.x25crc(frame[1:])
+        crc.accumulate(PING_CRC_EXTRA)
+        self._transmit(v, frame + struct.pack("<H", crc.crc))
+        return True
 
     def statustext(self, v: Vehicle, text: str, severity: int = mav.MAV_SEVERITY_INFO) -> None:
         v.texts.append((self.dyn.t, severity, text))
