@@ -7,6 +7,7 @@ import json
 import re
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -31,17 +32,21 @@ class SimProcess:
     def __init__(self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5) -> None:
         count = max(1, -(-drones // VEHICLES_PER_PROCESS))
         self.base_port, self.drones = base_port or free_port_block(drones), drones
+        # Errors go to files, not pipes: nobody reads a pipe during the show, and a full one
+        # would block the simulator.
+        self.errors = [tempfile.TemporaryFile("w+") for _ in range(count)]
         self.procs = [
             subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", str(stream_scale),
                               "--base-port", str(self.base_port), "--shard", f"{k}/{count}"],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for k in range(1, count + 1)
+                             stdout=subprocess.PIPE, stderr=err, text=True)
+            for k, err in enumerate(self.errors, start=1)
         ]
         self.ports: list[int] = []
-        for proc in self.procs:
+        for proc, err_file in zip(self.procs, self.errors):
             ports = self._read_ports(proc)
             if not ports:
-                err = proc.stderr.read() if proc.poll() is not None else ""
+                err_file.seek(0)
+                err = err_file.read()
                 self.stop()
                 raise InputError(f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})")
             self.ports += ports
@@ -70,6 +75,8 @@ class SimProcess:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        for err in self.errors:
+            err.close()
 
 
 def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0, workers: int | None = None) -> int:
