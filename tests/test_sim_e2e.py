@@ -398,6 +398,24 @@ def test_wind_pushes_and_the_controller_holds():
     assert abs(q.pos[0, 0]) < 0.3 and abs(q.pos[1, 0] - 5) < 0.05  # ...and the integrator brings it back
 
 
+def test_from_the_ground_a_vehicle_reaches_a_point_in_any_direction():
+    """Asked from the ground for a point off to the side (what Hold or a goto does), every vehicle
+    lifts off level, then flies there; before, a diagonal target left it tilted on the ground,
+    its rotors clipped into pure yaw."""
+    from fleet.sim.dynamics import Quadrotors
+
+    bearings = np.radians(np.arange(0, 360, 22.5))
+    heights = np.array([0.5, 2.0, 5.0, 10.0])
+    b, h = np.meshgrid(bearings, heights)
+    targets = np.column_stack([8 * np.cos(b.ravel()), 8 * np.sin(b.ravel()), -h.ravel()])
+    q = Quadrotors(len(targets))
+    q.armed[:] = True
+    q.sp_pos[:] = targets
+    q.step(250 * 12)
+    assert np.abs(q.pos - targets).max() < 0.1
+    assert np.abs(q.vel).max() < 0.1
+
+
 def test_link_impairment_loss_and_latency():
     """Test-side impairment on one vehicle: half its packets lost, the rest 300 ms late."""
     import socket as socketlib

@@ -90,6 +90,39 @@ class Quadrotors:
         self.t += steps * self.dt
 
 
+#: Below this height (m) a vehicle taking off or landing gets no horizontal control, as PX4 keeps
+#: it level until its takeoff ramp is done: tilting on the ground tips it, not moves it.
+LIFTOFF_M = 0.2
+
+
+@njit(cache=True)
+def _allocate(unmix, wrench, top, w2, rp, yw):  # pragma: no cover - compiled
+    """Rotor speeds squared (into ``w2``, each in [0, top]) for (thrust, roll, pitch, yaw), with
+    PX4's priorities when they do not all fit: roll and pitch first (their spread scaled to the
+    range, the thrust shifted to make room), yaw with what is left. Clipping each rotor alone
+    could turn a large roll-and-pitch demand into pure yaw, leaving the vehicle unable to tilt."""
+    for m in range(4):
+        rp[m] = unmix[m, 1] * wrench[1] + unmix[m, 2] * wrench[2]
+        yw[m] = unmix[m, 3] * wrench[3]
+    spread = rp.max() - rp.min()
+    if spread > top:
+        for m in range(4):
+            rp[m] *= top / spread
+    for m in range(4):
+        w2[m] = unmix[m, 0] * wrench[0] + rp[m]
+    shift = max(w2.max() - top, 0.0) - max(-w2.min(), 0.0)
+    k = 1.0
+    for m in range(4):
+        w2[m] -= shift
+        if yw[m] > 0:
+            k = min(k, (top - w2[m]) / yw[m])
+        elif yw[m] < 0:
+            k = min(k, -w2[m] / yw[m])
+    k = max(k, 0.0)
+    for m in range(4):
+        w2[m] = min(max(w2[m] + k * yw[m], 0.0), top)
+
+
 @njit(cache=True)
 def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, sp_pos, sp_vel, sp_acc, sp_yaw, vel_int, battery, wind,
                mass, inertia, max_rotor, linear_drag, flight_time, gains, mix, unmix):  # pragma: no cover - compiled
@@ -100,7 +133,7 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
     tan_tilt = np.tan(max_tilt)
     vc, err, force, zb, yb, xb, tq, acc = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
                                            np.empty(3), np.empty(3))
-    wrench, w2, f = np.empty(4), np.empty(4), np.empty(4)
+    wrench, w2, f, rp, yw = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     rdes, er, r_old = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     for step in range(step0 + 1, step0 + steps + 1):
         for i in range(len(pos)):
@@ -119,6 +152,9 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
                 vel_int[i, k] = min(max(vel_int[i, k] + err[k] * dt, -2.0), 2.0) * on
                 acc_ff = 0.0 if np.isnan(sp_acc[i, k]) else sp_acc[i, k]
                 force[k] = mass * (vel_p * err[k] + vel_i * vel_int[i, k] + acc_ff - (G if k == 2 else 0.0))
+            if pos[i, 2] > -LIFTOFF_M:  # taking off: like PX4's takeoff ramp, level, thrust only up
+                force[0], force[1] = 0.0, 0.0
+                vel_int[i, 0], vel_int[i, 1] = 0.0, 0.0
             up = max(-force[2], 0.1 * mass * G)
             horiz = np.sqrt(force[0] * force[0] + force[1] * force[1])
             scale = min(1.0, up * tan_tilt / max(horiz, 1e-9))
@@ -154,15 +190,11 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
             collective = -(force[0] * rot[i, 0, 2] + force[1] * rot[i, 1, 2] + force[2] * rot[i, 2, 2])
             # --- mixer and rotors
             wrench[0], wrench[1], wrench[2], wrench[3] = max(collective, 0.0), tq[0], tq[1], tq[2]
+            _allocate(unmix, wrench, max_rotor * max_rotor, w2, rp, yw)
             for m in range(4):
-                s = 0.0
-                for c in range(4):
-                    s += unmix[m, c] * wrench[c]
-                s = min(max(s, 0.0), max_rotor * max_rotor)
                 if not (armed[i] and motor_ok[i, m] and battery[i] > 0):
-                    s = 0.0
-                w2[m] = s
-                rotor[i, m] = np.sqrt(s)
+                    w2[m] = 0.0
+                rotor[i, m] = np.sqrt(w2[m])
             for m in range(4):
                 s = 0.0
                 for c in range(4):
@@ -188,16 +220,15 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
             for k in range(3):
                 vel[i, k] += acc[k] * dt
                 pos[i, k] += vel[i, k] * dt
-            if pos[i, 2] > 0:  # ground contact: no sinking, friction stops the slide, it settles level
+            if pos[i, 2] > 0:  # ground contact: no sinking, friction stops the slide, it stands level
                 pos[i, 2] = 0.0
                 for k in range(3):
                     vel[i, k] = 0.0
                     omega[i, k] = 0.0
-                if not armed[i]:
-                    yaw = np.arctan2(rot[i, 1, 0], rot[i, 0, 0])
-                    c, s = np.cos(yaw), np.sin(yaw)
-                    rot[i, 0, 0], rot[i, 0, 1], rot[i, 0, 2] = c, -s, 0.0
-                    rot[i, 1, 0], rot[i, 1, 1], rot[i, 1, 2] = s, c, 0.0
-                    rot[i, 2, 0], rot[i, 2, 1], rot[i, 2, 2] = 0.0, 0.0, 1.0
+                yaw = np.arctan2(rot[i, 1, 0], rot[i, 0, 0])
+                c, s = np.cos(yaw), np.sin(yaw)
+                rot[i, 0, 0], rot[i, 0, 1], rot[i, 0, 2] = c, -s, 0.0
+                rot[i, 1, 0], rot[i, 1, 1], rot[i, 1, 2] = s, c, 0.0
+                rot[i, 2, 0], rot[i, 2, 1], rot[i, 2, 2] = 0.0, 0.0, 1.0
             if armed[i] and pos[i, 2] < -1e-3:
                 battery[i] = max(0.0, battery[i] - dt / flight_time)
