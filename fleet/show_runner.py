@@ -290,6 +290,7 @@ class Fleet:
         h = self.show.frame.heading_deg
         planned = self.show.trajectory.evaluate(min(t, self.show.duration_s))
         flown = np.full_like(planned, np.nan)
+        heard = []
         for k in flying:
             s = self.sessions[k]
             age = s.link_age_s()
@@ -302,12 +303,17 @@ class Fleet:
                 task = asyncio.get_running_loop().create_task(self._report_return(s, t, t - self.lost.pop(s.sysid)))
                 self._tasks.add(task)
                 task.add_done_callback(self._tasks.discard)
-            flown[self.slot[k]] = ned_to_show(np.array(s.telemetry.pos_ned_m), h) + self.home_show_m[k]
-            error = float(np.linalg.norm(flown[self.slot[k]] - planned[self.slot[k]]))
-            self.errors[s.sysid] = error
-            if error > DEVIATION_ALERT_M and s.sysid not in self.deviating:
-                self.deviating.add(s.sysid)
-                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: {error:.1f} m off its plan")
+            heard.append(k)
+        if heard:  # one frame conversion for all: per drone it was a third of the loop's time
+            slots = [self.slot[k] for k in heard]
+            ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in heard])
+            flown[slots] = ned_to_show(ned, h) + np.array([self.home_show_m[k] for k in heard])
+            for k, error in zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist()):
+                sysid = self.sessions[k].sysid
+                self.errors[sysid] = error
+                if error > DEVIATION_ALERT_M and sysid not in self.deviating:
+                    self.deviating.add(sysid)
+                    self.record.alerts.append(f"t={t:.1f} s drone {sysid}: {error:.1f} m off its plan")
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
@@ -329,12 +335,12 @@ class Fleet:
         """Every drone as the operator sees it now (positions in the show frame)."""
         h = self.show.frame.heading_deg
         slot_of = {self.sessions[k].sysid: j for k, j in self.slot.items()}
+        ned = np.array([s.telemetry.pos_ned_m for s in self.sessions]).reshape(-1, 3)
+        homes = np.array([self.home_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
         out = []
-        for k, s in enumerate(self.sessions):
+        for s, pos in zip(self.sessions, (ned_to_show(ned, h) + homes).tolist()):
             t = s.telemetry
-            home = self.home_show_m.get(k, np.zeros(3))
-            pos = ned_to_show(np.array(t.pos_ned_m), h) + home
-            out.append(DroneState(s.sysid, slot_of.get(s.sysid), tuple(float(x) for x in pos), t.armed, t.mode, t.battery_pct,
+            out.append(DroneState(s.sysid, slot_of.get(s.sysid), tuple(pos), t.armed, t.mode, t.battery_pct,
                                   t.gps_ok, s.link_age_s(), self.leds.get(s.sysid, (0, 0, 0)), self.errors.get(s.sysid, float("nan"))))
         return out
 
