@@ -51,6 +51,7 @@ class Session:
         self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
         self.offboard, self.param, self.direct = OffboardAsync(system), ParamAsync(system), MavlinkDirectAsync(system)
         self.telemetry = Telemetry()
+        self._position_handle = None  # MAVSDK's subscription while telemetry is followed
 
     async def wait_ready(self, timeout_s: float = 20.0) -> str | None:
         """None when armable with GPS and home; otherwise the reason, after ``timeout_s``."""
@@ -107,9 +108,9 @@ class Session:
         self._position_handle = self.tel._plugin.subscribe_position_velocity_ned(store)
 
     def stop_telemetry(self) -> None:
-        handle, self._position_handle = getattr(self, "_position_handle", None), None
-        if handle is not None:
-            self.tel._plugin.unsubscribe_position_velocity_ned(handle)
+        if self._position_handle is not None:
+            self.tel._plugin.unsubscribe_position_velocity_ned(self._position_handle)
+            self._position_handle = None
 
     def refresh_status(self) -> None:
         """Armed, mode, battery and GPS: MAVSDK's latest values, read from its cache in place (no

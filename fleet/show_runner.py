@@ -195,8 +195,7 @@ class Fleet:
         for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
-        for s in self.sessions:
-            s.refresh_status()
+        self.refresh_status()
         for s in self.sessions:
             if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
                 problems.append(f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %")
@@ -324,11 +323,15 @@ class Fleet:
         s.refresh_status()
         self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {s.telemetry.mode}")
 
+    def refresh_status(self) -> None:
+        """Every drone's armed/mode/battery/GPS from MAVSDK's cache (no messages, no waiting)."""
+        for s in self.sessions:
+            s.refresh_status()
+
     async def poll_status(self, period_s: float = 1.0) -> None:
         """Keep armed/mode/battery/GPS fresh for the snapshot (run as a task while flying)."""
         while True:
-            for s in self.sessions:
-                s.refresh_status()
+            self.refresh_status()
             await asyncio.sleep(period_s)
 
     def snapshot(self) -> list[DroneState]:
@@ -402,8 +405,7 @@ class Fleet:
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
-            for s in self.sessions:
-                s.refresh_status()
+            self.refresh_status()
             if not any(s.telemetry.armed for s in self.sessions):
                 return
             await asyncio.sleep(0.5)

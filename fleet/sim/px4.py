@@ -290,7 +290,7 @@ class SimFleet:
         once every 5 s for 50 drones. One PX4 per drone answers its 50 at ease; through pymavlink,
         50 simulated ones in one process stalled half a second on them, telemetry and all."""
         n = len(data)
-        if n < 12 or data[0] != 0xFD or data[7] != PING_ID or data[8] or data[9] or data[2] & 1 or n != 12 + data[1] or data[1] > 14:
+        if n < 12 or data[0] != 0xFD or data[7] != PING_ID or data[8] or data[9] or data[2] or n != 12 + data[1] or data[1] > 14:
             return False
         crc = mav.x25crc(data[1:n - 2])
         crc.accumulate(PING_CRC_EXTRA)
