@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gc
 import sys
 import time
 from pathlib import Path
@@ -227,6 +228,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
                          first_sysid=first + 1, **placement)
     except OSError as exc:
         raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
+    # Everything made so far lives as long as the process: full collections skip it (walking it
+    # stalled 50 vehicles 0.1-0.2 s).
+    gc.freeze()
     with fleet:
         for k, (sysid, port) in enumerate(fleet.endpoints):
             where = f"-> GCS 127.0.0.1:{remotes[k]}  (MAVSDK: udpin://0.0.0.0:{remotes[k]})" if remotes else "(MAVSDK: udpout://127.0.0.1:{port})".format(port=port)
