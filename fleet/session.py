@@ -26,9 +26,9 @@ SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 #: 100 Hz, GLOBAL_POSITION_INT 50 Hz, ALTITUDE and VFR_HUD 10 Hz, GPS_RAW_INT 8 Hz,
 #: EXTENDED_SYS_STATE 5 Hz): three quarters of each drone's traffic, which a fleet's radio link and
 #: the GCS pay for. LOCAL_POSITION_NED keeps its rate (it measures the tracking error), SYS_STATUS
-#: too (battery and health alerts).
+#: too (health); BATTERY_STATUS goes up from 0.5 to 1 Hz, so a sagging battery is seen in time.
 SHOW_RATES_HZ = {"attitude_euler": 5.0, "position": 5.0, "altitude": 1.0, "fixedwing_metrics": 1.0, "gps_info": 1.0,
-                 "in_air": 1.0}
+                 "in_air": 1.0, "battery": 1.0}
 
 
 @dataclass

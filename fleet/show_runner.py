@@ -28,6 +28,7 @@ from planner.show import Show
 SLOT_TOLERANCE_M = 1.5
 LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
 MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
+LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery failsafe (BAT_LOW_THR 15 %)
 DEVIATION_ALERT_M = 2.0
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
@@ -149,6 +150,8 @@ class Fleet:
         self.mavsdk: Mavsdk | None = None
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
         self.deviating: set[int] = set()
+        self.low_battery: set[int] = set()
+        self.modes: dict[int, str] = {}  # sysid -> flight mode last seen while streaming
         self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
         self.errors: dict[int, float] = {}  # sysid -> latest tracking error
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
@@ -253,6 +256,7 @@ class Fleet:
         duration = self.show.duration_s
         last_led = {k: np.full(3, -100) for k in self.slot}
         started = set()
+        status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
         deadline = time.monotonic()
         while not self._abort.is_set():
@@ -278,6 +282,9 @@ class Fleet:
                     self.leds[self.sessions[k].sysid] = tuple(int(x) for x in c)
                     self.record.leds_sent += 1
             if now >= self.t0:
+                if tick % status_every == 0:
+                    self.refresh_status()
+                    self._check_status(flying, t)
                 await self._observe(flying, t)
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
@@ -316,6 +323,19 @@ class Fleet:
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
+
+    def _check_status(self, flying: list[int], t: float) -> None:
+        """Alerts from the status: a battery low for a show, and a drone that left OFFBOARD (a
+        pilot's switch or PX4's own failsafe; the show's setpoints no longer steer it)."""
+        for k in flying:
+            s = self.sessions[k]
+            tel = s.telemetry
+            if tel.battery_pct < LOW_BATTERY_PCT and s.sysid not in self.low_battery:
+                self.low_battery.add(s.sysid)
+                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)")
+            was, self.modes[s.sysid] = self.modes.get(s.sysid), tel.mode
+            if was == "OFFBOARD" and tel.mode != was:
+                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: left OFFBOARD, now {tel.mode}")
 
     async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""

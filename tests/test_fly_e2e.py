@@ -11,6 +11,7 @@ import pytest
 from conftest import SHOWS
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
+from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
 from planner.show import plan_show
 from planner.spec import load_spec
@@ -78,8 +79,10 @@ def test_sixteen_drones_fly_the_digits_show(digits):
     assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
     # Preflight slowed the streams a show does not use on every drone, not the tracking stream.
     for v in sim.vehicles:
-        slowed = {k: round(v.interval[k], 3) for k in ("ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD", "GPS_RAW_INT")}
-        assert slowed == {"ATTITUDE": 5.0, "GLOBAL_POSITION_INT": 5.0, "ALTITUDE": 1.0, "VFR_HUD": 1.0, "GPS_RAW_INT": 1.0}
+        slowed = {k: round(v.interval[k], 3) for k in ("ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD", "GPS_RAW_INT",
+                                                        "BATTERY_STATUS")}
+        assert slowed == {"ATTITUDE": 5.0, "GLOBAL_POSITION_INT": 5.0, "ALTITUDE": 1.0, "VFR_HUD": 1.0, "GPS_RAW_INT": 1.0,
+                          "BATTERY_STATUS": 1.0}
         assert v.interval["LOCAL_POSITION_NED"] == 15.0  # PX4's 30 Hz at the simulator's stream scale of 0.5
 
 
@@ -117,12 +120,16 @@ def test_shards_are_contiguous_and_near_equal():
     assert shard([7, 8], 2) == [[7], [8]]
 
 
-def test_abort_mid_show_lands_everyone(digits):
+def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
     async def body(fleet, sim):
         await fleet.preflight()
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
-        await asyncio.sleep(18.0)
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 10.0)
+        sim.vehicles[2].battery_override = 0.2  # drone 3's battery sags
+        with sim.lock:
+            sim._set_mode(sim.vehicles[11], AUTO, LOITER)  # a pilot switches drone 12 to Hold
+        await asyncio.sleep(6.0)
         assert (sim.dyn.pos[:, 2] < -3).any()  # up in the air
         fleet.abort()
         await task
@@ -133,6 +140,13 @@ def test_abort_mid_show_lands_everyone(digits):
     record, sim = run(digits, body)
     assert not sim.dyn.armed.any()
     assert np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+    alerts = [a.split(" ", 2)[2] for a in record.alerts]  # without "t=... s"
+    assert "drone 3: battery 20 % (below 30 %)" in alerts
+    assert "drone 12: left OFFBOARD, now HOLD" in alerts
+    when = {a.split(" s ")[1]: float(a[2:].split(" ")[0]) for a in record.alerts}
+    assert 10.0 <= when["drone 3: battery 20 % (below 30 %)"] <= 12.5  # within 2.5 s
+    assert 10.0 <= when["drone 12: left OFFBOARD, now HOLD"] <= 12.5
+    assert all(a.startswith(("drone 3:", "drone 12:")) for a in alerts)  # no one else raised an alarm
 
 
 def test_preflight_failure_names_the_drone(digits):
