@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import multiprocessing
 import time
+
 import numpy as np
 
 from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
@@ -201,7 +202,6 @@ class _Serve:
     def __init__(self, conn, show: Show, urls: list[str], rate_hz: float) -> None:
         self.conn, self.fleet = conn, Fleet(show, urls, rate_hz)
         self.streaming: asyncio.Task | None = None
-        self.status: asyncio.Task | None = None
 
     def _state(self) -> None:
         streaming = self.streaming is not None and not self.streaming.done()
@@ -255,7 +255,6 @@ class _Serve:
         # Hold the first setpoint until the coordinator names T: stream from now on.
         self.fleet.t0 = time.monotonic() + 3600.0
         self.streaming = asyncio.get_running_loop().create_task(self.fleet.stream())
-        self.status = asyncio.get_running_loop().create_task(self.fleet.poll_status())
 
     async def do_go(self, t0: float) -> None:
         self.fleet.t0 = t0
@@ -279,5 +278,4 @@ class _Serve:
         if self.streaming is not None:
             self.fleet.abort()
             await self.streaming
-            self.status.cancel()
         return await self.fleet.finish(timeout_s)

@@ -281,10 +281,11 @@ class Fleet:
                     self.sessions[k].led_now(c)
                     self.leds[self.sessions[k].sysid] = tuple(int(x) for x in c)
                     self.record.leds_sent += 1
-            if now >= self.t0:
-                if tick % status_every == 0:
-                    self.refresh_status()
+            if tick % status_every == 0:  # keeps the snapshot's status fresh, and checks it in the show
+                self.refresh_status()
+                if now >= self.t0:
                     self._check_status(flying, t)
+            if now >= self.t0:
                 await self._observe(flying, t)
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
@@ -348,12 +349,6 @@ class Fleet:
         for s in self.sessions:
             s.refresh_status()
 
-    async def poll_status(self, period_s: float = 1.0) -> None:
-        """Keep armed/mode/battery/GPS fresh for the snapshot (run as a task while flying)."""
-        while True:
-            self.refresh_status()
-            await asyncio.sleep(period_s)
-
     def snapshot(self) -> list[DroneState]:
         """Every drone as the operator sees it now (positions in the show frame)."""
         h = self.show.frame.heading_deg
@@ -408,12 +403,10 @@ class Fleet:
     async def fly(self) -> FlightRecord:
         await self.preflight()
         await self.start()
-        status = asyncio.get_running_loop().create_task(self.poll_status())
         try:
             await self.stream()
         finally:
             await self.finish()
-            status.cancel()
         return self.record
 
     async def finish(self, timeout_s: float = 60.0) -> FlightRecord:

@@ -238,10 +238,14 @@ class SimFleet:
         imp = v.impairment
         if imp.latency_s > 0:
             v.delayed.append((time.monotonic() + imp.latency_s, data))
-            return
+        else:
+            self._sendto(v, data)
+
+    @staticmethod
+    def _sendto(v: Vehicle, data: bytes) -> None:
         try:
             v.sock.sendto(data, v.remote)
-        except OSError:
+        except OSError:  # nobody listening (yet): PX4 keeps sending too
             pass
 
     def _flush_delayed(self) -> None:
@@ -251,10 +255,7 @@ class SimFleet:
                 ready = [d for d in v.delayed if d[0] <= wall]
                 v.delayed = [d for d in v.delayed if d[0] > wall]
                 for _, data in ready:
-                    try:
-                        v.sock.sendto(data, v.remote)
-                    except OSError:
-                        pass
+                    self._sendto(v, data)
 
     def _receive(self, timeout: float) -> None:
         for key, _ in self.sel.select(timeout):
