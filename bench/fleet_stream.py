@@ -84,9 +84,16 @@ def run(n: int, seconds: float, workers: int | None = None, stream_scale: float 
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
     rates = [len(v) / (v[-1] - v[0]) for v in record.send_times.values() if len(v) > 2]
-    return {"drones": n, "gcs_processes": processes, "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3), "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
-            "rate_hz_min": round(float(min(rates)), 2), "interval_p50_ms": round(float(np.percentile(gaps, 50)) * 1000, 1),
-            "interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1000, 1), "alerts": len(record.alerts)}
+    return {
+        "drones": n,
+        "gcs_processes": processes,
+        "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3),
+        "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
+        "rate_hz_min": round(float(min(rates)), 2),
+        "interval_p50_ms": round(float(np.percentile(gaps, 50)) * 1000, 1),
+        "interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1000, 1),
+        "alerts": len(record.alerts),
+    }
 
 
 def main() -> None:
@@ -95,16 +102,22 @@ def main() -> None:
     parser.add_argument("--drones", type=int, nargs="+", default=[10, 50, 100, 200])
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--workers", type=int, help="GCS worker processes (default: one per 50 drones, none up to 50)")
-    parser.add_argument("--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's")
+    parser.add_argument(
+        "--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's"
+    )
     args = parser.parse_args()
     rows = [run(n, args.seconds, args.workers, args.stream_scale) for n in args.drones]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'drones':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}")
+    print(
+        f"{'drones':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}"
+    )
     for r in rows:
-        print(f"{r['drones']:>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
-              f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6}")
+        print(
+            f"{r['drones']:>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
+            f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6}"
+        )
 
 
 if __name__ == "__main__":

@@ -26,7 +26,11 @@ def cases():
         for step in spec.steps:
             yield f"{name}: {step.formation.label}", step.formation, spec.base_dir
     yield "text HELLO", FormationSpec("text", "HELLO", count=300, placement=Placement(size_m=150.0)), None
-    yield "sphere volume", FormationSpec("mesh", "sphere", count=500, fill="volume", placement=Placement(size_m=30.0)), None
+    yield (
+        "sphere volume",
+        FormationSpec("mesh", "sphere", count=500, fill="volume", placement=Placement(size_m=30.0)),
+        None,
+    )
 
 
 def main() -> None:
@@ -41,7 +45,14 @@ def main() -> None:
             t0 = time.perf_counter()
             f = make_formation(spec, base)
             best = min(best, time.perf_counter() - t0)
-        rows.append({"formation": label, "drones": len(f), "min_spacing_m": round(f.min_spacing_m, 3), "seconds": round(best, 3)})
+        rows.append(
+            {
+                "formation": label,
+                "drones": len(f),
+                "min_spacing_m": round(f.min_spacing_m, 3),
+                "seconds": round(best, 3),
+            }
+        )
     if args.json:
         print(json.dumps(rows, indent=2))
         return

@@ -82,14 +82,18 @@ def main() -> None:
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    head = (f"{'scenario':<10} {'drones':>6} {'plan s':>7} {'assign':>7} {'traj':>6} {'cert':>6} {'paper s':>8} {'x faster':>8} "
-            f"{'min sep':>7} {'v_xy':>5} {'v_z':>5} {'a':>5} {'j':>5} {'viol':>4} {'show s':>6} {'formations s':>12}")
+    head = (
+        f"{'scenario':<10} {'drones':>6} {'plan s':>7} {'assign':>7} {'traj':>6} {'cert':>6} {'paper s':>8} {'x faster':>8} "
+        f"{'min sep':>7} {'v_xy':>5} {'v_z':>5} {'a':>5} {'j':>5} {'viol':>4} {'show s':>6} {'formations s':>12}"
+    )
     print(head)
     for r in rows:
-        print(f"{r['scenario']:<10} {r['drones']:>6} {r['plan_s']:>7.3f} {r['assignment_s']:>7.3f} {r['trajectories_s']:>6.3f} "
-              f"{r['certificate_s']:>6.3f} {r['paper_s']:>8.3f} {r['speedup']:>8.1f} {r['min_separation_m']:>7.2f} "
-              f"{r['max_speed_xy_mps']:>5.2f} {r['max_speed_z_mps']:>5.2f} {r['max_accel_mps2']:>5.2f} {r['max_jerk_mps3']:>5.2f} "
-              f"{r['violations']:>4} {r['show_s']:>6.1f} {r['formations_s']:>12.3f}")
+        print(
+            f"{r['scenario']:<10} {r['drones']:>6} {r['plan_s']:>7.3f} {r['assignment_s']:>7.3f} {r['trajectories_s']:>6.3f} "
+            f"{r['certificate_s']:>6.3f} {r['paper_s']:>8.3f} {r['speedup']:>8.1f} {r['min_separation_m']:>7.2f} "
+            f"{r['max_speed_xy_mps']:>5.2f} {r['max_speed_z_mps']:>5.2f} {r['max_accel_mps2']:>5.2f} {r['max_jerk_mps3']:>5.2f} "
+            f"{r['violations']:>4} {r['show_s']:>6.1f} {r['formations_s']:>12.3f}"
+        )
 
 
 if __name__ == "__main__":

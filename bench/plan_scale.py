@@ -78,8 +78,8 @@ def transition(n: int, dense_max: int) -> dict:
 
 
 def whole_show() -> dict:
-    from planner.formation import make_formation
     import planner.show as show_module
+    from planner.formation import make_formation
     from planner.profiling import Stopwatch
     from planner.spec import load_spec
 
@@ -125,19 +125,25 @@ def main() -> None:
     if args.json:
         print(json.dumps({"transitions": rows, "show": show}, indent=2))
         return
-    print(f"{'drones':>6} {'plan s':>7} {'assign':>7} {'traj':>6} {'cert':>6} {'rounds':>6} {'optimal':>7} {'worst red.':>10} "
-          f"{'dense s':>7} {'gap m2':>8} {'min sep':>7} {'peak MiB':>8}")
+    print(
+        f"{'drones':>6} {'plan s':>7} {'assign':>7} {'traj':>6} {'cert':>6} {'rounds':>6} {'optimal':>7} {'worst red.':>10} "
+        f"{'dense s':>7} {'gap m2':>8} {'min sep':>7} {'peak MiB':>8}"
+    )
     for r in rows:
         dense = f"{r['dense_s']:>7.2f} {r['gap_m2']:>8.1e}" if "dense_s" in r else f"{'-':>7} {'-':>8}"
-        print(f"{r['drones']:>6} {r['plan_s']:>7.2f} {r.get('assignment_s', 0):>7.2f} {r.get('trajectories_s', 0):>6.2f} "
-              f"{r.get('certificate_s', 0):>6.2f} {r['rounds']:>6} {str(r['certified_optimal']):>7} {r['worst_reduced_cost_m2']:>10.1e} "
-              f"{dense} {r['min_separation_m']:>7.2f} {r['peak_mib']:>8.0f}")
+        print(
+            f"{r['drones']:>6} {r['plan_s']:>7.2f} {r.get('assignment_s', 0):>7.2f} {r.get('trajectories_s', 0):>6.2f} "
+            f"{r.get('certificate_s', 0):>6.2f} {r['rounds']:>6} {str(r['certified_optimal']):>7} {r['worst_reduced_cost_m2']:>10.1e} "
+            f"{dense} {r['min_separation_m']:>7.2f} {r['peak_mib']:>8.0f}"
+        )
     if show:
-        print(f"\nwhole show, {show['drones']} drones: planned and certified in {show['plan_s']:.1f} s "
-              f"(assignment {show.get('assignment_s', 0):.1f}, trajectories {show.get('trajectories_s', 0):.1f}, "
-              f"certificate {show.get('certificate_s', 0):.1f}); formations made apart in {show['formations_made_s']:.0f} s; "
-              f"min separation {show['min_separation_m']:.2f} m, {show['violations']} violations, show {show['show_s']:.0f} s, "
-              f"peak {show['peak_mib']:.0f} MiB; repaired: {', '.join(show['repaired']) or 'none'}")
+        print(
+            f"\nwhole show, {show['drones']} drones: planned and certified in {show['plan_s']:.1f} s "
+            f"(assignment {show.get('assignment_s', 0):.1f}, trajectories {show.get('trajectories_s', 0):.1f}, "
+            f"certificate {show.get('certificate_s', 0):.1f}); formations made apart in {show['formations_made_s']:.0f} s; "
+            f"min separation {show['min_separation_m']:.2f} m, {show['violations']} violations, show {show['show_s']:.0f} s, "
+            f"peak {show['peak_mib']:.0f} MiB; repaired: {', '.join(show['repaired']) or 'none'}"
+        )
 
 
 if __name__ == "__main__":

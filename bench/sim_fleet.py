@@ -48,8 +48,13 @@ def run(n: int, seconds: float, scale: float) -> dict:
     sim.stop()
     for s in socks:
         s.close()
-    return {"vehicles": n, "stream_scale": scale, "realtime_factor": round(sim_s / wall, 3),
-            "cpu_pct_per_vehicle": round(100 * cpu / wall / n, 2), "msgs_per_s_per_vehicle": round(packets / wall / n, 1)}
+    return {
+        "vehicles": n,
+        "stream_scale": scale,
+        "realtime_factor": round(sim_s / wall, 3),
+        "cpu_pct_per_vehicle": round(100 * cpu / wall / n, 2),
+        "msgs_per_s_per_vehicle": round(packets / wall / n, 1),
+    }
 
 
 def main() -> None:
@@ -65,7 +70,9 @@ def main() -> None:
         return
     print(f"{'vehicles':>8} {'stream x':>8} {'real-time factor':>16} {'CPU %/vehicle':>13} {'msgs/s/vehicle':>14}")
     for r in rows:
-        print(f"{r['vehicles']:>8} {r['stream_scale']:>8} {r['realtime_factor']:>16} {r['cpu_pct_per_vehicle']:>13} {r['msgs_per_s_per_vehicle']:>14}")
+        print(
+            f"{r['vehicles']:>8} {r['stream_scale']:>8} {r['realtime_factor']:>16} {r['cpu_pct_per_vehicle']:>13} {r['msgs_per_s_per_vehicle']:>14}"
+        )
 
 
 if __name__ == "__main__":

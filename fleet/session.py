@@ -27,8 +27,15 @@ SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 #: EXTENDED_SYS_STATE 5 Hz): three quarters of each drone's traffic, which a fleet's radio link and
 #: the GCS pay for. LOCAL_POSITION_NED keeps its rate (it measures the tracking error), SYS_STATUS
 #: too (health); BATTERY_STATUS goes up from 0.5 to 1 Hz, so a sagging battery is seen in time.
-SHOW_RATES_HZ = {"attitude_euler": 5.0, "position": 5.0, "altitude": 1.0, "fixedwing_metrics": 1.0, "gps_info": 1.0,
-                 "in_air": 1.0, "battery": 1.0}
+SHOW_RATES_HZ = {
+    "attitude_euler": 5.0,
+    "position": 5.0,
+    "altitude": 1.0,
+    "fixedwing_metrics": 1.0,
+    "gps_info": 1.0,
+    "in_air": 1.0,
+    "battery": 1.0,
+}
 
 
 @dataclass
@@ -61,8 +68,15 @@ class Session:
             h = await self.tel.health()
             if h.is_armable and h.is_global_position_ok and h.is_home_position_ok:
                 return None
-            reason = ", ".join(k for k, ok in (("not armable", h.is_armable), ("no global position", h.is_global_position_ok),
-                                                ("no home", h.is_home_position_ok)) if not ok)
+            reason = ", ".join(
+                k
+                for k, ok in (
+                    ("not armable", h.is_armable),
+                    ("no global position", h.is_global_position_ok),
+                    ("no home", h.is_home_position_ok),
+                )
+                if not ok
+            )
             await asyncio.sleep(0.2)
         return reason
 
@@ -99,6 +113,7 @@ class Session:
         the latest values (``telemetry.t``: when the message arrived, so its age is the link's).
         The asyncio wrapper woke the event loop for every message instead: 750 wake-ups a second
         for 50 drones, in the loop that must tick the setpoints on time."""
+
         def store(pv, _user_data) -> None:
             t = self.telemetry
             t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
@@ -127,9 +142,11 @@ class Session:
 
     @staticmethod
     def _setpoint_args(pos, vel, acc, yaw_deg: float):
-        return (PositionNedYaw(float(pos[0]), float(pos[1]), float(pos[2]), yaw_deg),
-                VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg),
-                AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])))
+        return (
+            PositionNedYaw(float(pos[0]), float(pos[1]), float(pos[2]), yaw_deg),
+            VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw_deg),
+            AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])),
+        )
 
     async def setpoint(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
         await self.offboard.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
@@ -141,8 +158,14 @@ class Session:
         self.offboard._plugin.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
 
     def _led_message(self, rgb) -> MavlinkMessage:
-        fields = {"target_system": self.sysid, "target_component": 1, "instance": 0, "pattern": 255, "custom_len": 3,
-                  "custom_bytes": [int(rgb[0]), int(rgb[1]), int(rgb[2])] + [0] * 21}
+        fields = {
+            "target_system": self.sysid,
+            "target_component": 1,
+            "instance": 0,
+            "pattern": 255,
+            "custom_len": 3,
+            "custom_bytes": [int(rgb[0]), int(rgb[1]), int(rgb[2])] + [0] * 21,
+        }
         return MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields))
 
     def led_now(self, rgb) -> None:

@@ -112,7 +112,9 @@ class ShardedFleet:
 
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
-        self.workers = [_Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)]
+        self.workers = [
+            _Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)
+        ]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
 
     async def preflight(self) -> None:
@@ -123,8 +125,13 @@ class ShardedFleet:
         homes = np.vstack([h for _, h in checks])
         slot_of, more = match_slots(homes, self.show.slots_m, sysids)
         offset = np.cumsum([0] + [len(ids) for ids in self.sysids])
-        await self._all("slots", *[({g - a: j for g, j in slot_of.items() if a <= g < b}, homes[a:b])
-                                   for a, b in zip(offset[:-1], offset[1:])])
+        await self._all(
+            "slots",
+            *[
+                ({g - a: j for g, j in slot_of.items() if a <= g < b}, homes[a:b])
+                for a, b in zip(offset[:-1], offset[1:])
+            ],
+        )
         self.record.slot_of_drone = {sysids[g]: j for g, j in slot_of.items()}
         if problems + more:
             raise PreflightError("preflight failed: " + "; ".join(problems + more))

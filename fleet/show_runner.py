@@ -61,7 +61,9 @@ def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> 
             continue
         off = float(np.linalg.norm(homes_m[k, :2] - slots_m[j, :2]))
         if off > SLOT_TOLERANCE_M:
-            problems.append(f"drone {sysids[k]}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)")
+            problems.append(
+                f"drone {sysids[k]}: {off:.1f} m from the nearest free slot {j} (tolerance {SLOT_TOLERANCE_M:g} m)"
+            )
         slot_of[int(k)] = int(j)
     return slot_of, problems
 
@@ -172,7 +174,9 @@ class Fleet:
                 break
             await asyncio.sleep(0.2)
         if len(systems) < len(self.urls):
-            raise PreflightError(f"only {len(systems)} of {len(self.urls)} drones answered within {timeout_s:g} s; check links and ports")
+            raise PreflightError(
+                f"only {len(systems)} of {len(self.urls)} drones answered within {timeout_s:g} s; check links and ports"
+            )
         ids = [await s.get_system_id() for s in systems]
         self.sessions = [Session(s, i) for i, s in sorted(zip(ids, systems), key=lambda p: p[0])]
         for s in self.sessions:
@@ -201,7 +205,9 @@ class Fleet:
         self.refresh_status()
         for s in self.sessions:
             if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
-                problems.append(f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %")
+                problems.append(
+                    f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
+                )
         f = self.show.frame
         homes = []
         for s in self.sessions:
@@ -333,7 +339,9 @@ class Fleet:
             tel = s.telemetry
             if tel.battery_pct < LOW_BATTERY_PCT and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
-                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)")
+                self.record.alerts.append(
+                    f"t={t:.1f} s drone {s.sysid}: battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
+                )
             was, self.modes[s.sysid] = self.modes.get(s.sysid), tel.mode
             if was == "OFFBOARD" and tel.mode != was:
                 self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: left OFFBOARD, now {tel.mode}")
@@ -342,7 +350,9 @@ class Fleet:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""
         await asyncio.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
         s.refresh_status()
-        self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {s.telemetry.mode}")
+        self.record.alerts.append(
+            f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {s.telemetry.mode}"
+        )
 
     def refresh_status(self) -> None:
         """Every drone's armed/mode/battery/GPS from MAVSDK's cache (no messages, no waiting)."""
@@ -358,8 +368,20 @@ class Fleet:
         out = []
         for s, pos in zip(self.sessions, (ned_to_show(ned, h) + homes).tolist()):
             t = s.telemetry
-            out.append(DroneState(s.sysid, slot_of.get(s.sysid), tuple(pos), t.armed, t.mode, t.battery_pct,
-                                  t.gps_ok, s.link_age_s(), self.leds.get(s.sysid, (0, 0, 0)), self.errors.get(s.sysid, float("nan"))))
+            out.append(
+                DroneState(
+                    s.sysid,
+                    slot_of.get(s.sysid),
+                    tuple(pos),
+                    t.armed,
+                    t.mode,
+                    t.battery_pct,
+                    t.gps_ok,
+                    s.link_age_s(),
+                    self.leds.get(s.sysid, (0, 0, 0)),
+                    self.errors.get(s.sysid, float("nan")),
+                )
+            )
         return out
 
     async def land_all(self) -> None:

@@ -12,13 +12,21 @@ def placement_for_show(show: Show) -> dict:
     """SimFleet keywords that stand one vehicle on each of the show's ground slots, with the
     simulator's origin at the show's."""
     f = show.frame
-    return {"origin": (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m), "homes_ned_m": show_to_ned(show.slots_m, f.heading_deg)}
+    return {
+        "origin": (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m),
+        "homes_ned_m": show_to_ned(show.slots_m, f.heading_deg),
+    }
 
 
 def fleet_for_show(show: Show, speed: float = 1.0, stream_scale: float = 0.5) -> tuple[SimFleet, list[str]]:
     """Vehicles on the show's slots, each writing to its own free GCS port (as PX4 SITL does), and
     the MAVSDK URL that listens there."""
     base = free_port_block(show.drones)
-    sim = SimFleet(show.drones, remote_ports=[base + i for i in range(show.drones)], speed=speed, stream_scale=stream_scale,
-                   **placement_for_show(show))
+    sim = SimFleet(
+        show.drones,
+        remote_ports=[base + i for i in range(show.drones)],
+        speed=speed,
+        stream_scale=stream_scale,
+        **placement_for_show(show),
+    )
     return sim, listen_urls(base, show.drones)

@@ -42,8 +42,13 @@ def emblem() -> Image.Image:
     d.ellipse([20, 15, 100, 95], fill=(235, 235, 255))
     d.ellipse([42, 5, 122, 85], fill=(0, 0, 0))
     for sx, sy, r in [(390, 40, 14), (340, 80, 9), (420, 110, 7)]:
-        star = [(sx + (r if i % 2 == 0 else r * 0.4) * math.sin(math.pi * i / 5),
-                 sy - (r if i % 2 == 0 else r * 0.4) * math.cos(math.pi * i / 5)) for i in range(10)]
+        star = [
+            (
+                sx + (r if i % 2 == 0 else r * 0.4) * math.sin(math.pi * i / 5),
+                sy - (r if i % 2 == 0 else r * 0.4) * math.cos(math.pi * i / 5),
+            )
+            for i in range(10)
+        ]
         d.polygon(star, fill=(120, 200, 255))
     return im
 

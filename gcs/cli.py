@@ -58,7 +58,14 @@ def cmd_formation(args: argparse.Namespace) -> int:
         name=args.name or "",
         count=args.count,
         spacing_m=args.spacing,
-        placement=Placement(args.size if args.size or args.kind == "points" else 10.0, args.center, args.plane, args.yaw, args.pitch, args.roll),
+        placement=Placement(
+            args.size if args.size or args.kind == "points" else 10.0,
+            args.center,
+            args.plane,
+            args.yaw,
+            args.pitch,
+            args.roll,
+        ),
         fill=args.fill,
         font=args.font,
         pixels=args.pixels,
@@ -76,8 +83,10 @@ def cmd_formation(args: argparse.Namespace) -> int:
         render_formations([formation], args.preview)
     write_points_csv(args.output, formation.points_m, formation.colors_rgb)
     lo, hi = formation.points_m.min(axis=0), formation.points_m.max(axis=0)
-    print(f"{formation.name}: {len(formation)} drones, min spacing {formation.min_spacing_m:.2f} m, "
-          f"extent {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} x {hi[2] - lo[2]:.1f} m, made in {elapsed:.2f} s -> {args.output}")
+    print(
+        f"{formation.name}: {len(formation)} drones, min spacing {formation.min_spacing_m:.2f} m, "
+        f"extent {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} x {hi[2] - lo[2]:.1f} m, made in {elapsed:.2f} s -> {args.output}"
+    )
     return 0
 
 
@@ -96,8 +105,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         tmp.write_bytes(showfile.dumps(show))
     sep = show.separation
     split = ", ".join(f"{k} {v:.2f} s" for k, v in watch.seconds.items())
-    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, min separation {sep.min_distance_m:.2f} m "
-          f"(drones {sep.pair[0]} and {sep.pair[1]} at t = {sep.time_s:.1f} s), planned in {elapsed:.2f} s ({split}) -> {args.output}")
+    print(
+        f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, min separation {sep.min_distance_m:.2f} m "
+        f"(drones {sep.pair[0]} and {sep.pair[1]} at t = {sep.time_s:.1f} s), planned in {elapsed:.2f} s ({split}) -> {args.output}"
+    )
     if show.repaired:
         print(f"repaired transitions: {', '.join(show.repaired)}")
     return 0
@@ -113,13 +124,21 @@ def cmd_check(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
     else:
         print(f"{report['name']}: {report['drones']} drones, {report['duration_s']:.1f} s")
-        print(f"  min separation {report['min_separation_m']:.3f} m (limit {report['separation_limit_m']:g} m), drones "
-              f"{report['min_separation_pair'][0]} and {report['min_separation_pair'][1]} at t = {report['min_separation_time_s']:.2f} s")
-        print(f"  max speed {report['max_speed_xy_mps']:.2f} m/s horizontal, {report['max_speed_z_mps']:.2f} m/s vertical; "
-              f"max accel {report['max_accel_mps2']:.2f} m/s^2; max jerk {report['max_jerk_mps3']:.2f} m/s^3")
+        print(
+            f"  min separation {report['min_separation_m']:.3f} m (limit {report['separation_limit_m']:g} m), drones "
+            f"{report['min_separation_pair'][0]} and {report['min_separation_pair'][1]} at t = {report['min_separation_time_s']:.2f} s"
+        )
+        print(
+            f"  max speed {report['max_speed_xy_mps']:.2f} m/s horizontal, {report['max_speed_z_mps']:.2f} m/s vertical; "
+            f"max accel {report['max_accel_mps2']:.2f} m/s^2; max jerk {report['max_jerk_mps3']:.2f} m/s^3"
+        )
         for v in report["violations"][:20]:
             print(f"  VIOLATION {v}")
-        print("  OK: meets its limits" if not report["violations"] else f"  FAILED: {len(report['violations'])} violations")
+        print(
+            "  OK: meets its limits"
+            if not report["violations"]
+            else f"  FAILED: {len(report['violations'])} violations"
+        )
     return 1 if report["violations"] else 0
 
 
@@ -175,7 +194,9 @@ def cmd_import(args: argparse.Namespace) -> int:
         show = replace(show, geofence=fence)
     with atomic_path(args.output) as tmp:
         tmp.write_bytes(showfile.dumps(show))
-    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s, min separation {show.separation.min_distance_m:.2f} m -> {args.output}")
+    print(
+        f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s, min separation {show.separation.min_distance_m:.2f} m -> {args.output}"
+    )
     for problem in fence_violations(show.trajectory, show.geofence):
         print(f"warning: {problem}")
     return 0
@@ -224,16 +245,29 @@ def cmd_sim(args: argparse.Namespace) -> int:
     binds = [args.bind_port + first + i for i in range(n)] if args.bind_port else None
     remotes = [args.base_port + first + i for i in range(n)] if args.base_port else None
     try:
-        fleet = SimFleet(n, bind_ports=binds, remote_ports=remotes, speed=args.speed, stream_scale=args.stream_scale,
-                         first_sysid=first + 1, **placement)
+        fleet = SimFleet(
+            n,
+            bind_ports=binds,
+            remote_ports=remotes,
+            speed=args.speed,
+            stream_scale=args.stream_scale,
+            first_sysid=first + 1,
+            **placement,
+        )
     except OSError as exc:
-        raise InputError(f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port") from None
+        raise InputError(
+            f"cannot open the vehicles' UDP ports ({exc}); choose other ports with --bind-port/--base-port"
+        ) from None
     # Everything made so far lives as long as the process: full collections skip it (walking it
     # stalled 50 vehicles 0.1-0.2 s).
     gc.freeze()
     with fleet:
         for k, (sysid, port) in enumerate(fleet.endpoints):
-            where = f"-> GCS 127.0.0.1:{remotes[k]}  (MAVSDK: udpin://0.0.0.0:{remotes[k]})" if remotes else "(MAVSDK: udpout://127.0.0.1:{port})".format(port=port)
+            where = (
+                f"-> GCS 127.0.0.1:{remotes[k]}  (MAVSDK: udpin://0.0.0.0:{remotes[k]})"
+                if remotes
+                else f"(MAVSDK: udpout://127.0.0.1:{port})"
+            )
             print(f"vehicle {sysid}: udp 127.0.0.1:{port} {where}")
         print("running; Ctrl-C to stop", flush=True)
         try:
@@ -251,8 +285,10 @@ def sim_offline(show) -> int:
     t0 = time.perf_counter()
     flight = fly_offline(show)
     wall = time.perf_counter() - t0
-    print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show simulated in {wall:.1f} s; "
-          f"min flown separation {flight.min_separation_m:.2f} m")
+    print(
+        f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show simulated in {wall:.1f} s; "
+        f"min flown separation {flight.min_separation_m:.2f} m"
+    )
     print(f"{'slot':>5} {'rms m':>7} {'max m':>7}")
     for j, (rms, worst) in enumerate(zip(flight.rms_error_m, flight.max_error_m)):
         print(f"{j:>5} {rms:>7.3f} {worst:>7.3f}")
@@ -268,7 +304,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError(f"--rate {args.rate}: give at least 1 setpoint per second (PX4 needs more than 2)")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: give at least 1 worker process")
-    return fly_show(load_show(args.show), args.show, args.out, urls=args.connect, sim=args.sim, rate_hz=args.rate, workers=args.workers)
+    return fly_show(
+        load_show(args.show),
+        args.show,
+        args.out,
+        urls=args.connect,
+        sim=args.sim,
+        rate_hz=args.rate,
+        workers=args.workers,
+    )
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -288,7 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dls", description="Plan and fly drone light shows.")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    f = sub.add_parser("formation", help="make goal points from text, a shape, a picture, an SVG, a 3D model or a point file")
+    f = sub.add_parser(
+        "formation", help="make goal points from text, a shape, a picture, an SVG, a 3D model or a point file"
+    )
     f.add_argument("kind", choices=KINDS)
     f.add_argument("source", help="the text, a shape or built-in model name, or a file path")
     n = f.add_mutually_exclusive_group(required=False)
@@ -322,7 +368,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true")
     c.set_defaults(run=cmd_check)
 
-    e = sub.add_parser("export", help="write a show as Skybrush .skyc, Skybrush CSV (ZIP) or a QGroundControl geofence .plan")
+    e = sub.add_parser(
+        "export", help="write a show as Skybrush .skyc, Skybrush CSV (ZIP) or a QGroundControl geofence .plan"
+    )
     e.add_argument("show", type=Path)
     e.add_argument("--format", choices=("skyc", "skybrush-csv", "qgc-plan"), required=True)
     e.add_argument("--rate", type=float, default=4.0, help="CSV samples per second")
@@ -343,13 +391,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("sim", help="run a fleet of simulated PX4-like vehicles until interrupted")
     s.add_argument("--drones", type=int, default=4)
-    s.add_argument("--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL (0: only answer)")
+    s.add_argument(
+        "--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL (0: only answer)"
+    )
     s.add_argument("--bind-port", type=int, default=0, help="vehicle i listens on this port + i (0: the OS chooses)")
     s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
     s.add_argument("--stream-scale", type=float, default=1.0, help="telemetry rates as a fraction of PX4's")
-    s.add_argument("--shard", metavar="K/COUNT", help="run only the K-th of COUNT equal parts of the fleet (one process each)")
-    s.add_argument("--offline", type=Path, metavar="SHOW", help="fly this show through the dynamics without MAVLink and report tracking error")
+    s.add_argument(
+        "--shard", metavar="K/COUNT", help="run only the K-th of COUNT equal parts of the fleet (one process each)"
+    )
+    s.add_argument(
+        "--offline",
+        type=Path,
+        metavar="SHOW",
+        help="fly this show through the dynamics without MAVLink and report tracking error",
+    )
     s.set_defaults(run=cmd_sim)
 
     fl = sub.add_parser("fly", help="fly a show file over MAVSDK: real drones or PX4 SITL (--connect), or --sim N")
@@ -357,8 +414,11 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
     fl.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
-    fl.add_argument("--workers", type=int, help="GCS worker processes sharing the MAVSDK sessions "
-                    "(default: one per 50 drones, none up to 50)")
+    fl.add_argument(
+        "--workers",
+        type=int,
+        help="GCS worker processes sharing the MAVSDK sessions (default: one per 50 drones, none up to 50)",
+    )
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
     fl.set_defaults(run=cmd_fly)
 

@@ -24,10 +24,12 @@ def run_demo(spec_path: Path, out_dir: Path, fly: bool = True) -> int:
         tmp.write_bytes(showfile.dumps(show))
     report = check_report(show)
     print(f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, planned and certified in {elapsed:.2f} s")
-    print(f"  min separation {report['min_separation_m']:.2f} m (limit {report['separation_limit_m']:g} m), "
-          f"max speed {report['max_speed_xy_mps']:.2f}/{report['max_speed_z_mps']:.2f} m/s (xy/z), "
-          f"max accel {report['max_accel_mps2']:.2f} m/s^2, max jerk {report['max_jerk_mps3']:.2f} m/s^3, "
-          f"{len(report['violations'])} violations")
+    print(
+        f"  min separation {report['min_separation_m']:.2f} m (limit {report['separation_limit_m']:g} m), "
+        f"max speed {report['max_speed_xy_mps']:.2f}/{report['max_speed_z_mps']:.2f} m/s (xy/z), "
+        f"max accel {report['max_accel_mps2']:.2f} m/s^2, max jerk {report['max_jerk_mps3']:.2f} m/s^3, "
+        f"{len(report['violations'])} violations"
+    )
     formations = render_formations(hold_snapshots(show), out_dir / "formations.png", title=show.name)
     paths = render_show(show, out_dir / "show.png")
     print(f"show file: {out_dir / 'show.dls'}")

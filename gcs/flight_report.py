@@ -51,10 +51,13 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
     bars.set_xlabel("show slot", color=GROUND)
     bars.set_ylabel("tracking error RMS [m]", color=GROUND)
     bars.tick_params(colors=GROUND, labelsize=8)
-    bars.set_title(f"RMS tracking error (max {s['tracking_rms_m']['max']:.2f} m); min flown separation "
-                   f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
-                   f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)",
-                   color="white", fontsize=9)
+    bars.set_title(
+        f"RMS tracking error (max {s['tracking_rms_m']['max']:.2f} m); min flown separation "
+        f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
+        f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)",
+        color="white",
+        fontsize=9,
+    )
     fig.tight_layout()
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")

@@ -18,7 +18,6 @@ from gcs.files import atomic_path
 from gcs.flight_report import render_report, summary
 from planner.errors import InputError
 
-
 #: Vehicles per simulator process: past about this many one Python process falls behind PX4's
 #: telemetry rates (bench/sim_fleet.py).
 VEHICLES_PER_PROCESS = 50
@@ -36,9 +35,25 @@ class SimProcess:
         # would block the simulator.
         self.errors = [tempfile.TemporaryFile("w+") for _ in range(count)]
         self.procs = [
-            subprocess.Popen([sys.executable, "-m", "gcs.cli", "sim", "--show", str(show_path), "--stream-scale", str(stream_scale),
-                              "--base-port", str(self.base_port), "--shard", f"{k}/{count}"],
-                             stdout=subprocess.PIPE, stderr=err, text=True)
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "gcs.cli",
+                    "sim",
+                    "--show",
+                    str(show_path),
+                    "--stream-scale",
+                    str(stream_scale),
+                    "--base-port",
+                    str(self.base_port),
+                    "--shard",
+                    f"{k}/{count}",
+                ],
+                stdout=subprocess.PIPE,
+                stderr=err,
+                text=True,
+            )
             for k, err in enumerate(self.errors, start=1)
         ]
         self.ports: list[int] = []
@@ -48,7 +63,9 @@ class SimProcess:
                 err_file.seek(0)
                 err = err_file.read()
                 self.stop()
-                raise InputError(f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})")
+                raise InputError(
+                    f"the simulator did not start ({err.strip().splitlines()[-1] if err.strip() else 'no output'})"
+                )
             self.ports += ports
 
     @staticmethod
@@ -79,7 +96,9 @@ class SimProcess:
             err.close()
 
 
-def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0, workers: int | None = None) -> int:
+def fly_show(
+    show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0, workers: int | None = None
+) -> int:
     proc = SimProcess(show_path, show.drones) if sim else None
     try:
         urls = proc.urls if proc else urls
@@ -92,9 +111,11 @@ def fly_show(show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, r
     picture = render_report(record, show, out_dir / "flight.png")
     with atomic_path(out_dir / "flight.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2))
-    print(f"{show.name}: flew {report['drones']} drones; tracking RMS max {report['tracking_rms_m']['max']:.2f} m, "
-          f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
-          f"setpoints {report['setpoint_rate_hz']:.1f} Hz")
+    print(
+        f"{show.name}: flew {report['drones']} drones; tracking RMS max {report['tracking_rms_m']['max']:.2f} m, "
+        f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
+        f"setpoints {report['setpoint_rate_hz']:.1f} Hz"
+    )
     print(f"flight report: {picture} {out_dir / 'flight.json'}")
     return 0
 

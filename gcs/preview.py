@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
@@ -49,8 +49,14 @@ def render_formations(formations: Sequence[Formation], target: Path, title: str 
     with ``side``, from the side (y-z)."""
     rows = len(formations)
     cols = 3 if side else 2
-    fig, axes = plt.subplots(rows, cols, figsize=(11 + 4 * side, 4.6 * rows), facecolor=SKY, squeeze=False,
-                             gridspec_kw={"width_ratios": [1.6, 1, 1][:cols]})
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(11 + 4 * side, 4.6 * rows),
+        facecolor=SKY,
+        squeeze=False,
+        gridspec_kw={"width_ratios": [1.6, 1, 1][:cols]},
+    )
     for row, f in zip(axes, formations):
         front, top = row[0], row[1]
         if side:
@@ -81,9 +87,8 @@ def hold_snapshots(show) -> list[Formation]:
 
 def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
     """Sampled curves for the charts: closest pair, fastest drone, drones lit."""
-    from scipy.spatial import cKDTree
-
     from rich.progress import track
+    from scipy.spatial import cKDTree
 
     times = np.arange(0.0, show.duration_s + 1e-9, 1.0 / rate_hz)
     closest, speed, lit = (np.empty(len(times)) for _ in range(3))
@@ -116,8 +121,13 @@ def render_show(show, target: Path) -> Path:
     curves = timeline(show)
     chart.set_facecolor(SKY)
     chart.plot(curves["t_s"], curves["closest_m"], color="#7fd1ff", label="closest pair [m] (4 Hz samples)")
-    chart.axhline(show.limits.min_separation_m, color="#ff5050", linestyle="--", linewidth=1,
-                  label=f"separation limit {show.limits.min_separation_m:g} m")
+    chart.axhline(
+        show.limits.min_separation_m,
+        color="#ff5050",
+        linestyle="--",
+        linewidth=1,
+        label=f"separation limit {show.limits.min_separation_m:g} m",
+    )
     chart.plot(curves["t_s"], curves["speed_mps"], color="#ffd060", label="fastest drone [m/s]")
     chart.set_ylim(0, max(6.0, float(np.percentile(curves["closest_m"], 90)) * 1.2))
     lit_axis = chart.twinx()
@@ -128,13 +138,19 @@ def render_show(show, target: Path) -> Path:
         if phase.kind == "hold":
             chart.axvspan(phase.start_s, phase.end_s, color="#1b2740", alpha=0.8)
     sep = show.separation
-    chart.set_title(f"certified minimum {sep.min_distance_m:.2f} m (drones {sep.pair[0]}, {sep.pair[1]} at {sep.time_s:.1f} s); "
-                    f"holds shaded", color="white", fontsize=10)
+    chart.set_title(
+        f"certified minimum {sep.min_distance_m:.2f} m (drones {sep.pair[0]}, {sep.pair[1]} at {sep.time_s:.1f} s); "
+        f"holds shaded",
+        color="white",
+        fontsize=10,
+    )
     chart.set_xlabel("show time [s]", color=GROUND)
     chart.tick_params(colors=GROUND, labelsize=8)
     handles = chart.get_legend_handles_labels()
     extra = lit_axis.get_legend_handles_labels()
-    chart.legend(handles[0] + extra[0], handles[1] + extra[1], loc="upper right", fontsize=8, facecolor=SKY, labelcolor="white")
+    chart.legend(
+        handles[0] + extra[0], handles[1] + extra[1], loc="upper right", fontsize=8, facecolor=SKY, labelcolor="white"
+    )
     fig.tight_layout()
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
@@ -149,10 +165,13 @@ def still_moments(show, rate_hz: float = 2.0) -> list[tuple[str, float]]:
     if holds:
         return holds
     times = np.arange(0.0, show.duration_s, 1.0 / rate_hz)
-    still = np.array([
-        (np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max() < 0.2) and (show.trajectory.evaluate(t)[:, 2] > 1.0).all()
-        for t in times
-    ])
+    still = np.array(
+        [
+            (np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max() < 0.2)
+            and (show.trajectory.evaluate(t)[:, 2] > 1.0).all()
+            for t in times
+        ]
+    )
     out, k = [], 0
     while k < len(times):
         if still[k]:
@@ -190,7 +209,7 @@ def render_animation(show, target: Path, seconds: float = 12.0, fps: int = 12, w
     span_x, span_z = max(hi[0] - lo[0], 1.0) + 10, max(hi[2], 1.0) + 6
     scale = float(width_px / span_x)
     height_px = int(span_z * scale) + 24
-    sky = tuple(int(SKY[k:k + 2], 16) for k in (1, 3, 5))
+    sky = tuple(int(SKY[k : k + 2], 16) for k in (1, 3, 5))
     images = []
     with Progress(transient=True) as progress:
         task = progress.add_task("animation", total=frames)
@@ -205,7 +224,9 @@ def render_animation(show, target: Path, seconds: float = 12.0, fps: int = 12, w
             for x, z, c in zip(px[lit], pz[lit], rgb[lit]):
                 draw.ellipse([x - 2 * r, z - 2 * r, x + 2 * r, z + 2 * r], fill=tuple(int(v * 0.35) for v in c))
             for x, z, c in zip(px[lit], pz[lit], rgb[lit]):
-                draw.ellipse([x - r / 2, z - r / 2, x + r / 2, z + r / 2], fill=tuple(int(min(255, v * 0.6 + 100)) for v in c))
+                draw.ellipse(
+                    [x - r / 2, z - r / 2, x + r / 2, z + r / 2], fill=tuple(int(min(255, v * 0.6 + 100)) for v in c)
+                )
             draw.line([0, height_px - 12, width_px, height_px - 12], fill=(42, 51, 71))
             draw.text((6, 4), f"{show.name}   t = {t:6.1f} s", fill=(143, 163, 191))
             images.append(frame.quantize(colors=64, method=Image.Quantize.FASTOCTREE))
@@ -221,7 +242,11 @@ def render_preview(show, out_dir: Path, gif: bool = True) -> list[Path]:
     written = []
     for k, (name, t) in enumerate(still_moments(show), start=1):
         safe = "".join(ch if ch.isalnum() else "-" for ch in name).strip("-") or "formation"
-        written.append(render_formations([snapshot(show, name, t)], out_dir / f"formation-{k:02d}-{safe}.png", title=show.name, side=True))
+        written.append(
+            render_formations(
+                [snapshot(show, name, t)], out_dir / f"formation-{k:02d}-{safe}.png", title=show.name, side=True
+            )
+        )
     written.append(render_show(show, out_dir / "show.png"))
     if gif:
         written.append(render_animation(show, out_dir / "show.gif"))

@@ -207,7 +207,9 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     few = max(n // COARSE_FACTOR, 1)
     sub_rows = np.sort(rng.choice(n, few, replace=False))
     sub_cols = np.sort(rng.choice(g, min(g, -(-few * g // n)), replace=False))
-    sub = _Problem(p.drones_m[sub_rows], p.slots_m[sub_cols], p.bonus_m2[sub_cols], int((sub_cols < p.n_goals).sum()), False)
+    sub = _Problem(
+        p.drones_m[sub_rows], p.slots_m[sub_cols], p.bonus_m2[sub_cols], int((sub_cols < p.n_goals).sum()), False
+    )
     col_of_sub = _solve(sub)[0]
     move = sub.slots_m[col_of_sub] - sub.drones_m
     _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
@@ -215,7 +217,9 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     _, ahead = p.slot_tree.query(predicted, k)
     _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
     _, behind = p.drone_tree.query(p.slots_m[:g] - move[nearest], min(k, n))
-    return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate([ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])])
+    return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate(
+        [ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])]
+    )
 
 
 def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: int):
@@ -227,7 +231,9 @@ def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: in
     quadratic ``p'Qp + 2p't`` is fitted, taken out exactly by a linear change of coordinates
     (``|S p - S^-1 (q + t)|^2`` with ``S^2 = I - Q``), and only the small remainder is lifted.
     """
-    basis = np.column_stack([points**2, 2 * points[:, [0, 0, 1]] * points[:, [1, 2, 2]], 2 * points, np.ones(len(points))])
+    basis = np.column_stack(
+        [points**2, 2 * points[:, [0, 0, 1]] * points[:, [1, 2, 2]], 2 * points, np.ones(len(points))]
+    )
     coef = np.linalg.lstsq(basis, potential, rcond=None)[0]
     quad = np.array([[coef[0], coef[3], coef[4]], [coef[3], coef[1], coef[5]], [coef[4], coef[5], coef[2]]])
     lam, vec = np.linalg.eigh(np.eye(3) - quad)
@@ -291,8 +297,11 @@ def _solve(p: _Problem, warm: WarmStart | None = None):
     """(column of each row, certificate, row duals, column duals)."""
     n, ncols = p.shape
     pairs = n * p.geometric + (n if p.own_only else 0)
-    if warm is not None and (len(warm.col_of_row) != n or len(warm.slot_dual_m2) != ncols
-                             or not ((warm.col_of_row >= 0) & (warm.col_of_row < ncols)).all()):
+    if warm is not None and (
+        len(warm.col_of_row) != n
+        or len(warm.slot_dual_m2) != ncols
+        or not ((warm.col_of_row >= 0) & (warm.col_of_row < ncols)).all()
+    ):
         warm = None  # not for this problem
     v, col_of_row = (None, None) if warm is None else (warm.slot_dual_m2, warm.col_of_row)
     if n * p.geometric <= DENSE_PAIRS:
@@ -319,7 +328,9 @@ def _solve(p: _Problem, warm: WarmStart | None = None):
     raise ArithmeticError(f"assignment did not converge in {MAX_ROUNDS} rounds (worst reduced cost {worst:.3g} m^2)")
 
 
-def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | None = None, warm: WarmStart | None = None) -> Assignment:
+def assign(
+    drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | None = None, warm: WarmStart | None = None
+) -> Assignment:
     """Every goal gets exactly one drone; with more drones than goals the spares go to reserve slots.
 
     Goals and reserve slots are matched in one problem, which keeps the CAPT property for the idle
@@ -330,8 +341,14 @@ def assign(drones_m: np.ndarray, goals_m: np.ndarray, reserve_m: np.ndarray | No
     n, m = len(drones_m), len(goals_m)
     if n < m:
         raise InputError(f"{m} goal points need {m} drones but the fleet has {n}; add drones or use fewer goal points")
-    if not (np.isfinite(drones_m).all() and np.isfinite(goals_m).all() and (reserve_m is None or np.isfinite(reserve_m).all())):
-        raise InputError("drone, goal and reserve positions must all be finite numbers (a NaN or inf position was given)")
+    if not (
+        np.isfinite(drones_m).all()
+        and np.isfinite(goals_m).all()
+        and (reserve_m is None or np.isfinite(reserve_m).all())
+    ):
+        raise InputError(
+            "drone, goal and reserve positions must all be finite numbers (a NaN or inf position was given)"
+        )
     if reserve_m is not None and len(reserve_m) < n - m:
         raise InputError(f"{n - m} spare drones need as many reserve slots, only {len(reserve_m)} given")
     p = _problem(drones_m, goals_m, None if reserve_m is None else np.asarray(reserve_m, float))

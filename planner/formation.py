@@ -24,7 +24,14 @@ from planner.shapes import shape_region
 from planner.text import text_region
 
 KINDS = ("text", "shape", "picture", "svg", "mesh", "points")
-DEFAULT_FILL = {"text": "fill", "shape": "fill", "picture": "fill", "svg": "outline", "mesh": "surface", "points": "fill"}
+DEFAULT_FILL = {
+    "text": "fill",
+    "shape": "fill",
+    "picture": "fill",
+    "svg": "outline",
+    "mesh": "surface",
+    "points": "fill",
+}
 PLANAR_FILLS = ("fill", "outline")
 FILL_CHOICES = PLANAR_FILLS + ("surface", "volume")
 WHITE = (255, 255, 255)
@@ -71,7 +78,9 @@ def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
     fill = spec.fill or DEFAULT_FILL.get(spec.kind, "fill")
     path = (base_dir or Path.cwd()) / spec.source
     if spec.kind in ("text", "shape", "svg") and fill not in PLANAR_FILLS:
-        raise InputError(f"{spec.label}: fill = {fill!r} is not known for {spec.kind}; use one of {', '.join(PLANAR_FILLS)}")
+        raise InputError(
+            f"{spec.label}: fill = {fill!r} is not known for {spec.kind}; use one of {', '.join(PLANAR_FILLS)}"
+        )
     if spec.kind == "text":
         region = text_region(spec.source, spec.font)
         return region if fill == "fill" else region.outline()
@@ -107,7 +116,9 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         cand_local, cand_rgb = _candidates(domain, spec.count * sampling.CANDIDATES_PER_POINT, rng)
         cand = transform.apply(cand_local)
         if spec.count > len(cand):
-            raise InputError(f"{spec.label}: {spec.count} drones asked for but the source has only {len(cand)} points; ask for at most {len(cand)}")
+            raise InputError(
+                f"{spec.label}: {spec.count} drones asked for but the source has only {len(cand)} points; ask for at most {len(cand)}"
+            )
         if spec.count == len(cand) and isinstance(domain, PointSet):
             chosen = np.arange(len(cand))
         else:
@@ -122,7 +133,9 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
     achieved = sampling.min_spacing(points)
     if achieved < spec.min_spacing_m - 1e-9:
         raise InputError(_does_not_fit(spec, domain, cand, points, achieved))
-    colors = np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
+    colors = (
+        np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
+    )
     return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
 
 

@@ -22,7 +22,9 @@ def local_to_latlon(xy_m: np.ndarray, origin_lat_deg: float, origin_lon_deg: flo
     return np.column_stack([lat, lon])
 
 
-def latlon_to_local(latlon_deg: np.ndarray, origin_lat_deg: float, origin_lon_deg: float, heading_deg: float) -> np.ndarray:
+def latlon_to_local(
+    latlon_deg: np.ndarray, origin_lat_deg: float, origin_lon_deg: float, heading_deg: float
+) -> np.ndarray:
     h = np.radians(heading_deg)
     north = np.radians(latlon_deg[:, 0] - origin_lat_deg) * EARTH_RADIUS_M
     east = np.radians(latlon_deg[:, 1] - origin_lon_deg) * EARTH_RADIUS_M * np.cos(np.radians(origin_lat_deg))

@@ -65,7 +65,9 @@ def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
     for k, (poly, inside) in enumerate(zip(fence.polygons, fence.inclusion)):
         within = MplPath(poly).contains_points(pts[:, :2], radius=1e-9)
         if inside and not within.all():
-            out.append(f"the show leaves inclusion polygon {k + 1} (e.g. at x={pts[~within][0, 0]:.1f}, y={pts[~within][0, 1]:.1f})")
+            out.append(
+                f"the show leaves inclusion polygon {k + 1} (e.g. at x={pts[~within][0, 0]:.1f}, y={pts[~within][0, 1]:.1f})"
+            )
         if not inside and within.any():
             out.append(f"the show enters exclusion polygon {k + 1}")
     return out

@@ -7,7 +7,9 @@ import math
 import numpy as np
 
 
-def ground_grid(drones: int, spacing_m: float, columns: int | None = None, center_m: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+def ground_grid(
+    drones: int, spacing_m: float, columns: int | None = None, center_m: tuple[float, float] = (0.0, 0.0)
+) -> np.ndarray:
     """Slot positions (N, 3) at z = 0, row by row, centred on ``center_m``."""
     cols = columns or math.ceil(math.sqrt(drones))
     rows = math.ceil(drones / cols)

@@ -84,8 +84,10 @@ def poly_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
         return np.einsum("ij,ij->i", u[:, :2], w[:, :2])
 
     # d/dt |v_xy|^2 = 2 v.v' is a cubic in t: its roots are the candidate maxima inside a piece.
-    crit = _cubic_roots_in(np.column_stack([dot_xy(b0, b1), 2 * dot_xy(b0, b2) + dot_xy(b1, b1),
-                                            3 * dot_xy(b1, b2), 2 * dot_xy(b2, b2)]), dur)
+    crit = _cubic_roots_in(
+        np.column_stack([dot_xy(b0, b1), 2 * dot_xy(b0, b2) + dot_xy(b1, b1), 3 * dot_xy(b1, b2), 2 * dot_xy(b2, b2)]),
+        dur,
+    )
     taus = np.column_stack([np.zeros_like(dur), dur, np.nan_to_num(crit, nan=0.0)])
     v = b0[:, None, :2] + taus[..., None] * (b1[:, None, :2] + taus[..., None] * b2[:, None, :2])
     vxy = np.linalg.norm(v, axis=-1).max(axis=1)

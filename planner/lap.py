@@ -137,7 +137,9 @@ def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col, tol):  # 
 
 
 @njit(cache=True)
-def _auction(indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col):  # pragma: no cover - compiled
+def _auction(
+    indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col
+):  # pragma: no cover - compiled
     """Forward auction with epsilon scaling (Bertsekas): a fast warm start of matches and prices.
 
     Matches given on entry are kept while they satisfy epsilon-complementary slackness, at the
@@ -359,8 +361,15 @@ class Unmatchable(ArithmeticError):
         self.row = row
 
 
-def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tuple[int, int], v0: np.ndarray | None = None,
-                 slack: float = np.inf, match0: np.ndarray | None = None):
+def solve_sparse(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    cost: np.ndarray,
+    shape: tuple[int, int],
+    v0: np.ndarray | None = None,
+    slack: float = np.inf,
+    match0: np.ndarray | None = None,
+):
     """Minimum-cost matching of every row on the edges ``(rows[e], cols[e])``.
 
     ``v0``, column duals of a similar problem (the same one with fewer edges), makes a warm start;
@@ -380,19 +389,35 @@ def solve_sparse(rows: np.ndarray, cols: np.ndarray, cost: np.ndarray, shape: tu
     indptr = np.searchsorted(rows, np.arange(nrows + 1)).astype(np.int64)
     spread = max(np.ptp(cost), 1.0)
     return _matching(
-        lambda eps, price, col_of_row, row_of_col: _auction(indptr, cols, cost, ncols, eps, WARM_EPSILON * spread, price, col_of_row, row_of_col),
-        lambda u, v, col_of_row, row_of_col: _solve(indptr, cols, cost, ncols, u, v, col_of_row, row_of_col, TIGHT * spread),
-        shape, v0, slack, match0)
+        lambda eps, price, col_of_row, row_of_col: _auction(
+            indptr, cols, cost, ncols, eps, WARM_EPSILON * spread, price, col_of_row, row_of_col
+        ),
+        lambda u, v, col_of_row, row_of_col: _solve(
+            indptr, cols, cost, ncols, u, v, col_of_row, row_of_col, TIGHT * spread
+        ),
+        shape,
+        v0,
+        slack,
+        match0,
+    )
 
 
-def solve_dense(cost: np.ndarray, v0: np.ndarray | None = None, slack: float = np.inf, match0: np.ndarray | None = None):
+def solve_dense(
+    cost: np.ndarray, v0: np.ndarray | None = None, slack: float = np.inf, match0: np.ndarray | None = None
+):
     """``solve_sparse`` on a full (N, M) cost matrix, N <= M; ``inf`` marks a pair not allowed."""
     cost = np.ascontiguousarray(cost, dtype=np.float64)
     spread = max(_finite_spread(cost), 1.0)
     return _matching(
-        lambda eps, price, col_of_row, row_of_col: _dense_auction(cost, eps, DENSE_EPSILON * spread, spread, price, col_of_row, row_of_col),
+        lambda eps, price, col_of_row, row_of_col: _dense_auction(
+            cost, eps, DENSE_EPSILON * spread, spread, price, col_of_row, row_of_col
+        ),
         lambda u, v, col_of_row, row_of_col: _dense_solve(cost, u, v, col_of_row, row_of_col, TIGHT * spread),
-        cost.shape, v0, slack, match0)
+        cost.shape,
+        v0,
+        slack,
+        match0,
+    )
 
 
 def _matching(auction, solve, shape, v0, slack, match0):
@@ -402,7 +427,9 @@ def _matching(auction, solve, shape, v0, slack, match0):
     u = np.zeros(nrows)
     col_of_row = np.full(nrows, -1, np.int64)
     row_of_col = np.full(ncols, -1, np.int64)
-    starts = [(np.zeros(ncols), np.inf, None)] if v0 is None else [(-v0, slack, match0), (np.zeros(ncols), np.inf, None)]
+    starts = (
+        [(np.zeros(ncols), np.inf, None)] if v0 is None else [(-v0, slack, match0), (np.zeros(ncols), np.inf, None)]
+    )
     for price, eps, match in starts:
         col_of_row[:] = -1
         row_of_col[:] = -1

@@ -120,7 +120,9 @@ def decode(data: bytes, where: str = "lights", until_s: float = 3600.0) -> tuple
         elif op == RESET_CLOCK:
             continue
         else:
-            raise InputError(f"{where}: unknown light instruction 0x{op:02x} at byte {prog.pc - 1}; the file is damaged or newer than dls")
+            raise InputError(
+                f"{where}: unknown light instruction 0x{op:02x} at byte {prog.pc - 1}; the file is damaged or newer than dls"
+            )
     times.append(frame / FPS), colors.append(color)
     t, c = np.array(times), np.array(colors, dtype=np.uint8)
     repeat = np.r_[False, (t[1:] == t[:-1]) & (c[1:] == c[:-1]).all(axis=1)]

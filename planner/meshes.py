@@ -46,7 +46,7 @@ class Model:
         interior = ndimage.binary_fill_holes(shell) & ~ndimage.binary_dilation(shell)
         cells = np.argwhere(interior)
         if len(cells) == 0:
-            raise InputError("the model is too thin to hold drones inside; use fill = \"surface\"")
+            raise InputError('the model is too thin to hold drones inside; use fill = "surface"')
         pick = cells[rng.integers(len(cells), size=n)] + rng.uniform(-0.5, 0.5, size=(n, 3))
         return trimesh.transform_points(pick, grid.transform)
 
@@ -57,14 +57,18 @@ def model_from_mesh(mesh: trimesh.Trimesh, fill: str, name: str) -> Model:
     if len(mesh.faces) == 0 or mesh.area <= 0:
         raise InputError(f"{name}: the mesh has no faces with area; give a model with triangles")
     if fill == "volume" and not mesh.is_watertight:
-        raise InputError(f"{name}: the mesh is not watertight, so it has no inside; use fill = \"surface\" or repair the mesh")
+        raise InputError(
+            f'{name}: the mesh is not watertight, so it has no inside; use fill = "surface" or repair the mesh'
+        )
     return Model(mesh, fill)
 
 
 # --- procedural built-ins -------------------------------------------------------------------
 
 
-def _loft(xs: np.ndarray, zc: np.ndarray, half_w: np.ndarray, half_h: np.ndarray, power: float = 4.0, k: int = 48) -> trimesh.Trimesh:
+def _loft(
+    xs: np.ndarray, zc: np.ndarray, half_w: np.ndarray, half_h: np.ndarray, power: float = 4.0, k: int = 48
+) -> trimesh.Trimesh:
     """A closed tube along x with super-elliptic cross-sections (rounded rectangles)."""
     t = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
     cy = np.sign(np.cos(t)) * np.abs(np.cos(t)) ** (2 / power)
@@ -117,7 +121,9 @@ def car() -> tuple[trimesh.Trimesh, ...]:
     body = _loft(xs, (top + bottom) / 2, np.full_like(xs, 0.9), (top - bottom) / 2)
     cx = np.linspace(-1.45, 1.05, 24)
     roof = np.interp(cx, [-1.45, -0.9, 0.35, 1.05], [0.92, 1.42, 1.45, 0.92])
-    cabin = _loft(cx, (roof + 0.9) / 2, np.interp(cx, [-1.45, 0.0, 1.05], [0.78, 0.74, 0.80]), (roof - 0.9) / 2, power=3.0)
+    cabin = _loft(
+        cx, (roof + 0.9) / 2, np.interp(cx, [-1.45, 0.0, 1.05], [0.78, 0.74, 0.80]), (roof - 0.9) / 2, power=3.0
+    )
     wheels = []
     for x in (-1.4, 1.4):
         for y in (-0.8, 0.8):
@@ -135,8 +141,12 @@ def builtin_model(name: str, fill: str) -> Model:
     try:
         parts = BUILTIN_MODELS[name]()
     except KeyError:
-        raise InputError(f"unknown built-in model {name!r}; use one of {', '.join(sorted(BUILTIN_MODELS))} or a mesh file") from None
+        raise InputError(
+            f"unknown built-in model {name!r}; use one of {', '.join(sorted(BUILTIN_MODELS))} or a mesh file"
+        ) from None
     if fill not in MESH_FILLS:
-        raise InputError(f"model {name}: fill = {fill!r} is not known for a 3D model; use one of {', '.join(MESH_FILLS)}")
+        raise InputError(
+            f"model {name}: fill = {fill!r} is not known for a 3D model; use one of {', '.join(MESH_FILLS)}"
+        )
     mesh = parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
     return Model(mesh, fill)

@@ -10,7 +10,9 @@ from planner.raster import Raster
 PIXEL_SELECTIONS = ("foreground", "bright")
 
 
-def picture_domain(rgba: np.ndarray, select: str = "foreground", threshold: float | None = None, name: str = "picture") -> Raster:
+def picture_domain(
+    rgba: np.ndarray, select: str = "foreground", threshold: float | None = None, name: str = "picture"
+) -> Raster:
     """Choose the pixels that become drones.
 
     ``foreground``: opaque pixels whose colour differs from the picture's border colour by more
@@ -30,6 +32,8 @@ def picture_domain(rgba: np.ndarray, select: str = "foreground", threshold: floa
     else:
         raise InputError(f"{name}: pixels = {select!r} is not known; use one of {', '.join(PIXEL_SELECTIONS)}")
     if not mask.any():
-        raise InputError(f"{name}: no pixel is selected as {select}; lower the threshold or use pixels = \"{'bright' if select == 'foreground' else 'foreground'}\"")
+        raise InputError(
+            f'{name}: no pixel is selected as {select}; lower the threshold or use pixels = "{"bright" if select == "foreground" else "foreground"}"'
+        )
     # Row 0 of a picture is its top; a raster counts rows from the bottom (v up), one unit a pixel.
     return Raster(np.ascontiguousarray(mask[::-1]), np.zeros(2), 1.0, rgb=np.ascontiguousarray(rgb[::-1]))

@@ -36,7 +36,7 @@ class Placement:
     pitch_deg: float = 0.0
     roll_deg: float = 0.0
 
-    def fit(self, lo: np.ndarray, hi: np.ndarray) -> "Transform":
+    def fit(self, lo: np.ndarray, hi: np.ndarray) -> Transform:
         """The transform that puts a box ``[lo, hi]`` of local geometry at this size and centre.
 
         ``size_m`` is the largest extent of the box; ``None`` keeps local units (metres) and, with

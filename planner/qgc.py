@@ -14,17 +14,29 @@ from planner.spec import Frame
 
 def write_plan(fence: Geofence, frame: Frame) -> bytes:
     polygons = [
-        {"polygon": [[round(lat, 8), round(lon, 8)] for lat, lon in
-                     local_to_latlon(poly, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg)],
-         "inclusion": bool(inc), "version": 1}
+        {
+            "polygon": [
+                [round(lat, 8), round(lon, 8)]
+                for lat, lon in local_to_latlon(poly, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg)
+            ],
+            "inclusion": bool(inc),
+            "version": 1,
+        }
         for poly, inc in zip(fence.polygons, fence.inclusion)
     ]
     plan = {
         "fileType": "Plan",
         "version": 1,
         "groundStation": "dls",
-        "mission": {"version": 2, "firmwareType": 12, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 5, "items": [],
-                    "plannedHomePosition": [frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_m]},
+        "mission": {
+            "version": 2,
+            "firmwareType": 12,
+            "vehicleType": 2,
+            "cruiseSpeed": 5,
+            "hoverSpeed": 5,
+            "items": [],
+            "plannedHomePosition": [frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_m],
+        },
         "geoFence": {"version": 2, "circles": [], "polygons": polygons},
         "rallyPoints": {"version": 2, "points": []},
     }
@@ -38,7 +50,7 @@ def read_plan(data: bytes, source: str, frame: Frame, max_altitude_m: float) -> 
     except (json.JSONDecodeError, UnicodeDecodeError):
         raise InputError(f"{source}: not valid JSON; a QGroundControl .plan file is JSON") from None
     if not isinstance(plan, dict) or plan.get("fileType") != "Plan":
-        raise InputError(f"{source}: fileType is not \"Plan\"; give a QGroundControl plan file")
+        raise InputError(f'{source}: fileType is not "Plan"; give a QGroundControl plan file')
     fence = plan.get("geoFence")
     if not isinstance(fence, dict):
         raise InputError(f"{source}: geoFence is missing; draw a fence in QGroundControl and save the plan")
@@ -57,7 +69,9 @@ def read_plan(data: bytes, source: str, frame: Frame, max_altitude_m: float) -> 
             centre = np.asarray(item["circle"]["center"], dtype=float).reshape(1, 2)
             radius = float(item["circle"]["radius"])
         except (KeyError, TypeError, ValueError):
-            raise InputError(f"{source}: geoFence.circles[{k}] must have circle.center [lat, lon] and circle.radius") from None
+            raise InputError(
+                f"{source}: geoFence.circles[{k}] must have circle.center [lat, lon] and circle.radius"
+            ) from None
         c = latlon_to_local(centre, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg)[0]
         a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
         # The inscribed 64-gon, so staying inside it means staying inside the circle.

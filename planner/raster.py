@@ -47,7 +47,9 @@ class Raster:
         out_pts, out_rgb, total = [], [], 0
         for _ in range(20):
             pick = rng.integers(len(rows), size=int((n - total) * 1.05) + 16)
-            pts = self.origin + self.pixel * (np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (len(pick), 2)))
+            pts = self.origin + self.pixel * (
+                np.column_stack([cols[pick], rows[pick]]) + rng.uniform(0.0, 1.0, (len(pick), 2))
+            )
             keep = self.region.contains(pts) if self.region is not None else np.ones(len(pts), dtype=bool)
             out_pts.append(pts[keep])
             if self.rgb is not None:
@@ -64,7 +66,7 @@ class Raster:
         row = np.clip(np.floor((uv[:, 1] - self.origin[1]) / self.pixel).astype(int), 0, self.mask.shape[0] - 1)
         return self.rgb[row, col]
 
-    def medial_band(self, spacing: float) -> "Raster":
+    def medial_band(self, spacing: float) -> Raster:
         """Pixels at least ~half a spacing inside the edge, or near the centre line where thinner."""
         inside = ndimage.distance_transform_edt(self.mask) * self.pixel
         window = 2 * int(np.ceil(spacing / self.pixel)) + 1

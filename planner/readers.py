@@ -19,7 +19,9 @@ MESH_SUFFIXES = {".obj", ".stl", ".ply", ".glb", ".gltf", ".off"}
 
 def _existing(path: Path) -> Path:
     if not path.is_file():
-        raise InputError(f"{path}: file not found; check the path (relative paths in a spec are relative to the spec file)")
+        raise InputError(
+            f"{path}: file not found; check the path (relative paths in a spec are relative to the spec file)"
+        )
     return path
 
 
@@ -40,12 +42,16 @@ def read_mesh(path: Path):
     import trimesh
 
     if path.suffix.lower() not in MESH_SUFFIXES:
-        raise InputError(f"{path}: unknown 3D model type {path.suffix!r}; use one of {', '.join(sorted(MESH_SUFFIXES))}")
+        raise InputError(
+            f"{path}: unknown 3D model type {path.suffix!r}; use one of {', '.join(sorted(MESH_SUFFIXES))}"
+        )
     _existing(path)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types for corrupt files
-        raise InputError(f"{path}: cannot be read as a 3D model ({type(exc).__name__}); check the file is a valid {path.suffix[1:].upper()}") from None
+        raise InputError(
+            f"{path}: cannot be read as a 3D model ({type(exc).__name__}); check the file is a valid {path.suffix[1:].upper()}"
+        ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path}: the 3D model has no triangles; export it as a triangle mesh")
     return mesh
@@ -53,14 +59,17 @@ def read_mesh(path: Path):
 
 def read_svg(path: Path, fill: bool) -> Region | Outline:
     """The paths and shapes of an SVG, flattened to polylines in user units with v up."""
-    from svgelements import SVG, Path as SvgPath, Shape
+    from svgelements import SVG, Shape
+    from svgelements import Path as SvgPath
 
     _existing(path)
     try:
         svg = SVG.parse(str(path))
         shapes = [e for e in svg.elements() if isinstance(e, Shape)]
     except Exception as exc:
-        raise InputError(f"{path}: cannot be parsed as SVG ({type(exc).__name__}); check the file is valid SVG") from None
+        raise InputError(
+            f"{path}: cannot be parsed as SVG ({type(exc).__name__}); check the file is valid SVG"
+        ) from None
     lines: list[np.ndarray] = []
     for shape in shapes:
         for sub in SvgPath(shape).as_subpaths():
@@ -86,7 +95,9 @@ def read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         with open(path, newline="") as fh:
             rows = [(n, r) for n, r in enumerate(csv.reader(fh), start=1) if r and any(c.strip() for c in r)]
     except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read as CSV ({type(exc).__name__}); give a text file of x,y,z[,r,g,b] rows") from None
+        raise InputError(
+            f"{path}: cannot be read as CSV ({type(exc).__name__}); give a text file of x,y,z[,r,g,b] rows"
+        ) from None
     if rows and not _is_number(rows[0][1][0]):
         rows = rows[1:]
     if not rows:
@@ -97,7 +108,9 @@ def read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     values = np.empty((len(rows), width))
     for k, (line, row) in enumerate(rows):
         if len(row) != width:
-            raise InputError(f"{path}: line {line} has {len(row)} columns, expected {width}; make every row the same shape")
+            raise InputError(
+                f"{path}: line {line} has {len(row)} columns, expected {width}; make every row the same shape"
+            )
         try:
             values[k] = [float(c) for c in row]
         except ValueError:

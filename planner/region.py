@@ -39,7 +39,7 @@ class Region:
             inside |= _inside_part(part, pts)
         return inside
 
-    def outline(self) -> "Outline":
+    def outline(self) -> Outline:
         """Boundary of the union: every polygon edge, minus what lies inside another part."""
         lines, exclude = [], []
         for k, part in enumerate(self.parts):

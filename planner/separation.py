@@ -25,7 +25,9 @@ from scipy.spatial import cKDTree
 from planner.kinematics import poly_maxima
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 
-VIOLATION_DTYPE = np.dtype([("i", np.int64), ("j", np.int64), ("distance_m", float), ("time_s", float), ("stage", np.int64)])
+VIOLATION_DTYPE = np.dtype(
+    [("i", np.int64), ("j", np.int64), ("distance_m", float), ("time_s", float), ("stage", np.int64)]
+)
 
 
 @dataclass(frozen=True)
@@ -114,10 +116,17 @@ def _all_pairs_closest(start, delta, radius):  # pragma: no cover - compiled
         out_j.append(best_j)
         out_d.append(np.sqrt(max(best, 0.0)))
         out_s.append(best_s)
-    return np.array(out_i, np.int64), np.array(out_j, np.int64), np.array(out_d, np.float64), np.array(out_s, np.float64)
+    return (
+        np.array(out_i, np.int64),
+        np.array(out_j, np.int64),
+        np.array(out_d, np.float64),
+        np.array(out_s, np.float64),
+    )
 
 
-def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+def line_closest(
+    start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """Every pair that comes within ``radius`` during s in [0, 1]: (i, j, distance, s), each pair's
     closest approach once (up to ALL_PAIRS_UP_TO drones, the closest pair too even if farther).
     Also returns how many pair-slices were examined. With ``stop_below``,
@@ -137,7 +146,9 @@ def line_closest(start: np.ndarray, delta: np.ndarray, radius: float, stop_below
     for s_lo, s_hi in zip(edges[-2::-1], edges[:0:-1]):
         mid = start + 0.5 * (s_lo + s_hi) * delta
         # Unbalanced, uncompacted trees build faster; each is queried once.
-        pairs = cKDTree(mid, balanced_tree=False, compact_nodes=False).query_pairs(radius + 2 * half, output_type="ndarray")
+        pairs = cKDTree(mid, balanced_tree=False, compact_nodes=False).query_pairs(
+            radius + 2 * half, output_type="ndarray"
+        )
         if len(pairs) == 0:
             continue
         examined += len(pairs)
@@ -223,7 +234,9 @@ def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarr
         # Close to the radius: bound again on a much finer grid, which tightens the bound.
         again = low < radius
         if again.any():
-            low[again], when[again] = _pair_lower_bound(stage, i[again], j[again], mids[again], dt, POLY_REFINE, ratio, speeds)
+            low[again], when[again] = _pair_lower_bound(
+                stage, i[again], j[again], mids[again], dt, POLY_REFINE, ratio, speeds
+            )
         out_i.append(i), out_j.append(j), out_d.append(low), out_t.append(when)
     i, j, d, t = (np.concatenate(x) if x else np.empty(0) for x in (out_i, out_j, out_d, out_t))
     i, j = i.astype(np.int64), j.astype(np.int64)
@@ -235,7 +248,9 @@ def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarr
     return i[first], j[first], d[first], t[first], examined
 
 
-def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False) -> SeparationReport:
+def certify_stage(
+    stage, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False
+) -> SeparationReport:
     """The exact minimum over one stage (times relative to the stage's start).
 
     ``first_violation``: a straight-line stage may stop at the first pair found too close (the
@@ -251,8 +266,12 @@ def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0, first_
             i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
             t, examined = np.zeros(len(i)), len(i)
         else:
-            i, j, d, s, examined = line_closest(_metric(stage.start_m, downwash_ratio), _metric(stage.delta_m, downwash_ratio), radius,
-                                                threshold_m - 1e-9 if first_violation else 0.0)
+            i, j, d, s, examined = line_closest(
+                _metric(stage.start_m, downwash_ratio),
+                _metric(stage.delta_m, downwash_ratio),
+                radius,
+                threshold_m - 1e-9 if first_violation else 0.0,
+            )
             t = s  # progress for now; only the reported rows are turned into times below
         if len(i) or radius > 1e6 or len(stage.start_m) < 2:
             break
@@ -268,8 +287,15 @@ def certify_stage(stage, threshold_m: float, downwash_ratio: float = 1.0, first_
         rows["time_s"] = stage.profile.times_at(rows["time_s"])
     best = rows[np.argmin(rows["distance_m"])]
     bad = rows[rows["distance_m"] < threshold_m - 1e-9]
-    return SeparationReport(threshold_m, float(best["distance_m"]), (int(best["i"]), int(best["j"])), float(best["time_s"]),
-                            bad[np.argsort(bad["distance_m"], kind="stable")], downwash_ratio, examined)
+    return SeparationReport(
+        threshold_m,
+        float(best["distance_m"]),
+        (int(best["i"]), int(best["j"])),
+        float(best["time_s"]),
+        bad[np.argsort(bad["distance_m"], kind="stable")],
+        downwash_ratio,
+        examined,
+    )
 
 
 def merge(reports, time_offsets_s, stage_offsets) -> SeparationReport:
@@ -285,16 +311,27 @@ def merge(reports, time_offsets_s, stage_offsets) -> SeparationReport:
     violations = violations[np.argsort(violations["distance_m"], kind="stable")]
     k = int(np.argmin([r.min_distance_m for r in reports]))
     best = reports[k]
-    return SeparationReport(best.threshold_m, best.min_distance_m, best.pair, best.time_s + list(time_offsets_s)[k], violations,
-                            best.downwash_ratio, sum(r.pairs_checked for r in reports))
+    return SeparationReport(
+        best.threshold_m,
+        best.min_distance_m,
+        best.pair,
+        best.time_s + list(time_offsets_s)[k],
+        violations,
+        best.downwash_ratio,
+        sum(r.pairs_checked for r in reports),
+    )
 
 
-def certify_stages(stages, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False) -> SeparationReport:
+def certify_stages(
+    stages, threshold_m: float, downwash_ratio: float = 1.0, first_violation: bool = False
+) -> SeparationReport:
     """Minimum pairwise distance over consecutive stages, and every pair closer than the threshold
     (or, with ``first_violation``, enough to know that there is one)."""
     stages = list(stages)
     starts = np.concatenate([[0.0], np.cumsum([s.duration_s for s in stages])])[:-1]
-    return merge((certify_stage(s, threshold_m, downwash_ratio, first_violation) for s in stages), starts, range(len(stages)))
+    return merge(
+        (certify_stage(s, threshold_m, downwash_ratio, first_violation) for s in stages), starts, range(len(stages))
+    )
 
 
 def certify(trajectory: Trajectory, threshold_m: float, downwash_ratio: float = 1.0) -> SeparationReport:

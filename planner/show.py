@@ -99,7 +99,9 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
     add([takeoff], "takeoff", "takeoff")
     pos, members = staging, np.zeros(n, dtype=bool)
     for step, f in zip(spec.steps, formations):
-        plan = plan_transition(f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio, stopwatch)
+        plan = plan_transition(
+            f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio, stopwatch
+        )
         start, end = add(plan.stages, f"to {f.name}", "transition", plan.report)
         if plan.repaired:
             repaired.append(f.name)
@@ -112,7 +114,9 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         pos, members = plan.end_m, flying
     # With one formation the way back is the way there transposed: start from its duals.
     warm = plan.assignment.reversed() if len(formations) == 1 else None
-    back = plan_transition("return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch, warm)
+    back = plan_transition(
+        "return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch, warm
+    )
     start, end = add(back.stages, "return", "return", back.report)
     lights.key(start, lights.current)
     lights.key(end, np.zeros((n, 3), dtype=np.uint8))
@@ -127,5 +131,16 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         separation = merge(*zip(*reports))
     with clock("trajectories"):
         kinematics = limits_report(trajectory)
-    return Show(spec.name, trajectory, lights.build(), slots, limits, spec.frame, tuple(phases), separation, kinematics,
-                tuple(repaired), default_fence(trajectory))
+    return Show(
+        spec.name,
+        trajectory,
+        lights.build(),
+        slots,
+        limits,
+        spec.frame,
+        tuple(phases),
+        separation,
+        kinematics,
+        tuple(repaired),
+        default_fence(trajectory),
+    )

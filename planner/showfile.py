@@ -37,7 +37,11 @@ def _npy(array: np.ndarray) -> bytes:
 
 
 def dumps(show: Show) -> bytes:
-    arrays: dict[str, np.ndarray] = {"slots_m": show.slots_m, "light_times_s": show.lights.times_s, "light_colors_rgb": show.lights.colors_rgb}
+    arrays: dict[str, np.ndarray] = {
+        "slots_m": show.slots_m,
+        "light_times_s": show.lights.times_s,
+        "light_colors_rgb": show.lights.colors_rgb,
+    }
     stages = []
     for k, st in enumerate(show.trajectory.stages):
         if isinstance(st, LineStage):
@@ -62,9 +66,14 @@ def dumps(show: Show) -> bytes:
         "phases": [asdict(p) for p in show.phases],
         "stages": stages,
         "repaired": list(show.repaired),
-        "geofence": None if show.geofence is None else {
-            "polygons": [p.tolist() for p in show.geofence.polygons], "inclusion": list(show.geofence.inclusion),
-            "max_altitude_m": show.geofence.max_altitude_m, "action": show.geofence.action},
+        "geofence": None
+        if show.geofence is None
+        else {
+            "polygons": [p.tolist() for p in show.geofence.polygons],
+            "inclusion": list(show.geofence.inclusion),
+            "max_altitude_m": show.geofence.max_altitude_m,
+            "action": show.geofence.action,
+        },
         "certificate": {
             "min_separation_m": sep.min_distance_m,
             "min_separation_pair": list(sep.pair),
@@ -88,7 +97,9 @@ class _Reader:
             self.zip = zipfile.ZipFile(io.BytesIO(data))
             self.names = set(self.zip.namelist())
         except zipfile.BadZipFile:
-            raise InputError(f"{source}: not a dls show file (not a ZIP archive); give a file written by dls plan") from None
+            raise InputError(
+                f"{source}: not a dls show file (not a ZIP archive); give a file written by dls plan"
+            ) from None
 
     def fail(self, where: str, problem: str) -> InputError:
         return InputError(f"{self.source}: {where}: {problem}")
@@ -101,7 +112,7 @@ class _Reader:
             arr = np.load(io.BytesIO(self.zip.read(member)), allow_pickle=False)
         except (ValueError, OSError, zipfile.BadZipFile) as exc:
             raise self.fail(member, f"cannot be read ({type(exc).__name__}); the file is damaged") from None
-        if arr.shape[arr.ndim - len(shape_tail):] != shape_tail and shape_tail:
+        if arr.shape[arr.ndim - len(shape_tail) :] != shape_tail and shape_tail:
             raise self.fail(member, f"has shape {arr.shape}, expected (..., {', '.join(map(str, shape_tail))})")
         if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
             raise self.fail(member, "holds NaN or infinite numbers; the file is damaged")
@@ -120,11 +131,16 @@ def loads(data: bytes, source: str = "show") -> Show:
         raise r.fail("meta.json format", f"is {meta.get('format')!r}, not {FORMAT!r}; give a file written by dls plan")
     version = meta.get("version")
     if not isinstance(version, int) or version > VERSION or version < 1:
-        raise r.fail("meta.json version", f"{version!r} is not supported (this dls reads version {VERSION}); upgrade dls or re-plan the show")
+        raise r.fail(
+            "meta.json version",
+            f"{version!r} is not supported (this dls reads version {VERSION}); upgrade dls or re-plan the show",
+        )
     try:
         limits = Limits(**{f.name: float(meta["limits"][f.name]) for f in fields(Limits)})
         frame = Frame(**{f.name: float(meta["frame"][f.name]) for f in fields(Frame)})
-        phases = tuple(Phase(str(p["name"]), str(p["kind"]), float(p["start_s"]), float(p["end_s"])) for p in meta["phases"])
+        phases = tuple(
+            Phase(str(p["name"]), str(p["kind"]), float(p["start_s"]), float(p["end_s"])) for p in meta["phases"]
+        )
         stage_meta = list(meta["stages"])
     except (KeyError, TypeError, ValueError) as exc:
         raise r.fail("meta.json", f"lacks or mangles {exc}; the file is damaged") from None
@@ -169,9 +185,25 @@ def loads(data: bytes, source: str = "show") -> Show:
         try:
             g = meta["geofence"]
             polygons = tuple(np.asarray(p, dtype=float).reshape(-1, 2) for p in g["polygons"])
-            fence = Geofence(polygons, tuple(bool(x) for x in g["inclusion"]), float(g["max_altitude_m"]), str(g.get("action", "land")))
+            fence = Geofence(
+                polygons,
+                tuple(bool(x) for x in g["inclusion"]),
+                float(g["max_altitude_m"]),
+                str(g.get("action", "land")),
+            )
         except (KeyError, TypeError, ValueError):
             raise r.fail("meta.json geofence", "is malformed; the file is damaged") from None
     separation = certify(trajectory, limits.min_separation_m, limits.downwash_ratio)
-    return Show(str(meta.get("name", "show")), trajectory, LightProgram(times, colors), slots, limits, frame, phases,
-                separation, limits_report(trajectory), tuple(meta.get("repaired", [])), fence)
+    return Show(
+        str(meta.get("name", "show")),
+        trajectory,
+        LightProgram(times, colors),
+        slots,
+        limits,
+        frame,
+        phases,
+        separation,
+        limits_report(trajectory),
+        tuple(meta.get("repaired", [])),
+        fence,
+    )

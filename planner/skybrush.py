@@ -52,7 +52,9 @@ class _Archive:
             self.names = set(self.zip.namelist())
             bad = self.zip.testzip()
         except (zipfile.BadZipFile, OSError, EOFError):
-            raise InputError(f"{source}: not a readable ZIP archive; the file is damaged or not a Skybrush show") from None
+            raise InputError(
+                f"{source}: not a readable ZIP archive; the file is damaged or not a Skybrush show"
+            ) from None
         if bad:
             raise InputError(f"{source}: archive member {bad} is damaged (CRC mismatch); export the show again")
 
@@ -156,7 +158,7 @@ def _pack(per_drone: list[list[tuple[float, float, np.ndarray]]], duration: floa
         for m, (t0, t1, c) in enumerate(pieces):
             breaks[i, m], breaks[i, m + 1] = t0, t1
             coeffs[i, m] = c
-        coeffs[i, len(pieces):] = rest
+        coeffs[i, len(pieces) :] = rest
     return breaks, coeffs
 
 
@@ -180,11 +182,30 @@ def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]]) -> LightProgram
     return LightProgram(shared, colors)
 
 
-def _finish(name: str, frame: Frame, limits: Limits, stage: PolyStage, lights: LightProgram, homes: np.ndarray,
-            phases: tuple[Phase, ...], fence: Geofence | None) -> Show:
+def _finish(
+    name: str,
+    frame: Frame,
+    limits: Limits,
+    stage: PolyStage,
+    lights: LightProgram,
+    homes: np.ndarray,
+    phases: tuple[Phase, ...],
+    fence: Geofence | None,
+) -> Show:
     traj = Trajectory((stage,))
-    return Show(name, traj, lights, homes, limits, frame, phases, certify(traj, limits.min_separation_m, limits.downwash_ratio),
-                limits_report(traj), (), fence or default_fence(traj))
+    return Show(
+        name,
+        traj,
+        lights,
+        homes,
+        limits,
+        frame,
+        phases,
+        certify(traj, limits.min_separation_m, limits.downwash_ratio),
+        limits_report(traj),
+        (),
+        fence or default_fence(traj),
+    )
 
 
 def read_skyc(data: bytes, source: str) -> Show:
@@ -193,7 +214,9 @@ def read_skyc(data: bytes, source: str) -> Show:
         raise arc.fail("show.json", "is missing; a .skyc archive has show.json at its root")
     doc = arc.resolve(arc.json("show.json", "show.json"), "show.json")
     if doc.get("version") != 1:
-        raise arc.fail("show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1")
+        raise arc.fail(
+            "show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1"
+        )
     drones = (doc.get("swarm") or {}).get("drones")
     if not isinstance(drones, list) or not drones:
         raise arc.fail("swarm.drones", "is missing or empty; a show needs at least one drone")
@@ -250,13 +273,19 @@ def read_skyc(data: bytes, source: str) -> Show:
     origin = location.get("origin")
     frame = Frame()
     if isinstance(origin, list) and len(origin) >= 2:
-        frame = Frame(origin[0] / 1e7, origin[1] / 1e7, (origin[2] / 1e3) if len(origin) > 2 else 0.0,
-                      float(location.get("orientation", 0.0)))
+        frame = Frame(
+            origin[0] / 1e7,
+            origin[1] / 1e7,
+            (origin[2] / 1e3) if len(origin) > 2 else 0.0,
+            float(location.get("orientation", 0.0)),
+        )
     title = ((doc.get("meta") or {}).get("title")) or source
     cues = settings.get("cues") or {}
     items = cues.get("items", []) if isinstance(cues, dict) else []
     times = sorted(float(c.get("time", 0.0)) for c in items if isinstance(c, dict)) + [stage.duration_s]
-    phases = tuple(Phase(f"cue {k + 1}", "show", t0, t1) for k, (t0, t1) in enumerate(zip([0.0] + times[:-1], times)) if t1 > t0)
+    phases = tuple(
+        Phase(f"cue {k + 1}", "show", t0, t1) for k, (t0, t1) in enumerate(zip([0.0] + times[:-1], times)) if t1 > t0
+    )
     return _finish(str(title), frame, limits, stage, _merge_lights(programs), np.array(homes), phases, None)
 
 
@@ -297,7 +326,7 @@ def _drone_keypoints(show: Show, drone: int) -> list:
                 if b > a:
                     pieces.append((t0 + a, t0 + b, stage.coeffs[drone, k][None]))
         else:
-            pieces = [(a, b, c[drone:drone + 1]) for a, b, c in _pieces_of(stage, t0)]
+            pieces = [(a, b, c[drone : drone + 1]) for a, b, c in _pieces_of(stage, t0)]
         for a, b, c in pieces:
             c = c[0]
             T = b - a
@@ -319,30 +348,53 @@ def write_skyc(show: Show) -> bytes:
     drones = []
     for i in range(show.drones):
         program = encode(show.lights.times_s, show.lights.colors_rgb[:, i])
-        drones.append({"type": "generic", "settings": {
-            "name": f"drone_{i + 1:04d}",
-            "home": _r(to_nwu(show.slots_m[i])),
-            "landAt": _r(to_nwu(end[i])),
-            "trajectory": {"version": 1, "takeoffTime": 0.0, "landingTime": round(show.duration_s, 4),
-                           "points": _drone_keypoints(show, i)},
-            "lights": {"version": 1, "data": base64.b64encode(program).decode()},
-        }})
+        drones.append(
+            {
+                "type": "generic",
+                "settings": {
+                    "name": f"drone_{i + 1:04d}",
+                    "home": _r(to_nwu(show.slots_m[i])),
+                    "landAt": _r(to_nwu(end[i])),
+                    "trajectory": {
+                        "version": 1,
+                        "takeoffTime": 0.0,
+                        "landingTime": round(show.duration_s, 4),
+                        "points": _drone_keypoints(show, i),
+                    },
+                    "lights": {"version": 1, "data": base64.b64encode(program).decode()},
+                },
+            }
+        )
     f = show.frame
     fence = show.geofence
     doc = {
         "version": 1,
-        "environment": {"type": "outdoor", "location": {
-            "origin": [round(f.origin_lat_deg * 1e7), round(f.origin_lon_deg * 1e7), round(f.origin_alt_m * 1e3)],
-            "orientation": f.heading_deg}},
+        "environment": {
+            "type": "outdoor",
+            "location": {
+                "origin": [round(f.origin_lat_deg * 1e7), round(f.origin_lon_deg * 1e7), round(f.origin_alt_m * 1e3)],
+                "orientation": f.heading_deg,
+            },
+        },
         "meta": {"title": show.name, "segments": _segments(show)},
         "settings": {
             "cues": {"version": 1, "items": [{"name": p.name, "time": round(p.start_s, 3)} for p in show.phases]},
-            "geofence": {"version": 1, "action": fence.action, "polygons": [
-                {"isInclusion": bool(inc), "points": [_r(to_nwu(np.array([x, y, 0.0]))) for x, y in poly]}
-                for poly, inc in zip(fence.polygons, fence.inclusion)]},
-            "validation": {"maxAltitude": fence.max_altitude_m, "maxVelocityXY": show.limits.v_xy_mps,
-                           "maxVelocityZ": show.limits.v_z_mps, "maxAccelerationXY": show.limits.a_mps2,
-                           "maxAccelerationZ": show.limits.a_mps2, "minDistance": show.limits.min_separation_m},
+            "geofence": {
+                "version": 1,
+                "action": fence.action,
+                "polygons": [
+                    {"isInclusion": bool(inc), "points": [_r(to_nwu(np.array([x, y, 0.0]))) for x, y in poly]}
+                    for poly, inc in zip(fence.polygons, fence.inclusion)
+                ],
+            },
+            "validation": {
+                "maxAltitude": fence.max_altitude_m,
+                "maxVelocityXY": show.limits.v_xy_mps,
+                "maxVelocityZ": show.limits.v_z_mps,
+                "maxAccelerationXY": show.limits.a_mps2,
+                "maxAccelerationZ": show.limits.a_mps2,
+                "minDistance": show.limits.min_separation_m,
+            },
         },
         "swarm": {"drones": drones},
     }
@@ -380,14 +432,19 @@ def write_csv(show: Show, rate_hz: float = 4.0) -> bytes:
             out.writerow(CSV_HEADER)
             for k, t in enumerate(times):
                 p, c = pos[k, i], colors[k, i]
-                out.writerow([int(round(t * 1000)), f"{p[0]:.3f}", f"{p[1]:.3f}", f"{p[2]:.3f}", int(c[0]), int(c[1]), int(c[2])])
+                out.writerow(
+                    [int(round(t * 1000)), f"{p[0]:.3f}", f"{p[1]:.3f}", f"{p[2]:.3f}", int(c[0]), int(c[1]), int(c[2])]
+                )
             z.writestr(f"Drone {i + 1}.csv", text.getvalue())
     return buf.getvalue()
 
 
 def read_csv(data: bytes, source: str) -> Show:
     arc = _Archive(data, source)
-    names = sorted((n for n in arc.names if n.lower().endswith(".csv")), key=lambda n: [int(x) if x.isdigit() else x for x in re.split(r"(\d+)", n)])
+    names = sorted(
+        (n for n in arc.names if n.lower().endswith(".csv")),
+        key=lambda n: [int(x) if x.isdigit() else x for x in re.split(r"(\d+)", n)],
+    )
     if not names:
         raise arc.fail("archive", "holds no .csv file; a Skybrush CSV export has one CSV per drone")
     per_drone, programs = [], []
@@ -436,4 +493,13 @@ def read_csv(data: bytes, source: str) -> Show:
     breaks, coeffs = _pack(per_drone, max(end, 1e-3))
     stage = PolyStage("show", breaks, coeffs)
     homes = stage.evaluate(0.0)
-    return _finish(source, Frame(), Limits(), stage, _merge_lights(programs), homes, (Phase("show", "show", 0.0, stage.duration_s),), None)
+    return _finish(
+        source,
+        Frame(),
+        Limits(),
+        stage,
+        _merge_lights(programs),
+        homes,
+        (Phase("show", "show", 0.0, stage.duration_s),),
+        None,
+    )

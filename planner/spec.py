@@ -84,13 +84,23 @@ class _Table:
             return default
         return self.data[key]
 
-    def number(self, key: str, default: float | None = None, *, required: bool = False, positive: bool = False,
-               minimum: float | None = None, unit: str = "") -> float | None:
+    def number(
+        self,
+        key: str,
+        default: float | None = None,
+        *,
+        required: bool = False,
+        positive: bool = False,
+        minimum: float | None = None,
+        unit: str = "",
+    ) -> float | None:
         value = self.get(key, default, required)
         if value is None:
             return None
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(key, f"must be a finite number{unit and ' of ' + unit}, got {value!r}", f"write e.g. {key} = 2.0")
+            raise self.fail(
+                key, f"must be a finite number{unit and ' of ' + unit}, got {value!r}", f"write e.g. {key} = 2.0"
+            )
         if positive and value <= 0:
             raise self.fail(key, f"must be positive, got {value}", f"give a value above 0{unit and ' ' + unit}")
         if minimum is not None and value < minimum:
@@ -107,12 +117,18 @@ class _Table:
             raise self.fail(key, f"must be at least {minimum}, got {value}", f"give {minimum} or more")
         return value
 
-    def text(self, key: str, default: str | None = None, *, required: bool = False, choices: tuple[str, ...] = ()) -> str | None:
+    def text(
+        self, key: str, default: str | None = None, *, required: bool = False, choices: tuple[str, ...] = ()
+    ) -> str | None:
         value = self.get(key, default, required)
         if value is None:
             return None
         if not isinstance(value, str):
-            raise self.fail(key, f"must be a string, got {value!r}", f'write it in quotes, e.g. {key} = "{choices[0] if choices else "..."}"')
+            raise self.fail(
+                key,
+                f"must be a string, got {value!r}",
+                f'write it in quotes, e.g. {key} = "{choices[0] if choices else "..."}"',
+            )
         if choices and value not in choices:
             raise self.fail(key, f"{value!r} is not known", f"use one of {', '.join(choices)}")
         return value
@@ -121,10 +137,15 @@ class _Table:
         value = self.get(key, default)
         if value is None:
             return None
-        if (not isinstance(value, (list, tuple)) or len(value) != length
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)):
+        if (
+            not isinstance(value, (list, tuple))
+            or len(value) != length
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        ):
             example = ", ".join(["0.0"] * length)
-            raise self.fail(key, f"must be a list of {length} finite numbers, got {value!r}", f"write e.g. {key} = [{example}]")
+            raise self.fail(
+                key, f"must be a list of {length} finite numbers, got {value!r}", f"write e.g. {key} = [{example}]"
+            )
         return tuple(float(v) for v in value)
 
     def color(self, key: str, default: str = "#ffffff") -> tuple[int, int, int]:
@@ -132,7 +153,9 @@ class _Table:
         try:
             return tuple(int(round(255 * c)) for c in to_rgb(value))  # type: ignore[return-value]
         except (ValueError, TypeError):
-            raise self.fail(key, f"{value!r} is not a colour", 'give "#rrggbb" or a colour name such as "red"') from None
+            raise self.fail(
+                key, f"{value!r} is not a colour", 'give "#rrggbb" or a colour name such as "red"'
+            ) from None
 
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)
@@ -151,7 +174,11 @@ def _formation(t: _Table, index: int, fleet: Fleet, limits: Limits, seed: int) -
     if kind == "mesh":
         model, file = t.text("model"), t.text("file")
         if (model is None) == (file is None):
-            raise t.fail("model", "a mesh formation needs exactly one of model or file", 'give model = "car" (built-in) or file = "model.obj"')
+            raise t.fail(
+                "model",
+                "a mesh formation needs exactly one of model or file",
+                'give model = "car" (built-in) or file = "model.obj"',
+            )
         source = model or file
     else:
         source = t.text(_SOURCE_KEY[kind], required=True)
@@ -162,7 +189,11 @@ def _formation(t: _Table, index: int, fleet: Fleet, limits: Limits, seed: int) -
     if count is None and spacing is None and kind != "points":
         count = fleet.drones
     if count is not None and count > fleet.drones:
-        raise t.fail("drones", f"{count} is more than the fleet's {fleet.drones} drones", f"use at most {fleet.drones} or raise fleet.drones")
+        raise t.fail(
+            "drones",
+            f"{count} is more than the fleet's {fleet.drones} drones",
+            f"use at most {fleet.drones} or raise fleet.drones",
+        )
     size = t.number("size_m", None if kind == "points" else 10.0, positive=True, unit="metres")
     placement = Placement(
         size_m=size,
@@ -219,10 +250,17 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
     defaults = Limits()
     limits = Limits(**{f.name: lt.number(f.name, getattr(defaults, f.name), positive=True) for f in fields(Limits)})
     if limits.downwash_ratio < 1:
-        raise lt.fail("downwash_ratio", f"must be at least 1 (the keep-out is taller than wide), got {limits.downwash_ratio:g}", "use 1 for a sphere or e.g. 2")
+        raise lt.fail(
+            "downwash_ratio",
+            f"must be at least 1 (the keep-out is taller than wide), got {limits.downwash_ratio:g}",
+            "use 1 for a sphere or e.g. 2",
+        )
     if fleet.grid_spacing_m < limits.min_separation_m:
-        raise ft.fail("grid_spacing_m", f"{fleet.grid_spacing_m:g} m is below the separation {limits.min_separation_m:g} m",
-                      f"space the ground slots at least {limits.min_separation_m:g} m apart")
+        raise ft.fail(
+            "grid_spacing_m",
+            f"{fleet.grid_spacing_m:g} m is below the separation {limits.min_separation_m:g} m",
+            f"space the ground slots at least {limits.min_separation_m:g} m apart",
+        )
     lt.done()
 
     frt = _Table(path, "frame", top.get("frame", {}))
@@ -234,15 +272,25 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
         heading_deg=frt.number("heading_deg", base.heading_deg),
     )
     if not -90 <= frame.origin_lat_deg <= 90 or not -180 <= frame.origin_lon_deg <= 180:
-        raise frt.fail("origin_lat_deg", "is not a position on Earth", "give latitude in -90..90 and longitude in -180..180 degrees")
+        raise frt.fail(
+            "origin_lat_deg",
+            "is not a position on Earth",
+            "give latitude in -90..90 and longitude in -180..180 degrees",
+        )
     frt.done()
 
     raw = top.get("formation", required=True)
     if not isinstance(raw, list) or not raw:
-        raise top.fail("formation", "must be one or more [[formation]] tables", "add at least one [[formation]] section")
-    steps = tuple(_formation(_Table(path, f"formation[{i + 1}]", item), i, fleet, limits, seed) for i, item in enumerate(raw))
+        raise top.fail(
+            "formation", "must be one or more [[formation]] tables", "add at least one [[formation]] section"
+        )
+    steps = tuple(
+        _formation(_Table(path, f"formation[{i + 1}]", item), i, fleet, limits, seed) for i, item in enumerate(raw)
+    )
     top.done()
-    return ShowSpec(name=name, fleet=fleet, limits=limits, frame=frame, steps=steps, path=path, description=description, seed=seed)
+    return ShowSpec(
+        name=name, fleet=fleet, limits=limits, frame=frame, steps=steps, path=path, description=description, seed=seed
+    )
 
 
 def load_spec(path: Path) -> ShowSpec:
@@ -250,7 +298,9 @@ def load_spec(path: Path) -> ShowSpec:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise InputError(f"{path}: file not found; give the path of a show spec such as configs/shows/numbers.toml") from None
+        raise InputError(
+            f"{path}: file not found; give the path of a show spec such as configs/shows/numbers.toml"
+        ) from None
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"{path}: cannot be read ({type(exc).__name__}); give a readable TOML file") from None
     return parse_spec(text, path)

@@ -31,7 +31,9 @@ def _font_properties(font: str | None) -> font_manager.FontProperties:
     try:
         font_manager.findfont(props, fallback_to_default=False)
     except ValueError:
-        raise InputError(f"font {font!r}: no such font family on this machine; give a .ttf/.otf file path or omit it for {DEFAULT_FONT}") from None
+        raise InputError(
+            f"font {font!r}: no such font family on this machine; give a .ttf/.otf file path or omit it for {DEFAULT_FONT}"
+        ) from None
     return props
 
 
@@ -70,7 +72,9 @@ def text_region(text: str, font: str | None = None) -> Region:
         raise InputError(f"font {font}: cannot be read ({exc}); give a valid .ttf/.otf file") from None
     polygons = [p for p in _flatten(path) if abs(_signed_area(p)) > 1e-9]
     if not polygons:
-        raise InputError(f"text {text!r} has no visible glyphs in font {font or DEFAULT_FONT}; use characters the font contains")
+        raise InputError(
+            f"text {text!r} has no visible glyphs in font {font or DEFAULT_FONT}; use characters the font contains"
+        )
     return Region((tuple(polygons),))
 
 

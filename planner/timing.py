@@ -104,7 +104,9 @@ REST = Profile(np.zeros(1), np.zeros((0, 4)))
 def unit_profile(v_max: float, a_max: float, j_max: float) -> Profile:
     """Time-optimal s: 0 -> 1 from rest to rest with |s'| <= v, |s''| <= a, |s'''| <= j."""
     if not all(np.isfinite(x) and x > 0 for x in (v_max, a_max, j_max)):
-        raise InputError(f"limits must be positive and finite to time a transition (got v={v_max}, a={a_max}, j={j_max}); fix [limits]")
+        raise InputError(
+            f"limits must be positive and finite to time a transition (got v={v_max}, a={a_max}, j={j_max}); fix [limits]"
+        )
     inp = InputParameter(1)
     inp.current_position, inp.current_velocity, inp.current_acceleration = [0.0], [0.0], [0.0]
     inp.target_position, inp.target_velocity, inp.target_acceleration = [1.0], [0.0], [0.0]
@@ -112,12 +114,16 @@ def unit_profile(v_max: float, a_max: float, j_max: float) -> Profile:
     traj = Trajectory(1)
     result = Ruckig(1).calculate(inp, traj)
     if result not in (Result.Working, Result.Finished):
-        raise InputError(f"Ruckig could not time a transition with v={v_max:g}, a={a_max:g}, j={j_max:g} ({result}); check [limits]")
+        raise InputError(
+            f"Ruckig could not time a transition with v={v_max:g}, a={a_max:g}, j={j_max:g} ({result}); check [limits]"
+        )
     prof = traj.profiles[0][0]
     t = np.asarray(prof.t, dtype=float)
     keep = t > 0
-    p, v, a, j = (np.asarray(x, dtype=float)[:-1][keep] if len(x) == len(t) + 1 else np.asarray(x, dtype=float)[keep]
-                  for x in (prof.p, prof.v, prof.a, prof.j))
+    p, v, a, j = (
+        np.asarray(x, dtype=float)[:-1][keep] if len(x) == len(t) + 1 else np.asarray(x, dtype=float)[keep]
+        for x in (prof.p, prof.v, prof.a, prof.j)
+    )
     breaks = np.concatenate([[0.0], np.cumsum(t[keep])])
     coeffs = np.column_stack([p, v, a / 2, j / 6])
     return Profile(breaks, coeffs)

@@ -107,7 +107,11 @@ def plan_transition(
             end = a.targets(goals_m, reserve_m if reserve_m is not None else start_wide)
             stages = tuple(
                 line(f"{name} ({part})", p, q, limits)
-                for part, p, q in (("expand", start_m, start_wide), ("move", start_wide, end_wide), ("contract", end_wide, end))
+                for part, p, q in (
+                    ("expand", start_m, start_wide),
+                    ("move", start_wide, end_wide),
+                    ("contract", end_wide, end),
+                )
                 if not np.array_equal(p, q)
             )
         with clock("certificate"):

@@ -54,11 +54,18 @@ class SnapPath:
             for _ in range(4):
                 derivs.append(derivs[-1][1:] * np.arange(1, len(derivs[-1]))[:, None])
             v, a, j, s = derivs[1], derivs[2], derivs[3], derivs[4]
-            for name, poly, axes, rate in (("v_xy", v, [0, 1], a), ("v_z", v, [2], a), ("a", a, [0, 1, 2], j), ("j", j, [0, 1, 2], s)):
+            for name, poly, axes, rate in (
+                ("v_xy", v, [0, 1], a),
+                ("v_z", v, [2], a),
+                ("a", a, [0, 1, 2], j),
+                ("j", j, [0, 1, 2], s),
+            ):
                 # Critical points of |p(t)|^2 are roots of p . p' (a polynomial in t).
                 prod = sum(np.polymul(poly[::-1, d], rate[::-1, d]) for d in axes)
                 roots = np.roots(np.trim_zeros(np.atleast_1d(prod), "f")) if np.any(prod) else np.array([])
-                taus = np.concatenate([[0.0, dur], roots.real[(np.abs(roots.imag) < 1e-9) & (roots.real >= 0) & (roots.real <= dur)]])
+                taus = np.concatenate(
+                    [[0.0, dur], roots.real[(np.abs(roots.imag) < 1e-9) & (roots.real >= 0) & (roots.real <= dur)]]
+                )
                 vals = np.stack([np.polyval(poly[::-1, d], taus) for d in axes], axis=1)
                 out[name] = max(out[name], float(np.linalg.norm(vals, axis=1).max()))
         return out
@@ -87,18 +94,18 @@ def _min_snap_unit(waypoints_m: np.ndarray, durations_s: np.ndarray) -> SnapPath
         base = k * n
         for where, point in ((0.0, wp[k]), (T, wp[k + 1])):
             r = np.zeros(K * n)
-            r[base:base + n] = _row(where, 0)
+            r[base : base + n] = _row(where, 0)
             rows.append(r), rhs.append(point)
         if k + 1 < K:  # continuity of derivatives 1..6 into the next segment
             for d in range(1, 7):
                 r = np.zeros(K * n)
-                r[base:base + n] = _row(T, d)
-                r[base + n:base + 2 * n] = -_row(0.0, d)
+                r[base : base + n] = _row(T, d)
+                r[base + n : base + 2 * n] = -_row(0.0, d)
                 rows.append(r), rhs.append(np.zeros(3))
     for d in (1, 2, 3):  # at rest at both ends
         for seg, where in ((0, 0.0), (K - 1, durations_s[-1])):
             r = np.zeros(K * n)
-            r[seg * n:(seg + 1) * n] = _row(where, d)
+            r[seg * n : (seg + 1) * n] = _row(where, d)
             rows.append(r), rhs.append(np.zeros(3))
     # 2K waypoint + 6(K-1) continuity + 6 rest conditions fix all 8K coefficients: the minimum-snap
     # optimum is exactly the degree-7 spline continuous through the 6th derivative.
@@ -112,9 +119,15 @@ def _toppra_durations(wp: np.ndarray, limits: Limits) -> np.ndarray:
     path = ta.SplineInterpolator(s, wp)
     vlim = np.array([limits.v_xy_mps / np.sqrt(2)] * 2 + [limits.v_z_mps])
     alim = np.full(3, limits.a_mps2 / np.sqrt(3))
-    solver = ta.algorithm.TOPPRA([ta.constraint.JointVelocityConstraint(np.column_stack([-vlim, vlim])),
-                                  ta.constraint.JointAccelerationConstraint(np.column_stack([-alim, alim]))],
-                                 path, gridpoints=np.linspace(0, 1, 101), parametrizer="ParametrizeConstAccel")
+    solver = ta.algorithm.TOPPRA(
+        [
+            ta.constraint.JointVelocityConstraint(np.column_stack([-vlim, vlim])),
+            ta.constraint.JointAccelerationConstraint(np.column_stack([-alim, alim])),
+        ],
+        path,
+        gridpoints=np.linspace(0, 1, 101),
+        parametrizer="ParametrizeConstAccel",
+    )
     traj = solver.compute_trajectory(0, 0)
     if traj is None:
         raise InputError("TOPPRA found no timing for the waypoints; check the limits")
@@ -133,7 +146,12 @@ def plan_path(waypoints_m: np.ndarray, limits: Limits) -> SnapPath:
         raise InputError("a path needs at least two finite waypoints")
     path = min_snap(wp, _toppra_durations(wp, limits))
     m = path.maxima()
-    k = max(1.0, m["v_xy"] / limits.v_xy_mps, m["v_z"] / limits.v_z_mps, np.sqrt(m["a"] / limits.a_mps2),
-            np.cbrt(m["j"] / limits.j_mps3)) * (1 + 1e-9)
+    k = max(
+        1.0,
+        m["v_xy"] / limits.v_xy_mps,
+        m["v_z"] / limits.v_z_mps,
+        np.sqrt(m["a"] / limits.a_mps2),
+        np.cbrt(m["j"] / limits.j_mps3),
+    ) * (1 + 1e-9)
     scale = k ** np.arange(DEGREE + 1)[None, :, None]
     return SnapPath(path.breaks_s * k, path.coeffs / scale)

@@ -6,10 +6,11 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import min_weight_full_bipartite_matching
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from planner.assignment import assign
@@ -25,11 +26,16 @@ def brute_force(drones, goals, reserve=None):
     """Cheapest way to fill every goal (spares to reserve slots, or staying put), by enumeration."""
     n, m = len(drones), len(goals)
     if reserve is None:
-        return min(sum(((drones[i] - goals[j]) ** 2).sum() for j, i in enumerate(chosen))
-                   for chosen in itertools.permutations(range(n), m))
+        return min(
+            sum(((drones[i] - goals[j]) ** 2).sum() for j, i in enumerate(chosen))
+            for chosen in itertools.permutations(range(n), m)
+        )
     columns = np.vstack([goals, reserve])
-    return min(sum(((drones[i] - columns[c]) ** 2).sum() for i, c in enumerate(cols))
-               for cols in itertools.permutations(range(len(columns)), n) if set(range(m)) <= set(cols))
+    return min(
+        sum(((drones[i] - columns[c]) ** 2).sum() for i, c in enumerate(cols))
+        for cols in itertools.permutations(range(len(columns)), n)
+        if set(range(m)) <= set(cols)
+    )
 
 
 @settings(max_examples=60, deadline=None)
@@ -107,6 +113,7 @@ def test_capt_separation_holds_for_optimal_straight_lines(n, seed):
 
 # --- Large problems: the sparse solver and its dual certificate --------------------------------
 
+
 def dense_optimum(drones, goals, reserve=None):
     """scipy's optimum of the same problem on the full matrix (goal columns carry a bonus)."""
     if reserve is None or len(drones) == len(goals):
@@ -135,8 +142,10 @@ def instance(kind, n, rng):
         return rng.uniform(0, 100, (n, 3)), rng.uniform(0, 100, (n, 3)) + [30, 0, 50]
     if kind == "clustered":
         centres = rng.uniform(0, 200, (5, 3))
-        return (centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)),
-                centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)) + [0, 0, 40])
+        return (
+            centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)),
+            centres[rng.integers(0, 5, n)] + rng.normal(0, 1.0, (n, 3)) + [0, 0, 40],
+        )
     if kind == "collinear":
         t, s = rng.uniform(0, 500, n), rng.uniform(0, 500, n)
         return np.c_[t, 2 * t, np.zeros(n)], np.c_[s, 2 * s, np.zeros(n)] + [0, 0, 0.0]

@@ -7,13 +7,14 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import ROOT
 
 
 def test_formation_writes_points_and_preview(run_cli, tmp_path):
     out, png = tmp_path / "hello.csv", tmp_path / "hello.png"
-    code, stdout, _ = run_cli("formation", "text", "HELLO", "--count", "60", "--size", "60", "-o", out, "--preview", png)
+    code, stdout, _ = run_cli(
+        "formation", "text", "HELLO", "--count", "60", "--size", "60", "-o", out, "--preview", png
+    )
     assert code == 0
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     assert data.shape == (60, 6)
@@ -51,9 +52,20 @@ def _bad_inputs(tmp):
 
 
 BAD_CASES = [
-    "missing picture", "corrupt picture", "corrupt mesh", "empty text", "unknown font family", "missing font file",
-    "does not fit", "nan in points", "inf in points", "points too close", "ragged points", "unknown shape",
-    "unknown model", "no count",
+    "missing picture",
+    "corrupt picture",
+    "corrupt mesh",
+    "empty text",
+    "unknown font family",
+    "missing font file",
+    "does not fit",
+    "nan in points",
+    "inf in points",
+    "points too close",
+    "ragged points",
+    "unknown shape",
+    "unknown model",
+    "no count",
 ]
 
 
@@ -74,6 +86,8 @@ def test_bad_input_one_line_exit_2_nothing_written(run_cli, tmp_path, case):
 def test_console_script_exit_code_and_message(tmp_path):
     dls = ROOT / ".venv" / "bin" / "dls"
     cmd = [str(dls)] if dls.exists() else [sys.executable, "-m", "gcs.cli"]
-    proc = subprocess.run([*cmd, "formation", "text", "", "-n", "5", "-o", str(tmp_path / "x.csv")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [*cmd, "formation", "text", "", "-n", "5", "-o", str(tmp_path / "x.csv")], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "text is empty" in proc.stderr

@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import SHOWS
+
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
@@ -79,10 +79,18 @@ def test_sixteen_drones_fly_the_digits_show(digits):
     assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
     # Preflight slowed the streams a show does not use on every drone, not the tracking stream.
     for v in sim.vehicles:
-        slowed = {k: round(v.interval[k], 3) for k in ("ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD", "GPS_RAW_INT",
-                                                        "BATTERY_STATUS")}
-        assert slowed == {"ATTITUDE": 5.0, "GLOBAL_POSITION_INT": 5.0, "ALTITUDE": 1.0, "VFR_HUD": 1.0, "GPS_RAW_INT": 1.0,
-                          "BATTERY_STATUS": 1.0}
+        slowed = {
+            k: round(v.interval[k], 3)
+            for k in ("ATTITUDE", "GLOBAL_POSITION_INT", "ALTITUDE", "VFR_HUD", "GPS_RAW_INT", "BATTERY_STATUS")
+        }
+        assert slowed == {
+            "ATTITUDE": 5.0,
+            "GLOBAL_POSITION_INT": 5.0,
+            "ALTITUDE": 1.0,
+            "VFR_HUD": 1.0,
+            "GPS_RAW_INT": 1.0,
+            "BATTERY_STATUS": 1.0,
+        }
         assert v.interval["LOCAL_POSITION_NED"] == 15.0  # PX4's 30 Hz at the simulator's stream scale of 0.5
 
 

@@ -102,7 +102,9 @@ def test_bright_pixel_selection_ignores_dark_pixels(tmp_path):
     rgb = np.full((40, 40, 3), 30, dtype=np.uint8)
     rgb[5:35, 5:20] = 250
     Image.fromarray(rgb).save(tmp_path / "bright.jpg", quality=95)
-    spec = FormationSpec("picture", str(tmp_path / "bright.jpg"), count=12, pixels="bright", placement=Placement(size_m=40.0))
+    spec = FormationSpec(
+        "picture", str(tmp_path / "bright.jpg"), count=12, pixels="bright", placement=Placement(size_m=40.0)
+    )
     f = make_formation(spec)
     check_common(spec, f)
     assert (f.colors_rgb.astype(int).mean(axis=1) > 128).all()
@@ -136,7 +138,9 @@ def test_builtin_models_surface_points_lie_on_the_surface(model):
 
 
 def test_volume_sampling_fills_the_inside():
-    spec = FormationSpec("mesh", "sphere", count=80, fill="volume", placement=Placement(size_m=20.0, center_m=(0, 0, 30)))
+    spec = FormationSpec(
+        "mesh", "sphere", count=80, fill="volume", placement=Placement(size_m=20.0, center_m=(0, 0, 30))
+    )
     f = make_formation(spec)
     check_common(spec, f)
     r = np.linalg.norm(f.points_m - [0, 0, 30], axis=1)
@@ -164,7 +168,9 @@ def test_point_file_kept_whole_or_thinned(tmp_path):
     whole = make_formation(FormationSpec("points", str(tmp_path / "pts.csv"), placement=Placement(size_m=None)))
     assert np.array_equal(whole.points_m, grid)
     assert (whole.colors_rgb[:, 0] == np.arange(60) % 256).all()
-    spec = FormationSpec("points", str(tmp_path / "pts.csv"), count=20, min_spacing_m=2.0, placement=Placement(size_m=None))
+    spec = FormationSpec(
+        "points", str(tmp_path / "pts.csv"), count=20, min_spacing_m=2.0, placement=Placement(size_m=None)
+    )
     thin = make_formation(spec)
     check_common(spec, thin)
     # Each chosen point is one of the file's points, with its colour.
@@ -195,7 +201,13 @@ def test_placement_size_centre_and_orientation():
     extent = np.ptp(f.points_m, axis=0)
     assert extent[0] <= 25.0 + 1e-9 and extent[2] <= 25.0 + 1e-9 and extent[1] < 1e-9
     assert np.allclose(f.points_m[:, 1], 8.0)
-    flat = make_formation(FormationSpec("shape", "star", count=20, placement=Placement(size_m=25.0, plane="horizontal", center_m=(0, 0, 30))))
+    flat = make_formation(
+        FormationSpec(
+            "shape", "star", count=20, placement=Placement(size_m=25.0, plane="horizontal", center_m=(0, 0, 30))
+        )
+    )
     assert np.allclose(flat.points_m[:, 2], 30.0)
-    turned = make_formation(FormationSpec("shape", "star", count=20, placement=Placement(size_m=25.0, yaw_deg=90.0, center_m=(0, 0, 30))))
+    turned = make_formation(
+        FormationSpec("shape", "star", count=20, placement=Placement(size_m=25.0, yaw_deg=90.0, center_m=(0, 0, 30)))
+    )
     assert np.ptp(turned.points_m[:, 0]) < 1e-6 and np.ptp(turned.points_m[:, 1]) > 10

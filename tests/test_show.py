@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import SHOWS
+
 from planner.errors import InputError
 from planner.limits import Limits
 from planner.show import plan_show

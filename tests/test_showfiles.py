@@ -9,9 +9,10 @@ import zipfile
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
 from conftest import SHARED, SHOWS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from planner import qgc, showfile, skybrush
 from planner.errors import InputError
 from planner.geofence import Geofence, fence_violations
@@ -147,7 +148,11 @@ def test_light_bytecode_documented_example():
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 200), st.booleans(), st.tuples(*[st.integers(0, 255)] * 3)), min_size=1, max_size=12))
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 200), st.booleans(), st.tuples(*[st.integers(0, 255)] * 3)), min_size=1, max_size=12
+    )
+)
 def test_light_bytecode_round_trip(steps):
     times, colors = [0.0], [(0, 0, 0)]
     for frames, jump, rgb in steps:
@@ -180,16 +185,31 @@ def _drone(points):
 GOOD = [[0, [0, 0, 0], []], [5, [0, 0, 10], []]]
 BAD_SHOWS = {
     "corrupt zip": (b"PK\x03\x04 not a zip at all", "not a readable ZIP"),
-    "missing ref": (_skyc({"version": 1, "swarm": {"drones": [{"type": "generic", "settings": {"trajectory": {"$ref": "./drones/d1.json#"}}}]}}),
-                    "drones/d1.json"),
-    "nan coordinate": (_skyc({"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, float("nan"), 10], []]])]}}),
-                       "points[1]"),
-    "time backwards": (_skyc({"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, 0, 10], []], [4, [0, 0, 5], []]])]}}),
-                       "points[2]"),
+    "missing ref": (
+        _skyc(
+            {
+                "version": 1,
+                "swarm": {"drones": [{"type": "generic", "settings": {"trajectory": {"$ref": "./drones/d1.json#"}}}]},
+            }
+        ),
+        "drones/d1.json",
+    ),
+    "nan coordinate": (
+        _skyc({"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, float("nan"), 10], []]])]}}),
+        "points[1]",
+    ),
+    "time backwards": (
+        _skyc(
+            {"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, 0, 10], []], [4, [0, 0, 5], []]])]}}
+        ),
+        "points[2]",
+    ),
     "unknown version": (_skyc({"version": 7, "swarm": {"drones": [_drone(GOOD)]}}), "version"),
     "empty swarm": (_skyc({"version": 1, "swarm": {"drones": []}}), "swarm.drones"),
-    "three controls": (_skyc({"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, 0, 10], [[0, 0, 1]] * 3]])]}}),
-                       "more than two control points"),
+    "three controls": (
+        _skyc({"version": 1, "swarm": {"drones": [_drone([[0, [0, 0, 0], []], [5, [0, 0, 10], [[0, 0, 1]] * 3]])]}}),
+        "more than two control points",
+    ),
 }
 
 
@@ -204,7 +224,10 @@ def test_bad_skyc_one_line_exit_2_nothing_written(run_cli, tmp_path, case):
 
 
 def test_ref_parts_are_resolved():
-    doc = {"version": 1, "swarm": {"drones": [{"type": "generic", "settings": {"trajectory": {"$ref": "./drones/d1.json#"}}}]}}
+    doc = {
+        "version": 1,
+        "swarm": {"drones": [{"type": "generic", "settings": {"trajectory": {"$ref": "./drones/d1.json#"}}}]},
+    }
     show = skybrush.read_skyc(_skyc(doc, {"drones/d1.json": {"version": 1, "points": GOOD}}), "x.skyc")
     assert np.allclose(show.trajectory.evaluate(5.0)[0], [0, 0, 10])
 

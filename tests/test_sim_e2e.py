@@ -126,7 +126,10 @@ def test_offboard_position_velocity_acceleration_and_led():
         await d.refresh()
         start = d._pos.position
         await d.off.set_position_velocity_acceleration_ned(
-            PositionNedYaw(start.north_m, start.east_m, start.down_m, 0.0), VelocityNedYaw(0, 0, 0, 0), AccelerationNed(0, 0, 0))
+            PositionNedYaw(start.north_m, start.east_m, start.down_m, 0.0),
+            VelocityNedYaw(0, 0, 0, 0),
+            AccelerationNed(0, 0, 0),
+        )
         await d.off.start()
         # A minimum-jerk 6 m move north in 6 s, streamed at 25 Hz with velocity and acceleration feed-forward.
         errors = []
@@ -137,14 +140,23 @@ def test_offboard_position_velocity_acceleration_and_led():
             v = 6 * (30 * s**2 - 60 * s**3 + 30 * s**4) / 6.0 if s < 1 else 0.0
             a = 6 * (60 * s - 180 * s**2 + 120 * s**3) / 36.0 if s < 1 else 0.0
             await d.off.set_position_velocity_acceleration_ned(
-                PositionNedYaw(start.north_m + p, start.east_m, start.down_m, 0.0), VelocityNedYaw(v, 0, 0, 0), AccelerationNed(a, 0, 0))
+                PositionNedYaw(start.north_m + p, start.east_m, start.down_m, 0.0),
+                VelocityNedYaw(v, 0, 0, 0),
+                AccelerationNed(a, 0, 0),
+            )
             errors.append(abs(fleet.dyn.pos[0, 0] - (start.north_m + p)))
             await asyncio.sleep(0.04)
         assert fleet.vehicles[0].main == OFFBOARD
         assert fleet.dyn.pos[0, 0] == pytest.approx(start.north_m + 6.0, abs=0.3)
         assert max(errors) < 1.5
-        fields = {"target_system": 1, "target_component": 1, "instance": 0, "pattern": 255, "custom_len": 3,
-                  "custom_bytes": [255, 0, 128] + [0] * 21}
+        fields = {
+            "target_system": 1,
+            "target_component": 1,
+            "instance": 0,
+            "pattern": 255,
+            "custom_len": 3,
+            "custom_bytes": [255, 0, 128] + [0] * 21,
+        }
         await d.direct.send_message(MavlinkMessage("LED_CONTROL", 245, 190, 1, 1, json.dumps(fields)))
         await until(lambda: fleet.vehicles[0].led == (255, 0, 128), 3)
         await until(lambda: fleet.vehicles[0].log[-1].led_rgb == (255, 0, 128), 1)  # and the flight log has it
@@ -274,9 +286,8 @@ def test_messages_and_rates_match_the_recorded_px4_session():
     import gzip
     import socket as socketlib
 
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
     from conftest import SHARED
+    from pymavlink.dialects.v20 import ardupilotmega as mav
 
     recorded, span = collections.Counter(), [None, None]
     with gzip.open(SHARED / "data" / "px4" / "px4-sih-offboard-session.jsonl.gz", "rt") as fh:
@@ -300,7 +311,7 @@ def test_messages_and_rates_match_the_recorded_px4_session():
         while time.monotonic() - t0 < 6.0:
             try:
                 data = s.recv(65535)
-            except socketlib.timeout:
+            except TimeoutError:
                 continue
             for m in parser.parse_buffer(data) or []:
                 seen[m.get_type()] += 1
@@ -308,7 +319,16 @@ def test_messages_and_rates_match_the_recorded_px4_session():
     finally:
         sim.stop()
     ours = {k: n / 6.0 for k, n in seen.items()}
-    for name in ("HEARTBEAT", "SYS_STATUS", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD"):
+    for name in (
+        "HEARTBEAT",
+        "SYS_STATUS",
+        "LOCAL_POSITION_NED",
+        "GLOBAL_POSITION_INT",
+        "ATTITUDE",
+        "GPS_RAW_INT",
+        "ALTITUDE",
+        "VFR_HUD",
+    ):
         assert name in recorded and name in ours, name
         assert ours[name] == pytest.approx(px4_rate[name], rel=0.35), (name, ours[name], px4_rate[name])
     assert "BATTERY_STATUS" in ours and "HOME_POSITION" in ours and "EXTENDED_SYS_STATE" in ours
@@ -329,8 +349,11 @@ def test_nan_setpoints_and_commands_for_other_components_are_ignored():
         send = lambda m: s.sendto(m.pack(out), ("127.0.0.1", port))  # noqa: E731
         send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
         nan = float("nan")
-        send(mav.MAVLink_set_position_target_local_ned_message(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b110111111000,
-                                                                nan, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0))
+        send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0b110111111000, nan, 0, -5, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
         send(mav.MAVLink_command_long_message(1, 42, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         send(mav.MAVLink_command_long_message(7, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
         time.sleep(0.5)
@@ -360,7 +383,7 @@ def test_broadcast_pings_are_answered_to_their_sender_and_damaged_ones_dropped()
         out, parser = mav.MAVLink(None, 245, 190), mav.MAVLink(None, 245, 190)
         s = socketlib.socket(socketlib.AF_INET, socketlib.SOCK_DGRAM)
         s.settimeout(0.3)
-        pings = [(1734000000000000, 0), (1734000000000123, 77), (0, 2 ** 32 - 1)]  # payloads trimmed to 7, 9, 12 bytes
+        pings = [(1734000000000000, 0), (1734000000000123, 77), (0, 2**32 - 1)]  # payloads trimmed to 7, 9, 12 bytes
         for time_usec, seq in pings:
             s.sendto(mav.MAVLink_ping_message(time_usec, seq, 0, 0).pack(out), ("127.0.0.1", port))
         s.sendto(mav.MAVLink_ping_message(5, 5, 1, 1).pack(out), ("127.0.0.1", port))  # a reply to someone: no answer
@@ -376,7 +399,9 @@ def test_broadcast_pings_are_answered_to_their_sender_and_damaged_ones_dropped()
                 continue
             replies += [m for m in parser.parse_buffer(data) or [] if m.get_type() == "PING"]
         s.close()
-        assert [(m.time_usec, m.seq, m.target_system, m.target_component) for m in replies] == [(t, q, 245, 190) for t, q in pings]
+        assert [(m.time_usec, m.seq, m.target_system, m.target_component) for m in replies] == [
+            (t, q, 245, 190) for t, q in pings
+        ]
         assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 1 for m in replies)
         assert sim.bad_packets == bad_before + 1
     finally:
@@ -431,7 +456,7 @@ def test_link_impairment_loss_and_latency():
             s.sendto(heartbeat, ("127.0.0.1", sim.endpoints[0][1]))  # like a GCS, 20 Hz here so loss cannot hide us
             try:
                 s.recv(65535)
-            except socketlib.timeout:
+            except TimeoutError:
                 continue
             first = first if first is not None else time.monotonic() - t0
             count += 1

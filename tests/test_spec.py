@@ -6,15 +6,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import SHOWS
+
 from planner.errors import InputError
 from planner.formation import make_formation
 from planner.spec import load_spec, parse_spec
 
 #: The paper's scenarios (UATG, table of results): spec -> (drones, formation transitions).
-PAPER = {"numbers": (16, 3), "letters": (16, 4), "shapes": (43, 2), "butterfly": (66, 1),
-         "worldcup": (389, 1), "car": (1008, 1), "picture": (1588, 1)}
+PAPER = {
+    "numbers": (16, 3),
+    "letters": (16, 4),
+    "shapes": (43, 2),
+    "butterfly": (66, 1),
+    "worldcup": (389, 1),
+    "car": (1008, 1),
+    "picture": (1588, 1),
+}
 
 
 @pytest.mark.parametrize("name", sorted(PAPER))
@@ -32,8 +39,9 @@ def test_paper_scenarios_make_their_formations(name):
 
 
 def test_picture_scenario_uses_the_project_drawn_picture():
-    from gcs.artwork import EMBLEM_SIZE, emblem
     from PIL import Image
+
+    from gcs.artwork import EMBLEM_SIZE, emblem
 
     spec = load_spec(SHOWS / "picture.toml")
     path = spec.base_dir / spec.steps[0].formation.source
@@ -71,11 +79,11 @@ def test_minimal_spec_defaults():
     [
         (("size_m = 20", "size_m = -3"), "formation[1].size_m", "above 0"),
         (("size_m = 20", 'size_m = "big"'), "formation[1].size_m", "number"),
-        (("shape = \"star\"", "shape = \"star\"\ncolour = \"red\""), "formation[1].colour", "not a known key"),
+        (('shape = "star"', 'shape = "star"\ncolour = "red"'), "formation[1].colour", "not a known key"),
         (("drones = 10", "drones = 0"), "fleet.drones", "at least 1"),
         (("size_m = 20", "size_m = 20\ndrones = 11"), "formation[1].drones", "at most 10"),
-        (("kind = \"shape\"", "kind = \"hologram\""), "formation[1].kind", "use one of"),
-        (("size_m = 20", "size_m = 20\ncolor = \"blurple\""), "formation[1].color", "#rrggbb"),
+        (('kind = "shape"', 'kind = "hologram"'), "formation[1].kind", "use one of"),
+        (("size_m = 20", 'size_m = 20\ncolor = "blurple"'), "formation[1].color", "#rrggbb"),
         (("size_m = 20", "size_m = 20\ncenter_m = [1, 2]"), "formation[1].center_m", "3 finite numbers"),
         (("[fleet]\ndrones = 10", "[limits]\nv_xy_mps = 0\n[fleet]\ndrones = 10"), "limits.v_xy_mps", "above 0"),
         (("[fleet]\ndrones = 10", "[fleet]"), "fleet.drones", "is missing"),

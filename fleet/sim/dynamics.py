@@ -66,9 +66,9 @@ class Quadrotors:
         self.t = 0.0
         self._steps = 0
         w = self.af.thrust_coeff
-        l, km = self.af.arm_m, self.af.drag_coeff
+        arm, km = self.af.arm_m, self.af.drag_coeff
         # Plus configuration: rotors front, right, back, left (FRD body); 1 and 3 spin one way.
-        self.mix = np.array([[w, w, w, w], [0, -l * w, 0, l * w], [l * w, 0, -l * w, 0], [km, -km, km, -km]])
+        self.mix = np.array([[w, w, w, w], [0, -arm * w, 0, arm * w], [arm * w, 0, -arm * w, 0], [km, -km, km, -km]])
         self.unmix = np.linalg.inv(self.mix)
 
     @property
@@ -83,9 +83,33 @@ class Quadrotors:
     def step(self, steps: int = 1) -> None:
         af, k = self.af, self.k
         gains = (k.pos_p, k.vel_p, k.vel_i, k.att_p, k.rate_p, k.max_tilt_rad, k.max_vel_xy, k.max_vel_z)
-        _integrate(steps, self._steps, self.dt, self.pos, self.vel, self.rot, self.omega, self.rotor, self.armed, self.motor_ok,
-                   self.sp_pos, self.sp_vel, self.sp_acc, self.sp_yaw, self.vel_int, self.battery, self.wind, af.mass_kg,
-                   np.array(af.inertia_kgm2), af.max_rotor_rad_s, af.linear_drag, af.flight_time_s, gains, self.mix, self.unmix)
+        _integrate(
+            steps,
+            self._steps,
+            self.dt,
+            self.pos,
+            self.vel,
+            self.rot,
+            self.omega,
+            self.rotor,
+            self.armed,
+            self.motor_ok,
+            self.sp_pos,
+            self.sp_vel,
+            self.sp_acc,
+            self.sp_yaw,
+            self.vel_int,
+            self.battery,
+            self.wind,
+            af.mass_kg,
+            np.array(af.inertia_kgm2),
+            af.max_rotor_rad_s,
+            af.linear_drag,
+            af.flight_time_s,
+            gains,
+            self.mix,
+            self.unmix,
+        )
         self._steps += steps
         self.t += steps * self.dt
 
@@ -124,15 +148,48 @@ def _allocate(unmix, wrench, top, w2, rp, yw):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, sp_pos, sp_vel, sp_acc, sp_yaw, vel_int, battery, wind,
-               mass, inertia, max_rotor, linear_drag, flight_time, gains, mix, unmix):  # pragma: no cover - compiled
+def _integrate(
+    steps,
+    step0,
+    dt,
+    pos,
+    vel,
+    rot,
+    omega,
+    rotor,
+    armed,
+    motor_ok,
+    sp_pos,
+    sp_vel,
+    sp_acc,
+    sp_yaw,
+    vel_int,
+    battery,
+    wind,
+    mass,
+    inertia,
+    max_rotor,
+    linear_drag,
+    flight_time,
+    gains,
+    mix,
+    unmix,
+):  # pragma: no cover - compiled
     """``steps`` physics steps of every vehicle: the controller and the rigid body, one vehicle at
     a time in scalar code (the same arithmetic as the array code it replaced, without its
     per-operation overhead on small arrays)."""
     pos_p, vel_p, vel_i, att_p, rate_p, max_tilt, max_vel_xy, max_vel_z = gains
     tan_tilt = np.tan(max_tilt)
-    vc, err, force, zb, yb, xb, tq, acc = (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
-                                           np.empty(3), np.empty(3))
+    vc, err, force, zb, yb, xb, tq, acc = (
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+        np.empty(3),
+    )
     wrench, w2, f, rp, yw = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     rdes, er, r_old = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     for step in range(step0 + 1, step0 + steps + 1):
@@ -140,7 +197,9 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
             # --- controller: position P -> velocity PI + feed-forward -> thrust vector and attitude -> rates
             for k in range(3):
                 target = sp_pos[i, k]
-                vc[k] = (pos_p * (target - pos[i, k]) if not np.isnan(target) else 0.0) + (0.0 if np.isnan(sp_vel[i, k]) else sp_vel[i, k])
+                vc[k] = (pos_p * (target - pos[i, k]) if not np.isnan(target) else 0.0) + (
+                    0.0 if np.isnan(sp_vel[i, k]) else sp_vel[i, k]
+                )
             xy = np.sqrt(vc[0] * vc[0] + vc[1] * vc[1])
             scale = min(1.0, max_vel_xy / max(xy, 1e-9))
             vc[0] *= scale
@@ -169,7 +228,11 @@ def _integrate(steps, step0, dt, pos, vel, rot, omega, rotor, armed, motor_ok, s
             norm = np.sqrt(yb[0] ** 2 + yb[1] ** 2 + yb[2] ** 2)
             for k in range(3):
                 yb[k] /= norm
-            xb[0], xb[1], xb[2] = yb[1] * zb[2] - yb[2] * zb[1], yb[2] * zb[0] - yb[0] * zb[2], yb[0] * zb[1] - yb[1] * zb[0]
+            xb[0], xb[1], xb[2] = (
+                yb[1] * zb[2] - yb[2] * zb[1],
+                yb[2] * zb[0] - yb[0] * zb[2],
+                yb[0] * zb[1] - yb[1] * zb[0],
+            )
             for r in range(3):
                 rdes[r, 0], rdes[r, 1], rdes[r, 2] = xb[r], yb[r], zb[r]
             for a in range(3):

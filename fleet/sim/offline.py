@@ -25,7 +25,9 @@ class OfflineFlight:
     sim_seconds: float
 
 
-def fly_offline(show: Show, control_hz: float = 50.0, physics_hz: float = 250.0, wind_ned_mps=(0.0, 0.0, 0.0)) -> OfflineFlight:
+def fly_offline(
+    show: Show, control_hz: float = 50.0, physics_hz: float = 250.0, wind_ned_mps=(0.0, 0.0, 0.0)
+) -> OfflineFlight:
     h = show.frame.heading_deg
     q = Quadrotors(show.drones, rate_hz=physics_hz)
     q.pos[:] = show_to_ned(show.slots_m, h)

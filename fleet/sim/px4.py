@@ -29,30 +29,72 @@ from planner.geodesy import EARTH_RADIUS_M
 # PX4 main modes and AUTO sub-modes (custom_mode = main << 16 | sub << 24).
 MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
 READY, TAKEOFF, LOITER, MISSION, RTL, LAND = 1, 2, 3, 4, 5, 6
-SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
-           | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
+SENSORS = (
+    mav.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mav.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mav.MAV_SYS_STATUS_SENSOR_GPS
+    | mav.MAV_SYS_STATUS_SENSOR_BATTERY
+)
 PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
-ACCEPTED, DENIED, UNSUPPORTED, FAILED = (mav.MAV_RESULT_ACCEPTED, mav.MAV_RESULT_DENIED,
-                                         mav.MAV_RESULT_UNSUPPORTED, mav.MAV_RESULT_FAILED)
+ACCEPTED, DENIED, UNSUPPORTED, FAILED = (
+    mav.MAV_RESULT_ACCEPTED,
+    mav.MAV_RESULT_DENIED,
+    mav.MAV_RESULT_UNSUPPORTED,
+    mav.MAV_RESULT_FAILED,
+)
 
 #: Parameters PX4 has and shows care about: name -> (default, is_integer).
 PARAMS = {
-    "MIS_TAKEOFF_ALT": (2.5, False), "COM_OF_LOSS_T": (1.0, False), "COM_OBL_RC_ACT": (0, True),
-    "NAV_DLL_ACT": (0, True), "GF_ACTION": (2, True), "GF_MAX_HOR_DIST": (0.0, False), "GF_MAX_VER_DIST": (0.0, False),
-    "MPC_XY_VEL_MAX": (12.0, False), "MPC_Z_VEL_MAX_UP": (3.0, False), "MPC_ACC_HOR": (3.0, False),
-    "SYS_FAILURE_EN": (0, True), "COM_DISARM_LAND": (2.0, False), "RTL_RETURN_ALT": (4.0, False),
-    "MPC_LAND_SPEED": (0.7, False), "COM_RC_IN_MODE": (1, True), "COM_FAIL_ACT_T": (5.0, False),
-    "BAT_LOW_THR": (0.15, False), "BAT_CRIT_THR": (0.07, False),
+    "MIS_TAKEOFF_ALT": (2.5, False),
+    "COM_OF_LOSS_T": (1.0, False),
+    "COM_OBL_RC_ACT": (0, True),
+    "NAV_DLL_ACT": (0, True),
+    "GF_ACTION": (2, True),
+    "GF_MAX_HOR_DIST": (0.0, False),
+    "GF_MAX_VER_DIST": (0.0, False),
+    "MPC_XY_VEL_MAX": (12.0, False),
+    "MPC_Z_VEL_MAX_UP": (3.0, False),
+    "MPC_ACC_HOR": (3.0, False),
+    "SYS_FAILURE_EN": (0, True),
+    "COM_DISARM_LAND": (2.0, False),
+    "RTL_RETURN_ALT": (4.0, False),
+    "MPC_LAND_SPEED": (0.7, False),
+    "COM_RC_IN_MODE": (1, True),
+    "COM_FAIL_ACT_T": (5.0, False),
+    "BAT_LOW_THR": (0.15, False),
+    "BAT_CRIT_THR": (0.07, False),
 }
 #: Default stream rates on PX4's onboard (API) link, Hz.
 STREAMS = {
-    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "EXTENDED_SYS_STATE": 5.0, "LOCAL_POSITION_NED": 30.0,
-    "GLOBAL_POSITION_INT": 50.0, "ATTITUDE": 100.0, "GPS_RAW_INT": 8.0, "BATTERY_STATUS": 0.5,
-    "HOME_POSITION": 0.5, "ALTITUDE": 10.0, "VFR_HUD": 10.0, "NAMED_VALUE_INT": 1.0,
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 5.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 50.0,
+    "ATTITUDE": 100.0,
+    "GPS_RAW_INT": 8.0,
+    "BATTERY_STATUS": 0.5,
+    "HOME_POSITION": 0.5,
+    "ALTITUDE": 10.0,
+    "VFR_HUD": 10.0,
+    "NAMED_VALUE_INT": 1.0,
 }
-MSG_IDS = {"HEARTBEAT": 0, "SYS_STATUS": 1, "GPS_RAW_INT": 24, "ATTITUDE": 30, "LOCAL_POSITION_NED": 32,
-           "GLOBAL_POSITION_INT": 33, "VFR_HUD": 74, "ALTITUDE": 141, "BATTERY_STATUS": 147, "HOME_POSITION": 242,
-           "EXTENDED_SYS_STATE": 245, "NAMED_VALUE_INT": 252}
+MSG_IDS = {
+    "HEARTBEAT": 0,
+    "SYS_STATUS": 1,
+    "GPS_RAW_INT": 24,
+    "ATTITUDE": 30,
+    "LOCAL_POSITION_NED": 32,
+    "GLOBAL_POSITION_INT": 33,
+    "VFR_HUD": 74,
+    "ALTITUDE": 141,
+    "BATTERY_STATUS": 147,
+    "HOME_POSITION": 242,
+    "EXTENDED_SYS_STATE": 245,
+    "NAMED_VALUE_INT": 252,
+}
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
 #: Flight-log rows kept per vehicle: an hour at the control rate.
@@ -124,17 +166,36 @@ class Vehicle:
     @property
     def mode_name(self) -> str:
         if self.main == AUTO:
-            return {READY: "READY", TAKEOFF: "TAKEOFF", LOITER: "HOLD", MISSION: "MISSION", RTL: "RTL", LAND: "LAND"}.get(self.sub, "AUTO")
-        return {OFFBOARD: "OFFBOARD", POSCTL: "POSCTL", ALTCTL: "ALTCTL", MANUAL: "MANUAL"}.get(self.main, str(self.main))
+            return {
+                READY: "READY",
+                TAKEOFF: "TAKEOFF",
+                LOITER: "HOLD",
+                MISSION: "MISSION",
+                RTL: "RTL",
+                LAND: "LAND",
+            }.get(self.sub, "AUTO")
+        return {OFFBOARD: "OFFBOARD", POSCTL: "POSCTL", ALTCTL: "ALTCTL", MANUAL: "MANUAL"}.get(
+            self.main, str(self.main)
+        )
 
 
 class SimFleet:
     """N PX4-like vehicles in one process, stepping 6-DOF dynamics in real time (or ``speed`` x)."""
 
-    def __init__(self, n: int, bind_ports: list[int] | None = None, remote_ports: list[int] | None = None,
-                 origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0), spacing_m: float = 3.0,
-                 speed: float = 1.0, stream_scale: float = 1.0, host: str = "127.0.0.1", seed: int = 0,
-                 homes_ned_m: np.ndarray | None = None, first_sysid: int = 1) -> None:
+    def __init__(
+        self,
+        n: int,
+        bind_ports: list[int] | None = None,
+        remote_ports: list[int] | None = None,
+        origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0),
+        spacing_m: float = 3.0,
+        speed: float = 1.0,
+        stream_scale: float = 1.0,
+        host: str = "127.0.0.1",
+        seed: int = 0,
+        homes_ned_m: np.ndarray | None = None,
+        first_sysid: int = 1,
+    ) -> None:
         """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
         (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
         setpoints relative to its own home. Vehicle i has system id ``first_sysid + i``, so one
@@ -184,7 +245,7 @@ class SimFleet:
     def now(self) -> float:
         return self.dyn.t
 
-    def start(self) -> "SimFleet":
+    def start(self) -> SimFleet:
         self._thread = threading.Thread(target=self.run, name="sim-fleet", daemon=True)
         self._thread.start()
         return self
@@ -197,7 +258,7 @@ class SimFleet:
             self.sel.unregister(v.sock)
             v.sock.close()
 
-    def __enter__(self) -> "SimFleet":
+    def __enter__(self) -> SimFleet:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -291,14 +352,23 @@ class SimFleet:
         once every 5 s for 50 drones. One PX4 per drone answers its 50 at ease; through pymavlink,
         50 simulated ones in one process stalled half a second on them, telemetry and all."""
         n = len(data)
-        if n < 12 or data[0] != 0xFD or data[7] != PING_ID or data[8] or data[9] or data[2] or n != 12 + data[1] or data[1] > 14:
+        if (
+            n < 12
+            or data[0] != 0xFD
+            or data[7] != PING_ID
+            or data[8]
+            or data[9]
+            or data[2]
+            or n != 12 + data[1]
+            or data[1] > 14
+        ):
             return False
-        crc = mav.x25crc(data[1:n - 2])
+        crc = mav.x25crc(data[1 : n - 2])
         crc.accumulate(PING_CRC_EXTRA)
         if crc.crc != data[n - 2] | data[n - 1] << 8:
             self.bad_packets += 1
             return True
-        time_usec, seq, target, _ = struct.unpack("<QIBB", data[10:n - 2] + bytes(14 - data[1]))
+        time_usec, seq, target, _ = struct.unpack("<QIBB", data[10 : n - 2] + bytes(14 - data[1]))
         if target != 0 or not self._link_up(v):  # PX4 answers broadcast pings only
             return True
         with self.lock:
@@ -352,7 +422,9 @@ class SimFleet:
             v.fence_upload = [None] * m.count
             if m.count == 0:
                 v.fence = []
-                self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(
+                    v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE)
+                )
             else:
                 self._send(v, mav.MAVLink_mission_request_int_message(*gcs, 0, mav.MAV_MISSION_TYPE_FENCE))
         elif kind == "MISSION_ITEM_INT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE and v.fence_upload is not None:
@@ -362,7 +434,9 @@ class SimFleet:
                 self._send(v, mav.MAVLink_mission_request_int_message(*gcs, m.seq + 1, mav.MAV_MISSION_TYPE_FENCE))
             else:
                 v.fence, v.fence_upload, v.fence_breached = [i for i in v.fence_upload if i], None, False
-                self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE))
+                self._send(
+                    v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE)
+                )
         elif kind == "MISSION_CLEAR_ALL" and m.mission_type in (mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_ALL):
             v.fence = []
             self._send(v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, m.mission_type))
@@ -520,7 +594,11 @@ class SimFleet:
             elif v.main == AUTO and v.sub == RTL:
                 home = self.home[i]
                 if v.rtl_phase == 0:
-                    d.sp_pos[i] = [v.hold_ned[0], v.hold_ned[1], min(v.hold_ned[2], home[2]) - v.params["RTL_RETURN_ALT"]]
+                    d.sp_pos[i] = [
+                        v.hold_ned[0],
+                        v.hold_ned[1],
+                        min(v.hold_ned[2], home[2]) - v.params["RTL_RETURN_ALT"],
+                    ]
                     if abs(d.pos[i, 2] - d.sp_pos[i, 2]) < 0.5:
                         v.rtl_phase = 1
                         v.hold_ned = d.sp_pos[i].copy()
@@ -593,8 +671,10 @@ class SimFleet:
     def _latlon(self, i: int) -> tuple[float, float]:
         lat0, lon0, _ = self.origin
         n, e = self.dyn.pos[i, 0], self.dyn.pos[i, 1]
-        return (lat0 + math.degrees(n / EARTH_RADIUS_M),
-                lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))))
+        return (
+            lat0 + math.degrees(n / EARTH_RADIUS_M),
+            lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))),
+        )
 
     def _streams(self) -> None:
         now = self.dyn.t
@@ -614,30 +694,55 @@ class SimFleet:
 
     def _led_msg(self, v: Vehicle):
         r, g, b = v.led
-        return mav.MAVLink_named_value_int_message(int(self.dyn.t * 1000) & 0xFFFFFFFF, b"LED_RGB", (r << 16) | (g << 8) | b)
+        return mav.MAVLink_named_value_int_message(
+            int(self.dyn.t * 1000) & 0xFFFFFFFF, b"LED_RGB", (r << 16) | (g << 8) | b
+        )
 
     def _autopilot_version(self, v: Vehicle):
-        caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-        return mav.MAVLink_autopilot_version_message(caps, (1 << 24) | (18 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                     0x26AC, 0x0010, 1000 + v.sysid)
+        caps = (
+            mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+            | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        )
+        return mav.MAVLink_autopilot_version_message(
+            caps, (1 << 24) | (18 << 16), 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x26AC, 0x0010, 1000 + v.sysid
+        )
 
     def _stream_message(self, v: Vehicle, name: str):
         d, i = self.dyn, v.index
         ms = int(d.t * 1000) & 0xFFFFFFFF
         if name == "HEARTBEAT":
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if d.armed[i] else 0)
-            status = mav.MAV_STATE_CRITICAL if v.failsafe and d.armed[i] else (mav.MAV_STATE_ACTIVE if d.armed[i] else mav.MAV_STATE_STANDBY)
-            return mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base,
-                                                 (v.main << 16) | (v.sub << 24), status, 3)
+            status = (
+                mav.MAV_STATE_CRITICAL
+                if v.failsafe and d.armed[i]
+                else (mav.MAV_STATE_ACTIVE if d.armed[i] else mav.MAV_STATE_STANDBY)
+            )
+            return mav.MAVLink_heartbeat_message(
+                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, (v.main << 16) | (v.sub << 24), status, 3
+            )
         if name == "SYS_STATUS":
             health = SENSORS & ~(0 if v.gps_ok else mav.MAV_SYS_STATUS_SENSOR_GPS)
             if self._prearm_problem(v) is None and not d.armed[i]:
                 health |= PREARM
             batt = self._battery(v)
-            return mav.MAVLink_sys_status_message(SENSORS | PREARM, SENSORS | PREARM, health, 200, int((14.0 + 2.8 * batt) * 1000),
-                                                  800, int(batt * 100), 0, 0, 0, 0, 0, 0)
+            return mav.MAVLink_sys_status_message(
+                SENSORS | PREARM,
+                SENSORS | PREARM,
+                health,
+                200,
+                int((14.0 + 2.8 * batt) * 1000),
+                800,
+                int(batt * 100),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+            )
         if name == "EXTENDED_SYS_STATE":
             if not d.armed[i] or d.on_ground[i]:
                 landed = mav.MAV_LANDED_STATE_ON_GROUND
@@ -654,9 +759,15 @@ class SimFleet:
         if name == "GLOBAL_POSITION_INT":
             lat, lon = self._latlon(i)
             alt = self.origin[2] - d.pos[i, 2]
-            return mav.MAVLink_global_position_int_message(ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-                                                           int(-d.pos[i, 2] * 1000), *(int(x * 100) for x in d.vel[i]),
-                                                           int((math.degrees(d.euler_of(i)[2]) % 360) * 100))
+            return mav.MAVLink_global_position_int_message(
+                ms,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int(alt * 1000),
+                int(-d.pos[i, 2] * 1000),
+                *(int(x * 100) for x in d.vel[i]),
+                int((math.degrees(d.euler_of(i)[2]) % 360) * 100),
+            )
         if name == "ATTITUDE":
             r, p, y = d.euler_of(i)
             w = d.omega[i]
@@ -664,29 +775,59 @@ class SimFleet:
         if name == "GPS_RAW_INT":
             lat, lon = self._latlon(i)
             fix = 3 if v.gps_ok else 0
-            return mav.MAVLink_gps_raw_int_message(int(d.t * 1e6), fix, int(lat * 1e7), int(lon * 1e7),
-                                                   int((self.origin[2] - d.pos[i, 2]) * 1000), 80, 120,
-                                                   int(np.linalg.norm(d.vel[i, :2]) * 100), 0, 14 if v.gps_ok else 0)
+            return mav.MAVLink_gps_raw_int_message(
+                int(d.t * 1e6),
+                fix,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                int((self.origin[2] - d.pos[i, 2]) * 1000),
+                80,
+                120,
+                int(np.linalg.norm(d.vel[i, :2]) * 100),
+                0,
+                14 if v.gps_ok else 0,
+            )
         if name == "BATTERY_STATUS":
             batt = self._battery(v)
-            return mav.MAVLink_battery_status_message(0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, 2500,
-                                                      [int((3.5 + 0.7 * batt) * 1000)] * 4 + [65535] * 6, 800, -1, -1,
-                                                      int(batt * 100))
+            return mav.MAVLink_battery_status_message(
+                0,
+                mav.MAV_BATTERY_FUNCTION_ALL,
+                mav.MAV_BATTERY_TYPE_LIPO,
+                2500,
+                [int((3.5 + 0.7 * batt) * 1000)] * 4 + [65535] * 6,
+                800,
+                -1,
+                -1,
+                int(batt * 100),
+            )
         if name == "HOME_POSITION":
             lat0, lon0, alt0 = self.origin
             h = self.home[i]
             hlat = lat0 + math.degrees(h[0] / EARTH_RADIUS_M)
             hlon = lon0 + math.degrees(h[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-            return mav.MAVLink_home_position_message(int(hlat * 1e7), int(hlon * 1e7), int((alt0 - h[2]) * 1000), 0.0, 0.0, 0.0,
-                                                     [1, 0, 0, 0], 0, 0, 0)
+            return mav.MAVLink_home_position_message(
+                int(hlat * 1e7), int(hlon * 1e7), int((alt0 - h[2]) * 1000), 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0
+            )
         if name == "ALTITUDE":
             amsl = self.origin[2] - d.pos[i, 2]
-            return mav.MAVLink_altitude_message(int(d.t * 1e6), float(amsl), float(amsl), float(-d.pos[i, 2]),
-                                                float(-d.pos[i, 2]), float(-d.pos[i, 2]), float("nan"))
+            return mav.MAVLink_altitude_message(
+                int(d.t * 1e6),
+                float(amsl),
+                float(amsl),
+                float(-d.pos[i, 2]),
+                float(-d.pos[i, 2]),
+                float(-d.pos[i, 2]),
+                float("nan"),
+            )
         if name == "VFR_HUD":
-            return mav.MAVLink_vfr_hud_message(float(np.linalg.norm(d.vel[i, :2])), float(np.linalg.norm(d.vel[i, :2])),
-                                               int(math.degrees(d.euler_of(i)[2]) % 360), 50 if d.armed[i] else 0,
-                                               float(self.origin[2] - d.pos[i, 2]), float(-d.vel[i, 2]))
+            return mav.MAVLink_vfr_hud_message(
+                float(np.linalg.norm(d.vel[i, :2])),
+                float(np.linalg.norm(d.vel[i, :2])),
+                int(math.degrees(d.euler_of(i)[2]) % 360),
+                50 if d.armed[i] else 0,
+                float(self.origin[2] - d.pos[i, 2]),
+                float(-d.vel[i, 2]),
+            )
         if name == "NAMED_VALUE_INT":
             return self._led_msg(v)
         raise KeyError(name)
@@ -694,8 +835,12 @@ class SimFleet:
     def _param_value(self, v: Vehicle, name: str) -> None:
         integer = PARAMS[name][1]
         kind = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
-        self._send(v, mav.MAVLink_param_value_message(name.encode(), _pack_param(v.params[name], integer), kind,
-                                                      len(PARAMS), list(PARAMS).index(name)))
+        self._send(
+            v,
+            mav.MAVLink_param_value_message(
+                name.encode(), _pack_param(v.params[name], integer), kind, len(PARAMS), list(PARAMS).index(name)
+            ),
+        )
 
 
 def _inside(lat: float, lon: float, verts: list[tuple[float, float]]) -> bool:
