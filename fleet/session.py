@@ -38,6 +38,26 @@ SHOW_RATES_HZ = {
 }
 
 
+def native_plugin(async_plugin):
+    """MAVSDK 4's synchronous plugin under one of its asyncio wrappers.
+
+    The wrappers run every call on an executor thread and wake the event loop for every message;
+    the streaming loop needs calls in place (setpoints and LED messages are only queued) and
+    callbacks on MAVSDK's own thread. MAVSDK offers the synchronous plugins publicly
+    (``mavsdk.plugins``) but no public way from an asyncio ``System`` to the native system they
+    take, so this reads the wrapper's private ``_plugin``. If a MAVSDK release renames it, a
+    session fails here, when it is made at connect, with this message, and never mid-show."""
+    try:
+        return async_plugin._plugin
+    except AttributeError:
+        import mavsdk
+
+        raise RuntimeError(
+            f"MAVSDK {getattr(mavsdk, '__version__', '?')}: {type(async_plugin).__name__} has no native plugin "
+            "(_plugin); fleet/session.py needs updating for this MAVSDK, or install mavsdk 4.x as pyproject.toml pins"
+        ) from None
+
+
 @dataclass
 class Telemetry:
     """Latest position and velocity (local NED); ``t`` is the monotonic time the message arrived.
@@ -57,6 +77,9 @@ class Session:
         self.system, self.sysid = system, sysid
         self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
         self.offboard, self.param, self.direct = OffboardAsync(system), ParamAsync(system), MavlinkDirectAsync(system)
+        # Called in place from the streaming loop and MAVSDK's thread (see native_plugin).
+        self._tel_now, self._offboard_now = native_plugin(self.tel), native_plugin(self.offboard)
+        self._direct_now = native_plugin(self.direct)
         self.telemetry = Telemetry()
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
 
@@ -120,17 +143,17 @@ class Session:
             t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
             t.t = time.monotonic()
 
-        self._position_handle = self.tel._plugin.subscribe_position_velocity_ned(store)
+        self._position_handle = self._tel_now.subscribe_position_velocity_ned(store)
 
     def stop_telemetry(self) -> None:
         if self._position_handle is not None:
-            self.tel._plugin.unsubscribe_position_velocity_ned(self._position_handle)
+            self._tel_now.unsubscribe_position_velocity_ned(self._position_handle)
             self._position_handle = None
 
     def refresh_status(self) -> None:
         """Armed, mode, battery and GPS: MAVSDK's latest values, read from its cache in place (no
         message is sent, so no executor round trip is needed)."""
-        tel, t = self.tel._plugin, self.telemetry
+        tel, t = self._tel_now, self.telemetry
         t.armed = bool(tel.armed())
         mode = tel.flight_mode()
         t.mode = getattr(mode, "name", str(mode))  # an IntEnum: str() would give its number
@@ -155,7 +178,7 @@ class Session:
         """The same, called in place: MAVSDK only queues the message, so the streaming loop can do
         this for every drone without a thread hop each (the asyncio wrapper's executor round
         trip cost about 1.5 % of a core per drone at 20 Hz)."""
-        self.offboard._plugin.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+        self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
 
     def _led_message(self, rgb) -> MavlinkMessage:
         fields = {
@@ -171,4 +194,4 @@ class Session:
     def led_now(self, rgb) -> None:
         """LED_CONTROL (ardupilotmega #186, pattern 255 = custom RGB) through MavlinkDirect, called in
         place (MAVSDK only queues the message)."""
-        self.direct._plugin.send_message(self._led_message(rgb))
+        self._direct_now.send_message(self._led_message(rgb))

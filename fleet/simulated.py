@@ -11,11 +11,7 @@ from planner.show import Show
 def placement_for_show(show: Show) -> dict:
     """SimFleet keywords that stand one vehicle on each of the show's ground slots, with the
     simulator's origin at the show's."""
-    f = show.frame
-    return {
-        "origin": (f.origin_lat_deg, f.origin_lon_deg, f.origin_alt_m),
-        "homes_ned_m": show_to_ned(show.slots_m, f.heading_deg),
-    }
+    return {"origin": show.frame.origin, "homes_ned_m": show_to_ned(show.slots_m, show.frame.heading_deg)}
 
 
 def fleet_for_show(show: Show, speed: float = 1.0, stream_scale: float = 0.5) -> tuple[SimFleet, list[str]]:

@@ -6,19 +6,19 @@ Bad input ends with one line on stderr and exit code 2; nothing is written in th
 from __future__ import annotations
 
 import argparse
-import csv
-import gc
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+from planner.choices import FILL_CHOICES, KINDS, PIXEL_SELECTIONS, PLANES
+from planner.errors import InputError, SeparationError
 
-from planner.errors import InputError
-from planner.formation import FILL_CHOICES, KINDS, FormationSpec, make_formation
-from planner.picture import PIXEL_SELECTIONS
-from planner.placement import PLANES, Placement
-from planner.transition import SeparationError
+if TYPE_CHECKING:
+    import numpy as np
+
+# Each command imports what it needs when it runs: numpy, matplotlib, numba, trimesh and MAVSDK
+# cost seconds together, and `dls --help` or a text-only show should not wait for all of them.
 
 EXIT_UNSAFE = 1
 EXIT_BAD_INPUT = 2
@@ -42,6 +42,8 @@ def _color(text: str) -> tuple[int, int, int]:
 
 
 def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray) -> None:
+    import csv
+
     from gcs.files import atomic_path
 
     with atomic_path(target) as tmp, open(tmp, "w", newline="") as fh:
@@ -52,6 +54,9 @@ def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray)
 
 
 def cmd_formation(args: argparse.Namespace) -> int:
+    from planner.formation import FormationSpec, make_formation
+    from planner.placement import Placement
+
     spec = FormationSpec(
         kind=args.kind,
         source=args.source,
@@ -260,6 +265,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         ) from None
     # Everything made so far lives as long as the process: full collections skip it (walking it
     # stalled 50 vehicles 0.1-0.2 s).
+    import gc
+
     gc.freeze()
     with fleet:
         for k, (sysid, port) in enumerate(fleet.endpoints):

@@ -10,3 +10,7 @@ class InputError(ValueError):
 
     def __init__(self, message: str) -> None:
         super().__init__(" ".join(str(message).split()))
+
+
+class SeparationError(InputError):
+    """A show or transition that cannot be made safe (the command line exits 1, not 2)."""

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from planner import meshes, readers, sampling
+from planner.choices import DEFAULT_FILL, KINDS, PLANAR_FILLS
 from planner.domain import Domain, PointSet
 from planner.errors import InputError
 from planner.picture import picture_domain
@@ -21,19 +22,7 @@ from planner.placement import Placement, Transform
 from planner.raster import Raster, rasterize
 from planner.region import Region
 from planner.shapes import shape_region
-from planner.text import text_region
 
-KINDS = ("text", "shape", "picture", "svg", "mesh", "points")
-DEFAULT_FILL = {
-    "text": "fill",
-    "shape": "fill",
-    "picture": "fill",
-    "svg": "outline",
-    "mesh": "surface",
-    "points": "fill",
-}
-PLANAR_FILLS = ("fill", "outline")
-FILL_CHOICES = PLANAR_FILLS + ("surface", "volume")
 WHITE = (255, 255, 255)
 #: Area per point of a hexagonal lattice at unit spacing.
 HEX_AREA_PER_POINT = np.sqrt(3.0) / 2
@@ -82,6 +71,8 @@ def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
             f"{spec.label}: fill = {fill!r} is not known for {spec.kind}; use one of {', '.join(PLANAR_FILLS)}"
         )
     if spec.kind == "text":
+        from planner.text import text_region  # matplotlib's font machinery: text only
+
         region = text_region(spec.source, spec.font)
         return region if fill == "fill" else region.outline()
     if spec.kind == "shape":

@@ -15,7 +15,8 @@ from __future__ import annotations
 import heapq
 
 import numpy as np
-from numba import njit
+
+from planner.kernels import Kernels
 
 #: Final auction epsilon of the warm start, relative to the spread of the edge costs: on a full
 #: matrix the augmenting searches are cheap (no heap) and can take over earlier.
@@ -26,8 +27,7 @@ DENSE_EPSILON = 1e-4
 TIGHT = 1e-13
 
 
-@njit(cache=True)
-def _augment(r0, sink, dmin, nf, final, dist, pred, u, v, col_of_row, row_of_col):  # pragma: no cover - compiled
+def _augment(r0, sink, dmin, nf, final, dist, pred, u, v, col_of_row, row_of_col):
     """Dual update over the columns a search settled, then flip the path from row r0 to sink."""
     u[r0] += dmin
     for t in range(nf - 1):
@@ -45,8 +45,7 @@ def _augment(r0, sink, dmin, nf, final, dist, pred, u, v, col_of_row, row_of_col
         j = nj
 
 
-@njit(cache=True)
-def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col, tol):  # pragma: no cover - compiled
+def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col, tol):
     nrows = len(indptr) - 1
     inf = np.inf
     dist = np.full(ncols, inf)
@@ -136,10 +135,7 @@ def _solve(indptr, indices, cost, ncols, u, v, col_of_row, row_of_col, tol):  # 
     return explored
 
 
-@njit(cache=True)
-def _auction(
-    indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col
-):  # pragma: no cover - compiled
+def _auction(indptr, indices, cost, ncols, eps_start, eps_final, price, col_of_row, row_of_col):
     """Forward auction with epsilon scaling (Bertsekas): a fast warm start of matches and prices.
 
     Matches given on entry are kept while they satisfy epsilon-complementary slackness, at the
@@ -208,8 +204,7 @@ def _auction(
         eps = max(eps / 6.0, eps_final)
 
 
-@njit(cache=True)
-def _dense_solve(cost, u, v, col_of_row, row_of_col, tol):  # pragma: no cover - compiled
+def _dense_solve(cost, u, v, col_of_row, row_of_col, tol):
     """``_solve`` on a full matrix (inf where a pair is not allowed): each search step relaxes the
     unsettled columns and picks the nearest in one scan, with no heap."""
     n, m = cost.shape
@@ -278,8 +273,7 @@ def _dense_solve(cost, u, v, col_of_row, row_of_col, tol):  # pragma: no cover -
     return explored
 
 
-@njit(cache=True)
-def _dense_auction(cost, eps_start, eps_final, spread, price, col_of_row, row_of_col):  # pragma: no cover - compiled
+def _dense_auction(cost, eps_start, eps_final, spread, price, col_of_row, row_of_col):
     """``_auction`` on a full matrix (rows contiguous: the bids are cheaper than through an index)."""
     n, m = cost.shape
     eps = max(min(spread / 8.0, eps_start), eps_final)
@@ -334,8 +328,7 @@ def _dense_auction(cost, eps_start, eps_final, spread, price, col_of_row, row_of
         eps = max(eps / 6.0, eps_final)
 
 
-@njit(cache=True)
-def _finite_spread(cost):  # pragma: no cover - compiled
+def _finite_spread(cost):
     lo, hi = np.inf, -np.inf
     for c in cost.ravel():
         if c < np.inf:
@@ -343,14 +336,31 @@ def _finite_spread(cost):  # pragma: no cover - compiled
     return hi - lo if hi >= lo else 0.0
 
 
-@njit(cache=True)
-def worst_reduced_cost(cost, u, v):  # pragma: no cover - compiled
+def _worst_reduced_cost(cost, u, v):
     """min over every pair of ``cost - u - v``: >= 0 (to rounding) proves the matching optimal."""
     worst = np.inf
     for i in range(cost.shape[0]):
         for j in range(cost.shape[1]):
             worst = min(worst, cost[i, j] - u[i] - v[j])
     return worst
+
+
+KERNELS = Kernels(
+    globals(),
+    _augment={},
+    _solve={},
+    _auction={},
+    _dense_solve={},
+    _dense_auction={},
+    _finite_spread={},
+    _worst_reduced_cost={},
+)
+
+
+def worst_reduced_cost(cost: np.ndarray, u: np.ndarray, v: np.ndarray) -> float:
+    """min over every pair of ``cost - u - v``: >= 0 (to rounding) proves the matching optimal."""
+    KERNELS.for_work(cost.size)
+    return _worst_reduced_cost(cost, u, v)
 
 
 class Unmatchable(ArithmeticError):
@@ -381,6 +391,7 @@ def solve_sparse(
     every row. Edges must be unique; sorted by row then column saves a sort.
     """
     nrows, ncols = shape
+    KERNELS.for_work(len(cols))
     key = rows.astype(np.int64) * ncols + cols
     if not (key[1:] > key[:-1]).all():
         order = np.argsort(key, kind="stable")
@@ -407,6 +418,7 @@ def solve_dense(
 ):
     """``solve_sparse`` on a full (N, M) cost matrix, N <= M; ``inf`` marks a pair not allowed."""
     cost = np.ascontiguousarray(cost, dtype=np.float64)
+    KERNELS.for_work(cost.size)
     spread = max(_finite_spread(cost), 1.0)
     return _matching(
         lambda eps, price, col_of_row, row_of_col: _dense_auction(

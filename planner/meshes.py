@@ -7,12 +7,14 @@ union first, so the drones show only the outer skin.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
-from scipy import ndimage
 
 from planner.errors import InputError
+
+if TYPE_CHECKING:
+    import trimesh
 
 MESH_FILLS = ("surface", "volume")
 #: Voxels along a model's largest extent when sampling its volume.
@@ -32,6 +34,8 @@ class Model:
         return self.mesh.bounds[0], self.mesh.bounds[1]
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
+        import trimesh  # lazily: 0.5 s of imports that only 3D models need
+
         if self.fill == "surface":
             pts, _ = trimesh.sample.sample_surface(self.mesh, n, seed=rng)
             return pts, None
@@ -40,6 +44,9 @@ class Model:
     def _sample_volume(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Jittered points in voxels strictly inside the mesh (the voxel shell touching the surface,
         grown by one, is left out), so every candidate is inside without per-point ray tests."""
+        import trimesh
+        from scipy import ndimage
+
         pitch = float(self.mesh.extents.max()) / VOLUME_VOXELS
         grid = self.mesh.voxelized(pitch)
         shell = grid.matrix
@@ -70,6 +77,8 @@ def _loft(
     xs: np.ndarray, zc: np.ndarray, half_w: np.ndarray, half_h: np.ndarray, power: float = 4.0, k: int = 48
 ) -> trimesh.Trimesh:
     """A closed tube along x with super-elliptic cross-sections (rounded rectangles)."""
+    import trimesh
+
     t = np.linspace(0.0, 2 * np.pi, k, endpoint=False)
     cy = np.sign(np.cos(t)) * np.abs(np.cos(t)) ** (2 / power)
     cz = np.sign(np.sin(t)) * np.abs(np.sin(t)) ** (2 / power)
@@ -89,15 +98,21 @@ def _loft(
 
 
 def sphere() -> tuple[trimesh.Trimesh, ...]:
+    import trimesh
+
     return (trimesh.creation.icosphere(subdivisions=4, radius=1.0),)
 
 
 def torus() -> tuple[trimesh.Trimesh, ...]:
+    import trimesh
+
     return (trimesh.creation.torus(major_radius=1.0, minor_radius=0.38, major_sections=96, minor_sections=32),)
 
 
 def cup() -> tuple[trimesh.Trimesh, ...]:
     """A trophy: a plinth, a slender stem flaring into a body, and a globe on top (revolved profile)."""
+    import trimesh
+
     t = np.linspace(-np.pi / 2, np.pi / 2, 24)
     globe = np.column_stack([0.24 * np.abs(np.cos(t)), 1.02 + 0.24 * np.sin(t)])
     globe[-1, 0] = 0.0
@@ -115,6 +130,8 @@ def cup() -> tuple[trimesh.Trimesh, ...]:
 
 def car() -> tuple[trimesh.Trimesh, ...]:
     """A saloon-like car seen from the side: lower body, cabin and four wheels, x forward."""
+    import trimesh
+
     xs = np.linspace(-2.25, 2.25, 40)
     top = np.interp(xs, [-2.25, -2.1, -1.6, 1.3, 2.1, 2.25], [0.70, 0.92, 0.98, 0.95, 0.80, 0.62])
     bottom = np.interp(xs, [-2.25, -2.1, 2.1, 2.25], [0.42, 0.32, 0.32, 0.40])
@@ -138,6 +155,8 @@ BUILTIN_MODELS = {"sphere": sphere, "torus": torus, "cup": cup, "trophy": cup, "
 
 
 def builtin_model(name: str, fill: str) -> Model:
+    import trimesh
+
     try:
         parts = BUILTIN_MODELS[name]()
     except KeyError:

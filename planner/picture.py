@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner.choices import PIXEL_SELECTIONS
 from planner.errors import InputError
 from planner.raster import Raster
-
-PIXEL_SELECTIONS = ("foreground", "bright")
 
 
 def picture_domain(

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-PLANES = ("vertical", "horizontal")
 #: Without an explicit centre, a formation is centred above the origin with its bottom this high.
 DEFAULT_BOTTOM_M = 10.0
 

@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from planner.errors import InputError
+from planner.frame import Frame
 from planner.geodesy import latlon_to_local, local_to_latlon
 from planner.geofence import Geofence
-from planner.spec import Frame
 
 
 def write_plan(fence: Geofence, frame: Frame) -> bytes:
@@ -35,7 +35,7 @@ def write_plan(fence: Geofence, frame: Frame) -> bytes:
             "cruiseSpeed": 5,
             "hoverSpeed": 5,
             "items": [],
-            "plannedHomePosition": [frame.origin_lat_deg, frame.origin_lon_deg, frame.origin_alt_m],
+            "plannedHomePosition": list(frame.origin),
         },
         "geoFence": {"version": 2, "circles": [], "polygons": polygons},
         "rallyPoints": {"version": 2, "points": []},

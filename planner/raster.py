@@ -12,7 +12,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from PIL import Image, ImageDraw
-from scipy import ndimage
 
 from planner.region import Region
 
@@ -68,6 +67,8 @@ class Raster:
 
     def medial_band(self, spacing: float) -> Raster:
         """Pixels at least ~half a spacing inside the edge, or near the centre line where thinner."""
+        from scipy import ndimage  # 0.1 s of imports that 3D models and point files do without
+
         inside = ndimage.distance_transform_edt(self.mask) * self.pixel
         window = 2 * int(np.ceil(spacing / self.pixel)) + 1
         local_max = ndimage.maximum_filter(inside, size=window)

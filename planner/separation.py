@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from scipy.spatial import cKDTree
 
+from planner.kernels import Kernels
 from planner.kinematics import poly_maxima
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 
@@ -56,8 +56,7 @@ ALL_PAIRS_UP_TO = 3000
 SUBSEGMENT = 2.0
 
 
-@njit(cache=True)
-def _closest_on_interval(start, delta, i, j, s_lo, s_hi):  # pragma: no cover - compiled
+def _closest_on_interval(start, delta, i, j, s_lo, s_hi):
     """Exact closest approach of pairs (i, j) for progress s in [s_lo, s_hi]: (distance, s)."""
     dist = np.empty(len(i))
     when = np.empty(len(i))
@@ -74,8 +73,7 @@ def _closest_on_interval(start, delta, i, j, s_lo, s_hi):  # pragma: no cover - 
     return dist, when
 
 
-@njit(cache=True, fastmath=True)
-def _closest_to(a, x, y, z, u, v, w, dist2, when):  # pragma: no cover - compiled
+def _closest_to(a, x, y, z, u, v, w, dist2, when):
     """Squared closest approach over s in [0, 1] of drone a to every later drone (SIMD loop)."""
     for b in range(a + 1, len(x)):
         da0, da1, da2 = x[a] - x[b], y[a] - y[b], z[a] - z[b]
@@ -87,8 +85,7 @@ def _closest_to(a, x, y, z, u, v, w, dist2, when):  # pragma: no cover - compile
         when[b] = s
 
 
-@njit(cache=True)
-def _all_pairs_closest(start, delta, radius):  # pragma: no cover - compiled
+def _all_pairs_closest(start, delta, radius):
     """Every pair closer than ``radius`` at its closest approach, and the closest pair of all."""
     n = len(start)
     x, y, z = start[:, 0].copy(), start[:, 1].copy(), start[:, 2].copy()
@@ -124,6 +121,9 @@ def _all_pairs_closest(start, delta, radius):  # pragma: no cover - compiled
     )
 
 
+KERNELS = Kernels(globals(), _closest_on_interval={}, _closest_to={"fastmath": True}, _all_pairs_closest={})
+
+
 def line_closest(
     start: np.ndarray, delta: np.ndarray, radius: float, stop_below: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
@@ -134,6 +134,7 @@ def line_closest(
     drones crowd near the formation they arrive in)."""
     n = len(start)
     if n <= ALL_PAIRS_UP_TO:
+        KERNELS.for_work(n * (n - 1) / 2)
         i, j, d, s = _all_pairs_closest(np.ascontiguousarray(start, float), np.ascontiguousarray(delta, float), radius)
         return i, j, d, s, n * (n - 1) // 2
     lengths = np.linalg.norm(delta, axis=1)
@@ -153,6 +154,7 @@ def line_closest(
             continue
         examined += len(pairs)
         i, j = pairs[:, 0], pairs[:, 1]
+        KERNELS.for_work(len(i))
         dist, s = _closest_on_interval(start, delta, i, j, s_lo, s_hi)
         near = dist < radius
         found_i.append(i[near]), found_j.append(j[near]), found_d.append(dist[near]), found_s.append(s[near])
@@ -170,6 +172,7 @@ def line_closest(
 
 def _hold_closest(pos: np.ndarray, radius: float):
     if len(pos) <= ALL_PAIRS_UP_TO:
+        KERNELS.for_work(len(pos) * (len(pos) - 1) / 2)
         i, j, d, _ = _all_pairs_closest(np.ascontiguousarray(pos, float), np.zeros((len(pos), 3)), radius)
         return i, j, d
     pairs = cKDTree(pos).query_pairs(radius, output_type="ndarray")

@@ -9,6 +9,7 @@ import numpy as np
 
 from planner.errors import InputError
 from planner.formation import Formation, make_formation
+from planner.frame import Frame
 from planner.geofence import Geofence, default_fence
 from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
@@ -16,7 +17,7 @@ from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
 from planner.profiling import Stopwatch, timer
 from planner.separation import SeparationReport, certify_stages, merge
-from planner.spec import Frame, ShowSpec
+from planner.spec import ShowSpec
 from planner.trajectory import HoldStage, Trajectory
 from planner.transition import line, plan_transition
 

@@ -16,13 +16,13 @@ from dataclasses import asdict, fields
 import numpy as np
 
 from planner.errors import InputError
+from planner.frame import Frame
 from planner.geofence import Geofence
 from planner.kinematics import limits_report
 from planner.lights import LightProgram
 from planner.limits import Limits
 from planner.separation import certify
 from planner.show import Phase, Show
-from planner.spec import Frame
 from planner.timing import Profile
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 

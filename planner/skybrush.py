@@ -18,6 +18,7 @@ import zipfile
 import numpy as np
 
 from planner.errors import InputError
+from planner.frame import Frame
 from planner.geofence import Geofence, default_fence
 from planner.kinematics import limits_report
 from planner.lightcode import decode, encode
@@ -25,7 +26,6 @@ from planner.lights import LightProgram
 from planner.limits import Limits
 from planner.separation import certify
 from planner.show import Phase, Show
-from planner.spec import Frame
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 
 #: Positions are written in millimetres; the curve then stays within this of ours.

@@ -13,11 +13,12 @@ from typing import Any
 
 from matplotlib.colors import to_rgb
 
+from planner.choices import DEFAULT_FILL, KINDS, PIXEL_SELECTIONS, PLANES
 from planner.errors import InputError
-from planner.formation import DEFAULT_FILL, KINDS, FormationSpec
+from planner.formation import FormationSpec
+from planner.frame import Frame
 from planner.limits import Limits
-from planner.picture import PIXEL_SELECTIONS
-from planner.placement import PLANES, Placement
+from planner.placement import Placement
 
 
 @dataclass(frozen=True)
@@ -28,16 +29,6 @@ class Fleet:
     grid_center_m: tuple[float, float] = (0.0, 0.0)
     #: Altitude of the staging layer above the grid, where drones climb to and spares wait dark.
     takeoff_altitude_m: float = 6.0
-
-
-@dataclass(frozen=True)
-class Frame:
-    """Where the show frame sits on Earth; +y (away from the audience) points at ``heading_deg``."""
-
-    origin_lat_deg: float = 47.397742
-    origin_lon_deg: float = 8.545594
-    origin_alt_m: float = 488.0
-    heading_deg: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -11,10 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from planner.errors import InputError
+from planner.kernels import Kernels
 from planner.limits import Limits
 
 
@@ -79,11 +79,11 @@ class Profile:
             return np.zeros_like(s)
         at_breaks = self.evaluate(self.breaks_s)
         k = np.clip(np.searchsorted(at_breaks, s, side="left") - 1, 0, len(self.coeffs) - 1)
+        KERNELS.for_work(60 * s.size)
         return self.breaks_s[k] + _first_reach(self.coeffs[k], np.diff(self.breaks_s)[k], s.ravel()).reshape(s.shape)
 
 
-@njit(cache=True)
-def _first_reach(c, width, s):  # pragma: no cover - compiled
+def _first_reach(c, width, s):
     """Bisection to double precision for the first tau in [0, width] where the cubic c reaches s."""
     out = np.empty(len(s))
     for k in range(len(s)):
@@ -98,6 +98,7 @@ def _first_reach(c, width, s):  # pragma: no cover - compiled
     return out
 
 
+KERNELS = Kernels(globals(), _first_reach={})
 REST = Profile(np.zeros(1), np.zeros((0, 4)))
 
 

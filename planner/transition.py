@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.assignment import Assignment, WarmStart, assign
-from planner.errors import InputError
+from planner.errors import SeparationError
 from planner.limits import Limits
 from planner.profiling import Stopwatch, timer
 from planner.sampling import min_spacing
@@ -29,10 +29,6 @@ from planner.trajectory import LineStage
 #: Spacing the repair expands tight formations to, as a multiple of the separation: sqrt(2) and a margin.
 EXPANDED_SPACING = np.sqrt(2.0) * 1.05
 GROWTH_TRIES = (1.0, 1.25, 1.6)
-
-
-class SeparationError(InputError):
-    """A transition that cannot be made safe."""
 
 
 @dataclass(frozen=True)

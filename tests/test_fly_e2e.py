@@ -42,6 +42,7 @@ def run(show, body, workers=None, **sim_options):
         sim.stop()
 
 
+@pytest.mark.slow
 def test_sixteen_drones_fly_the_digits_show(digits):
     async def body(fleet, sim):
         await fleet.preflight()
@@ -94,6 +95,7 @@ def test_sixteen_drones_fly_the_digits_show(digits):
         assert v.interval["LOCAL_POSITION_NED"] == 15.0  # PX4's 30 Hz at the simulator's stream scale of 0.5
 
 
+@pytest.mark.slow
 def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
     """Three GCS processes share the sessions; one ground setup, one show clock, one snapshot."""
     seen = {}
@@ -128,6 +130,7 @@ def test_shards_are_contiguous_and_near_equal():
     assert shard([7, 8], 2) == [[7], [8]]
 
 
+@pytest.mark.slow
 def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
     async def body(fleet, sim):
         await fleet.preflight()
@@ -157,6 +160,7 @@ def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
     assert all(a.startswith(("drone 3:", "drone 12:")) for a in alerts)  # no one else raised an alarm
 
 
+@pytest.mark.slow
 def test_preflight_failure_names_the_drone(digits):
     async def body(fleet, sim):
         sim.vehicles[3].gps_ok = False
@@ -173,6 +177,7 @@ def test_preflight_failure_names_the_drone(digits):
     run(digits, body)
 
 
+@pytest.mark.slow
 def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits):
     async def body(fleet, sim):
         await fleet.preflight()
@@ -209,6 +214,7 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
     assert not sim.dyn.armed.any()
 
 
+@pytest.mark.slow
 def test_emergencies_land_one_refuse_unconfirmed_kill_hold_all(digits):
     async def body(fleet, sim):
         await fleet.preflight()
@@ -236,6 +242,7 @@ def test_emergencies_land_one_refuse_unconfirmed_kill_hold_all(digits):
     assert not sim.dyn.armed.any()
 
 
+@pytest.mark.slow
 def test_a_fleet_sharded_over_simulator_processes_is_one_fleet(digits, tmp_path, monkeypatch):
     """Past VEHICLES_PER_PROCESS the simulator runs in several processes (shards with their own
     system ids); the GCS sees one fleet, every drone on a slot, ids all distinct."""

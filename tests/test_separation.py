@@ -37,7 +37,8 @@ def test_certificate_is_exact_and_never_above_dense_sampling(n, seed, spread):
     assert np.isclose(report.min_distance_m, truth, rtol=1e-9, atol=1e-9)
     # Dense sampling in time can only see distances at or above the continuous minimum.
     times = np.linspace(0, stage.duration_s, 2001)
-    pos = np.stack([stage.evaluate(t) for t in times])
+    s = stage.profile.evaluate(times)
+    pos = start[None] + s[:, None, None] * (end - start)[None]
     i, j = np.triu_indices(n, 1)
     sampled = np.linalg.norm(pos[:, i] - pos[:, j], axis=2).min()
     assert report.min_distance_m <= sampled + 1e-9

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from conftest import SHOWS
 
-from planner.errors import InputError
+from planner.errors import InputError, SeparationError
 from planner.limits import Limits
 from planner.show import plan_show
 from planner.spec import load_spec, parse_spec
-from planner.transition import SeparationError, plan_transition
+from planner.transition import plan_transition
 
 
 @pytest.fixture(scope="module")

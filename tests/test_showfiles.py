@@ -251,6 +251,7 @@ def test_our_file_refuses_newer_versions_and_damage(run_cli, tmp_path, letters):
         showfile.loads(_skyc({"version": 1}), "x.dls")
 
 
+@pytest.mark.slow
 def test_export_and_preview_commands(run_cli, tmp_path, letters):
     (tmp_path / "s.dls").write_bytes(showfile.dumps(letters))
     for fmt, name in (("skyc", "s.skyc"), ("skybrush-csv", "s.zip"), ("qgc-plan", "s.plan")):

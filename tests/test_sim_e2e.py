@@ -97,6 +97,7 @@ def fly(coro_fn, drones=1, speed=1.0):
     asyncio.run(main())
 
 
+@pytest.mark.slow
 def test_discover_arm_takeoff_params_land_disarm():
     async def scenario(fleet, d):
         assert await d.system.get_system_id() == 1
@@ -119,6 +120,7 @@ def test_discover_arm_takeoff_params_land_disarm():
     fly(scenario)
 
 
+@pytest.mark.slow
 def test_offboard_position_velocity_acceleration_and_led():
     async def scenario(fleet, d):
         await d.refresh()
@@ -166,6 +168,7 @@ def test_offboard_position_velocity_acceleration_and_led():
     fly(scenario)
 
 
+@pytest.mark.slow
 def test_offboard_loss_failsafe_like_px4():
     """Defaults: RTL 1 s after the last setpoint, 'Failsafe activated' at once (recorded PX4 session)."""
 
@@ -196,6 +199,7 @@ def test_offboard_loss_failsafe_like_px4():
     fly(scenario)
 
 
+@pytest.mark.slow
 def test_fault_injection_through_mavsdk():
     async def scenario(fleet, d):
         await d.refresh()
@@ -227,6 +231,7 @@ async def _not(awaitable) -> bool:
     return not await awaitable
 
 
+@pytest.mark.slow
 def test_failure_injection_refused_unless_enabled_and_bad_input_ignored():
     async def scenario(fleet, d):
         from mavsdk.asyncio.plugins.failure import FailureError
@@ -247,6 +252,7 @@ def test_failure_injection_refused_unless_enabled_and_bad_input_ignored():
     fly(scenario)
 
 
+@pytest.mark.slow
 def test_geofence_upload_and_breach_action():
     from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, Point, Polygon
 
@@ -280,6 +286,7 @@ def test_geofence_upload_and_breach_action():
     fly(scenario)
 
 
+@pytest.mark.slow
 def test_messages_and_rates_match_the_recorded_px4_session():
     """The API-link streams MAVSDK uses, at PX4's rates (recorded session, ../shared/data/px4/)."""
     import collections
@@ -334,6 +341,7 @@ def test_messages_and_rates_match_the_recorded_px4_session():
     assert "BATTERY_STATUS" in ours and "HOME_POSITION" in ours and "EXTENDED_SYS_STATE" in ours
 
 
+@pytest.mark.slow
 def test_nan_setpoints_and_commands_for_other_components_are_ignored():
     """PX4 drops setpoints with NaN in the fields it is told to use and commands not meant for it."""
     import socket as socketlib
@@ -370,6 +378,7 @@ def test_nan_setpoints_and_commands_for_other_components_are_ignored():
         sim.stop()
 
 
+@pytest.mark.slow
 def test_broadcast_pings_are_answered_to_their_sender_and_damaged_ones_dropped():
     """PX4 answers a PING addressed to everyone with one addressed to the sender; the simulator
     reads PINGs straight from their bytes (a GCS sends thousands at once), so check the frames."""
@@ -441,6 +450,7 @@ def test_from_the_ground_a_vehicle_reaches_a_point_in_any_direction():
     assert np.abs(q.vel).max() < 0.1
 
 
+@pytest.mark.slow
 def test_link_impairment_loss_and_latency():
     """Test-side impairment on one vehicle: half its packets lost, the rest 300 ms late."""
     import socket as socketlib

@@ -24,6 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from fleet.sim.dynamics import Quadrotors
+from planner.frame import Frame
 from planner.geodesy import EARTH_RADIUS_M
 
 # PX4 main modes and AUTO sub-modes (custom_mode = main << 16 | sub << 24).
@@ -187,7 +188,7 @@ class SimFleet:
         n: int,
         bind_ports: list[int] | None = None,
         remote_ports: list[int] | None = None,
-        origin: tuple[float, float, float] = (47.397742, 8.545594, 488.0),
+        origin: tuple[float, float, float] = Frame().origin,
         spacing_m: float = 3.0,
         speed: float = 1.0,
         stream_scale: float = 1.0,
