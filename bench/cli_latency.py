@@ -3,8 +3,8 @@
     .venv/bin/python bench/cli_latency.py [--json] [--repeat N] [--code DIR]
 
 Each command runs in a new Python process (imports, numba's cache, the work and the file written
-included). ``--code DIR`` times another checkout of the project with this same environment (e.g. a
-``git worktree`` of an older commit), so two versions are compared in one run on this machine.
+included). ``--code DIR`` (repeatable) times other checkouts of the project with this same environment (e.g.
+a ``git worktree`` of an older commit), interleaved, so versions are compared in one run.
 """
 
 from __future__ import annotations
@@ -39,7 +39,8 @@ def commands(out: Path) -> dict[str, list[str]]:
     }
 
 
-def time_once(argv: list[str], env: dict[str, str], code: Path) -> float:
+def time_once(argv: list[str], code: Path) -> float:
+    env = dict(os.environ, PYTHONPATH=str(code))  # and run from there: `-m` puts the cwd first
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "gcs.cli", *argv], env=env, cwd=code, capture_output=True, text=True)
     elapsed = time.perf_counter() - t0
@@ -52,32 +53,39 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--code", type=Path, default=ROOT, help="checkout whose code is timed (default: this one)")
+    parser.add_argument(
+        "--code", type=Path, action="append", help="checkout whose code is timed (repeat to compare; default: this one)"
+    )
     args = parser.parse_args()
-    args.code = args.code.resolve()
-    env = dict(os.environ, PYTHONPATH=str(args.code))  # and run from there: `-m` puts the cwd first
+    codes = [c.resolve() for c in args.code or [ROOT]]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         cmds = commands(Path(tmp))
-        for argv in cmds.values():  # warm numba's cache and the OS's file cache once
-            time_once(argv, env, args.code)
+        for code in codes:  # warm numba's cache and the OS's file cache once
+            for argv in cmds.values():
+                time_once(argv, code)
         for name, argv in cmds.items():
-            runs = [time_once(argv, env, args.code) for _ in range(args.repeat)]
-            rows.append(
-                {
-                    "command": name,
-                    "median_s": round(statistics.median(runs), 3),
-                    "best_s": round(min(runs), 3),
-                    "goal_s": GOALS.get(name),
-                }
-            )
+            runs = {code: [] for code in codes}
+            for _ in range(args.repeat):  # interleaved, so the machine's moods fall on every version alike
+                for code in codes:
+                    runs[code].append(time_once(argv, code))
+            for code in codes:
+                rows.append(
+                    {
+                        "command": name,
+                        "code": str(code),
+                        "median_s": round(statistics.median(runs[code]), 3),
+                        "best_s": round(min(runs[code]), 3),
+                        "goal_s": GOALS.get(name),
+                    }
+                )
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{'command':<22} {'median s':>9} {'best s':>8} {'goal s':>7}")
+    print(f"{'command':<22} {'code':<24} {'median s':>9} {'best s':>8} {'goal s':>7}")
     for r in rows:
         goal = f"{r['goal_s']:.1f}" if r["goal_s"] else "-"
-        print(f"{r['command']:<22} {r['median_s']:>9.2f} {r['best_s']:>8.2f} {goal:>7}")
+        print(f"{r['command']:<22} {r['code'][-24:]:<24} {r['median_s']:>9.2f} {r['best_s']:>8.2f} {goal:>7}")
 
 
 if __name__ == "__main__":

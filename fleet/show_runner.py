@@ -18,10 +18,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
+from fleet import ways_out
+from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.session import Session
 from planner.assignment import assign
-from planner.errors import InputError
+from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local
 from planner.show import Show
 
@@ -96,6 +98,8 @@ class FlightRecord:
     leds_sent: int = 0
     alerts: list[str] = field(default_factory=list)
     slot_of_drone: dict[int, int] = field(default_factory=dict)
+    #: Commands and what they did (pause, resume, abort), in the order they happened.
+    events: list[str] = field(default_factory=list)
 
     @staticmethod
     def merge(records: list[FlightRecord]) -> FlightRecord:
@@ -122,6 +126,7 @@ class FlightRecord:
             out.slot_of_drone.update(r.slot_of_drone)
             out.leds_sent += r.leds_sent
             out.alerts += r.alerts
+        out.events = list(base.events)
         return out
 
     def tracking_error(self) -> np.ndarray:
@@ -147,7 +152,8 @@ class Fleet:
         self.slot: dict[int, int] = {}  # session index -> show slot
         self.home_show_m: dict[int, np.ndarray] = {}
         self.record = FlightRecord()
-        self.t0: float | None = None
+        self.clock = ShowClock()
+        self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
         self._abort = asyncio.Event()
         self.mavsdk: Mavsdk | None = None
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
@@ -157,6 +163,15 @@ class Fleet:
         self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
         self.errors: dict[int, float] = {}  # sysid -> latest tracking error
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
+
+    @property
+    def t0(self) -> float | None:
+        """The start instant (CLOCK_MONOTONIC) of the show clock."""
+        return self.clock.t0
+
+    @t0.setter
+    def t0(self, value: float | None) -> None:
+        self.clock.t0 = value
 
     # --- connection and preflight -------------------------------------------------------------
 
@@ -226,16 +241,15 @@ class Fleet:
     def _local_setpoints(self, drones: list[int], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration setpoints (each (len(drones), 3)) in each drone's own
         NED frame, whose origin is its home."""
-        traj, h = self.show.trajectory, self.show.frame.heading_deg
-        slots = [self.slot[k] for k in drones]
+        h = self.show.frame.heading_deg
+        pos, vel, acc = self.leg.kinematics(t, [self.slot[k] for k in drones])
         homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
-        pos = show_to_ned(traj.evaluate(t)[slots] - homes, h)
-        return pos, show_to_ned(traj.evaluate(t, 1)[slots], h), show_to_ned(traj.evaluate(t, 2)[slots], h)
+        return show_to_ned(pos - homes, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
     async def start(self) -> None:
         """Arm, hold the first setpoint in offboard, then start the show clock for everyone."""
         await self.arm()
-        self.t0 = time.monotonic() + START_LEAD_S
+        self.clock.start_in(START_LEAD_S)
 
     async def arm(self) -> None:
         """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
@@ -259,19 +273,18 @@ class Fleet:
 
     async def _ticks(self) -> None:
         period = 1.0 / self.rate_hz
-        duration = self.show.duration_s
         last_led = {k: np.full(3, -100) for k in self.slot}
         started = set()
         status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
         deadline = time.monotonic()
         while not self._abort.is_set():
-            now = time.monotonic()
+            now = self.clock.now()
             t = max(0.0, now - self.t0)
-            if t > duration + 1.0:
+            if self.leg.ended(t):
                 break
             flying = list(self.slot)  # a drone taken out of the show gets no more setpoints
-            pos, vel, acc = self._local_setpoints(flying, min(t, duration))
+            pos, vel, acc = self._local_setpoints(flying, t)
             for n, k in enumerate(flying):
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])
@@ -279,7 +292,7 @@ class Fleet:
                 if now >= self.t0 and k not in started:
                     started.add(k)
                     self.record.start_skew_s[s.sysid] = now - self.t0
-            colors = self.show.lights.evaluate(min(t, duration))
+            colors = self.leg.colors_at(t, self.show.lights)
             for k in flying:
                 c = colors[self.slot[k]].astype(int)
                 if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
@@ -299,9 +312,16 @@ class Fleet:
             deadline = max(deadline + period, time.monotonic() - period)
             await asyncio.sleep(max(0.0, deadline - time.monotonic()))
 
+    def _planned(self, t: float) -> np.ndarray:
+        """Where the leg puts every show slot now (N, 3; NaN for slots it does not fly)."""
+        planned = np.full((self.show.drones, 3), np.nan)
+        slots = list(range(self.show.drones)) if self.leg.slot_rows is None else self.leg.slot_rows.tolist()
+        planned[slots] = self.leg.kinematics(t, slots)[0]
+        return planned
+
     async def _observe(self, flying: list[int], t: float) -> None:
         h = self.show.frame.heading_deg
-        planned = self.show.trajectory.evaluate(min(t, self.show.duration_s))
+        planned = self._planned(t)
         flown = np.full_like(planned, np.nan)
         heard = []
         for k in flying:
@@ -389,8 +409,52 @@ class Fleet:
         await asyncio.gather(*(s.action.land() for s in self.sessions), return_exceptions=True)
 
     def abort(self) -> None:
-        """End the streaming loop; the caller then lands everyone (``fly`` does)."""
+        """End the streaming loop at once; the caller then lands everyone where they are (``fly``
+        does). The certified way down is ``abort_to_ground``."""
         self._abort.set()
+
+    # --- ways out on the plan: pause, resume, abort to the ground -------------------------------
+
+    def _event(self, t: float, text: str) -> None:
+        self.record.events.append(f"t={t:.1f} s {text}")
+
+    async def pause(self) -> bool:
+        """Slow the show clock to a stop: every drone stops on its certified path, within the
+        show's acceleration and jerk limits. False if already paused or not started."""
+        return self.t0 is not None and self._apply(ways_out.paused(self.leg, self.show, self.clock.elapsed()))
+
+    async def resume(self) -> bool:
+        """Speed the show clock up again from a pause. False if not paused (or on the way down)."""
+        return self.t0 is not None and self._apply(ways_out.resumed(self.leg, self.show, self.clock.elapsed()))
+
+    def _apply(self, change: tuple[Leg, str] | None) -> bool:
+        if change is None:
+            return False
+        self.leg, text = change
+        self._event(self.clock.elapsed(), text)
+        return True
+
+    async def abort_to_ground(self) -> bool:
+        """The default emergency (Ctrl-C in ``dls fly``): stop on the plan, then fly the certified
+        way down (``planner.descent``) to the ground slots; the stream ends when all are down and
+        ``finish`` disarms them. If no certified way is found the drones stay paused, at rest and
+        apart on the plan, and the event says so. False if already on the way down."""
+        if self.t0 is None or self.leg.kind == "abort":
+            return False
+        await self.pause()
+        t = self.clock.elapsed()
+        colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
+        started = time.perf_counter()
+        try:
+            change = await asyncio.get_running_loop().run_in_executor(
+                None, ways_out.way_down, self.leg, self.show, sorted(self.slot.values()), t + 0.1, colors
+            )
+        except SeparationError as exc:
+            self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
+            return False
+        self.leg, text = change
+        self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
+        return True
 
     # --- emergencies: each is a MAVSDK action, so it works on PX4 and on the simulator alike ---
 

@@ -22,6 +22,8 @@ from planner.trajectory import HoldStage, Trajectory
 from planner.transition import line, plan_transition
 
 PHASE_KINDS = ("takeoff", "transition", "hold", "return", "landing")
+#: Staging height for shows that say none (imported ones without a takeoff phase), as in [fleet].
+DEFAULT_STAGING_LIFT_M = 6.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +59,15 @@ class Show:
     @property
     def landing_slots_m(self) -> np.ndarray:
         return self.trajectory.stages[-1].end_m
+
+    @property
+    def staging_lift_m(self) -> float:
+        """Height of the staging layer above the ground slots: where the takeoff ends, where
+        spares wait and where a way down (planner.descent) gathers the drones."""
+        takeoff = next((p for p in self.phases if p.kind == "takeoff"), None)
+        if takeoff is None:
+            return DEFAULT_STAGING_LIFT_M
+        return float(np.median(self.trajectory.evaluate(takeoff.end_s)[:, 2] - self.slots_m[:, 2]))
 
 
 def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: str) -> None:

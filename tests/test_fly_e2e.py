@@ -294,3 +294,64 @@ def test_ground_setup_names_a_drone_without_a_home_and_matches_the_rest():
     far = homes.copy()
     far[3] = [3.0, 4.0, 0]
     assert match_slots(far, slots, [11, 12, 13, 14])[1][-1].startswith("drone 14: 4.0 m from the nearest free slot 1")
+
+
+def _ground_spacing(sim) -> float:
+    from scipy.spatial.distance import pdist
+
+    return float(pdist(sim.dyn.pos[:, :2]).min())
+
+
+@pytest.mark.slow
+def test_abort_in_a_vertical_formation_lands_everyone_apart_on_a_certified_way_down(digits):
+    """Aborting during the '1' (a vertical stroke: drones share columns) used to land them on
+    each other; the way down keeps the separation in the air and on the ground."""
+    hold = next(p for p in digits.phases if p.name == "one")
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + hold.start_s + 0.5)
+        assert await fleet.abort_to_ground()
+        assert not await fleet.abort_to_ground()  # once is enough
+        await task  # the stream ends when the way down has
+        await fleet.finish()
+        return fleet.record
+
+    record, sim = run(digits, body)
+    assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+    assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3  # ground slots, not in place
+    assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
+    assert record.tracking_error().max() < 0.5  # the way down is flown as planned
+    kinds = [e.split(" ", 3)[2] for e in record.events]
+    assert kinds == ["pause:", "abort:"], record.events
+    assert "certified" in record.events[1]
+
+
+@pytest.mark.slow
+def test_pause_and_resume_keep_the_drones_on_their_paths(digits):
+    move = next(p for p in digits.phases if p.name == "to two")
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + move.start_s + 1.5)
+        assert await fleet.pause()
+        stop = fleet.t0 + fleet.leg.start_s + fleet.leg.warp.ramps[-1].t1_s
+        await asyncio.sleep(stop - time.monotonic() + 1.5)
+        still = sim.dyn.pos.copy()
+        await asyncio.sleep(2.0)
+        moved_while_paused = float(np.abs(sim.dyn.pos - still).max())
+        assert await fleet.resume()
+        await task
+        await fleet.finish()
+        return fleet.record, moved_while_paused
+
+    (record, moved), sim = run(digits, body)
+    assert moved < 0.1  # at rest while paused
+    assert record.tracking_error().max() < 0.5
+    assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
+    assert not sim.dyn.armed.any()
+    assert [e.split(" ", 3)[2] for e in record.events] == ["pause:", "resume:"]

@@ -1,0 +1,83 @@
+"""The show clock, and what the drones fly on it.
+
+One start instant ``t0`` on CLOCK_MONOTONIC (which every process on the machine reads alike, so
+GCS worker shards share it); the clock's seconds since then drive a ``Leg``: the show itself,
+possibly warped by pauses, or the certified way down after an abort.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from planner.lights import LightProgram
+from planner.trajectory import Trajectory
+from planner.warp import Warp
+
+
+@dataclass
+class ShowClock:
+    """Seconds since the start instant; ``now`` is the time source (tests may drive it)."""
+
+    t0: float | None = None
+    now: Callable[[], float] = time.monotonic
+
+    def elapsed(self, now: float | None = None) -> float:
+        return (self.now() if now is None else now) - self.t0
+
+    def start_in(self, lead_s: float) -> float:
+        self.t0 = self.now() + lead_s
+        return self.t0
+
+
+@dataclass(frozen=True)
+class Leg:
+    """A trajectory flown from clock time ``start_s`` through ``warp``. Its rows are show slots,
+    or with ``slot_rows`` the listed slots (row k flies slot ``slot_rows[k]``). Lights follow the
+    show's program on show time, or stay at ``colors`` (per slot) on a way out."""
+
+    trajectory: Trajectory
+    start_s: float = 0.0
+    warp: Warp = field(default_factory=Warp)
+    slot_rows: np.ndarray | None = None
+    colors: np.ndarray | None = None
+    kind: str = "show"
+
+    def rows(self, slots: list[int]) -> np.ndarray:
+        if self.slot_rows is None:
+            return np.asarray(slots, dtype=np.intp)
+        index = {int(s): k for k, s in enumerate(self.slot_rows)}
+        return np.array([index[s] for s in slots], dtype=np.intp)
+
+    def flies(self, slot: int) -> bool:
+        return self.slot_rows is None or slot in set(self.slot_rows.tolist())
+
+    def state(self, t_s: float) -> tuple[float, float, float]:
+        """Show time on this leg's trajectory, its rate and the rate's derivative."""
+        tau, r, dr, _ = self.warp.state(t_s - self.start_s)
+        return tau, r, dr
+
+    def kinematics(self, t_s: float, slots: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (show frame) of these slots at clock time ``t_s``."""
+        tau, r, dr = self.state(t_s)
+        rows, traj = self.rows(slots), self.trajectory
+        tau = min(max(tau, 0.0), traj.duration_s)
+        p, v, a = (traj.evaluate(tau, d)[rows] for d in (0, 1, 2))
+        return p, v * r, a * r * r + v * dr
+
+    def colors_at(self, t_s: float, lights: LightProgram) -> np.ndarray:
+        """Every show slot's colour: the show's program on show time (held while paused), or the
+        colours a way out keeps."""
+        if self.colors is not None:
+            return self.colors
+        return lights.evaluate(self.state(t_s)[0])
+
+    def ended(self, t_s: float, hold_s: float = 1.0) -> bool:
+        """``hold_s`` past the end of its trajectory (a paused leg never ends)."""
+        return self.state(t_s)[0] > self.trajectory.duration_s + hold_s
+
+    def warped(self, warp: Warp) -> Leg:
+        return replace(self, warp=warp)

@@ -1,0 +1,58 @@
+"""Ways off the plan that stay certified: pause, resume, and the way down after an abort.
+
+Each takes the leg being flown and returns the leg to fly instead, with a sentence for the flight
+record. They are computed once, where the whole fleet is known (``Fleet``, or the coordinator of a
+``ShardedFleet``, which sends the new leg to its workers), so every drone flies the same one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fleet.clock import Leg
+from planner.descent import plan_descent
+from planner.show import Show
+from planner.warp import plan_pause, plan_resume
+
+
+def _bounds(maxima: dict[str, float]) -> str:
+    return f"accel <= {maxima['a_mps2']:.2f} m/s^2, jerk <= {maxima['j_mps3']:.2f} m/s^3"
+
+
+def paused(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
+    """The show clock slowed to a stop from clock time ``t_s``: every drone stops on its certified
+    path. None if the leg is already paused."""
+    if leg.warp.paused:
+        return None
+    ramp, maxima = plan_pause(leg.trajectory, show.limits, leg.warp, t_s - leg.start_s)
+    return leg.warped(leg.warp.then(ramp)), (
+        f"pause: stopped on the plan at t={leg.start_s + ramp.t1_s:.1f} s "
+        f"(ramp {ramp.duration_s:g} s from t={leg.start_s + ramp.t0_s:.1f} s; {_bounds(maxima)})"
+    )
+
+
+def resumed(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
+    """The show clock back to full speed from a pause. None if not paused, or on a way down."""
+    if not leg.warp.paused or leg.kind != "show":
+        return None
+    ramp, maxima = plan_resume(leg.trajectory, show.limits, leg.warp, t_s - leg.start_s)
+    return leg.warped(leg.warp.then(ramp)), (
+        f"resume: full speed again at t={leg.start_s + ramp.t1_s:.1f} s (ramp {ramp.duration_s:g} s; {_bounds(maxima)})"
+    )
+
+
+def way_down(paused_leg: Leg, show: Show, slots: list[int], t_s: float, colors: np.ndarray) -> tuple[Leg, str]:
+    """The certified way down for the drones flying ``slots``, from where the paused leg stops
+    them to the show's ground slots, starting once they stand still (and not before ``t_s``).
+    Raises SeparationError when none is found."""
+    stop = paused_leg.warp.ramps[-1]
+    stop_t = paused_leg.start_s + stop.t1_s
+    tau = min(max(stop.tau1_s, 0.0), paused_leg.trajectory.duration_s)
+    start_m = paused_leg.trajectory.evaluate(tau)[paused_leg.rows(slots)]
+    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits)
+    begin = max(stop_t, t_s)
+    leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort")
+    return leg, (
+        f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart; "
+        f"descending from t={begin:.1f} s for {descent.duration_s:.1f} s"
+    )
