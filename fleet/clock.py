@@ -35,9 +35,10 @@ class ShowClock:
 
 @dataclass(frozen=True)
 class Leg:
-    """A trajectory flown from clock time ``start_s`` through ``warp``. Its rows are show slots,
-    or with ``slot_rows`` the listed slots (row k flies slot ``slot_rows[k]``). Lights follow the
-    show's program on show time, or stay at ``colors`` (per slot) on a way out."""
+    """A trajectory flown from clock time ``start_s`` through ``warp`` (before it, ``previous``
+    is flown). Its rows are show slots, or with ``slot_rows`` the listed slots (row k flies slot
+    ``slot_rows[k]``). Lights follow the show's program on show time, or stay at ``colors`` (per
+    slot) on a way out."""
 
     trajectory: Trajectory
     start_s: float = 0.0
@@ -45,6 +46,7 @@ class Leg:
     slot_rows: np.ndarray | None = None
     colors: np.ndarray | None = None
     kind: str = "show"
+    previous: Leg | None = None
 
     def rows(self, slots: list[int]) -> np.ndarray:
         if self.slot_rows is None:
@@ -62,6 +64,8 @@ class Leg:
 
     def kinematics(self, t_s: float, slots: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration (show frame) of these slots at clock time ``t_s``."""
+        if t_s < self.start_s and self.previous is not None:
+            return self.previous.kinematics(t_s, slots)
         tau, r, dr = self.state(t_s)
         rows, traj = self.rows(slots), self.trajectory
         tau = min(max(tau, 0.0), traj.duration_s)

@@ -16,8 +16,10 @@ import time
 
 import numpy as np
 
+from fleet import ways_out
+from fleet.clock import Leg, ShowClock
 from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
-from planner.errors import InputError
+from planner.errors import InputError, SeparationError
 from planner.show import Show
 
 #: Sessions per worker process. MAVSDK 4 broadcasts each system's PING on every connection of
@@ -88,12 +90,17 @@ class ShardedFleet:
         self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
-        self.t0: float | None = None
+        self.clock = ShowClock()
+        self.leg = Leg(show.trajectory)  # the coordinator plans every change of leg; workers fly it
         self.record = FlightRecord()
         self._states: dict[int, list[DroneState]] = {}
         self._alerts: dict[int, list[str]] = {}
         self._streaming: set[int] = set()
         self._ended = asyncio.Event()
+
+    @property
+    def t0(self) -> float | None:
+        return self.clock.t0
 
     def _on_state(self, worker: _Worker, payload) -> None:
         k = self.workers.index(worker)
@@ -141,7 +148,7 @@ class ShardedFleet:
         self._streaming = set(range(len(self.workers)))
         self._ended.clear()
         await self._all("arm")
-        self.t0 = time.monotonic() + START_LEAD_S
+        self.clock.start_in(START_LEAD_S)
         await self._all("go", *[(self.t0,)] * len(self.workers))
 
     async def stream(self) -> None:
@@ -154,6 +161,39 @@ class ShardedFleet:
     def abort(self) -> None:
         for w in self.workers:
             w.conn.send(("abort", ()))
+
+    async def _fly_leg(self, change: tuple[Leg, str] | None, t: float) -> bool:
+        if change is None:
+            return False
+        self.leg, text = change
+        self.record.events.append(f"t={t:.1f} s {text}")
+        await self._all("leg", *[(self.leg,)] * len(self.workers))
+        return True
+
+    async def pause(self) -> bool:
+        t = self.clock.elapsed()
+        return self.t0 is not None and await self._fly_leg(ways_out.paused(self.leg, self.show, t), t)
+
+    async def resume(self) -> bool:
+        t = self.clock.elapsed()
+        return self.t0 is not None and await self._fly_leg(ways_out.resumed(self.leg, self.show, t), t)
+
+    async def abort_to_ground(self) -> bool:
+        """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once."""
+        if self.t0 is None or self.leg.kind == "abort":
+            return False
+        await self.pause()
+        t = self.clock.elapsed()
+        slots = sorted(s.slot for s in self.snapshot() if s.slot is not None)
+        colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
+        try:
+            change = await asyncio.get_running_loop().run_in_executor(
+                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, colors
+            )
+        except SeparationError as exc:
+            self.record.events.append(f"t={t:.1f} s abort: no certified way down ({exc}); holding on the plan")
+            return False
+        return await self._fly_leg(change, t)
 
     async def land_all(self) -> None:
         await self._all("land_all")
@@ -181,7 +221,9 @@ class ShardedFleet:
     async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
         """Land everyone, wait until all are disarmed, and merge the workers' flight records."""
         records = await self._all("finish", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 120.0)
+        events = self.record.events
         self.record = FlightRecord.merge(records)  # each worker's record holds its share of the slots
+        self.record.events = events
         return self.record
 
     async def fly(self) -> FlightRecord:
@@ -265,6 +307,9 @@ class _Serve:
 
     async def do_go(self, t0: float) -> None:
         self.fleet.t0 = t0
+
+    async def do_leg(self, leg: Leg) -> None:
+        self.fleet.leg = leg
 
     async def do_land_all(self) -> None:
         await self.fleet.land_all()

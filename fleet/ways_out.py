@@ -21,8 +21,8 @@ def _bounds(maxima: dict[str, float]) -> str:
 
 def paused(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
     """The show clock slowed to a stop from clock time ``t_s``: every drone stops on its certified
-    path. None if the leg is already paused."""
-    if leg.warp.paused:
+    path. None if the leg is already paused (or has not begun: a way down about to start)."""
+    if leg.warp.paused or t_s < leg.start_s:
         return None
     ramp, maxima = plan_pause(leg.trajectory, show.limits, leg.warp, t_s - leg.start_s)
     return leg.warped(leg.warp.then(ramp)), (
@@ -51,7 +51,7 @@ def way_down(paused_leg: Leg, show: Show, slots: list[int], t_s: float, colors: 
     start_m = paused_leg.trajectory.evaluate(tau)[paused_leg.rows(slots)]
     descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits)
     begin = max(stop_t, t_s)
-    leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort")
+    leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)
     return leg, (
         f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart; "
         f"descending from t={begin:.1f} s for {descent.duration_s:.1f} s"

@@ -303,8 +303,9 @@ def sim_offline(show) -> int:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    from gcs.fly import fly_show
+    from gcs.fly import ScriptedEvent, fly_show
 
+    events = [ScriptedEvent.parse(e) for e in args.event]
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
     if args.rate < 1:
@@ -319,6 +320,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         sim=args.sim,
         rate_hz=args.rate,
         workers=args.workers,
+        events=events,
     )
 
 
@@ -427,6 +429,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="GCS worker processes sharing the MAVSDK sessions (default: one per 50 drones, none up to 50)",
     )
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
+    fl.add_argument(
+        "--event",
+        action="append",
+        default=[],
+        metavar="KIND@T",
+        help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
+        "down, as Ctrl-C), land:SYSID@T; repeat for more",
+    )
     fl.set_defaults(run=cmd_fly)
 
     d = sub.add_parser("demo", help="plan a built-in show, draw it and fly it in simulation (the README's main job)")

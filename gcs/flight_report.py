@@ -29,6 +29,7 @@ def summary(record: FlightRecord, show) -> dict:
         "setpoint_interval_p99_s": float(np.percentile(gaps, 99)),
         "led_messages": record.leds_sent,
         "alerts": record.alerts[:20],
+        "events": record.events,
     }
 
 

@@ -5,10 +5,12 @@ from __future__ import annotations
 import asyncio
 import json
 import re
+import signal
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from fleet.ports import free_port_block, listen_urls
@@ -96,13 +98,54 @@ class SimProcess:
             err.close()
 
 
+@dataclass(frozen=True)
+class ScriptedEvent:
+    """``--event KIND[:SYSID]@T``: a command at clock time T (seconds after the show's start)."""
+
+    kind: str  # pause | resume | abort | land
+    t_s: float
+    sysid: int | None = None
+
+    KINDS = ("pause", "resume", "abort", "land")
+
+    @classmethod
+    def parse(cls, text: str) -> ScriptedEvent:
+        m = re.fullmatch(r"([a-z]+)(?::(\d+))?@([0-9.]+)", text.strip())
+        kind, sysid, when = (m.group(1), m.group(2), m.group(3)) if m else (None, None, None)
+        if kind not in cls.KINDS or (kind == "land") != (sysid is not None):
+            raise InputError(
+                f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or land:SYSID@SECONDS "
+                "(e.g. --event pause@20 --event land:5@12)"
+            )
+        try:
+            t = float(when)
+        except ValueError:
+            raise InputError(f"--event {text}: {when!r} is not a time in seconds after the start") from None
+        return cls(kind, t, int(sysid) if sysid else None)
+
+    async def apply(self, fleet) -> None:
+        if self.kind == "land":
+            await fleet.land_one(self.sysid)
+        elif self.kind == "abort":
+            await fleet.abort_to_ground()
+        else:
+            await getattr(fleet, self.kind)()
+
+
 def fly_show(
-    show, show_path: Path, out_dir: Path, urls: list[str], sim: bool, rate_hz: float = 20.0, workers: int | None = None
+    show,
+    show_path: Path,
+    out_dir: Path,
+    urls: list[str],
+    sim: bool,
+    rate_hz: float = 20.0,
+    workers: int | None = None,
+    events: list[ScriptedEvent] = (),
 ) -> int:
     proc = SimProcess(show_path, show.drones) if sim else None
     try:
         urls = proc.urls if proc else urls
-        record = asyncio.run(_fly(show, urls, rate_hz, workers))
+        record = asyncio.run(_fly(show, urls, rate_hz, workers, list(events)))
     finally:
         if proc:
             proc.stop()
@@ -116,6 +159,8 @@ def fly_show(
         f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
         f"setpoints {report['setpoint_rate_hz']:.1f} Hz"
     )
+    for event in record.events:
+        print(f"  {event}")
     print(f"flight report: {picture} {out_dir / 'flight.json'}")
     return 0
 
@@ -127,10 +172,41 @@ def open_fleet(show, urls: list[str], rate_hz: float, workers: int | None = None
     return ShardedFleet(show, urls, rate_hz, workers)
 
 
-async def _fly(show, urls: list[str], rate_hz: float, workers: int | None = None):
+async def _fly(show, urls: list[str], rate_hz: float, workers: int | None, events: list[ScriptedEvent]):
+    """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
+    down, twice lands every drone where it is. Every end comes to ``finish``."""
     fleet = open_fleet(show, urls, rate_hz, workers)
+    loop = asyncio.get_running_loop()
+    interrupts = 0
+
+    def on_interrupt() -> None:
+        nonlocal interrupts
+        interrupts += 1
+        if interrupts == 1:
+            print("dls: abort: stopping on the plan, then down to the ground slots (Ctrl-C again lands in place)")
+            loop.create_task(fleet.abort_to_ground())
+        else:
+            print("dls: landing every drone where it is")
+            fleet.abort()
+
     try:
         await fleet.connect()
-        return await fleet.fly()
+        await fleet.preflight()
+        await fleet.start()
+        loop.add_signal_handler(signal.SIGINT, on_interrupt)
+        scripted = loop.create_task(_scripted(fleet, events))
+        try:
+            await fleet.stream()
+        finally:
+            scripted.cancel()
+            await fleet.finish()
+        return fleet.record
     finally:
+        loop.remove_signal_handler(signal.SIGINT)
         await fleet.close()
+
+
+async def _scripted(fleet, events: list[ScriptedEvent]) -> None:
+    for event in sorted(events, key=lambda e: e.t_s):
+        await asyncio.sleep(max(0.0, fleet.t0 + event.t_s - time.monotonic()))
+        await event.apply(fleet)

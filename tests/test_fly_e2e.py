@@ -305,7 +305,8 @@ def _ground_spacing(sim) -> float:
 @pytest.mark.slow
 def test_abort_in_a_vertical_formation_lands_everyone_apart_on_a_certified_way_down(digits):
     """Aborting during the '1' (a vertical stroke: drones share columns) used to land them on
-    each other; the way down keeps the separation in the air and on the ground."""
+    each other; the way down keeps the separation in the air and on the ground. Sharded over two
+    GCS processes: the coordinator plans the way down for both."""
     hold = next(p for p in digits.phases if p.name == "one")
 
     async def body(fleet, sim):
@@ -319,19 +320,19 @@ def test_abort_in_a_vertical_formation_lands_everyone_apart_on_a_certified_way_d
         await fleet.finish()
         return fleet.record
 
-    record, sim = run(digits, body)
+    record, sim = run(digits, body, workers=2)
     assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
     assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3  # ground slots, not in place
     assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
     assert record.tracking_error().max() < 0.5  # the way down is flown as planned
-    kinds = [e.split(" ", 3)[2] for e in record.events]
-    assert kinds == ["pause:", "abort:"], record.events
+    assert [e.split(" ", 3)[2] for e in record.events] == ["pause:", "abort:"], record.events
     assert "certified" in record.events[1]
 
 
 @pytest.mark.slow
-def test_pause_and_resume_keep_the_drones_on_their_paths(digits):
+def test_pause_resume_then_abort_keep_the_drones_on_certified_paths(digits):
     move = next(p for p in digits.phases if p.name == "to two")
+    later = next(p for p in digits.phases if p.name == "to three")
 
     async def body(fleet, sim):
         await fleet.preflight()
@@ -339,19 +340,25 @@ def test_pause_and_resume_keep_the_drones_on_their_paths(digits):
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + move.start_s + 1.5)
         assert await fleet.pause()
+        assert not await fleet.pause()
         stop = fleet.t0 + fleet.leg.start_s + fleet.leg.warp.ramps[-1].t1_s
-        await asyncio.sleep(stop - time.monotonic() + 1.5)
+        await asyncio.sleep(stop - time.monotonic() + 1.0)
         still = sim.dyn.pos.copy()
         await asyncio.sleep(2.0)
         moved_while_paused = float(np.abs(sim.dyn.pos - still).max())
         assert await fleet.resume()
+        resumed_at = fleet.leg.warp.ramps[-1]
+        # The rest of the show comes as late as the pause lasted; abort in the middle of a move.
+        late = (resumed_at.t1_s - resumed_at.tau1_s) + fleet.leg.start_s
+        await asyncio.sleep(fleet.t0 - time.monotonic() + later.start_s + late + 2.0)
+        assert await fleet.abort_to_ground()
         await task
         await fleet.finish()
         return fleet.record, moved_while_paused
 
     (record, moved), sim = run(digits, body)
     assert moved < 0.1  # at rest while paused
-    assert record.tracking_error().max() < 0.5
+    assert record.tracking_error().max() < 0.5  # stopping, resuming and the way down flown as planned
     assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
-    assert not sim.dyn.armed.any()
-    assert [e.split(" ", 3)[2] for e in record.events] == ["pause:", "resume:"]
+    assert not sim.dyn.armed.any() and _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
+    assert [e.split(" ", 3)[2] for e in record.events] == ["pause:", "resume:", "pause:", "abort:"], record.events
