@@ -23,6 +23,7 @@ from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.session import Session
 from planner.assignment import assign
+from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local
 from planner.show import Show
@@ -223,12 +224,14 @@ class Fleet:
                 problems.append(
                     f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
                 )
+        return problems, await self.homes_show_m()
+
+    async def homes_show_m(self) -> np.ndarray:
+        """Every drone's home (its GPS home position) in the show frame, on the ground: (N, 3)."""
         f = self.show.frame
-        homes = []
-        for s in self.sessions:
-            lat, lon = await s.home_latlon()
-            homes.append(latlon_to_local(np.array([[lat, lon]]), f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)[0])
-        return problems, np.column_stack([np.array(homes).reshape(-1, 2), np.zeros(len(homes))])
+        latlon = np.array([await s.home_latlon() for s in self.sessions]).reshape(-1, 2)
+        local = latlon_to_local(latlon, f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)
+        return np.column_stack([local.reshape(-1, 2), np.zeros(len(latlon))])
 
     def take_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
         """Fly session k from show slot ``slot_of[k]``; ``homes`` (show frame) are their origins."""
@@ -454,6 +457,40 @@ class Fleet:
             return False
         self.leg, text = change
         self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
+        return True
+
+    async def recover(self, telemetry_s: float = 3.0) -> bool:
+        """A GCS started again while drones are in the air (after losing the first one, PX4's
+        offboard-loss failsafe holds them): read where each is, give each its slot from its home,
+        and bring the airborne ones down on a certified way (``planner.descent``) from where they
+        hover. Then ``stream`` flies it and ``finish`` disarms them. False if none is airborne."""
+        end = time.monotonic() + telemetry_s
+        while time.monotonic() < end and not all(s.telemetry.t for s in self.sessions):
+            await asyncio.sleep(0.1)
+        await asyncio.gather(*(s.apply_show_params() for s in self.sessions))
+        homes = await self.homes_show_m()
+        slot_of, _ = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
+        self.take_slots(slot_of, homes)
+        self.refresh_status()
+        ned = np.array([s.telemetry.pos_ned_m for s in self.sessions])
+        pos = ned_to_show(ned, self.show.frame.heading_deg) + homes
+        airborne = [k for k in slot_of if self.sessions[k].telemetry.armed and pos[k, 2] > 0.5]
+        if not airborne:
+            return False
+        descent = plan_descent(pos[airborne], self.show.slots_m, self.show.staging_lift_m, self.show.limits)
+        self.slot = {k: slot_of[k] for k in airborne}
+        dark = np.zeros((self.show.drones, 3), dtype=np.uint8)
+        slots = np.array([slot_of[k] for k in airborne])
+        self.leg = Leg(descent.trajectory, 0.0, slot_rows=slots, colors=dark, kind="abort")
+        first = self._local_setpoints(airborne, 0.0)
+        await asyncio.gather(*(self.sessions[k].setpoint(*(x[n] for x in first)) for n, k in enumerate(airborne)))
+        await asyncio.gather(*(self.sessions[k].offboard.start() for k in airborne))
+        self.clock.start_in(START_LEAD_S)
+        self._event(
+            0.0,
+            f"recover: {len(airborne)} drones in the air taken over; way down certified "
+            f"{descent.report.min_distance_m:.2f} m apart, {descent.duration_s:.1f} s",
+        )
         return True
 
     # --- emergencies: each is a MAVSDK action, so it works on PX4 and on the simulator alike ---

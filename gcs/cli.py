@@ -306,6 +306,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from gcs.fly import ScriptedEvent, fly_show
 
     events = [ScriptedEvent.parse(e) for e in args.event]
+    if args.recover and (args.sim or args.workers or events):
+        raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
     if args.rate < 1:
@@ -321,6 +323,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         workers=args.workers,
         events=events,
+        recover=args.recover,
     )
 
 
@@ -429,6 +432,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="GCS worker processes sharing the MAVSDK sessions (default: one per 50 drones, none up to 50)",
     )
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")
+    fl.add_argument(
+        "--recover",
+        action="store_true",
+        help="drones are still in the air from a GCS that was lost: take them over and bring them down on a "
+        "certified way",
+    )
     fl.add_argument(
         "--event",
         action="append",

@@ -141,14 +141,17 @@ def fly_show(
     rate_hz: float = 20.0,
     workers: int | None = None,
     events: list[ScriptedEvent] = (),
+    recover: bool = False,
 ) -> int:
     proc = SimProcess(show_path, show.drones) if sim else None
     try:
         urls = proc.urls if proc else urls
-        record = asyncio.run(_fly(show, urls, rate_hz, workers, list(events)))
+        record = asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover))
     finally:
         if proc:
             proc.stop()
+    if not record.t_s:
+        return 0
     out_dir = Path(out_dir)
     report = summary(record, show)
     picture = render_report(record, show, out_dir / "flight.png")
@@ -172,10 +175,14 @@ def open_fleet(show, urls: list[str], rate_hz: float, workers: int | None = None
     return ShardedFleet(show, urls, rate_hz, workers)
 
 
-async def _fly(show, urls: list[str], rate_hz: float, workers: int | None, events: list[ScriptedEvent]):
+async def _fly(
+    show, urls: list[str], rate_hz: float, workers: int | None, events: list[ScriptedEvent], recover: bool = False
+):
     """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
-    down, twice lands every drone where it is. Every end comes to ``finish``."""
-    fleet = open_fleet(show, urls, rate_hz, workers)
+    down, twice lands every drone where it is. Every end comes to ``finish``. With ``recover``
+    the drones are already flying (a GCS lost mid-show): they are brought down instead."""
+    # A recovery is short and once: one process takes every link (Fleet.recover).
+    fleet = Fleet(show, urls, rate_hz) if recover else open_fleet(show, urls, rate_hz, workers)
     loop = asyncio.get_running_loop()
     interrupts = 0
 
@@ -191,8 +198,13 @@ async def _fly(show, urls: list[str], rate_hz: float, workers: int | None, event
 
     try:
         await fleet.connect()
-        await fleet.preflight()
-        await fleet.start()
+        if recover:
+            if not await fleet.recover():
+                print("dls: no drone is in the air; nothing to recover")
+                return fleet.record
+        else:
+            await fleet.preflight()
+            await fleet.start()
         loop.add_signal_handler(signal.SIGINT, on_interrupt)
         scripted = loop.create_task(_scripted(fleet, events))
         try:

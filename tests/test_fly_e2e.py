@@ -362,3 +362,49 @@ def test_pause_resume_then_abort_keep_the_drones_on_certified_paths(digits):
     assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
     assert not sim.dyn.armed.any() and _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
     assert [e.split(" ", 3)[2] for e in record.events] == ["pause:", "resume:", "pause:", "abort:"], record.events
+
+
+@pytest.mark.slow
+def test_a_gcs_started_again_brings_the_held_drones_down_on_a_certified_way(digits):
+    """The GCS dies during the '1': PX4's offboard-loss failsafe (Hold, set at preflight) keeps
+    the drones in the air where they stopped; a new GCS attaches and lands them apart."""
+    hold = next(p for p in digits.phases if p.name == "one")
+    sim, urls = fleet_for_show(digits)
+    sim.start()
+
+    async def first_gcs():
+        fleet = Fleet(digits, urls)
+        try:
+            await fleet.connect()
+            await fleet.preflight()
+            await fleet.start()
+            task = asyncio.create_task(fleet.stream())
+            await asyncio.sleep(fleet.t0 - time.monotonic() + hold.start_s + 0.5)
+            fleet.abort()  # the GCS is gone: no setpoints, no landing
+            await task
+        finally:
+            await fleet.close()
+
+    async def second_gcs():
+        await asyncio.sleep(4.0)  # PX4's failsafe acts after COM_OF_LOSS_T
+        airborne_modes = {v.mode_name for v in sim.vehicles if sim.dyn.pos[v.index, 2] < -1.0}
+        fleet = Fleet(digits, urls)
+        try:
+            await fleet.connect()
+            assert await fleet.recover()
+            await fleet.stream()
+            await fleet.finish()
+            return airborne_modes, fleet.record
+        finally:
+            await fleet.close()
+
+    try:
+        asyncio.run(first_gcs())
+        modes, record = asyncio.run(second_gcs())
+    finally:
+        sim.stop()
+    assert modes == {"HOLD"}
+    assert len(record.slot_of_drone) == 16 and record.events[0].split(" ")[2] == "recover:"
+    assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
+    assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
+    assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
