@@ -30,45 +30,52 @@ ROOT = Path(__file__).resolve().parent.parent
 ACTIONS = {"land": 4, "hold": 5}
 
 
-def cut_at(show, action: str, t_cut: float, watch_s: float = 12.0) -> dict:
+def cut_at(show, action: str, t_cut: float, settle_s: float = 10.0, limit_s: float = 90.0) -> dict:
     sim, urls = fleet_for_show(show)
     sim.start()
     session.SHOW_PARAMS_INT["COM_OBL_RC_ACT"] = ACTIONS[action]
 
     async def main():
         fleet = Fleet(show, urls)
-        try:
-            await fleet.connect()
-            await fleet.preflight()
-            await fleet.start()
-            task = asyncio.create_task(fleet.stream())
-            await asyncio.sleep(fleet.t0 - time.monotonic() + t_cut)
-            fleet.abort()  # the GCS stops: no more setpoints, no landing command
-            await task
-            closest, end = np.inf, time.monotonic() + watch_s
-            while time.monotonic() < end:
-                with sim.lock:
-                    pos = sim.dyn.pos.copy()
-                up = pos[:, 2] < -0.5
-                if up.sum() > 1:
-                    closest = min(closest, float(pdist(pos[up]).min()))
-                await asyncio.sleep(0.05)
+        await fleet.connect()
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + t_cut)
+        fleet.abort()
+        await task
+        # The GCS dies: its MAVSDK instance goes too (while it lives, MAVSDK's offboard plugin
+        # repeats the last setpoint by itself, so PX4 would never see the loss).
+        await fleet.close()
+        # Watch until every drone is down (Land) or has stood still for settle_s (Hold).
+        closest, pair, cut, still_since = np.inf, None, time.monotonic(), None
+        while time.monotonic() < cut + limit_s:
             with sim.lock:
-                pos = sim.dyn.pos.copy()
-            down = pos[:, 2] > -0.3
-            ground = float(pdist(pos[down, :2]).min()) if down.sum() > 1 else float("nan")
-            modes = sorted({v.mode_name for v in sim.vehicles})
-            await fleet.land_all()  # tidy up for the next run
-            return {
-                "action": action,
-                "t_cut_s": t_cut,
-                "min_airborne_m": round(closest, 2),
-                "ground_spacing_m": round(ground, 2),
-                "airborne": int((~down).sum()),
-                "modes": modes,
-            }
-        finally:
-            await fleet.close()
+                pos, speed = sim.dyn.pos.copy(), float(np.abs(sim.dyn.vel).max())
+            up = np.flatnonzero(pos[:, 2] < -0.5)
+            if len(up) > 1:
+                d = pdist(pos[up])
+                if d.min() < closest:
+                    i, j = np.triu_indices(len(up), 1)
+                    closest, pair = float(d.min()), (int(up[i[d.argmin()]]) + 1, int(up[j[d.argmin()]]) + 1)
+            still_since = (still_since or time.monotonic()) if speed < 0.05 else None
+            if not len(up) or still_since and time.monotonic() - still_since > settle_s:
+                break
+            await asyncio.sleep(0.05)
+        with sim.lock:
+            pos = sim.dyn.pos.copy()
+        down = pos[:, 2] > -0.3
+        ground = float(pdist(pos[down, :2]).min()) if down.sum() > 1 else float("nan")
+        modes = sorted({v.mode_name for v in sim.vehicles})
+        return {
+            "action": action,
+            "t_cut_s": t_cut,
+            "min_airborne_m": round(closest, 2),
+            "closest_pair": pair,
+            "ground_spacing_m": round(ground, 2),
+            "airborne": int((~down).sum()),
+            "modes": modes,
+        }
 
     try:
         return asyncio.run(main())

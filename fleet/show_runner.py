@@ -26,6 +26,7 @@ from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local
+from planner.leaving import plan_exit
 from planner.show import Show
 
 SLOT_TOLERANCE_M = 1.5
@@ -155,6 +156,7 @@ class Fleet:
         self.record = FlightRecord()
         self.clock = ShowClock()
         self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
+        self.leaving: dict[int, Leg] = {}  # session index -> its certified way out of the show
         self._abort = asyncio.Event()
         self.mavsdk: Mavsdk | None = None
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
@@ -245,7 +247,14 @@ class Fleet:
         """Position, velocity, acceleration setpoints (each (len(drones), 3)) in each drone's own
         NED frame, whose origin is its home."""
         h = self.show.frame.heading_deg
-        pos, vel, acc = self.leg.kinematics(t, [self.slot[k] for k in drones])
+        pos, vel, acc = (np.empty((len(drones), 3)) for _ in range(3))
+        staying = [n for n, k in enumerate(drones) if k not in self.leaving]
+        if staying:
+            pos[staying], vel[staying], acc[staying] = self.leg.kinematics(t, [self.slot[drones[n]] for n in staying])
+        for n, k in enumerate(drones):  # the few leaving the show fly their own way out
+            if k in self.leaving:
+                p, v, a = self.leaving[k].kinematics(t, [self.slot[k]])
+                pos[n], vel[n], acc[n] = p[0], v[0], a[0]
         homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
         return show_to_ned(pos - homes, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
@@ -296,6 +305,9 @@ class Fleet:
                     started.add(k)
                     self.record.start_skew_s[s.sysid] = now - self.t0
             colors = self.leg.colors_at(t, self.show.lights)
+            if self.leaving:
+                colors = colors.copy()
+                colors[[self.slot[k] for k in self.leaving]] = 0  # a drone leaving the show goes dark
             for k in flying:
                 c = colors[self.slot[k]].astype(int)
                 if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
@@ -309,6 +321,8 @@ class Fleet:
                     self._check_status(flying, t)
             if now >= self.t0:
                 await self._observe(flying, t)
+                if self.leaving:
+                    await self._land_the_left(t)
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
@@ -320,6 +334,8 @@ class Fleet:
         planned = np.full((self.show.drones, 3), np.nan)
         slots = list(range(self.show.drones)) if self.leg.slot_rows is None else self.leg.slot_rows.tolist()
         planned[slots] = self.leg.kinematics(t, slots)[0]
+        for k, leg in self.leaving.items():
+            planned[self.slot[k]] = leg.kinematics(t, [self.slot[k]])[0][0]
         return planned
 
     async def _observe(self, flying: list[int], t: float) -> None:
@@ -446,11 +462,12 @@ class Fleet:
             return False
         await self.pause()
         t = self.clock.elapsed()
+        descending = sorted(j for k, j in self.slot.items() if k not in self.leaving)  # the rest keep leaving
         colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, sorted(self.slot.values()), t + 0.1, colors
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, colors
             )
         except SeparationError as exc:
             self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
@@ -509,11 +526,45 @@ class Fleet:
                 return s
         raise InputError(f"no connected drone has system id {sysid}")
 
-    async def land_one(self, sysid: int) -> None:
-        """Take one drone out of the show: stop its setpoints and land it where it is."""
+    async def land_one(self, sysid: int) -> bool:
+        """Take one drone out of the show on a certified way out (``planner.leaving``): it
+        finishes its move, goes dark, leaves the formation away from the audience and lands
+        behind it; the stream lands it for good once down. If no clear way is found it stays on
+        its plan (False, and the event says why). Before the show or on a way down it lands
+        where it is."""
         s = self._session(sysid)
-        self.slot = {k: j for k, j in self.slot.items() if self.sessions[k] is not s}
-        await s.action.land()
+        k = self.sessions.index(s)
+        leg, t = self.leg, self.clock.elapsed() if self.t0 is not None else 0.0
+        if k in self.leaving:
+            return True
+        if self.t0 is None or leg.kind != "show" or k not in self.slot:
+            self.slot.pop(k, None)
+            await s.action.land()
+            return True
+        slot = self.slot[k]
+        tau, rate, _ = leg.state(t)
+        others = np.array([j for j in range(self.show.drones) if j != slot])  # everyone else, to be safe
+        speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
+        try:
+            out = plan_exit(leg.trajectory, slot, max(tau, 0.0), others, self.show.limits, speed)
+        except SeparationError as exc:
+            self._event(t, f"land {sysid}: refused, it stays on its plan ({exc})")
+            return False
+        begin = t if rate == 0.0 else leg.start_s + (leg.warp.time_at(out.leave_tau_s) or t)
+        self.leaving[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
+        self._event(
+            t,
+            f"land {sysid}: leaves the show at t={begin:.1f} s on a way out certified "
+            f"{out.min_distance_m:.2f} m from everyone, down after {out.duration_s:.1f} s",
+        )
+        return True
+
+    async def _land_the_left(self, t: float) -> None:
+        """Drones whose way out has ended stand on the ground: land (disarm) them, out of the show."""
+        for k in [k for k, leg in self.leaving.items() if leg.ended(t, hold_s=0.5)]:
+            del self.leaving[k]
+            self.slot.pop(k, None)
+            await self.sessions[k].action.land()
 
     async def kill_one(self, sysid: int, confirm: bool = False) -> None:
         """Cut one drone's motors (it falls): only with ``confirm``, and it leaves the show."""

@@ -74,6 +74,16 @@ class Warp:
             tau, rate = ramp.tau1_s + ramp.r1 * (t_s - ramp.t1_s), ramp.r1
         return float(tau), rate, 0.0, 0.0
 
+    def time_at(self, tau_s: float) -> float | None:
+        """The clock time show time reaches ``tau_s`` at full speed after the last ramp (None if
+        it never does: paused, or reached within a ramp)."""
+        if not self.ramps:
+            return tau_s
+        last = self.ramps[-1]
+        if last.r1 != 1.0 or tau_s < last.tau1_s:
+            return None
+        return last.t1_s + (tau_s - last.tau1_s)
+
     @property
     def paused(self) -> bool:
         return bool(self.ramps) and self.ramps[-1].r1 == 0.0

@@ -221,23 +221,26 @@ def test_emergencies_land_one_refuse_unconfirmed_kill_hold_all(digits):
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(9.0)
-        await fleet.land_one(3)
+        assert await fleet.land_one(3)  # mid-move: it finishes the move, then leaves on its way out
         with pytest.raises(Exception, match="confirmation"):
             await fleet.kill_one(4)
-        end = time.monotonic() + 20
+        end = time.monotonic() + 45
         while sim.dyn.armed[2] and time.monotonic() < end:
             await asyncio.sleep(0.2)
         landed_alone = not sim.dyn.armed[2] and sim.dyn.armed[[0, 1, 3]].all()
+        separation = fleet.record.min_flown_separation()
         await fleet.hold_all()
         await task
         await asyncio.sleep(1.5)
         modes = {v.mode_name for v in sim.vehicles if sim.dyn.armed[v.index]}
         await fleet.land_all()
         await fleet._wait_disarmed()
-        return landed_alone, modes
+        return landed_alone, modes, separation, fleet.record.events
 
-    (landed_alone, modes), sim = run(digits, body)
+    (landed_alone, modes, separation, events), sim = run(digits, body)
     assert landed_alone
+    assert separation >= digits.limits.min_separation_m - 0.3  # it left without passing near anyone
+    assert "land 3: leaves the show" in events[0] and "certified" in events[0], events
     assert modes == {"HOLD"}
     assert not sim.dyn.armed.any()
 

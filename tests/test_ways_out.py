@@ -1,0 +1,126 @@
+"""Ways off the plan, as planned: pause/resume warps, the way down after an abort, a drone leaving.
+
+Each is checked against an independent brute force: positions sampled at 1 kHz, derivatives by
+finite differences, distances between every pair.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SHOWS
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.distance import pdist
+
+from fleet import ways_out
+from fleet.clock import Leg
+from planner.descent import plan_descent
+from planner.ground import ground_grid
+from planner.leaving import plan_exit
+from planner.limits import Limits
+from planner.show import plan_show
+from planner.spec import load_spec
+from planner.warp import Warp, plan_pause, plan_resume
+
+
+@pytest.fixture(scope="module")
+def digits():
+    return plan_show(load_spec(SHOWS / "numbers.toml"))
+
+
+def _flown(leg: Leg, slots: list[int], t0: float, t1: float, dt: float = 1e-3) -> np.ndarray:
+    times = np.arange(t0, t1, dt)
+    return times, np.stack([leg.kinematics(t, slots)[0] for t in times])
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(0.5, 52.0))
+def test_pause_and_resume_stay_on_the_path_within_the_limits(digits, t_cmd):
+    leg = Leg(digits.trajectory)
+    ramp, _ = plan_pause(digits.trajectory, digits.limits, leg.warp, t_cmd)
+    paused = leg.warped(leg.warp.then(ramp))
+    back, _ = plan_resume(digits.trajectory, digits.limits, paused.warp, ramp.t1_s + 1.0)
+    resumed = paused.warped(paused.warp.then(back))
+    slots = list(range(digits.drones))
+    dt = 1e-3
+    times, pos = _flown(resumed, slots, max(ramp.t0_s - 0.5, 0.0), back.t1_s + 0.5, dt)
+    acc = np.diff(pos, 2, axis=0) / dt**2
+    # Within the show's acceleration limit (finite differences smooth the corners by ~j dt).
+    assert np.linalg.norm(acc, axis=2).max() <= digits.limits.a_mps2 * 1.01 + 1e-3
+    # Still while paused, and every position is one the plan visits: separation kept by construction.
+    still = (times > ramp.t1_s + 0.01) & (times < back.t0_s - 0.01)
+    assert np.abs(pos[still] - pos[still][0]).max() < 1e-9
+    taus = np.array([resumed.state(t)[0] for t in times[::50]])
+    planned = np.stack([digits.trajectory.evaluate(min(max(tau, 0), digits.duration_s)) for tau in taus])
+    assert np.allclose(planned, pos[::50], atol=1e-9)
+    # Resuming hands back the show at full rate: the rest is the plan, shifted by the pause.
+    assert resumed.state(back.t1_s + 1.0)[1] == 1.0
+
+
+def test_a_pause_starting_while_braking_hard_waits_until_it_can_keep_the_limits(digits):
+    move = next(p for p in digits.phases if p.name == "to one")
+    # The last second of a move: its drones decelerate at the limit, so slowing the clock then
+    # would add to it. The stop starts after, within the limits.
+    ramp, maxima = plan_pause(digits.trajectory, digits.limits, Warp(), move.end_s - 0.8)
+    assert maxima["a_mps2"] <= digits.limits.a_mps2 * (1 + 1e-6)
+    assert ramp.t0_s >= move.end_s - 0.8
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(2, 25), st.integers(0, 10_000))
+def test_the_way_down_is_certified_and_lands_on_distinct_free_slots(n, seed):
+    rng = np.random.default_rng(seed)
+    limits = Limits(min_separation_m=1.5)
+    slots = ground_grid(n + 4, 2.5, None, (0.0, 0.0))
+    # Drones in the sky, at least the separation apart, some in shared columns.
+    pts = []
+    while len(pts) < n:
+        p = rng.uniform([-10, -3, 8], [10, 3, 30])
+        if rng.random() < 0.3 and pts:
+            p[:2] = pts[-1][:2] + rng.normal(0, 0.05, 2)
+        if all(np.linalg.norm(p - q) >= 1.6 for q in pts):
+            pts.append(p)
+    start = np.array(pts)
+    down = plan_descent(start, slots, 6.0, limits)
+    assert down.report.ok and down.report.min_distance_m >= 1.5
+    ends = down.trajectory.evaluate(down.duration_s)
+    assert np.allclose(ends[:, 2], 0.0) and len(set(down.slot_of_row.tolist())) == n
+    assert np.allclose(ends, slots[down.slot_of_row], atol=1e-9)
+    times = np.arange(0.0, down.duration_s, 0.01)
+    sampled = min(pdist(down.trajectory.evaluate(t)).min() for t in times)
+    assert sampled >= down.report.min_distance_m - 1e-9  # the certificate never overstates
+
+
+def test_aborts_throughout_the_digits_show_are_certified(digits):
+    leg = Leg(digits.trajectory)
+    for t in np.linspace(1.0, digits.duration_s - 1.0, 8):
+        paused, _ = ways_out.paused(leg, digits, float(t))
+        down, text = ways_out.way_down(paused, digits, list(range(digits.drones)), float(t), None)
+        assert "certified" in text
+        times, pos = _flown(down, list(range(digits.drones)), float(t), down.start_s + down.trajectory.duration_s, 0.02)
+        closest = min(pdist(p).min() for p in pos)
+        assert closest >= digits.limits.min_separation_m - 1e-6, t
+        end = down.kinematics(down.start_s + down.trajectory.duration_s, list(range(digits.drones)))[0]
+        assert np.allclose(end[:, 2], 0.0, atol=1e-9) and pdist(end[:, :2]).min() >= digits.limits.min_separation_m
+
+
+def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
+    hold = next(p for p in digits.phases if p.name == "one")
+    top = int(np.argmax(digits.trajectory.evaluate(hold.start_s)[:, 2]))  # the top of the '1': others below
+    others = np.array([k for k in range(digits.drones) if k != top])
+    speed = float(np.hypot(digits.limits.v_xy_mps, digits.limits.v_z_mps))
+    out = plan_exit(digits.trajectory, top, hold.start_s + 0.2, others, digits.limits, speed)
+    assert out.leave_tau_s == pytest.approx(hold.start_s + 0.2)  # at rest in a hold: leaves at once
+    assert len(out.trajectory.stages) == 2  # not straight down onto the drones below it: back, then down
+    times = np.arange(0.0, out.duration_s, 1e-3)
+    gaps = [
+        np.linalg.norm(
+            digits.trajectory.evaluate(min(out.leave_tau_s + t, digits.duration_s))[others]
+            - out.trajectory.evaluate(t)[0],
+            axis=1,
+        ).min()
+        for t in times[::10]
+    ]
+    assert min(gaps) >= max(out.min_distance_m, digits.limits.min_separation_m) - 1e-9
+    assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
