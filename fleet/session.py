@@ -18,9 +18,12 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 GCS_SYSID, GCS_COMPID = 245, 190
 
-#: What a show needs from PX4's failsafes: on lost setpoints, land where you are (PX4's default
-#: is RTL, a climb and a straight line home through the formation); no GCS-loss action.
-SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 4, "NAV_DLL_ACT": 0}
+#: What a show needs from PX4's failsafes: on lost setpoints, hold where you stop (5). PX4's
+#: default is RTL, a climb and a straight line home through the formation; Land (4) stacks drones
+#: that share a column (bench/gcs_loss.py: 0.05 m apart on the ground), while Hold keeps them in the
+#: air near their paths (no pair under the separation in the same runs) for a GCS started again to
+#: bring down on a certified way (``dls fly --recover``). No GCS-loss action.
+SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 5, "NAV_DLL_ACT": 0}
 SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 #: Streams the GCS does not use in flight, slowed from PX4's onboard-link defaults (ATTITUDE
 #: 100 Hz, GLOBAL_POSITION_INT 50 Hz, ALTITUDE and VFR_HUD 10 Hz, GPS_RAW_INT 8 Hz,

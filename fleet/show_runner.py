@@ -476,22 +476,25 @@ class Fleet:
         self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
         return True
 
-    async def recover(self, telemetry_s: float = 3.0) -> bool:
+    async def recover(self, telemetry_s: float = 10.0) -> bool:
         """A GCS started again while drones are in the air (after losing the first one, PX4's
         offboard-loss failsafe holds them): read where each is, give each its slot from its home,
         and bring the airborne ones down on a certified way (``planner.descent``) from where they
         hover. Then ``stream`` flies it and ``finish`` disarms them. False if none is airborne."""
         end = time.monotonic() + telemetry_s
-        while time.monotonic() < end and not all(s.telemetry.t for s in self.sessions):
-            await asyncio.sleep(0.1)
+        while True:  # positions stream at once; home positions come when MAVSDK has asked for them
+            homes = await self.homes_show_m()
+            known = np.isfinite(homes).all() and all(s.telemetry.t for s in self.sessions)
+            if known or time.monotonic() > end:
+                break
+            await asyncio.sleep(0.2)
         await asyncio.gather(*(s.apply_show_params() for s in self.sessions))
-        homes = await self.homes_show_m()
         slot_of, _ = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
         self.take_slots(slot_of, homes)
         self.refresh_status()
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions])
         pos = ned_to_show(ned, self.show.frame.heading_deg) + homes
-        airborne = [k for k in slot_of if self.sessions[k].telemetry.armed and pos[k, 2] > 0.5]
+        airborne = [k for k in slot_of if pos[k, 2] > 0.5]  # (armed is known only from the next HEARTBEAT)
         if not airborne:
             return False
         descent = plan_descent(pos[airborne], self.show.slots_m, self.show.staging_lift_m, self.show.limits)

@@ -197,9 +197,9 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
             await asyncio.sleep(0.05)
         fleet.abort()
         await task
-        assert sim.vehicles[5].mode_name in ("LAND", "RTL") or not sim.dyn.armed[5]
-        # The show set COM_OBL_RC_ACT=4: the failsafe landed it, and the alert says so.
-        assert any("drone 6: link back after" in a and a.endswith("mode LAND") for a in fleet.record.alerts)
+        assert sim.vehicles[5].mode_name == "HOLD"
+        # The show set COM_OBL_RC_ACT=5: the failsafe held it where it stopped, and the alert says so.
+        assert any("drone 6: link back after" in a and a.endswith("mode HOLD") for a in fleet.record.alerts)
         await fleet.land_all()
         await fleet._wait_disarmed()
         silent_slot = fleet.record.slot_of_drone[6]
