@@ -30,7 +30,17 @@ def summary(record: FlightRecord, show) -> dict:
         "led_messages": record.leds_sent,
         "alerts": record.alerts[:20],
         "events": record.events,
+        "end_positions_m": np.round(record.flown_m[-1], 2).tolist() if record.flown_m else [],
+        "end_ground_spacing_m": _ground_spacing(record.flown_m[-1]) if record.flown_m else float("nan"),
     }
+
+
+def _ground_spacing(pos: np.ndarray) -> float:
+    """The closest pair's horizontal distance among drones within 0.5 m of the ground."""
+    from scipy.spatial.distance import pdist
+
+    down = pos[np.isfinite(pos).all(axis=1) & (pos[:, 2] < 0.5)]
+    return float(pdist(down[:, :2]).min()) if len(down) > 1 else float("nan")
 
 
 def render_report(record: FlightRecord, show, target: Path) -> Path:
