@@ -462,12 +462,15 @@ class Fleet:
             return False
         await self.pause()
         t = self.clock.elapsed()
-        descending = sorted(j for k, j in self.slot.items() if k not in self.leaving)  # the rest keep leaving
+        lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
+        # Drones leaving go on leaving; those whose link is lost are obstacles, their columns kept clear.
+        descending = sorted(j for k, j in self.slot.items() if k not in self.leaving and k not in lost)
+        lost_m = self._last_seen_m(sorted(lost))
         colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, colors
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, colors, lost_m
             )
         except SeparationError as exc:
             self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
@@ -475,6 +478,12 @@ class Fleet:
         self.leg, text = change
         self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
         return True
+
+    def _last_seen_m(self, drones: list[int]) -> np.ndarray:
+        """Where these drones last reported being (show frame): (len(drones), 3)."""
+        ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in drones]).reshape(-1, 3)
+        homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
+        return ned_to_show(ned, self.show.frame.heading_deg) + homes
 
     async def recover(self, telemetry_s: float = 10.0) -> bool:
         """A GCS started again while drones are in the air (after losing the first one, PX4's
@@ -491,7 +500,6 @@ class Fleet:
         await asyncio.gather(*(s.apply_show_params() for s in self.sessions))
         slot_of, _ = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
         self.take_slots(slot_of, homes)
-        self.refresh_status()
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions])
         pos = ned_to_show(ned, self.show.frame.heading_deg) + homes
         airborne = [k for k in slot_of if pos[k, 2] > 0.5]  # (armed is known only from the next HEARTBEAT)
@@ -553,7 +561,8 @@ class Fleet:
         except SeparationError as exc:
             self._event(t, f"land {sysid}: refused, it stays on its plan ({exc})")
             return False
-        begin = t if rate == 0.0 else leg.start_s + (leg.warp.time_at(out.leave_tau_s) or t)
+        at = leg.warp.time_at(out.leave_tau_s)
+        begin = t if rate == 0.0 or at is None else leg.start_s + at
         self.leaving[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
         self._event(
             t,

@@ -41,18 +41,22 @@ def resumed(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
     )
 
 
-def way_down(paused_leg: Leg, show: Show, slots: list[int], t_s: float, colors: np.ndarray) -> tuple[Leg, str]:
+def way_down(
+    paused_leg: Leg, show: Show, slots: list[int], t_s: float, colors: np.ndarray, lost_m: np.ndarray | None = None
+) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
-    them to the show's ground slots, starting once they stand still (and not before ``t_s``).
+    them to the show's ground slots, starting once they stand still (and not before ``t_s``),
+    clear of the columns below ``lost_m`` (where drones whose link is lost were last seen).
     Raises SeparationError when none is found."""
     stop = paused_leg.warp.ramps[-1]
     stop_t = paused_leg.start_s + stop.t1_s
     tau = min(max(stop.tau1_s, 0.0), paused_leg.trajectory.duration_s)
     start_m = paused_leg.trajectory.evaluate(tau)[paused_leg.rows(slots)]
-    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits)
+    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m)
     begin = max(stop_t, t_s)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)
     return leg, (
-        f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart; "
+        f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart"
+        f"{f' and clear of {len(lost_m)} lost drones' if lost_m is not None and len(lost_m) else ''}; "
         f"descending from t={begin:.1f} s for {descent.duration_s:.1f} s"
     )

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.assignment import assign
+from planner.errors import SeparationError
 from planner.limits import Limits
 from planner.separation import SeparationReport, certify_stages
 from planner.trajectory import Trajectory
@@ -24,7 +25,7 @@ from planner.transition import line, plan_transition
 @dataclass(frozen=True)
 class Descent:
     trajectory: Trajectory  # one row per drone brought down, in the order of ``start_m``
-    slot_of_row: np.ndarray  # the ground slot each row lands on
+    slot_of_row: np.ndarray  # the ground slot each row lands on (past the show's slots: a spot around them)
     report: SeparationReport
 
     @property
@@ -32,21 +33,77 @@ class Descent:
         return self.trajectory.duration_s
 
 
-def plan_descent(start_m: np.ndarray, slots_m: np.ndarray, lift_m: float, limits: Limits) -> Descent:
-    """Bring drones at ``start_m`` (M, 3) down to M of the free ``slots_m`` (K >= M, ground) by
-    way of the staging layer ``lift_m`` above them. Raises SeparationError if no certified way
-    is found (the caller then holds the drones where they are)."""
+def plan_descent(
+    start_m: np.ndarray,
+    slots_m: np.ndarray,
+    lift_m: float,
+    limits: Limits,
+    columns_m: np.ndarray | None = None,
+) -> Descent:
+    """Bring drones at ``start_m`` (M, 3) down to M of the free ``slots_m`` (ground) by way of
+    the staging layer ``lift_m`` above them. ``columns_m`` (K, 3) are where drones out of
+    control were last seen (a lost link): the column from each down to the ground is kept clear
+    by the separation, and slots under them are not used. Raises SeparationError if no certified
+    way is found (the caller then holds the drones where they are)."""
+    sep = limits.min_separation_m
+    columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
+    if len(columns):  # the ground grid and a ring of spots around it, less those under the columns
+        slots_m = np.vstack([slots_m, _ring(slots_m)])
+    free = np.ones(len(slots_m), dtype=bool)
+    for c in columns:
+        free &= np.linalg.norm(slots_m[:, :2] - c[:2], axis=1) >= sep
+    if free.sum() < len(start_m):
+        raise SeparationError(f"{len(start_m)} drones to bring down but only {free.sum()} ground spots are clear")
+    slots = slots_m[free]
     lift = np.array([0.0, 0.0, lift_m])
-    staging = slots_m + lift
-    if len(slots_m) > len(start_m):  # which slots: those of the optimal matching onto all of them
+    staging = slots + lift
+    if len(slots) > len(start_m):  # which slots: those of the optimal matching onto all of them
         chosen = np.sort(assign(start_m, staging[:0], staging).reserve_of_drone)
     else:
-        chosen = np.arange(len(slots_m))
-    sep = limits.min_separation_m
+        chosen = np.arange(len(slots))
     # Drones above the staging layer may stand in a tight formation: those the repair may expand.
     members = start_m[:, 2] > lift_m + sep
     move = plan_transition("abort to staging", start_m, members, staging[chosen], None, limits, limits.downwash_ratio)
     landing = line("abort landing", move.end_m, move.end_m - lift, limits)
     stages = (*move.stages, landing)
-    slot_of_row = chosen[move.assignment.goal_of_drone]
-    return Descent(Trajectory(stages), slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
+    trajectory = Trajectory(stages)
+    if len(columns):
+        clearance = column_clearance(trajectory, columns, limits)
+        if clearance < sep:
+            raise SeparationError(
+                f"the way down passes {clearance:.2f} m from a lost drone's column (separation {sep:g} m)"
+            )
+    slot_of_row = np.flatnonzero(free)[chosen[move.assignment.goal_of_drone]]  # (beyond the slots: the ring)
+    return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
+
+
+def _ring(slots_m: np.ndarray) -> np.ndarray:
+    """Ground spots one grid step outside the slots' bounding box, at the grid's spacing."""
+    if len(slots_m) < 2:
+        return np.empty((0, 3))
+    step = float(
+        np.min(np.linalg.norm(slots_m[:, None, :2] - slots_m[None, :, :2], axis=2) + np.eye(len(slots_m)) * 1e9)
+    )
+    (x0, y0), (x1, y1) = slots_m[:, :2].min(axis=0) - step, slots_m[:, :2].max(axis=0) + step
+    xs, ys = np.arange(x0, x1 + step / 2, step), np.arange(y0, y1 + step / 2, step)
+    edge = [(x, y) for x in xs for y in ys if x in (xs[0], xs[-1]) or y in (ys[0], ys[-1])]
+    return np.column_stack([np.array(edge), np.full(len(edge), slots_m[:, 2].min())])
+
+
+#: Sampling step of the clearance from lost drones' columns; the bound takes off what a drone can
+#: move between samples.
+COLUMN_DT_S = 0.05
+
+
+def column_clearance(trajectory: Trajectory, columns_m: np.ndarray, limits: Limits) -> float:
+    """Lower bound of every drone's distance to the vertical segments from ``columns_m`` down to
+    the ground, over the whole trajectory (samples every COLUMN_DT_S, minus the most a drone at the
+    show's speed limits moves in half a step)."""
+    speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+    worst = np.inf
+    for t in np.arange(0.0, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
+        p = trajectory.evaluate(min(t, trajectory.duration_s))
+        horizontal = np.linalg.norm(p[:, None, :2] - columns_m[None, :, :2], axis=2)
+        above = np.maximum(p[:, None, 2] - columns_m[None, :, 2], 0.0)  # beyond the top, not the side
+        worst = min(worst, float(np.hypot(horizontal, above).min()))
+    return worst - speed * COLUMN_DT_S / 2

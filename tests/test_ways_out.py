@@ -16,6 +16,7 @@ from scipy.spatial.distance import pdist
 from fleet import ways_out
 from fleet.clock import Leg
 from planner.descent import plan_descent
+from planner.errors import SeparationError
 from planner.ground import ground_grid
 from planner.leaving import plan_exit
 from planner.limits import Limits
@@ -124,3 +125,30 @@ def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
     ]
     assert min(gaps) >= max(out.min_distance_m, digits.limits.min_separation_m) - 1e-9
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
+
+
+def test_the_way_down_keeps_clear_of_a_lost_drones_column_or_is_refused(digits):
+    """The link to one drone is lost during the '1': the others come down without passing within
+    the separation of the column from where it was last seen down to the ground. A spare waiting
+    at the staging layer leaves room for that; a drone in the middle of the stroke does not (the
+    drones above it would cut through its column), and the way down is refused."""
+    hold = next(p for p in digits.phases if p.name == "one")
+    pos = digits.trajectory.evaluate(hold.start_s + 0.5)
+    sep = digits.limits.min_separation_m
+    spare = int(np.flatnonzero(pos[:, 2] < 7.0)[-1])
+    rest = np.array([k for k in range(digits.drones) if k != spare])
+    down = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[spare][None])
+    assert down.report.ok
+    top = pos[spare]
+    for t in np.arange(0.0, down.duration_s, 0.01):
+        p = down.trajectory.evaluate(t)
+        gap = np.hypot(np.linalg.norm(p[:, :2] - top[:2], axis=1), np.maximum(p[:, 2] - top[2], 0.0))
+        assert gap.min() >= sep - 1e-9, t
+    ends = down.trajectory.evaluate(down.duration_s)
+    assert np.linalg.norm(ends[:, :2] - top[:2], axis=1).min() >= sep  # nobody lands under it
+
+    stroke = np.flatnonzero(pos[:, 2] > 7.0)
+    middle = int(stroke[np.argsort(pos[stroke, 2])[len(stroke) // 2]])
+    rest = np.array([k for k in range(digits.drones) if k != middle])
+    with pytest.raises(SeparationError, match="lost drone's column"):
+        plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[middle][None])
