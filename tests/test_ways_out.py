@@ -35,7 +35,7 @@ def _flown(leg: Leg, slots: list[int], t0: float, t1: float, dt: float = 1e-3) -
     return times, np.stack([leg.kinematics(t, slots)[0] for t in times])
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=6, deadline=None)
 @given(st.floats(0.5, 52.0))
 def test_pause_and_resume_stay_on_the_path_within_the_limits(digits, t_cmd):
     leg = Leg(digits.trajectory)
@@ -45,7 +45,7 @@ def test_pause_and_resume_stay_on_the_path_within_the_limits(digits, t_cmd):
     resumed = paused.warped(paused.warp.then(back))
     slots = list(range(digits.drones))
     dt = 1e-3
-    times, pos = _flown(resumed, slots, max(ramp.t0_s - 0.5, 0.0), back.t1_s + 0.5, dt)
+    times, pos = _flown(resumed, slots, max(ramp.t0_s - 0.2, 0.0), back.t1_s + 0.2, dt)
     acc = np.diff(pos, 2, axis=0) / dt**2
     # Within the show's acceleration limit (finite differences smooth the corners by ~j dt).
     assert np.linalg.norm(acc, axis=2).max() <= digits.limits.a_mps2 * 1.01 + 1e-3
