@@ -62,6 +62,13 @@ class Leg:
         tau, r, dr, _ = self.warp.state(t_s - self.start_s)
         return tau, r, dr
 
+    def positions(self, t_s: float, slots: list[int]) -> np.ndarray:
+        """Where these slots are at clock time ``t_s`` (show frame)."""
+        if t_s < self.start_s and self.previous is not None:
+            return self.previous.positions(t_s, slots)
+        tau = min(max(self.state(t_s)[0], 0.0), self.trajectory.duration_s)
+        return self.trajectory.evaluate(tau)[self.rows(slots)]
+
     def kinematics(self, t_s: float, slots: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration (show frame) of these slots at clock time ``t_s``."""
         if t_s < self.start_s and self.previous is not None:

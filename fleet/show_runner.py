@@ -333,9 +333,9 @@ class Fleet:
         """Where the leg puts every show slot now (N, 3; NaN for slots it does not fly)."""
         planned = np.full((self.show.drones, 3), np.nan)
         slots = list(range(self.show.drones)) if self.leg.slot_rows is None else self.leg.slot_rows.tolist()
-        planned[slots] = self.leg.kinematics(t, slots)[0]
+        planned[slots] = self.leg.positions(t, slots)
         for k, leg in self.leaving.items():
-            planned[self.slot[k]] = leg.kinematics(t, [self.slot[k]])[0][0]
+            planned[self.slot[k]] = leg.positions(t, [self.slot[k]])[0]
         return planned
 
     async def _observe(self, flying: list[int], t: float) -> None:
