@@ -247,6 +247,9 @@ class SimFleet:
         return self.dyn.t
 
     def start(self) -> SimFleet:
+        # Compile (or load from numba's cache) the dynamics before answering anyone: the first
+        # compile after an install takes seconds, which a GCS connecting then would take for silence.
+        Quadrotors(1).step(0)
         self._thread = threading.Thread(target=self.run, name="sim-fleet", daemon=True)
         self._thread.start()
         return self
