@@ -54,9 +54,6 @@ class Leg:
         index = {int(s): k for k, s in enumerate(self.slot_rows)}
         return np.array([index[s] for s in slots], dtype=np.intp)
 
-    def flies(self, slot: int) -> bool:
-        return self.slot_rows is None or slot in set(self.slot_rows.tolist())
-
     def state(self, t_s: float) -> tuple[float, float, float]:
         """Show time on this leg's trajectory, its rate and the rate's derivative."""
         tau, r, dr, _ = self.warp.state(t_s - self.start_s)
