@@ -602,10 +602,16 @@ class Fleet:
         return self.record
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
+        """Until every drone still heard from is disarmed (a silent one's "armed" is only the last
+        thing it said; it is named in an alert instead of holding the end up)."""
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             self.refresh_status()
-            if not any(s.telemetry.armed for s in self.sessions):
+            heard = [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
+            if not any(s.telemetry.armed for s in heard):
+                for s in self.sessions:
+                    if s not in heard and s.telemetry.armed:
+                        self.record.alerts.append(f"drone {s.sysid}: not heard from at the end; it last said armed")
                 return
             await asyncio.sleep(0.5)
         self.record.alerts.append("some drones were still armed when the flight ended")

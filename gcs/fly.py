@@ -162,8 +162,6 @@ def fly_show(
         f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
         f"setpoints {report['setpoint_rate_hz']:.1f} Hz"
     )
-    for event in record.events:
-        print(f"  {event}")
     print(f"flight report: {picture} {out_dir / 'flight.json'}")
     return 0
 
@@ -206,16 +204,38 @@ async def _fly(
             await fleet.preflight()
             await fleet.start()
         loop.add_signal_handler(signal.SIGINT, on_interrupt)
-        scripted = loop.create_task(_scripted(fleet, events))
+        helpers = [loop.create_task(_scripted(fleet, events)), loop.create_task(_print_live(fleet))]
         try:
             await fleet.stream()
         finally:
-            scripted.cancel()
+            for task in helpers:
+                task.cancel()
             await fleet.finish()
         return fleet.record
     finally:
         loop.remove_signal_handler(signal.SIGINT)
         await fleet.close()
+
+
+async def _print_live(fleet, period_s: float = 0.5) -> None:
+    """Alerts and events on the console as they happen, the last ones when the stream ends (the
+    flight report keeps them all)."""
+    shown = {"alerts": 0, "events": 0}
+
+    def new_lines() -> None:
+        record = fleet.record
+        for line in record.alerts[shown["alerts"] :]:
+            print(f"  alert: {line}", flush=True)
+        for line in record.events[shown["events"] :]:
+            print(f"  {line}", flush=True)
+        shown.update(alerts=len(record.alerts), events=len(record.events))
+
+    try:
+        while True:
+            await asyncio.sleep(period_s)
+            new_lines()
+    finally:
+        new_lines()
 
 
 async def _scripted(fleet, events: list[ScriptedEvent]) -> None:
