@@ -34,9 +34,7 @@ def abort_at(show, t_cmd: float) -> dict:
     leg = Leg(show.trajectory)
     t0 = time.perf_counter()
     paused, _ = ways_out.paused(leg, show, t_cmd)
-    stop = paused.warp.ramps[-1]
-    colors = paused.colors_at(stop.t1_s, show.lights)
-    down, text = ways_out.way_down(paused, show, list(range(show.drones)), t_cmd, colors)
+    down, text = ways_out.way_down(paused, show, list(range(show.drones)), t_cmd)
     planning_s = time.perf_counter() - t0
     flight = fly_offline(show, down, physics_hz=200.0)
     at_cmd = show.trajectory.evaluate(t_cmd)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 
@@ -48,32 +49,36 @@ class Leg:
     kind: str = "show"
     previous: Leg | None = None
 
+    @cached_property
+    def _row_of_slot(self) -> dict[int, int]:
+        return {int(s): k for k, s in enumerate(self.slot_rows)}
+
     def rows(self, slots: list[int]) -> np.ndarray:
         if self.slot_rows is None:
             return np.asarray(slots, dtype=np.intp)
-        index = {int(s): k for k, s in enumerate(self.slot_rows)}
-        return np.array([index[s] for s in slots], dtype=np.intp)
+        return np.array([self._row_of_slot[s] for s in slots], dtype=np.intp)
 
     def state(self, t_s: float) -> tuple[float, float, float]:
         """Show time on this leg's trajectory, its rate and the rate's derivative."""
         tau, r, dr, _ = self.warp.state(t_s - self.start_s)
         return tau, r, dr
 
+    def _on_trajectory(self, tau: float) -> float:
+        return min(max(tau, 0.0), self.trajectory.duration_s)
+
     def positions(self, t_s: float, slots: list[int]) -> np.ndarray:
         """Where these slots are at clock time ``t_s`` (show frame)."""
         if t_s < self.start_s and self.previous is not None:
             return self.previous.positions(t_s, slots)
-        tau = min(max(self.state(t_s)[0], 0.0), self.trajectory.duration_s)
-        return self.trajectory.evaluate(tau)[self.rows(slots)]
+        return self.trajectory.evaluate(self._on_trajectory(self.state(t_s)[0]))[self.rows(slots)]
 
     def kinematics(self, t_s: float, slots: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration (show frame) of these slots at clock time ``t_s``."""
         if t_s < self.start_s and self.previous is not None:
             return self.previous.kinematics(t_s, slots)
         tau, r, dr = self.state(t_s)
-        rows, traj = self.rows(slots), self.trajectory
-        tau = min(max(tau, 0.0), traj.duration_s)
-        p, v, a = (traj.evaluate(tau, d)[rows] for d in (0, 1, 2))
+        rows, tau = self.rows(slots), self._on_trajectory(tau)
+        p, v, a = (self.trajectory.evaluate(tau, d)[rows] for d in (0, 1, 2))
         return p, v * r, a * r * r + v * dr
 
     def colors_at(self, t_s: float, lights: LightProgram) -> np.ndarray:

@@ -185,10 +185,9 @@ class ShardedFleet:
         await self.pause()
         t = self.clock.elapsed()
         slots = sorted(s.slot for s in self.snapshot() if s.slot is not None)
-        colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, colors
+                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2
             )
         except SeparationError as exc:
             self.record.events.append(f"t={t:.1f} s abort: no certified way down ({exc}); holding on the plan")

@@ -466,11 +466,10 @@ class Fleet:
         # Drones leaving go on leaving; those whose link is lost are obstacles, their columns kept clear.
         descending = sorted(j for k, j in self.slot.items() if k not in self.leaving and k not in lost)
         lost_m = self._last_seen_m(sorted(lost))
-        colors = self.leg.colors_at(self.leg.start_s + self.leg.warp.ramps[-1].t1_s, self.show.lights)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, colors, lost_m
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m
             )
         except SeparationError as exc:
             self._event(t, f"abort: no certified way down ({exc}); holding on the plan")

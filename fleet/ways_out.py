@@ -42,18 +42,17 @@ def resumed(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
 
 
 def way_down(
-    paused_leg: Leg, show: Show, slots: list[int], t_s: float, colors: np.ndarray, lost_m: np.ndarray | None = None
+    paused_leg: Leg, show: Show, slots: list[int], t_s: float, lost_m: np.ndarray | None = None
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
-    clear of the columns below ``lost_m`` (where drones whose link is lost were last seen).
-    Raises SeparationError when none is found."""
-    stop = paused_leg.warp.ramps[-1]
-    stop_t = paused_leg.start_s + stop.t1_s
-    tau = min(max(stop.tau1_s, 0.0), paused_leg.trajectory.duration_s)
-    start_m = paused_leg.trajectory.evaluate(tau)[paused_leg.rows(slots)]
+    clear of the columns below ``lost_m`` (where drones whose link is lost were last seen). The
+    lights keep the colours they stopped with. Raises SeparationError when none is found."""
+    stop_t = paused_leg.start_s + paused_leg.warp.ramps[-1].t1_s
+    start_m = paused_leg.positions(stop_t, slots)
     descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m)
     begin = max(stop_t, t_s)
+    colors = paused_leg.colors_at(stop_t, show.lights)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)
     return leg, (
         f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart"

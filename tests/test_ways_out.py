@@ -97,7 +97,7 @@ def test_aborts_throughout_the_digits_show_are_certified(digits):
     leg = Leg(digits.trajectory)
     for t in np.linspace(1.0, digits.duration_s - 1.0, 8):
         paused, _ = ways_out.paused(leg, digits, float(t))
-        down, text = ways_out.way_down(paused, digits, list(range(digits.drones)), float(t), None)
+        down, text = ways_out.way_down(paused, digits, list(range(digits.drones)), float(t))
         assert "certified" in text
         times, pos = _flown(down, list(range(digits.drones)), float(t), down.start_s + down.trajectory.duration_s, 0.02)
         closest = min(pdist(p).min() for p in pos)
