@@ -6,11 +6,14 @@ Bad input ends with one line on stderr and exit code 2; nothing is written in th
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from planner.budget import MAX_COORD_M, MAX_DRONES, MAX_EXPORT_RATE_HZ, MAX_EXPORT_ROWS, MAX_SIZE_M, MIN_SEPARATION_M
 from planner.choices import FILL_CHOICES, KINDS, PIXEL_SELECTIONS, PLANES
 from planner.errors import InputError, SeparationError
 
@@ -20,8 +23,43 @@ if TYPE_CHECKING:
 # Each command imports what it needs when it runs: numpy, matplotlib, numba, trimesh and MAVSDK
 # cost seconds together, and `dls --help` or a text-only show should not wait for all of them.
 
+#: MAVLink system ids of one simulated fleet (1-255).
+MAX_MAVLINK_IDS = 255
 EXIT_UNSAFE = 1
 EXIT_BAD_INPUT = 2
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (usage is one ``--help`` away)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}; see {self.prog} --help\n")
+
+
+def number(
+    lo: float | None = None, hi: float | None = None, *, above: float | None = None, whole: bool = False, unit: str = ""
+):
+    """An argparse type: a finite number (``whole``: an integer) within [lo, hi] (or above ``above``)."""
+
+    def parse(text: str):
+        try:
+            value = int(text) if whole else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole ' if whole else ''}number") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text} is not a finite number")
+        suffix = f" {unit}" if unit else ""
+        shown = (lambda v: f"{v:d}") if whole else (lambda v: f"{v:g}")
+        if above is not None and value <= above:
+            raise argparse.ArgumentTypeError(f"{text} must be above {above:g}{suffix}")
+        if lo is not None and value < lo:
+            raise argparse.ArgumentTypeError(f"{text} is below {shown(lo)}{suffix}; give {shown(lo)} or more")
+        if hi is not None and value > hi:
+            raise argparse.ArgumentTypeError(f"{text} is above {shown(hi)}{suffix}; give {shown(hi)} or less")
+        return value
+
+    parse.__name__ = "whole number" if whole else "number"
+    return parse
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -29,6 +67,8 @@ def _triple(text: str) -> tuple[float, float, float]:
         x, y, z = (float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not x,y,z in metres (e.g. 0,0,20)") from None
+    if not all(math.isfinite(v) and abs(v) <= MAX_COORD_M for v in (x, y, z)):
+        raise argparse.ArgumentTypeError(f"{text!r}: give finite x,y,z within ±{MAX_COORD_M:g} m (e.g. 0,0,20)")
     return x, y, z
 
 
@@ -41,21 +81,54 @@ def _color(text: str) -> tuple[int, int, int]:
         raise argparse.ArgumentTypeError(f"{text!r} is not a colour; give #rrggbb or a name like red") from None
 
 
-def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray) -> None:
+def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray, inputs=()) -> None:
     import csv
 
     from gcs.files import atomic_path
 
-    with atomic_path(target) as tmp, open(tmp, "w", newline="") as fh:
+    with atomic_path(target, "-o", inputs) as tmp, open(tmp, "w", newline="") as fh:
         out = csv.writer(fh)
         out.writerow(["x", "y", "z", "r", "g", "b"])
         for p, c in zip(points_m, colors_rgb):
             out.writerow([f"{p[0]:.4f}", f"{p[1]:.4f}", f"{p[2]:.4f}", int(c[0]), int(c[1]), int(c[2])])
 
 
+#: Spec keys as the formation command's flags, for messages the planner words for spec files.
+FLAG_OF_KEY = {
+    "size_m": "--size",
+    "count": "--count",
+    "drones": "--count",
+    "spacing_m": "--spacing",
+    "min_spacing_m": "--min-spacing",
+    "center_m": "--center",
+    "fill": "--fill",
+    "pixels": "--pixels",
+    "threshold": "--threshold",
+}
+
+
+def in_flags(message: str) -> str:
+    """``use size_m = 27.7`` as the command line says it: ``use --size 27.7``."""
+    return re.sub(rf"\b({'|'.join(FLAG_OF_KEY)}) = ", lambda m: FLAG_OF_KEY[m.group(1)] + " ", message)
+
+
 def cmd_formation(args: argparse.Namespace) -> int:
+    try:
+        return _formation(args)
+    except InputError as exc:
+        raise type(exc)(in_flags(str(exc))) from None
+
+
+def _formation(args: argparse.Namespace) -> int:
+    from gcs.files import check_distinct, check_output
     from planner.formation import FormationSpec, make_formation
     from planner.placement import Placement
+
+    source = Path(args.source) if args.kind in ("picture", "svg", "points", "mesh") else None
+    check_distinct({"-o": args.output, "--preview": args.preview})
+    check_output(args.output, "-o", [source])
+    if args.preview:
+        check_output(args.preview, "--preview", [source])
 
     spec = FormationSpec(
         kind=args.kind,
@@ -86,7 +159,7 @@ def cmd_formation(args: argparse.Namespace) -> int:
         from gcs.preview import render_formations
 
         render_formations([formation], args.preview)
-    write_points_csv(args.output, formation.points_m, formation.colors_rgb)
+    write_points_csv(args.output, formation.points_m, formation.colors_rgb, [source])
     lo, hi = formation.points_m.min(axis=0), formation.points_m.max(axis=0)
     print(
         f"{formation.name}: {len(formation)} drones, min spacing {formation.min_spacing_m:.2f} m, "
@@ -96,62 +169,70 @@ def cmd_formation(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from gcs.files import atomic_path
+    from gcs.files import atomic_path, check_output
     from planner import showfile
     from planner.profiling import Stopwatch
     from planner.show import plan_show
     from planner.spec import load_spec
 
+    check_output(args.output, "-o", [args.spec])
     watch = Stopwatch()
     t0 = time.perf_counter()
     show = plan_show(load_spec(args.spec), watch)
     elapsed = time.perf_counter() - t0
-    with atomic_path(args.output) as tmp:
-        tmp.write_bytes(showfile.dumps(show))
+    data = showfile.dumps(show)
+    showfile.loads(data, str(args.output), show.separation)  # what we write is what we accept
+    with atomic_path(args.output, "-o", [args.spec]) as tmp:
+        tmp.write_bytes(data)
     sep = show.separation
     split = ", ".join(f"{k} {v:.2f} s" for k, v in watch.seconds.items())
     print(
         f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s show, min separation {sep.min_distance_m:.2f} m "
-        f"(drones {sep.pair[0]} and {sep.pair[1]} at t = {sep.time_s:.1f} s), planned in {elapsed:.2f} s ({split}) -> {args.output}"
+        f"(drones {sep.pair[0] + 1} and {sep.pair[1] + 1} at t = {sep.time_s:.1f} s), planned in {elapsed:.2f} s ({split}) -> {args.output}"
     )
     if show.repaired:
         print(f"repaired transitions: {', '.join(show.repaired)}")
     return 0
 
 
+#: Violations printed by ``dls check`` (``--json`` has more).
+SHOWN = 20
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     import json
 
-    from planner.audit import check_report
+    from planner.audit import MAX_LISTED, check_report
 
     report = check_report(load_show(args.show))
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(f"{report['name']}: {report['drones']} drones, {report['duration_s']:.1f} s")
+        a, b = report["min_separation_pair"]
         print(
-            f"  min separation {report['min_separation_m']:.3f} m (limit {report['separation_limit_m']:g} m), drones "
-            f"{report['min_separation_pair'][0]} and {report['min_separation_pair'][1]} at t = {report['min_separation_time_s']:.2f} s"
+            f"  closest approach: drones {a} and {b}, {report['min_separation_m']:.3f} m apart at "
+            f"t = {report['min_separation_time_s']:.2f} s (limit {report['separation_limit_m']:g} m)"
         )
         print(
-            f"  max speed {report['max_speed_xy_mps']:.2f} m/s horizontal, {report['max_speed_z_mps']:.2f} m/s vertical; "
-            f"max accel {report['max_accel_mps2']:.2f} m/s^2; max jerk {report['max_jerk_mps3']:.2f} m/s^3"
+            f"  fastest {report['max_speed_xy_mps']:.2f} m/s horizontally and {report['max_speed_z_mps']:.2f} m/s "
+            f"vertically; largest acceleration {report['max_accel_mps2']:.2f} m/s^2, jerk {report['max_jerk_mps3']:.2f} m/s^3"
         )
-        for v in report["violations"][:20]:
-            print(f"  VIOLATION {v}")
-        print(
-            "  OK: meets its limits"
-            if not report["violations"]
-            else f"  FAILED: {len(report['violations'])} violations"
-        )
+        shown, total = report["violations"][:SHOWN], report["violation_count"]
+        for v in shown:
+            print(f"  violation: {v['message']}")
+        if total > len(shown):
+            print(
+                f"  ... {len(shown)} of {total} violations shown; dls check --json lists up to {MAX_LISTED} of each kind"
+            )
+        print("  OK: meets its limits" if not total else f"  FAILED: {total} violation{'s' * (total != 1)}")
     return 1 if report["violations"] else 0
 
 
 def _read(path: Path) -> bytes:
-    try:
-        return Path(path).read_bytes()
-    except OSError as exc:
-        raise InputError(f"{path}: cannot be read ({type(exc).__name__}); check the path") from None
+    from planner.readers import read_bytes
+
+    return read_bytes(path, "an existing, readable file")
 
 
 def load_show(path: Path):
@@ -161,19 +242,25 @@ def load_show(path: Path):
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from gcs.files import atomic_path
+    from gcs.files import atomic_path, check_output
     from planner import qgc, skybrush
 
+    check_output(args.output, "-o", [args.show])
     show = load_show(args.show)
     if args.format == "skyc":
         data = skybrush.write_skyc(show)
     elif args.format == "skybrush-csv":
-        if not args.rate > 0:
-            raise InputError(f"--rate {args.rate}: give a positive sample rate in Hz (default 4)")
+        rows = show.drones * (show.duration_s * args.rate + 2)
+        if rows > MAX_EXPORT_ROWS:
+            fits = max(0.01, (MAX_EXPORT_ROWS / show.drones - 2) / show.duration_s)
+            raise InputError(
+                f"--rate {args.rate:g}: {show.drones} drones x {show.duration_s:.0f} s make {rows:.0f} CSV rows, more "
+                f"than dls writes ({MAX_EXPORT_ROWS}); give --rate {math.floor(fits * 100) / 100:g} or less"
+            )
         data = skybrush.write_csv(show, args.rate)
     else:
         data = qgc.write_plan(show.geofence, show.frame)
-    with atomic_path(args.output) as tmp:
+    with atomic_path(args.output, "-o", [args.show]) as tmp:
         tmp.write_bytes(data)
     print(f"{show.name}: {show.drones} drones -> {args.output} ({args.format})")
     return 0
@@ -182,23 +269,24 @@ def cmd_export(args: argparse.Namespace) -> int:
 def cmd_import(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from gcs.files import atomic_path
+    from gcs.files import atomic_path, check_output
     from planner import qgc, showfile, skybrush
     from planner.geofence import fence_violations
 
-    data = _read(args.path)
+    inputs = [args.path, args.fence]
+    check_output(args.output, "-o", inputs)
     suffix = Path(args.path).suffix.lower()
-    if suffix == ".skyc":
-        show = skybrush.read_skyc(data, str(args.path))
-    elif suffix == ".zip":
-        show = skybrush.read_csv(data, str(args.path))
-    else:
+    if suffix not in (".skyc", ".zip"):
         raise InputError(f"{args.path}: unknown show type {suffix!r}; give a Skybrush .skyc or a Skybrush CSV .zip")
+    data = _read(args.path)
+    show = skybrush.read_skyc(data, str(args.path)) if suffix == ".skyc" else skybrush.read_csv(data, str(args.path))
     if args.fence:
         fence = qgc.read_plan(_read(args.fence), str(args.fence), show.frame, show.geofence.max_altitude_m)
         show = replace(show, geofence=fence)
-    with atomic_path(args.output) as tmp:
-        tmp.write_bytes(showfile.dumps(show))
+    out = showfile.dumps(show)
+    showfile.loads(out, str(args.output), show.separation)  # what we write is what we accept
+    with atomic_path(args.output, "-o", inputs) as tmp:
+        tmp.write_bytes(out)
     print(
         f"{show.name}: {show.drones} drones, {show.duration_s:.1f} s, min separation {show.separation.min_distance_m:.2f} m -> {args.output}"
     )
@@ -208,8 +296,10 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 
 def cmd_preview(args: argparse.Namespace) -> int:
+    from gcs.files import check_folder
     from gcs.preview import render_preview
 
+    check_folder(args.output, "-o")
     show = load_show(args.show)
     for path in render_preview(show, args.output, gif=not args.no_animation):
         print(path)
@@ -241,8 +331,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
         show = load_show(args.show)
         n, placement = show.drones, placement_for_show(show)
-    if n < 1:
-        raise InputError(f"--drones {n}: give at least 1")
+    if n > MAX_MAVLINK_IDS:
+        raise InputError(f"{args.show}: has {n} drones; a simulated fleet has at most {MAX_MAVLINK_IDS} (MAVLink ids)")
+    if args.base_port and args.base_port + n - 1 > 65535:
+        raise InputError(
+            f"--base-port {args.base_port}: {n} vehicles need ports up to {args.base_port + n - 1}; give at most {65536 - n}"
+        )
+    if args.bind_port and args.bind_port + n - 1 > 65535:
+        raise InputError(
+            f"--bind-port {args.bind_port}: {n} vehicles need ports up to {args.bind_port + n - 1}; give at most {65536 - n}"
+        )
     first, last = shard_range(args.shard, n)
     if "homes_ned_m" in placement:
         placement["homes_ned_m"] = placement["homes_ned_m"][first:last]
@@ -303,19 +401,25 @@ def sim_offline(show) -> int:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    from gcs.files import check_folder
     from gcs.fly import ScriptedEvent, fly_show
 
+    check_folder(args.out, "-o")
     events = [ScriptedEvent.parse(e) for e in args.event]
     if args.recover and (args.sim or args.workers or events):
         raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
-    if args.rate < 1:
-        raise InputError(f"--rate {args.rate}: give at least 1 setpoint per second (PX4 needs more than 2)")
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers {args.workers}: give at least 1 worker process")
+    show = load_show(args.show)
+    for e in events:
+        e.check(show)
+    if args.connect and len(args.connect) != show.drones:
+        raise InputError(
+            f"--connect: {len(args.connect)} URL{'s' * (len(args.connect) != 1)} for a {show.drones}-drone show; "
+            f"give one MAVSDK URL per drone, in the show's drone order"
+        )
     return fly_show(
-        load_show(args.show),
+        show,
         args.show,
         args.out,
         urls=args.connect,
@@ -329,7 +433,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import run_demo
+    from gcs.files import check_folder
 
+    check_folder(args.out, "--out")
     return run_demo(args.spec, args.out, fly=not args.no_fly)
 
 
@@ -341,7 +447,7 @@ def cmd_artwork(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dls", description="Plan and fly drone light shows.")
+    parser = Parser(prog="dls", description="Plan and fly drone light shows.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser(
@@ -350,21 +456,33 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("kind", choices=KINDS)
     f.add_argument("source", help="the text, a shape or built-in model name, or a file path")
     n = f.add_mutually_exclusive_group(required=False)
-    n.add_argument("--count", "-n", type=int, help="exact number of drones")
-    n.add_argument("--spacing", type=float, help="as many drones as fit at this spacing [m]")
-    f.add_argument("--size", type=float, default=None, help="largest extent [m] (default 10; point files keep theirs)")
+    n.add_argument("--count", "-n", type=number(1, MAX_DRONES, whole=True), help="exact number of drones")
+    n.add_argument(
+        "--spacing", type=number(above=0, hi=MAX_SIZE_M, unit="m"), help="as many drones as fit at this spacing [m]"
+    )
+    f.add_argument(
+        "--size",
+        type=number(above=0, hi=MAX_SIZE_M, unit="m"),
+        default=None,
+        help="largest extent [m] (default 10; point files keep theirs)",
+    )
     f.add_argument("--center", type=_triple, default=None, help="x,y,z of the centre [m], show frame")
     f.add_argument("--plane", choices=PLANES, default="vertical", help="for 2D sources")
-    f.add_argument("--yaw", type=float, default=0.0, help="degrees about z")
-    f.add_argument("--pitch", type=float, default=0.0, help="degrees about x")
-    f.add_argument("--roll", type=float, default=0.0, help="degrees about y")
+    f.add_argument("--yaw", type=number(-360, 360), default=0.0, help="degrees about z")
+    f.add_argument("--pitch", type=number(-360, 360), default=0.0, help="degrees about x")
+    f.add_argument("--roll", type=number(-360, 360), default=0.0, help="degrees about y")
     f.add_argument("--fill", choices=FILL_CHOICES, default=None)
     f.add_argument("--font", help="TrueType/OpenType file or family name (default DejaVu Sans)")
     f.add_argument("--pixels", choices=PIXEL_SELECTIONS, default="foreground")
-    f.add_argument("--threshold", type=float, default=None)
+    f.add_argument("--threshold", type=number(0, 1), default=None, help="pixel selection level, 0-1")
     f.add_argument("--color", type=_color, default=(255, 255, 255))
-    f.add_argument("--min-spacing", type=float, default=1.5, help="refuse if any two drones are closer [m]")
-    f.add_argument("--seed", type=int, default=0)
+    f.add_argument(
+        "--min-spacing",
+        type=number(MIN_SEPARATION_M, 50, unit="m"),
+        default=1.5,
+        help="refuse if any two drones are closer [m]",
+    )
+    f.add_argument("--seed", type=number(0, 2**32 - 1, whole=True), default=0)
     f.add_argument("--name", default=None)
     f.add_argument("-o", "--output", type=Path, required=True, help="CSV of x,y,z,r,g,b")
     f.add_argument("--preview", type=Path, help="PNG picture of the formation")
@@ -385,7 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("show", type=Path)
     e.add_argument("--format", choices=("skyc", "skybrush-csv", "qgc-plan"), required=True)
-    e.add_argument("--rate", type=float, default=4.0, help="CSV samples per second")
+    e.add_argument(
+        "--rate", type=number(above=0, hi=MAX_EXPORT_RATE_HZ, unit="Hz"), default=4.0, help="CSV samples per second"
+    )
     e.add_argument("-o", "--output", type=Path, required=True)
     e.set_defaults(run=cmd_export)
 
@@ -402,14 +522,24 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(run=cmd_preview)
 
     s = sub.add_parser("sim", help="run a fleet of simulated PX4-like vehicles until interrupted")
-    s.add_argument("--drones", type=int, default=4)
+    s.add_argument("--drones", type=number(1, MAX_MAVLINK_IDS, whole=True), default=4)
     s.add_argument(
-        "--base-port", type=int, default=14540, help="vehicle i writes to this port + i, like PX4 SITL (0: only answer)"
+        "--base-port",
+        type=number(0, 65535, whole=True),
+        default=14540,
+        help="vehicle i writes to this port + i, like PX4 SITL (0: only answer)",
     )
-    s.add_argument("--bind-port", type=int, default=0, help="vehicle i listens on this port + i (0: the OS chooses)")
-    s.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second")
+    s.add_argument(
+        "--bind-port",
+        type=number(0, 65535, whole=True),
+        default=0,
+        help="vehicle i listens on this port + i (0: the OS chooses)",
+    )
+    s.add_argument("--speed", type=number(above=0, hi=100), default=1.0, help="simulated seconds per wall second")
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
-    s.add_argument("--stream-scale", type=float, default=1.0, help="telemetry rates as a fraction of PX4's")
+    s.add_argument(
+        "--stream-scale", type=number(above=0, hi=10), default=1.0, help="telemetry rates as a fraction of PX4's"
+    )
     s.add_argument(
         "--shard", metavar="K/COUNT", help="run only the K-th of COUNT equal parts of the fleet (one process each)"
     )
@@ -425,10 +555,12 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("show", type=Path)
     fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
-    fl.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
+    fl.add_argument(
+        "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"
+    )
     fl.add_argument(
         "--workers",
-        type=int,
+        type=number(1, 64, whole=True),
         help="GCS worker processes sharing the MAVSDK sessions (default: one per 50 drones, none up to 50)",
     )
     fl.add_argument("-o", "--out", type=Path, default=Path("out/flight"), help="folder for the flight report")

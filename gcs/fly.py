@@ -123,6 +123,15 @@ class ScriptedEvent:
             raise InputError(f"--event {text}: {when!r} is not a time in seconds after the start") from None
         return cls(kind, t, int(sysid) if sysid else None)
 
+    def check(self, show) -> None:
+        """The event must fall within the show and name one of its drones."""
+        if not 0 <= self.t_s <= show.duration_s:
+            raise InputError(
+                f"--event {self.kind}@{self.t_s:g}: the show lasts {show.duration_s:.1f} s; give a time within it"
+            )
+        if self.sysid is not None and not 1 <= self.sysid <= show.drones:
+            raise InputError(f"--event land:{self.sysid}: the show's drones are 1 to {show.drones}; give one of them")
+
     async def apply(self, fleet) -> None:
         if self.kind == "land":
             await fleet.land_one(self.sysid)

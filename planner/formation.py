@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import meshes, readers, sampling
+from planner import budget, meshes, readers, sampling
 from planner.choices import DEFAULT_FILL, KINDS, PLANAR_FILLS
 from planner.domain import Domain, PointSet
 from planner.errors import InputError
@@ -65,7 +65,7 @@ class Formation:
 def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
     """The sampleable geometry of a spec, in the source's own local coordinates."""
     fill = spec.fill or DEFAULT_FILL.get(spec.kind, "fill")
-    path = (base_dir or Path.cwd()) / spec.source
+    path = Path(spec.source) if base_dir is None else base_dir / spec.source
     if spec.kind in ("text", "shape", "svg") and fill not in PLANAR_FILLS:
         raise InputError(
             f"{spec.label}: fill = {fill!r} is not known for {spec.kind}; use one of {', '.join(PLANAR_FILLS)}"
@@ -85,6 +85,11 @@ def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
     if spec.kind == "mesh":
         if spec.source in meshes.BUILTIN_MODELS and not path.is_file():
             return meshes.builtin_model(spec.source, fill)
+        if not path.suffix and not path.exists():
+            raise InputError(
+                f"model {spec.source!r}: no such built-in model or file; use one of "
+                f"{', '.join(sorted(meshes.BUILTIN_MODELS))} or a 3D model file"
+            )
         return meshes.model_from_mesh(readers.read_mesh(path), fill, str(path))
     if spec.kind == "points":
         pts, colors = readers.read_points(path)
@@ -93,13 +98,17 @@ def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
 
 
 def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
+    if spec.count is not None and spec.count < 1:
+        raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
+    if spec.count is not None:
+        budget.check_drones(spec.count, spec.label, f"use count = {budget.MAX_DRONES} or fewer")
     domain = build_domain(spec, base_dir)
     transform = spec.placement.fit(*domain.bounds())
     rng = np.random.default_rng(spec.seed)
-    if spec.count is not None and spec.count < 1:
-        raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
     if spec.count is None and spec.spacing_m is None and not isinstance(domain, PointSet):
         raise InputError(f"{spec.label}: give a drone count or a spacing in metres")
+    if spec.spacing_m is not None and not isinstance(domain, PointSet):
+        _check_spacing_cost(spec, domain, transform)
     if isinstance(domain, (Region, Raster)):
         domain = _banded(domain, spec, transform)
 
@@ -110,6 +119,10 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
             raise InputError(
                 f"{spec.label}: {spec.count} drones asked for but the source has only {len(cand)} points; ask for at most {len(cand)}"
             )
+        if spec.count > sampling.capacity_bound(cand, spec.min_spacing_m):
+            # Cannot fit: skip the spreading, the farthest-first order alone gives the advice.
+            order, gaps = sampling.farthest_point_order(cand, spec.count, int(rng.integers(len(cand))))
+            raise InputError(_does_not_fit(spec, domain, cand, cand[order], float(gaps[-1])))
         if spec.count == len(cand) and isinstance(domain, PointSet):
             chosen = np.arange(len(cand))
         else:
@@ -121,6 +134,7 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         cand, chosen = transform.apply(cand_local), np.arange(len(cand_local))
 
     points = cand[chosen]
+    budget.check_drones(len(points), spec.label, "give a count or a larger spacing")
     achieved = sampling.min_spacing(points)
     if achieved < spec.min_spacing_m - 1e-9:
         raise InputError(_does_not_fit(spec, domain, cand, points, achieved))
@@ -128,6 +142,22 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
     )
     return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
+
+
+def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transform) -> None:
+    """Refuse a spacing that would fill the formation with far more drones than dls plans, before
+    sampling it (the bound is the extent's grid at that spacing, in the domain's dimensions)."""
+    lo, hi = domain.bounds()
+    extent = float(np.max(hi - lo)) * transform.scale
+    spacing = max(spec.spacing_m, spec.min_spacing_m)
+    dims = 3 if len(lo) == 3 and spec.fill == "volume" else 2
+    bound = (extent / spacing + 1) ** dims
+    if bound > 4 * budget.MAX_DRONES:
+        fits = extent / (4 * budget.MAX_DRONES) ** (1 / dims)
+        raise InputError(
+            f"{spec.label}: at spacing_m = {spacing:g} a {extent:.0f} m formation holds up to {bound:.0f} drones, "
+            f"more than dls plans ({budget.MAX_DRONES}); use spacing_m = {math.ceil(fits * 10) / 10:g} or more, or a count"
+        )
 
 
 def _banded(domain: Region | Raster, spec: FormationSpec, transform: Transform) -> Raster:
@@ -161,15 +191,16 @@ def _at_spacing(domain: Domain, transform: Transform, spacing: float, rng: np.ra
 def _does_not_fit(spec: FormationSpec, domain: Domain, cand: np.ndarray, points: np.ndarray, achieved: float) -> str:
     need = spec.min_spacing_m
     if isinstance(domain, PointSet) and spec.placement.size_m is None:
-        d, j = sampling.cKDTree(points).query(points, k=2)
-        i = int(np.argmin(d[:, 1]))
+        a, b = sampling.cKDTree(points).query_pairs(achieved + 1e-9, output_type="ndarray")[0]
         return (
-            f"{spec.label}: two points (rows {i + 1} and {int(j[i, 1]) + 1} of the data) are {achieved:.2f} m apart, "
+            f"{spec.label}: two points (rows {a + 1} and {b + 1} of the data) are {achieved:.2f} m apart, "
             f"below the minimum spacing of {need:g} m; spread the points or set a size to scale them"
         )
     fits = len(sampling.select_at_spacing(cand, need, len(points), np.random.default_rng(spec.seed)))
     size = spec.placement.size_m
-    grow = math.ceil(size * need / achieved * 10) / 10 if size else None
+    # Scaling the same selection by need / achieved spaces it exactly: the advice is sure to work.
+    grow = math.ceil(size * need / achieved * 10) / 10 if size and achieved > 0 else None
     where = f"size {size:g} m" if size else "its own size"
-    fix = f"use size_m = {grow:g} or more, or at most {fits} drones" if grow else f"use at most {fits} drones"
+    most = f"at most {fits} drone{'s' * (fits != 1)}"
+    fix = f"use size_m = {grow:g} or more, or {most}" if grow else f"use {most}"
     return f"{spec.label}: {len(points)} drones do not fit in {where} at {need:g} m spacing (closest pair {achieved:.2f} m); {fix}"

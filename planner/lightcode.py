@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner import budget
 from planner.errors import InputError
 
 FPS = 50
@@ -77,8 +78,10 @@ def decode(data: bytes, where: str = "lights", until_s: float = 3600.0) -> tuple
 
     while prog.pc < len(data) and frame <= limit:
         steps += 1
-        if steps > 10_000_000:
-            raise InputError(f"{where}: light program does not finish; check its loops")
+        if steps > 1_000_000 or len(times) > budget.MAX_LIGHT_KEYS:
+            raise InputError(
+                f"{where}: light program is longer than dls reads ({budget.MAX_LIGHT_KEYS} colour changes); check its loops"
+            )
         op = prog.byte()
         if op == END:
             break

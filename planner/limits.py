@@ -15,3 +15,15 @@ class Limits:
     min_separation_m: float = 1.5
     #: Keep-out ellipsoid height over width (1 = a sphere); >1 keeps drones out of each other's downwash.
     downwash_ratio: float = 1.0
+
+
+#: Plausible values of each limit: outside them a show is a typo (0.001 m/s/s makes an 8-hour show,
+#: a separation of 0 cannot be certified) or beyond what a light-show drone flies.
+RANGES: dict[str, tuple[float, float]] = {
+    "v_xy_mps": (0.1, 30.0),
+    "v_z_mps": (0.1, 15.0),
+    "a_mps2": (0.1, 30.0),
+    "j_mps3": (0.1, 300.0),
+    "min_separation_m": (0.1, 50.0),
+    "downwash_ratio": (1.0, 10.0),
+}

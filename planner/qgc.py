@@ -7,6 +7,7 @@ import json
 import numpy as np
 
 from planner.errors import InputError
+from planner.fields import is_number
 from planner.frame import Frame
 from planner.geodesy import latlon_to_local, local_to_latlon
 from planner.geofence import Geofence
@@ -55,28 +56,44 @@ def read_plan(data: bytes, source: str, frame: Frame, max_altitude_m: float) -> 
     if not isinstance(fence, dict):
         raise InputError(f"{source}: geoFence is missing; draw a fence in QGroundControl and save the plan")
     polygons, inclusion = [], []
+    for key in ("polygons", "circles"):
+        if not isinstance(fence.get(key, []), list):
+            raise InputError(f"{source}: geoFence.{key} must be a list; save the plan again in QGroundControl")
     for k, item in enumerate(fence.get("polygons", [])):
         try:
             latlon = np.asarray(item["polygon"], dtype=float).reshape(-1, 2)
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, IndexError):
             raise InputError(f"{source}: geoFence.polygons[{k}].polygon must be a list of [lat, lon]") from None
         if len(latlon) < 3 or not np.isfinite(latlon).all():
             raise InputError(f"{source}: geoFence.polygons[{k}] needs at least 3 finite vertices")
+        _on_earth(latlon, f"{source}: geoFence.polygons[{k}]", frame)
         polygons.append(latlon_to_local(latlon, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg))
-        inclusion.append(bool(item.get("inclusion", True)))
+        inclusion.append(item.get("inclusion", True) is not False)
     for k, item in enumerate(fence.get("circles", [])):
         try:
             centre = np.asarray(item["circle"]["center"], dtype=float).reshape(1, 2)
-            radius = float(item["circle"]["radius"])
-        except (KeyError, TypeError, ValueError):
+            radius = item["circle"]["radius"]
+            if not is_number(radius) or not 0 < radius <= 10_000 or not np.isfinite(centre).all():
+                raise ValueError
+        except (KeyError, TypeError, ValueError, IndexError):
             raise InputError(
-                f"{source}: geoFence.circles[{k}] must have circle.center [lat, lon] and circle.radius"
+                f"{source}: geoFence.circles[{k}] must have circle.center [lat, lon] and circle.radius (0 to 10000 m)"
             ) from None
+        _on_earth(centre, f"{source}: geoFence.circles[{k}]", frame)
         c = latlon_to_local(centre, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg)[0]
         a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
         # The inscribed 64-gon, so staying inside it means staying inside the circle.
         polygons.append(c + radius * np.column_stack([np.cos(a), np.sin(a)]))
-        inclusion.append(bool(item.get("inclusion", True)))
+        inclusion.append(item.get("inclusion", True) is not False)
     if not polygons:
         raise InputError(f"{source}: the geofence has no polygon or circle; draw one in QGroundControl")
     return Geofence(tuple(polygons), tuple(inclusion), max_altitude_m)
+
+
+def _on_earth(latlon: np.ndarray, where: str, frame: Frame) -> None:
+    """Vertices must be real places, and near the show (the local frame is a tangent plane)."""
+    if np.any(np.abs(latlon[:, 0]) > 90) or np.any(np.abs(latlon[:, 1]) > 180):
+        raise InputError(f"{where}: a vertex is not on Earth; give [latitude, longitude] in degrees")
+    local = latlon_to_local(latlon, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg)
+    if np.abs(local).max() > 20_000:
+        raise InputError(f"{where}: lies more than 20 km from the show's origin; draw the fence around the show")

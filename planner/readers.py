@@ -18,11 +18,23 @@ MESH_SUFFIXES = {".obj", ".stl", ".ply", ".glb", ".gltf", ".off"}
 
 
 def _existing(path: Path) -> Path:
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a file; give the path of the file inside it")
     if not path.is_file():
-        raise InputError(
-            f"{path}: file not found; check the path (relative paths in a spec are relative to the spec file)"
-        )
+        raise InputError(f"{path}: file not found; check the path")
     return path
+
+
+def read_bytes(path: Path, what: str, limit: int = 1024 * 2**20) -> bytes:
+    """The whole of an input file, refused with a one-line reason (missing, a folder, unreadable, too big)."""
+    path = Path(path)
+    _existing(path)
+    try:
+        if path.stat().st_size > limit:
+            raise InputError(f"{path}: is larger than {limit // 2**20} MiB; give {what}")
+        return path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__}); give {what}") from None
 
 
 def read_picture(path: Path) -> np.ndarray:
@@ -48,9 +60,9 @@ def read_mesh(path: Path):
     _existing(path)
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
-    except Exception as exc:  # trimesh raises many types for corrupt files
+    except Exception:  # trimesh raises many types for corrupt files (even ImportError of a text decoder)
         raise InputError(
-            f"{path}: cannot be read as a 3D model ({type(exc).__name__}); check the file is a valid {path.suffix[1:].upper()}"
+            f"{path}: cannot be read as a 3D model; check the file is a valid {path.suffix[1:].upper()}"
         ) from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path}: the 3D model has no triangles; export it as a triangle mesh")

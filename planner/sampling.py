@@ -25,12 +25,15 @@ def min_spacing(points: np.ndarray) -> float:
     return float(dist[:, 1].min())
 
 
-def farthest_point_order(candidates: np.ndarray, count: int, start: int) -> tuple[np.ndarray, np.ndarray]:
+def farthest_point_order(
+    candidates: np.ndarray, count: int, start: int, stop_below: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Indices of ``count`` candidates chosen greedily farthest-first from ``start``.
 
     Returns ``(indices, gaps)`` where ``gaps[k]`` is the distance from the k-th chosen point to the
     ones chosen before it (``gaps[0]`` is inf). Gaps never increase, so the first k points have a
-    minimum spacing of exactly ``gaps[k-1]``.
+    minimum spacing of exactly ``gaps[k-1]``. With ``stop_below``, the order ends before the first
+    point that would come closer than that to the ones chosen.
     """
     n = len(candidates)
     count = min(count, n)
@@ -54,6 +57,8 @@ def farthest_point_order(candidates: np.ndarray, count: int, start: int) -> tupl
             sq += scratch
         np.minimum(nearest_sq, sq, out=nearest_sq)
         i = int(np.argmax(nearest_sq))
+        if nearest_sq[i] < stop_below * stop_below:
+            return indices[: k + 1], gaps[: k + 1]
     return indices, gaps
 
 
@@ -97,6 +102,13 @@ def spread_on_candidates(candidates: np.ndarray, chosen: np.ndarray, iterations:
     return current
 
 
+def capacity_bound(candidates: np.ndarray, spacing: float) -> int:
+    """At most this many candidates can be ``spacing`` apart: one per occupied grid cell whose
+    diagonal is shorter than the spacing (cheap, so impossible counts are refused at once)."""
+    cell = spacing / np.sqrt(candidates.shape[1]) * (1 - 1e-9)
+    return len(np.unique(np.floor(candidates / cell).astype(np.int64), axis=0))
+
+
 def select_blue_noise(candidates: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """Indices of exactly ``count`` evenly spread candidates (fewer only if there are fewer)."""
     if count <= 0:
@@ -111,7 +123,7 @@ def select_blue_noise(candidates: np.ndarray, count: int, rng: np.random.Generat
 def select_at_spacing(candidates: np.ndarray, spacing: float, limit: int, rng: np.random.Generator) -> np.ndarray:
     """Indices of as many candidates as fit with every pair at least ``spacing`` apart (≤ limit)."""
     start = int(rng.integers(len(candidates)))
-    chosen, gaps = farthest_point_order(candidates, limit, start)
+    chosen, gaps = farthest_point_order(candidates, limit, start, stop_below=spacing)
     fitting = int(np.searchsorted(-gaps, -spacing, side="right"))
     chosen = chosen[:fitting]
     if len(chosen) < 3:

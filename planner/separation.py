@@ -258,6 +258,8 @@ def certify_stage(
 
     ``first_violation``: a straight-line stage may stop at the first pair found too close (the
     report then holds some violations, not all, and its minimum is only an upper bound)."""
+    if not threshold_m > 0:
+        raise ValueError(f"separation threshold must be positive, got {threshold_m}")
     radius = 1.5 * threshold_m
     while True:
         if isinstance(stage, PolyStage):

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner import budget
 from planner.errors import InputError
 from planner.formation import Formation, make_formation
 from planner.frame import Frame
@@ -79,11 +80,20 @@ def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: 
         )
 
 
+def _formation(spec: ShowSpec, index: int) -> Formation:
+    try:
+        return make_formation(spec.steps[index].formation, spec.base_dir)
+    except InputError as exc:
+        raise type(exc)(f"{spec.path}: formation[{index + 1}]: {exc}") from None
+
+
 def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
     clock = timer(stopwatch)
     n, limits, sep = spec.fleet.drones, spec.limits, spec.limits.min_separation_m
+    holds = sum(step.hold_s for step in spec.steps)
+    budget.check_duration(holds, f"{spec.path}: the hold_s of the formations", "shorten hold_s")
     with clock("formations"):
-        formations = [make_formation(step.formation, spec.base_dir) for step in spec.steps]
+        formations = [_formation(spec, i) for i in range(len(spec.steps))]
     slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
     lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
     staging = slots + lift
@@ -139,6 +149,9 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
     add([landing], "landing", "landing")
 
     trajectory = Trajectory(tuple(stages))
+    budget.check_duration(
+        trajectory.duration_s, f"{spec.path}: [limits]", "raise limits.v_xy_mps, v_z_mps, a_mps2 or j_mps3"
+    )
     with clock("certificate"):
         separation = merge(*zip(*reports))
     with clock("trajectories"):

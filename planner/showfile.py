@@ -15,13 +15,15 @@ from dataclasses import asdict, fields
 
 import numpy as np
 
-from planner.errors import InputError
+from planner import budget
+from planner.archive import Archive
+from planner.fields import Fields
 from planner.frame import Frame
 from planner.geofence import Geofence
 from planner.kinematics import limits_report
 from planner.lights import LightProgram
-from planner.limits import Limits
-from planner.separation import certify
+from planner.limits import RANGES, Limits
+from planner.separation import SeparationReport, certify
 from planner.show import Phase, Show
 from planner.timing import Profile
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
@@ -90,42 +92,71 @@ def dumps(show: Show) -> bytes:
     return buf.getvalue()
 
 
-class _Reader:
+class _Reader(Archive):
     def __init__(self, data: bytes, source: str) -> None:
-        self.source = source
-        try:
-            self.zip = zipfile.ZipFile(io.BytesIO(data))
-            self.names = set(self.zip.namelist())
-        except zipfile.BadZipFile:
-            raise InputError(
-                f"{source}: not a dls show file (not a ZIP archive); give a file written by dls plan"
-            ) from None
-
-    def fail(self, where: str, problem: str) -> InputError:
-        return InputError(f"{self.source}: {where}: {problem}")
+        super().__init__(data, source, "a show file written by dls plan")
 
     def array(self, name: str, shape_tail: tuple[int, ...] = (), dtype=float) -> np.ndarray:
         member = f"{name}.npy"
         if member not in self.names:
             raise self.fail(member, "is missing; the file is incomplete, write it again with dls plan")
         try:
-            arr = np.load(io.BytesIO(self.zip.read(member)), allow_pickle=False)
-        except (ValueError, OSError, zipfile.BadZipFile) as exc:
+            arr = np.load(io.BytesIO(self.read(member)), allow_pickle=False)
+        except (ValueError, OSError, EOFError) as exc:
             raise self.fail(member, f"cannot be read ({type(exc).__name__}); the file is damaged") from None
+        if arr.dtype.kind not in "biuf":
+            raise self.fail(member, f"holds {arr.dtype} values, not numbers; the file is damaged")
         if arr.shape[arr.ndim - len(shape_tail) :] != shape_tail and shape_tail:
             raise self.fail(member, f"has shape {arr.shape}, expected (..., {', '.join(map(str, shape_tail))})")
         if np.issubdtype(arr.dtype, np.floating) and not np.isfinite(arr).all():
             raise self.fail(member, "holds NaN or infinite numbers; the file is damaged")
+        if dtype is np.uint8 and arr.size and (arr.min() < 0 or arr.max() > 255):
+            raise self.fail(member, "holds colours outside 0-255; the file is damaged")
         return arr.astype(dtype, copy=False)
 
 
-def loads(data: bytes, source: str = "show") -> Show:
+def _limits(meta: Fields) -> Limits:
+    t, base = meta.table("limits", required=True), Limits()
+    return Limits(
+        **{
+            f.name: t.number(f.name, getattr(base, f.name), minimum=RANGES[f.name][0], maximum=RANGES[f.name][1])
+            for f in fields(Limits)
+        }
+    )
+
+
+def _frame(meta: Fields) -> Frame:
+    t = meta.table("frame", required=True)
+    return Frame(
+        origin_lat_deg=t.number("origin_lat_deg", required=True, minimum=-90.0, maximum=90.0),
+        origin_lon_deg=t.number("origin_lon_deg", required=True, minimum=-180.0, maximum=180.0),
+        origin_alt_m=t.number("origin_alt_m", required=True, minimum=-500.0, maximum=9000.0),
+        heading_deg=t.number("heading_deg", required=True, minimum=-360.0, maximum=360.0),
+    )
+
+
+def _items(meta: Fields, key: str) -> list[Fields]:
+    value = meta.get(key, [])
+    if not isinstance(value, list):
+        raise meta.fail(key, f"must be a list, got {type(value).__name__}", "the file is damaged; write it again")
+    return [Fields(meta.source, f"{meta.where}.{key}[{k}]", v, "json") for k, v in enumerate(value)]
+
+
+def _phase(t: Fields) -> Phase:
+    start = t.number("start_s", required=True, minimum=0.0, maximum=budget.MAX_SHOW_S)
+    end = t.number("end_s", required=True, minimum=start, maximum=budget.MAX_SHOW_S)
+    return Phase(t.text("name", required=True), t.text("kind", required=True), start, end)
+
+
+def loads(data: bytes, source: str = "show", separation: SeparationReport | None = None) -> Show:
+    """The show a file holds, checked field by field; ``separation``: a certificate already made
+    for this very show (when validating what we are about to write), else it is certified anew."""
     r = _Reader(data, source)
     if "meta.json" not in r.names:
         raise r.fail("meta.json", "is missing; this is not a dls show file")
     try:
-        meta = json.loads(r.zip.read("meta.json"))
-    except (json.JSONDecodeError, UnicodeDecodeError):
+        meta = Fields(source, "meta.json", json.loads(r.read("meta.json")), "json")
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
         raise r.fail("meta.json", "is not valid JSON; the file is damaged") from None
     if meta.get("format") != FORMAT:
         raise r.fail("meta.json format", f"is {meta.get('format')!r}, not {FORMAT!r}; give a file written by dls plan")
@@ -135,67 +166,62 @@ def loads(data: bytes, source: str = "show") -> Show:
             "meta.json version",
             f"{version!r} is not supported (this dls reads version {VERSION}); upgrade dls or re-plan the show",
         )
-    try:
-        limits = Limits(**{f.name: float(meta["limits"][f.name]) for f in fields(Limits)})
-        frame = Frame(**{f.name: float(meta["frame"][f.name]) for f in fields(Frame)})
-        phases = tuple(
-            Phase(str(p["name"]), str(p["kind"]), float(p["start_s"]), float(p["end_s"])) for p in meta["phases"]
-        )
-        stage_meta = list(meta["stages"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise r.fail("meta.json", f"lacks or mangles {exc}; the file is damaged") from None
+    limits, frame = _limits(meta), _frame(meta)
+    phases = tuple(_phase(t) for t in _items(meta, "phases"))
+    stage_meta = _items(meta, "stages")
+    name = meta.text("name", "show")
+    repaired = tuple(t for t in meta.get("repaired", []) if isinstance(t, str))
     slots = r.array("slots_m", (3,))
     n = len(slots)
     if n == 0:
         raise r.fail("slots_m", "is empty: a show needs at least one drone")
+    budget.check_drones(n, f"{source}: slots_m")
     stages = []
     for k, sm in enumerate(stage_meta):
-        where = f"stage {k + 1} ({sm.get('name', '?')})"
-        if sm.get("kind") == "line":
+        kind = sm.text("kind", required=True)
+        stage_name = sm.text("name", required=True)
+        duration = sm.number("duration_s", required=True, minimum=0.0, maximum=budget.MAX_SHOW_S)
+        where = f"stage {k + 1} ({stage_name})"
+        if kind == "line":
             start, delta = r.array(f"stage{k}_start_m", (3,)), r.array(f"stage{k}_delta_m", (3,))
             breaks, coeffs = r.array(f"stage{k}_breaks_s"), r.array(f"stage{k}_coeffs", (4,))
             if len(start) != n or len(delta) != n:
                 raise r.fail(where, f"has {len(start)} drones, the show has {n}")
             if breaks.ndim != 1 or len(breaks) != len(coeffs) + 1 or breaks[0] != 0 or np.any(np.diff(breaks) < 0):
                 raise r.fail(where, "has times that are not increasing from 0; the file is damaged")
-            stages.append(LineStage(str(sm["name"]), start, delta, Profile(breaks, coeffs)))
-        elif sm.get("kind") == "poly":
+            stages.append(LineStage(stage_name, start, delta, Profile(breaks, coeffs)))
+        elif kind == "poly":
             breaks, coeffs = r.array(f"stage{k}_breaks_s"), r.array(f"stage{k}_coeffs", (4, 3))
             if breaks.ndim != 2 or coeffs.ndim != 4 or len(breaks) != n or breaks.shape[1] != coeffs.shape[1] + 1:
                 raise r.fail(where, "has per-drone pieces that do not match the drones; the file is damaged")
             if np.any(np.diff(breaks, axis=1) < 0) or np.any(breaks[:, 0] != 0):
                 raise r.fail(where, "has times that are not increasing from 0; the file is damaged")
-            stages.append(PolyStage(str(sm["name"]), breaks, coeffs))
-        elif sm.get("kind") == "hold":
+            stages.append(PolyStage(stage_name, breaks, coeffs))
+        elif kind == "hold":
             pos = r.array(f"stage{k}_pos_m", (3,))
-            duration = float(sm.get("duration_s", -1))
-            if len(pos) != n or not np.isfinite(duration) or duration < 0:
-                raise r.fail(where, "has the wrong number of drones or a negative duration")
-            stages.append(HoldStage(str(sm["name"]), pos, duration))
+            if len(pos) != n:
+                raise r.fail(where, f"has {len(pos)} drones, the show has {n}")
+            stages.append(HoldStage(stage_name, pos, duration))
         else:
-            raise r.fail(where, f"has unknown kind {sm.get('kind')!r}")
+            raise r.fail(where, f"has unknown kind {kind!r}; the file is damaged")
+        if abs(stages[-1].duration_s - duration) > 1e-6 * max(1.0, duration):
+            raise r.fail(
+                where, f"lasts {stages[-1].duration_s:g} s but meta.json says {duration:g} s; the file is damaged"
+            )
     if not stages:
         raise r.fail("meta.json stages", "is empty: a show needs at least one stage")
     times, colors = r.array("light_times_s"), r.array("light_colors_rgb", (3,), dtype=np.uint8)
     if times.ndim != 1 or np.any(np.diff(times) < 0) or colors.shape[:2] != (len(times), n):
         raise r.fail("light_times_s", "LED keyframes are out of order or do not match the drones")
+    if len(times) and times[0] < 0:
+        raise r.fail("light_times_s", "has a keyframe before the show starts; the file is damaged")
     trajectory = Trajectory(tuple(stages))
-    fence = None
-    if meta.get("geofence"):
-        try:
-            g = meta["geofence"]
-            polygons = tuple(np.asarray(p, dtype=float).reshape(-1, 2) for p in g["polygons"])
-            fence = Geofence(
-                polygons,
-                tuple(bool(x) for x in g["inclusion"]),
-                float(g["max_altitude_m"]),
-                str(g.get("action", "land")),
-            )
-        except (KeyError, TypeError, ValueError):
-            raise r.fail("meta.json geofence", "is malformed; the file is damaged") from None
-    separation = certify(trajectory, limits.min_separation_m, limits.downwash_ratio)
+    budget.check_duration(trajectory.duration_s, f"{source}: stages", "the file is damaged; plan it again")
+    fence = _geofence(meta) if meta.get("geofence") else None
+    if separation is None:
+        separation = certify(trajectory, limits.min_separation_m, limits.downwash_ratio)
     return Show(
-        str(meta.get("name", "show")),
+        name,
         trajectory,
         LightProgram(times, colors),
         slots,
@@ -204,6 +230,32 @@ def loads(data: bytes, source: str = "show") -> Show:
         phases,
         separation,
         limits_report(trajectory),
-        tuple(meta.get("repaired", [])),
+        repaired,
         fence,
     )
+
+
+def _geofence(meta: Fields) -> Geofence:
+    g = meta.table("geofence")
+    polygons = []
+    listed = g.get("polygons", required=True)
+    if not isinstance(listed, list):
+        raise g.fail("polygons", f"must be a list of polygons, got {type(listed).__name__}", "the file is damaged")
+    for k, p in enumerate(listed):
+        try:
+            poly = np.asarray(p, dtype=float).reshape(-1, 2)
+        except (TypeError, ValueError):
+            poly = np.zeros((0, 2))
+        if len(poly) < 3 or not np.isfinite(poly).all() or np.abs(poly).max() > budget.MAX_COORD_M * 4:
+            raise g.fail(f"polygons[{k}]", "is not a list of 3 or more finite [x, y] points", "the file is damaged")
+        polygons.append(poly)
+    inclusion = g.get("inclusion", required=True)
+    if (
+        not isinstance(inclusion, list)
+        or len(inclusion) != len(polygons)
+        or not all(isinstance(x, bool) for x in inclusion)
+    ):
+        raise g.fail("inclusion", "must be one true/false per polygon", "the file is damaged")
+    top = g.number("max_altitude_m", required=True, positive=True, maximum=10000.0)
+    action = g.text("action", "land")
+    return Geofence(tuple(polygons), tuple(inclusion), top, action)

@@ -14,16 +14,20 @@ import json
 import math
 import re
 import zipfile
+from pathlib import Path
 
 import numpy as np
 
+from planner import budget
+from planner.archive import Archive
 from planner.errors import InputError
+from planner.fields import Fields, is_number
 from planner.frame import Frame
 from planner.geofence import Geofence, default_fence
 from planner.kinematics import limits_report
 from planner.lightcode import decode, encode
 from planner.lights import LightProgram
-from planner.limits import Limits
+from planner.limits import RANGES, Limits
 from planner.separation import certify
 from planner.show import Phase, Show
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
@@ -44,30 +48,17 @@ def from_nwu(p: np.ndarray) -> np.ndarray:
 # --- reading ---------------------------------------------------------------------------------
 
 
-class _Archive:
+class _Archive(Archive):
     def __init__(self, data: bytes, source: str) -> None:
-        self.source = source
-        try:
-            self.zip = zipfile.ZipFile(io.BytesIO(data))
-            self.names = set(self.zip.namelist())
-            bad = self.zip.testzip()
-        except (zipfile.BadZipFile, OSError, EOFError):
-            raise InputError(
-                f"{source}: not a readable ZIP archive; the file is damaged or not a Skybrush show"
-            ) from None
-        if bad:
-            raise InputError(f"{source}: archive member {bad} is damaged (CRC mismatch); export the show again")
-
-    def fail(self, where: str, problem: str) -> InputError:
-        return InputError(f"{self.source}: {where}: {problem}")
+        super().__init__(data, source, "a Skybrush show (.skyc) or CSV export (.zip)")
 
     def json(self, name: str, where: str):
         if name not in self.names:
             raise self.fail(where, f"refers to {name!r}, which is not in the archive")
         try:
-            return json.loads(self.zip.read(name))
-        except (json.JSONDecodeError, UnicodeDecodeError):
-            raise self.fail(name, "is not valid JSON") from None
+            return json.loads(self.read(name))
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError):
+            raise self.fail(name, "is not valid JSON; export the show again") from None
 
     def resolve(self, node, where: str, depth: int = 0):
         """Inline every {"$ref": "./path#"} (relative to the archive root)."""
@@ -92,6 +83,10 @@ def _vec(value, where: str, fail) -> np.ndarray:
         raise fail(where, f"must be [x, y, z], got {value!r}")
     if not np.isfinite(arr).all():
         raise fail(where, "holds NaN or infinite coordinates; fix the show in its editor")
+    if np.abs(arr).max() > budget.MAX_COORD_M:
+        raise fail(
+            where, f"{value!r} is more than {budget.MAX_COORD_M:g} m from the origin; fix the show in its editor"
+        )
     return arr
 
 
@@ -117,16 +112,16 @@ def validate_trajectory(traj: dict, where: str, fail) -> tuple[float, list[tuple
     if not isinstance(points, list) or not points:
         raise fail(f"{where}.points", "is missing or empty; every drone needs at least one keypoint")
     takeoff = traj.get("takeoffTime", 0.0)
-    if not isinstance(takeoff, (int, float)) or not math.isfinite(takeoff):
-        raise fail(f"{where}.takeoffTime", f"{takeoff!r} is not a number of seconds")
+    if not is_number(takeoff) or not 0 <= takeoff <= budget.MAX_SHOW_S:
+        raise fail(f"{where}.takeoffTime", f"{takeoff!r} is not a time of 0 to {budget.MAX_SHOW_S:g} seconds")
     out, last = [], -math.inf
     for k, item in enumerate(points):
         here = f"{where}.points[{k}]"
-        if not isinstance(item, list) or len(item) not in (2, 3) or not isinstance(item[0], (int, float)):
+        if not isinstance(item, list) or len(item) not in (2, 3) or isinstance(item[0], bool):
             raise fail(here, "must be [time, [x, y, z], controls]")
+        if not is_number(item[0]) or not 0 <= takeoff + item[0] <= budget.MAX_SHOW_S:
+            raise fail(here, f"time {item[0]!r} is not within the show (0 to {budget.MAX_SHOW_S:g} s after the start)")
         t = float(item[0])
-        if not math.isfinite(t):
-            raise fail(here, "has a time that is not a finite number")
         if t <= last:
             raise fail(here, f"time {t:g} s does not come after {last:g} s; keypoint times must strictly increase")
         controls = item[2] if len(item) == 3 else []
@@ -162,13 +157,18 @@ def _pack(per_drone: list[list[tuple[float, float, np.ndarray]]], duration: floa
     return breaks, coeffs
 
 
-def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]]) -> LightProgram:
+def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]], source: str) -> LightProgram:
     """Per-drone keyframes on one shared timeline; a step is a time listed twice (before, after)."""
     times = np.unique(np.concatenate([t for t, _ in programs]))
     steps = np.zeros(len(times), dtype=bool)
     for t, _ in programs:
         steps[np.searchsorted(times, t[1:][t[1:] == t[:-1]])] = True
     shared = np.repeat(times, 1 + steps)
+    if len(shared) * len(programs) > budget.MAX_LIGHT_CELLS:
+        raise InputError(
+            f"{source}: {len(programs)} drones' lights change at {len(shared)} distinct times, more than dls reads "
+            f"({budget.MAX_LIGHT_CELLS} in all); simplify the light programs"
+        )
     after = np.r_[False, shared[1:] == shared[:-1]]  # second copy of a step time
     colors = np.zeros((len(shared), len(programs), 3), dtype=np.uint8)
     for d, (t, c) in enumerate(programs):
@@ -212,14 +212,15 @@ def read_skyc(data: bytes, source: str) -> Show:
     arc = _Archive(data, source)
     if "show.json" not in arc.names:
         raise arc.fail("show.json", "is missing; a .skyc archive has show.json at its root")
-    doc = arc.resolve(arc.json("show.json", "show.json"), "show.json")
+    doc = Fields(source, "show.json", arc.resolve(arc.json("show.json", "show.json"), "show.json"), "json")
     if doc.get("version") != 1:
         raise arc.fail(
             "show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1"
         )
-    drones = (doc.get("swarm") or {}).get("drones")
+    drones = doc.table("swarm", required=True).get("drones")
     if not isinstance(drones, list) or not drones:
         raise arc.fail("swarm.drones", "is missing or empty; a show needs at least one drone")
+    budget.check_drones(len(drones), f"{source}: swarm.drones")
     per_drone, programs, homes = [], [], []
     end = 0.0
     parsed = []
@@ -231,6 +232,13 @@ def read_skyc(data: bytes, source: str) -> Show:
         takeoff, keys = validate_trajectory(settings["trajectory"], f"{where}.trajectory", arc.fail)
         parsed.append((takeoff, keys, settings))
         end = max(end, takeoff + keys[-1][0])
+    pieces_per_drone = max(len(keys) + 1 for _, keys, _ in parsed)
+    if pieces_per_drone * len(parsed) > budget.MAX_PIECES:
+        raise arc.fail(
+            "swarm.drones",
+            f"{len(parsed)} drones with up to {pieces_per_drone} keypoints each is more than dls reads "
+            f"({budget.MAX_PIECES} in all); simplify the trajectories in the show's editor",
+        )
     for d, (takeoff, keys, settings) in enumerate(parsed):
         pieces = []
         first_t = takeoff + keys[0][0]
@@ -259,34 +267,49 @@ def read_skyc(data: bytes, source: str) -> Show:
             programs.append((np.array([0.0]), np.zeros((1, 3), dtype=np.uint8)))
     breaks, coeffs = _pack(per_drone, max(end, 1e-3))
     stage = PolyStage("show", breaks, coeffs)
-    settings = doc.get("settings") or {}
-    validation = settings.get("validation") or {}
+    settings = doc.table("settings")
+    validation = settings.table("validation")
     base = Limits()
+
+    def limit(key: str, field: str, default: float) -> float:
+        lo, hi = RANGES[field]
+        return validation.number(key, default, minimum=lo, maximum=hi)
+
     limits = Limits(
-        v_xy_mps=float(validation.get("maxVelocityXY", base.v_xy_mps)),
-        v_z_mps=float(validation.get("maxVelocityZ", base.v_z_mps)),
-        a_mps2=float(validation.get("maxAccelerationXY", base.a_mps2)),
+        v_xy_mps=limit("maxVelocityXY", "v_xy_mps", base.v_xy_mps),
+        v_z_mps=limit("maxVelocityZ", "v_z_mps", base.v_z_mps),
+        a_mps2=limit("maxAccelerationXY", "a_mps2", base.a_mps2),
         j_mps3=base.j_mps3,
-        min_separation_m=float(validation.get("minDistance", base.min_separation_m)),
+        min_separation_m=limit("minDistance", "min_separation_m", base.min_separation_m),
     )
-    location = ((doc.get("environment") or {}).get("location")) or {}
+    location = doc.table("environment").table("location")
     origin = location.get("origin")
     frame = Frame()
-    if isinstance(origin, list) and len(origin) >= 2:
-        frame = Frame(
-            origin[0] / 1e7,
-            origin[1] / 1e7,
-            (origin[2] / 1e3) if len(origin) > 2 else 0.0,
-            float(location.get("orientation", 0.0)),
-        )
-    title = ((doc.get("meta") or {}).get("title")) or source
+    if origin is not None:
+        if not isinstance(origin, list) or len(origin) not in (2, 3) or not all(is_number(v) for v in origin):
+            raise location.fail("origin", f"{origin!r} is not [lat, lon] or [lat, lon, alt]", "export the show again")
+        lat, lon, alt = origin[0] / 1e7, origin[1] / 1e7, (origin[2] / 1e3 if len(origin) > 2 else 0.0)
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180 and -500 <= alt <= 9000):
+            raise location.fail(
+                "origin",
+                f"{origin!r} is not a place on Earth",
+                "give latitude and longitude in 1e-7 degrees, altitude in mm",
+            )
+        frame = Frame(lat, lon, alt, location.number("orientation", 0.0, minimum=-360.0, maximum=360.0))
+    title = doc.table("meta").text("title") or Path(source).stem
     cues = settings.get("cues") or {}
     items = cues.get("items", []) if isinstance(cues, dict) else []
-    times = sorted(float(c.get("time", 0.0)) for c in items if isinstance(c, dict)) + [stage.duration_s]
+    if not isinstance(items, list):
+        raise settings.fail("cues.items", "must be a list of cues", "export the show again")
+    times = []
+    for k, c in enumerate(items):
+        cue = Fields(source, f"show.json.settings.cues.items[{k}]", c, "json")
+        times.append(cue.number("time", 0.0, minimum=0.0, maximum=budget.MAX_SHOW_S, unit="seconds"))
+    times = sorted(t for t in times if t < stage.duration_s) + [stage.duration_s]
     phases = tuple(
         Phase(f"cue {k + 1}", "show", t0, t1) for k, (t0, t1) in enumerate(zip([0.0] + times[:-1], times)) if t1 > t0
     )
-    return _finish(str(title), frame, limits, stage, _merge_lights(programs), np.array(homes), phases, None)
+    return _finish(str(title), frame, limits, stage, _merge_lights(programs, source), np.array(homes), phases, None)
 
 
 # --- writing ---------------------------------------------------------------------------------
@@ -439,6 +462,59 @@ def write_csv(show: Show, rate_hz: float = 4.0) -> bytes:
     return buf.getvalue()
 
 
+def _csv_table(arc: _Archive, name: str) -> np.ndarray:
+    """One drone's samples: rows of time [ms], x, y, z [m] (nwu), red, green, blue (0-255)."""
+    text = arc.read(name).decode("utf-8-sig", errors="replace")
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:
+        raise arc.fail(name, f"is not CSV text ({exc}); export the show again") from None
+    if not rows or not rows[0] or not (rows[0][0].startswith("Time [msec]") or rows[0][0].startswith("Time_msec")):
+        raise arc.fail(name, "does not start with the header Time [msec],x [m],y [m],z [m],Red,Green,Blue")
+    values = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        here = f"{name} line {line}"
+        try:
+            nums = [float(v) for v in row[:7]]
+        except ValueError:
+            raise arc.fail(here, "has a value that is not a number; give time, x, y, z, red, green, blue") from None
+        if len(nums) < 4 or not all(math.isfinite(v) for v in nums):
+            raise arc.fail(here, "needs finite time and x, y, z")
+        if not 0 <= nums[0] <= budget.MAX_SHOW_S * 1000:
+            raise arc.fail(here, f"time {nums[0]:g} ms is not within 0 to {budget.MAX_SHOW_S * 1000:g} ms")
+        if max(abs(v) for v in nums[1:4]) > budget.MAX_COORD_M:
+            raise arc.fail(here, f"a coordinate is more than {budget.MAX_COORD_M:g} m from the origin")
+        if any(not 0 <= v <= 255 for v in nums[4:]):
+            raise arc.fail(here, "has a colour outside 0-255; give red, green, blue as 0-255")
+        if values and nums[0] <= values[-1][0]:
+            raise arc.fail(here, f"time {nums[0]:g} ms does not come after {values[-1][0]:g} ms")
+        values.append(nums + [255.0] * (7 - len(nums)))
+    if not values:
+        raise arc.fail(name, "has no samples")
+    return np.array(values)
+
+
+def _spline_pieces(t: np.ndarray, p: np.ndarray, end: float) -> list[tuple[float, float, np.ndarray]]:
+    """A C2 cubic spline through the samples (natural ends), as (t0, t1, coeffs) pieces.
+
+    The samples come from a smooth curve; straight lines between them would fly corners with
+    unbounded acceleration and report none."""
+    from scipy.interpolate import CubicSpline
+
+    pieces = []
+    if t[0] > 0 or len(t) == 1:
+        c = np.zeros((4, 3))
+        c[0] = p[0]
+        pieces.append((0.0, t[0] if t[0] > 0 else max(end, 1e-3), c))
+    if len(t) >= 2:
+        spline = CubicSpline(t, p, axis=0, bc_type="natural")
+        coeffs = spline.c[::-1].transpose(1, 0, 2)  # (pieces, power ascending, xyz)
+        pieces += [(t[k], t[k + 1], coeffs[k]) for k in range(len(t) - 1)]
+    return pieces
+
+
 def read_csv(data: bytes, source: str) -> Show:
     arc = _Archive(data, source)
     names = sorted(
@@ -447,58 +523,30 @@ def read_csv(data: bytes, source: str) -> Show:
     )
     if not names:
         raise arc.fail("archive", "holds no .csv file; a Skybrush CSV export has one CSV per drone")
+    budget.check_drones(len(names), f"{source}: archive")
+    tables = [_csv_table(arc, name) for name in names]
+    longest = max(len(t) for t in tables)
+    if longest * len(tables) > budget.MAX_PIECES:
+        raise arc.fail(
+            "archive",
+            f"{len(tables)} drones with up to {longest} samples each is more than dls reads "
+            f"({budget.MAX_PIECES} in all); export at a lower rate",
+        )
+    end = max(table[-1, 0] / 1000 for table in tables)
     per_drone, programs = [], []
-    end = 0.0
-    tables = []
-    for name in names:
-        rows = list(csv.reader(io.StringIO(arc.zip.read(name).decode("utf-8-sig", errors="replace"))))
-        if not rows or not (rows[0][0].startswith("Time [msec]") or rows[0][0].startswith("Time_msec")):
-            raise arc.fail(name, "does not start with the header Time [msec],x [m],y [m],z [m],Red,Green,Blue")
-        values = []
-        for line, row in enumerate(rows[1:], start=2):
-            if not row:
-                continue
-            try:
-                nums = [float(v) for v in row[:7]]
-            except ValueError:
-                raise arc.fail(f"{name} line {line}", "has a value that is not a number") from None
-            if len(nums) < 4 or not all(math.isfinite(v) for v in nums):
-                raise arc.fail(f"{name} line {line}", "needs finite time and x, y, z")
-            if values and nums[0] <= values[-1][0]:
-                raise arc.fail(f"{name} line {line}", f"time {nums[0]:g} ms does not come after {values[-1][0]:g} ms")
-            values.append(nums + [255.0] * (7 - len(nums)))
-        if not values:
-            raise arc.fail(name, "has no samples")
-        table = np.array(values)
-        tables.append((name, table))
-        end = max(end, table[-1, 0] / 1000)
-    for _, table in tables:
+    for table in tables:
         t = table[:, 0] / 1000
-        p = from_nwu(table[:, 1:4])
-        pieces = []
-        if t[0] > 0:
-            c = np.zeros((4, 3))
-            c[0] = p[0]
-            pieces.append((0.0, t[0], c))
-        for k in range(len(t) - 1):
-            c = np.zeros((4, 3))
-            c[0], c[1] = p[k], (p[k + 1] - p[k]) / (t[k + 1] - t[k])
-            pieces.append((t[k], t[k + 1], c))
-        if not pieces:
-            c = np.zeros((4, 3))
-            c[0] = p[0]
-            pieces.append((0.0, max(end, 1e-3), c))
-        per_drone.append(pieces)
-        programs.append((t, np.clip(np.rint(table[:, 4:7]), 0, 255).astype(np.uint8)))
+        per_drone.append(_spline_pieces(t, from_nwu(table[:, 1:4]), end))
+        programs.append((t, np.rint(table[:, 4:7]).astype(np.uint8)))
     breaks, coeffs = _pack(per_drone, max(end, 1e-3))
     stage = PolyStage("show", breaks, coeffs)
     homes = stage.evaluate(0.0)
     return _finish(
-        source,
+        Path(source).stem,
         Frame(),
         Limits(),
         stage,
-        _merge_lights(programs),
+        _merge_lights(programs, source),
         homes,
         (Phase("show", "show", 0.0, stage.duration_s),),
         None,

@@ -17,6 +17,7 @@ from planner.region import Region
 
 DEFAULT_FONT = "DejaVu Sans"
 _STEPS_PER_CURVE = 12
+MAX_CHARACTERS = 200
 
 
 def _font_properties(font: str | None) -> font_manager.FontProperties:
@@ -65,7 +66,10 @@ def text_region(text: str, font: str | None = None) -> Region:
     """The filled glyphs of ``text`` (one line), in font units with v up."""
     if not text or not text.strip():
         raise InputError("text is empty; give at least one visible character")
+    if len(text) > MAX_CHARACTERS:
+        raise InputError(f"text is {len(text)} characters long; give at most {MAX_CHARACTERS} (one line of a show)")
     props = _font_properties(font)
+    _check_glyphs(text, props, font)
     try:
         path = TextPath((0.0, 0.0), text, size=100.0, prop=props)
     except (RuntimeError, OSError, ValueError) as exc:
@@ -76,6 +80,25 @@ def text_region(text: str, font: str | None = None) -> Region:
             f"text {text!r} has no visible glyphs in font {font or DEFAULT_FONT}; use characters the font contains"
         )
     return Region((tuple(polygons),))
+
+
+def _check_glyphs(text: str, props: font_manager.FontProperties, font: str | None) -> None:
+    """Characters the font lacks would be drawn as empty boxes: refuse them by name."""
+    from matplotlib.ft2font import FT2Font
+
+    try:
+        face = FT2Font(font_manager.findfont(props))
+    except (RuntimeError, OSError, ValueError) as exc:
+        raise InputError(f"font {font}: cannot be read ({exc}); give a valid .ttf/.otf file") from None
+    missing = sorted({c for c in text if not c.isspace() and face.get_char_index(ord(c)) == 0})
+    if any(not c.isprintable() for c in text):
+        missing = sorted(set(missing) | {c for c in text if not c.isprintable()})
+    if missing:
+        names = ", ".join(f"{c!r} (U+{ord(c):04X})" for c in missing[:5])
+        raise InputError(
+            f"text {text!r}: font {font or DEFAULT_FONT} has no glyph for {names}; "
+            "leave those characters out or give a font that has them"
+        )
 
 
 def _signed_area(poly: np.ndarray) -> float:

@@ -40,7 +40,7 @@ def _bad_inputs(tmp):
         "empty text": (["text", "   ", "-n", "10"], "text is empty"),
         "unknown font family": (["text", "HI", "-n", "10", "--font", "No Such Font Family"], "no such font"),
         "missing font file": (["text", "HI", "-n", "10", "--font", tmp / "missing.ttf"], "missing.ttf"),
-        "does not fit": (["text", "HELLO", "-n", "300", "--size", "10"], "size_m ="),
+        "does not fit": (["text", "HELLO", "-n", "300", "--size", "10"], "--size "),
         "nan in points": (["points", tmp / "nan.csv"], "line 3"),
         "inf in points": (["points", tmp / "inf.csv"], "line 2"),
         "points too close": (["points", tmp / "close.csv"], "below the minimum spacing"),

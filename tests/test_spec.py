@@ -85,7 +85,7 @@ def test_minimal_spec_defaults():
         (('kind = "shape"', 'kind = "hologram"'), "formation[1].kind", "use one of"),
         (("size_m = 20", 'size_m = 20\ncolor = "blurple"'), "formation[1].color", "#rrggbb"),
         (("size_m = 20", "size_m = 20\ncenter_m = [1, 2]"), "formation[1].center_m", "3 finite numbers"),
-        (("[fleet]\ndrones = 10", "[limits]\nv_xy_mps = 0\n[fleet]\ndrones = 10"), "limits.v_xy_mps", "above 0"),
+        (("[fleet]\ndrones = 10", "[limits]\nv_xy_mps = 0\n[fleet]\ndrones = 10"), "limits.v_xy_mps", "0.1 or more"),
         (("[fleet]\ndrones = 10", "[fleet]"), "fleet.drones", "is missing"),
         (("size_m = 20", "size_m = 20\nhold_s = -1"), "formation[1].hold_s", "at least 0"),
     ],
