@@ -178,7 +178,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     check_output(args.output, "-o", [args.spec])
     watch = Stopwatch()
     t0 = time.perf_counter()
-    show = plan_show(load_spec(args.spec), watch)
+
+    def progress(line: str) -> None:  # quiet for plans of a second or two
+        if time.perf_counter() - t0 > 2.0:
+            print(f"  {time.perf_counter() - t0:6.1f} s  {line}", flush=True)
+
+    show = plan_show(load_spec(args.spec), watch, progress)
     elapsed = time.perf_counter() - t0
     data = showfile.dumps(show)
     showfile.loads(data, str(args.output), show.separation)  # what we write is what we accept
@@ -413,6 +418,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
     show = load_show(args.show)
     for e in events:
         e.check(show)
+    if args.sim and show.drones > MAX_MAVLINK_IDS:
+        raise InputError(
+            f"{args.show}: has {show.drones} drones; --sim flies at most {MAX_MAVLINK_IDS} (one MAVLink id each)"
+        )
     if args.connect and len(args.connect) != show.drones:
         raise InputError(
             f"--connect: {len(args.connect)} URL{'s' * (len(args.connect) != 1)} for a {show.drones}-drone show; "

@@ -15,7 +15,7 @@ MIN_SEPARATION_M = 0.1
 MAX_SIZE_M = 2000.0
 MAX_COORD_M = 5000.0
 #: ZIP archives (.dls, .skyc, Skybrush CSV) are read only up to these decompressed sizes.
-MAX_MEMBER_BYTES = 256 * 2**20
+MAX_MEMBER_BYTES = 64 * 2**20
 MAX_ARCHIVE_BYTES = 1024 * 2**20
 MAX_ARCHIVE_MEMBERS = MAX_DRONES + 100
 #: Drones x polynomial pieces of an imported show (the padded arrays take 100 bytes each).

@@ -20,7 +20,7 @@ from planner.errors import InputError
 from planner.picture import picture_domain
 from planner.placement import Placement, Transform
 from planner.raster import Raster, rasterize
-from planner.region import Region
+from planner.region import Outline, Region
 from planner.shapes import shape_region
 
 WHITE = (255, 255, 255)
@@ -108,7 +108,7 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
     if spec.count is None and spec.spacing_m is None and not isinstance(domain, PointSet):
         raise InputError(f"{spec.label}: give a drone count or a spacing in metres")
     if spec.spacing_m is not None and not isinstance(domain, PointSet):
-        _check_spacing_cost(spec, domain, transform)
+        _check_spacing_cost(spec, domain, transform, np.random.default_rng(spec.seed))
     if isinstance(domain, (Region, Raster)):
         domain = _banded(domain, spec, transform)
 
@@ -144,19 +144,28 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
     return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
 
 
-def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transform) -> None:
-    """Refuse a spacing that would fill the formation with far more drones than dls plans, before
-    sampling it (the bound is the extent's grid at that spacing, in the domain's dimensions)."""
-    lo, hi = domain.bounds()
-    extent = float(np.max(hi - lo)) * transform.scale
-    spacing = max(spec.spacing_m, spec.min_spacing_m)
-    dims = 3 if len(lo) == 3 and spec.fill == "volume" else 2
-    bound = (extent / spacing + 1) ** dims
-    if bound > 4 * budget.MAX_DRONES:
-        fits = extent / (4 * budget.MAX_DRONES) ** (1 / dims)
+def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transform, rng: np.random.Generator) -> None:
+    """Refuse a spacing that would fill the formation with more drones than dls plans, before
+    selecting them: the count is estimated from the domain's length, area or volume."""
+    scale, spacing = transform.scale, max(spec.spacing_m, spec.min_spacing_m)
+    if isinstance(domain, Outline):
+        length = sum(float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum()) for line in domain.lines)
+        estimate, dims = length * scale / spacing, 1
+    elif isinstance(domain, meshes.Model) and domain.fill == "volume":
+        estimate, dims = abs(domain.mesh.volume) * scale**3 / (spacing**3 / np.sqrt(2)), 3  # close packing
+    elif isinstance(domain, meshes.Model):
+        estimate, dims = domain.mesh.area * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
+    elif isinstance(domain, Raster):
+        estimate, dims = domain.area() * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
+    else:  # a region: its area by Monte Carlo over the bounding box
+        lo, hi = domain.bounds()
+        covered = float(np.mean(domain.contains(lo + rng.random((20000, 2)) * (hi - lo))))
+        estimate, dims = covered * float(np.prod(hi - lo)) * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
+    if estimate > budget.MAX_DRONES:
+        fits = spacing * (estimate / budget.MAX_DRONES) ** (1 / dims)
         raise InputError(
-            f"{spec.label}: at spacing_m = {spacing:g} a {extent:.0f} m formation holds up to {bound:.0f} drones, "
-            f"more than dls plans ({budget.MAX_DRONES}); use spacing_m = {math.ceil(fits * 10) / 10:g} or more, or a count"
+            f"{spec.label}: at spacing_m = {spacing:g} it holds about {estimate:.0f} drones, more than dls plans "
+            f"({budget.MAX_DRONES}); use spacing_m = {math.ceil(fits * 10) / 10:g} or more, or a count"
         )
 
 

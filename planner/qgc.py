@@ -12,6 +12,10 @@ from planner.frame import Frame
 from planner.geodesy import latlon_to_local, local_to_latlon
 from planner.geofence import Geofence
 
+#: A fence is a few shapes of tens of vertices; past these a file is not a fence someone drew.
+MAX_FENCE_AREAS = 100
+MAX_FENCE_VERTICES = 10_000
+
 
 def write_plan(fence: Geofence, frame: Frame) -> bytes:
     polygons = [
@@ -59,6 +63,8 @@ def read_plan(data: bytes, source: str, frame: Frame, max_altitude_m: float) -> 
     for key in ("polygons", "circles"):
         if not isinstance(fence.get(key, []), list):
             raise InputError(f"{source}: geoFence.{key} must be a list; save the plan again in QGroundControl")
+    if len(fence.get("polygons", [])) + len(fence.get("circles", [])) > MAX_FENCE_AREAS:
+        raise InputError(f"{source}: geoFence has more than {MAX_FENCE_AREAS} polygons and circles; simplify it")
     for k, item in enumerate(fence.get("polygons", [])):
         try:
             latlon = np.asarray(item["polygon"], dtype=float).reshape(-1, 2)
@@ -66,6 +72,11 @@ def read_plan(data: bytes, source: str, frame: Frame, max_altitude_m: float) -> 
             raise InputError(f"{source}: geoFence.polygons[{k}].polygon must be a list of [lat, lon]") from None
         if len(latlon) < 3 or not np.isfinite(latlon).all():
             raise InputError(f"{source}: geoFence.polygons[{k}] needs at least 3 finite vertices")
+        if len(latlon) > MAX_FENCE_VERTICES:
+            raise InputError(
+                f"{source}: geoFence.polygons[{k}] has {len(latlon)} vertices, more than the {MAX_FENCE_VERTICES} "
+                "dls reads; simplify it in QGroundControl"
+            )
         _on_earth(latlon, f"{source}: geoFence.polygons[{k}]", frame)
         polygons.append(latlon_to_local(latlon, frame.origin_lat_deg, frame.origin_lon_deg, frame.heading_deg))
         inclusion.append(item.get("inclusion", True) is not False)

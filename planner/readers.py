@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -14,14 +15,21 @@ import numpy as np
 from planner.errors import InputError
 from planner.region import Outline, Region
 
+#: Inputs are refused past these sizes: they cost seconds to read and hold far more than a show.
+MAX_PICTURE_PIXELS = 16_000_000
+MAX_POINT_ROWS = 200_000
 MESH_SUFFIXES = {".obj", ".stl", ".ply", ".glb", ".gltf", ".off"}
 
 
-def _existing(path: Path) -> Path:
+def _existing(path: Path, max_bytes: int | None = None, what: str = "") -> Path:
     if path.is_dir():
         raise InputError(f"{path}: is a folder, not a file; give the path of the file inside it")
     if not path.is_file():
         raise InputError(f"{path}: file not found; check the path")
+    if max_bytes is not None and path.stat().st_size > max_bytes:
+        raise InputError(
+            f"{path}: is larger than the {max_bytes // 2**20} MiB dls reads as {what}; give a smaller file"
+        )
     return path
 
 
@@ -41,10 +49,23 @@ def read_picture(path: Path) -> np.ndarray:
     """RGBA pixels (H, W, 4) uint8 of a PNG/JPEG/… picture."""
     from PIL import Image, UnidentifiedImageError
 
-    _existing(path)
+    _existing(path, 64 * 2**20, "a picture")
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings(), Image.open(path) as im:  # the header only: the size comes first
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            w, h = im.size
+            if w * h > MAX_PICTURE_PIXELS:
+                raise InputError(
+                    f"{path}: is {w} x {h} pixels, more than the {MAX_PICTURE_PIXELS // 10**6} megapixels dls reads; "
+                    "scale it down"
+                )
             return np.asarray(im.convert("RGBA"))
+    except InputError:
+        raise
+    except Image.DecompressionBombError:
+        raise InputError(
+            f"{path}: has more than {MAX_PICTURE_PIXELS // 10**6} megapixels (more than dls reads); scale it down"
+        ) from None
     except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
         raise InputError(f"{path}: not a readable picture ({type(exc).__name__}); give a PNG or JPEG file") from None
 
@@ -57,7 +78,7 @@ def read_mesh(path: Path):
         raise InputError(
             f"{path}: unknown 3D model type {path.suffix!r}; use one of {', '.join(sorted(MESH_SUFFIXES))}"
         )
-    _existing(path)
+    _existing(path, 100 * 2**20, "a 3D model")
     try:
         mesh = trimesh.load(str(path), force="mesh", process=True)
     except Exception:  # trimesh raises many types for corrupt files (even ImportError of a text decoder)
@@ -74,7 +95,7 @@ def read_svg(path: Path, fill: bool) -> Region | Outline:
     from svgelements import SVG, Shape
     from svgelements import Path as SvgPath
 
-    _existing(path)
+    _existing(path, 16 * 2**20, "an SVG")
     try:
         svg = SVG.parse(str(path))
         shapes = [e for e in svg.elements() if isinstance(e, Shape)]
@@ -102,11 +123,11 @@ def read_svg(path: Path, fill: bool) -> Region | Outline:
 
 def read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
     """Rows ``x,y,z[,r,g,b]`` in metres (colours 0-255); one optional header row."""
-    _existing(path)
+    _existing(path, 32 * 2**20, "a point file")
     try:
         with open(path, newline="") as fh:
             rows = [(n, r) for n, r in enumerate(csv.reader(fh), start=1) if r and any(c.strip() for c in r)]
-    except (OSError, UnicodeDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise InputError(
             f"{path}: cannot be read as CSV ({type(exc).__name__}); give a text file of x,y,z[,r,g,b] rows"
         ) from None
@@ -114,6 +135,8 @@ def read_points(path: Path) -> tuple[np.ndarray, np.ndarray | None]:
         rows = rows[1:]
     if not rows:
         raise InputError(f"{path}: no point rows; give rows of x,y,z[,r,g,b]")
+    if len(rows) > MAX_POINT_ROWS:
+        raise InputError(f"{path}: has {len(rows)} points, more than the {MAX_POINT_ROWS} dls reads; thin them out")
     width = len(rows[0][1])
     if width not in (3, 6):
         raise InputError(f"{path}: line {rows[0][0]} has {width} columns; give x,y,z or x,y,z,r,g,b")

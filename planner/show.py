@@ -3,6 +3,7 @@ and landing, with the LED program, all certified. ``plan_show`` is the UATG pipe
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -87,13 +88,20 @@ def _formation(spec: ShowSpec, index: int) -> Formation:
         raise type(exc)(f"{spec.path}: formation[{index + 1}]: {exc}") from None
 
 
-def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
+def plan_show(
+    spec: ShowSpec, stopwatch: Stopwatch | None = None, progress: Callable[[str], None] | None = None
+) -> Show:
+    """``progress`` hears a short line after each step (a command line shows them on long plans)."""
     clock = timer(stopwatch)
+    say = progress or (lambda line: None)
     n, limits, sep = spec.fleet.drones, spec.limits, spec.limits.min_separation_m
     holds = sum(step.hold_s for step in spec.steps)
     budget.check_duration(holds, f"{spec.path}: the hold_s of the formations", "shorten hold_s")
     with clock("formations"):
-        formations = [_formation(spec, i) for i in range(len(spec.steps))]
+        formations = []
+        for i in range(len(spec.steps)):
+            formations.append(_formation(spec, i))
+            say(f"formation {formations[-1].name}: {len(formations[-1])} points")
     slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
     lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
     staging = slots + lift
@@ -125,6 +133,7 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
             f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio, stopwatch
         )
         start, end = add(plan.stages, f"to {f.name}", "transition", plan.report)
+        say(f"transition to {f.name}: assigned and certified")
         if plan.repaired:
             repaired.append(f.name)
         colors = np.zeros((n, 3), dtype=np.uint8)
@@ -140,6 +149,7 @@ def plan_show(spec: ShowSpec, stopwatch: Stopwatch | None = None) -> Show:
         "return to staging", pos, members, staging, None, limits, limits.downwash_ratio, stopwatch, warm
     )
     start, end = add(back.stages, "return", "return", back.report)
+    say("return to staging: assigned and certified")
     lights.key(start, lights.current)
     lights.key(end, np.zeros((n, 3), dtype=np.uint8))
     if back.repaired:

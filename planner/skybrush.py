@@ -14,6 +14,7 @@ import json
 import math
 import re
 import zipfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,7 @@ class _Archive(Archive):
                 target = str(node["$ref"]).split("#")[0].lstrip("./")
                 return self.resolve(self.json(target, where), target, depth + 1)
             return {k: self.resolve(v, f"{where}.{k}", depth) for k, v in node.items()}
-        if isinstance(node, list):
+        if isinstance(node, list) and node and isinstance(node[0], dict):  # lists of numbers hold no $ref
             return [self.resolve(v, f"{where}[{i}]", depth) for i, v in enumerate(node)]
         return node
 
@@ -90,20 +91,35 @@ def _vec(value, where: str, fail) -> np.ndarray:
     return arr
 
 
-def _segment_coeffs(p0: np.ndarray, controls: list[np.ndarray], p3: np.ndarray, duration: float) -> np.ndarray:
-    """Power-basis cubic (4, 3) in local time for a linear/quadratic/cubic Bézier segment."""
-    if len(controls) == 0:
-        c1, c2 = p0 + (p3 - p0) / 3, p0 + 2 * (p3 - p0) / 3
-    elif len(controls) == 1:
-        c1, c2 = p0 + 2 * (controls[0] - p0) / 3, p3 + 2 * (controls[0] - p3) / 3
-    else:
-        c1, c2 = controls
-    T = duration
-    return np.stack([p0, 3 * (c1 - p0) / T, 3 * (c2 - 2 * c1 + p0) / T**2, (p3 - 3 * c2 + 3 * c1 - p0) / T**3])
+@dataclass(frozen=True)
+class Keypoints:
+    """One drone's trajectory as Skybrush stores it (nwu, times after ``takeoff_s``)."""
+
+    takeoff_s: float
+    t_s: np.ndarray  # (K,) strictly increasing
+    pos_m: np.ndarray  # (K, 3)
+    controls_m: np.ndarray  # (K, 2, 3): the Bézier controls of the segment ending at each keypoint
+    n_controls: np.ndarray  # (K,) 0, 1 or 2; 0 for the first keypoint
+
+    def pieces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Absolute piece breaks (K,) and power-basis cubics (K-1, 4, 3) in local time, show frame."""
+        p0, p3 = self.pos_m[:-1], self.pos_m[1:]
+        n, q = self.n_controls[1:, None], self.controls_m[1:]
+        c1 = np.where(n == 0, p0 + (p3 - p0) / 3, np.where(n == 1, p0 + 2 * (q[:, 0] - p0) / 3, q[:, 0]))
+        c2 = np.where(n == 0, p0 + 2 * (p3 - p0) / 3, np.where(n == 1, p3 + 2 * (q[:, 0] - p3) / 3, q[:, 1]))
+        T = np.diff(self.t_s)[:, None]
+        coeffs = np.stack([p0, 3 * (c1 - p0) / T, 3 * (c2 - 2 * c1 + p0) / T**2, (p3 - 3 * c2 + 3 * c1 - p0) / T**3], 1)
+        return self.takeoff_s + self.t_s, from_nwu(coeffs)
 
 
-def validate_trajectory(traj: dict, where: str, fail) -> tuple[float, list[tuple[float, np.ndarray, list[np.ndarray]]]]:
-    """The skyc rules: version 1, times strictly increasing, at most two controls, none on the first."""
+def _first(ok: np.ndarray) -> int:
+    return int(np.argmin(ok))
+
+
+def validate_trajectory(traj: dict, where: str, fail) -> Keypoints:
+    """The skyc rules: version 1, times strictly increasing, at most two controls, none on the first.
+
+    Checked on whole arrays (a show has millions of keypoints); the message names the first bad one."""
     if not isinstance(traj, dict):
         raise fail(where, "must be an object with version and points")
     if traj.get("version", 1) != 1:
@@ -114,47 +130,94 @@ def validate_trajectory(traj: dict, where: str, fail) -> tuple[float, list[tuple
     takeoff = traj.get("takeoffTime", 0.0)
     if not is_number(takeoff) or not 0 <= takeoff <= budget.MAX_SHOW_S:
         raise fail(f"{where}.takeoffTime", f"{takeoff!r} is not a time of 0 to {budget.MAX_SHOW_S:g} seconds")
-    out, last = [], -math.inf
-    for k, item in enumerate(points):
-        here = f"{where}.points[{k}]"
-        if not isinstance(item, list) or len(item) not in (2, 3) or isinstance(item[0], bool):
-            raise fail(here, "must be [time, [x, y, z], controls]")
-        if not is_number(item[0]) or not 0 <= takeoff + item[0] <= budget.MAX_SHOW_S:
-            raise fail(here, f"time {item[0]!r} is not within the show (0 to {budget.MAX_SHOW_S:g} s after the start)")
-        t = float(item[0])
-        if t <= last:
-            raise fail(here, f"time {t:g} s does not come after {last:g} s; keypoint times must strictly increase")
-        controls = item[2] if len(item) == 3 else []
-        if not isinstance(controls, list) or len(controls) > 2:
-            raise fail(here, "has more than two control points; a segment is at most a cubic Bézier")
-        if k == 0 and controls:
-            raise fail(here, "the first keypoint has control points; it must have none")
-        out.append((t, _vec(item[1], f"{here} position", fail), [_vec(c, f"{here} control", fail) for c in controls]))
-        last = t
-    return float(takeoff), out
+    shaped = np.array([isinstance(p, list) and len(p) in (2, 3) and not isinstance(p[0], bool) for p in points])
+    if not shaped.all():
+        raise fail(f"{where}.points[{_first(shaped)}]", "must be [time, [x, y, z], controls]")
+    times = [p[0] for p in points]
+    ok = np.array([is_number(t) and 0 <= takeoff + t <= budget.MAX_SHOW_S for t in times])
+    if not ok.all():
+        k = _first(ok)
+        raise fail(
+            f"{where}.points[{k}]",
+            f"time {times[k]!r} is not within the show (0 to {budget.MAX_SHOW_S:g} s after the start)",
+        )
+    t = np.array(times, dtype=float)
+    rising = np.diff(t) > 0
+    if not rising.all():
+        k = _first(rising) + 1
+        raise fail(
+            f"{where}.points[{k}]",
+            f"time {t[k]:g} s does not come after {t[k - 1]:g} s; keypoint times must strictly increase",
+        )
+    pos = _vectors([p[1] for p in points], [f"{where}.points[{k}] position" for k in range(len(points))], fail)
+    controls = [p[2] if len(p) == 3 else [] for p in points]
+    listed = np.array([isinstance(c, list) and len(c) <= 2 for c in controls])
+    if not listed.all():
+        raise fail(
+            f"{where}.points[{_first(listed)}]",
+            "has more than two control points; a segment is at most a cubic Bézier",
+        )
+    if controls[0]:
+        raise fail(f"{where}.points[0]", "the first keypoint has control points; it must have none")
+    n = np.array([len(c) for c in controls])
+    flat = [q for c in controls for q in c]
+    owners = np.repeat(np.arange(len(points)), n)
+    ctrl = np.zeros((len(points), 2, 3))
+    if flat:
+        values = _vectors(flat, [f"{where}.points[{k}] control" for k in owners], fail)
+        slot = np.arange(len(flat)) - np.repeat(np.cumsum(n) - n, n)
+        ctrl[owners, slot] = values
+    return Keypoints(float(takeoff), t, pos, ctrl, n)
 
 
-def _pack(per_drone: list[list[tuple[float, float, np.ndarray]]], duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-drone lists of (t0, t1, coeffs) into padded PolyStage arrays ending at ``duration``."""
+def _vectors(values: list, names: list[str], fail) -> np.ndarray:
+    """(K, 3) coordinates, each finite and near the origin, or the first bad one named."""
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != (len(values), 3):
+        for value, name in zip(values, names):
+            _vec(value, name, fail)
+    good = np.isfinite(arr).all(axis=1) & (np.abs(np.nan_to_num(arr, nan=np.inf)) <= budget.MAX_COORD_M).all(axis=1)
+    if not good.all():
+        k = _first(good)
+        _vec(values[k], names[k], fail)
+    return arr
+
+
+def _hold(pos_m: np.ndarray, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """One piece that stays at ``pos_m`` from t0 to t1."""
+    coeffs = np.zeros((1, 4, 3))
+    coeffs[0, 0] = pos_m
+    return np.array([t0, t1]), coeffs
+
+
+def _end_of(breaks: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+    return sum(coeffs[-1, p] * (breaks[-1] - breaks[-2]) ** p for p in range(4))
+
+
+def _pack(per_drone: list[tuple[np.ndarray, np.ndarray]], duration: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-drone pieces (absolute breaks (m+1,), cubics (m, 4, 3), m >= 1) into padded PolyStage
+    arrays from 0 to ``duration``: a drone waits at its first point before it and at its last after."""
     rows = []
-    for pieces in per_drone:
-        end_pos = pieces[-1][2][0] + sum(pieces[-1][2][p] * (pieces[-1][1] - pieces[-1][0]) ** p for p in (1, 2, 3))
-        rest = np.zeros((4, 3))
-        rest[0] = end_pos
-        if pieces[-1][1] < duration:
-            pieces = pieces + [(pieces[-1][1], duration, rest)]
-        rows.append((pieces, rest))
-    k = max(len(p) for p, _ in rows)
-    n = len(rows)
-    breaks = np.full((n, k + 1), duration)
-    coeffs = np.zeros((n, k, 4, 3))
-    for i, (pieces, rest) in enumerate(rows):
-        breaks[i, 0] = 0.0
-        for m, (t0, t1, c) in enumerate(pieces):
-            breaks[i, m], breaks[i, m + 1] = t0, t1
-            coeffs[i, m] = c
-        coeffs[i, len(pieces) :] = rest
-    return breaks, coeffs
+    for breaks, coeffs in per_drone:
+        if breaks[0] > 0:
+            b, c = _hold(coeffs[0, 0], 0.0, breaks[0])
+            breaks, coeffs = np.r_[b[0], breaks], np.concatenate([c, coeffs])
+        if breaks[-1] < duration:
+            b, c = _hold(_end_of(breaks, coeffs), breaks[-1], duration)
+            breaks, coeffs = np.r_[breaks, b[1]], np.concatenate([coeffs, c])
+        rows.append((breaks, coeffs))
+    k = max(len(c) for _, c in rows)
+    out_breaks = np.full((len(rows), k + 1), duration)
+    out_coeffs = np.zeros((len(rows), k, 4, 3))
+    for i, (breaks, coeffs) in enumerate(rows):
+        m = len(coeffs)
+        out_breaks[i, : m + 1] = breaks
+        out_coeffs[i, :m] = coeffs
+        out_coeffs[i, m:, 0] = _end_of(breaks, coeffs)
+    return out_breaks, out_coeffs
 
 
 def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]], source: str) -> LightProgram:
@@ -212,51 +275,55 @@ def read_skyc(data: bytes, source: str) -> Show:
     arc = _Archive(data, source)
     if "show.json" not in arc.names:
         raise arc.fail("show.json", "is missing; a .skyc archive has show.json at its root")
-    doc = Fields(source, "show.json", arc.resolve(arc.json("show.json", "show.json"), "show.json"), "json")
+    raw = arc.json("show.json", "show.json")
+    if isinstance(raw, dict) and set(raw) == {"$ref"}:
+        raw = arc.resolve(raw, "show.json")
+    # Drones are resolved one by one below, so a large show is never held twice.
+    top = (
+        {k: v if k == "swarm" else arc.resolve(v, f"show.json.{k}") for k, v in raw.items()}
+        if isinstance(raw, dict)
+        else raw
+    )
+    doc = Fields(source, "show.json", top, "json")
     if doc.get("version") != 1:
         raise arc.fail(
             "show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1"
         )
-    drones = doc.table("swarm", required=True).get("drones")
+    drones = Fields(source, "show.json.swarm", arc.resolve(doc.get("swarm", required=True), "swarm"), "json").get(
+        "drones"
+    )
     if not isinstance(drones, list) or not drones:
         raise arc.fail("swarm.drones", "is missing or empty; a show needs at least one drone")
     budget.check_drones(len(drones), f"{source}: swarm.drones")
-    per_drone, programs, homes = [], [], []
-    end = 0.0
-    parsed = []
+    parsed, keypoints = [], 0
     for d, drone in enumerate(drones):
         where = f"swarm.drones[{d}]"
+        drone = arc.resolve(drone, where)
         settings = drone.get("settings") if isinstance(drone, dict) else None
         if not isinstance(settings, dict) or "trajectory" not in settings:
             raise arc.fail(where, "has no settings.trajectory")
-        takeoff, keys = validate_trajectory(settings["trajectory"], f"{where}.trajectory", arc.fail)
-        parsed.append((takeoff, keys, settings))
-        end = max(end, takeoff + keys[-1][0])
-    pieces_per_drone = max(len(keys) + 1 for _, keys, _ in parsed)
-    if pieces_per_drone * len(parsed) > budget.MAX_PIECES:
+        keys = validate_trajectory(settings["trajectory"], f"{where}.trajectory", arc.fail)
+        keypoints += len(keys.t_s)
+        if keypoints > budget.MAX_PIECES:
+            raise arc.fail(
+                "swarm.drones",
+                f"has more than {budget.MAX_PIECES} keypoints (by drone {d + 1}), more than dls reads; "
+                "simplify the trajectories in the show's editor",
+            )
+        home = _vec(settings.get("home", list(keys.pos_m[0])), f"{where}.settings.home", arc.fail)
+        parsed.append((keys, home, settings.get("lights")))
+    longest = max(len(k.t_s) for k, _, _ in parsed) + 2
+    if longest * len(parsed) > budget.MAX_PIECES:
         raise arc.fail(
             "swarm.drones",
-            f"{len(parsed)} drones with up to {pieces_per_drone} keypoints each is more than dls reads "
+            f"{len(parsed)} drones with up to {longest} keypoints each is more than dls reads "
             f"({budget.MAX_PIECES} in all); simplify the trajectories in the show's editor",
         )
-    for d, (takeoff, keys, settings) in enumerate(parsed):
-        pieces = []
-        first_t = takeoff + keys[0][0]
-        if first_t > 0:
-            hold = np.zeros((4, 3))
-            hold[0] = from_nwu(keys[0][1])
-            pieces.append((0.0, first_t, hold))
-        for (t0, p0, _), (t1, p1, ctrl) in zip(keys[:-1], keys[1:]):
-            c = _segment_coeffs(p0, ctrl, p1, t1 - t0)
-            pieces.append((takeoff + t0, takeoff + t1, from_nwu(c)))
-        if not pieces:
-            hold = np.zeros((4, 3))
-            hold[0] = from_nwu(keys[0][1])
-            pieces.append((0.0, max(end, 1e-3), hold))
-        per_drone.append(pieces)
-        home = settings.get("home", keys[0][1])
-        homes.append(from_nwu(_vec(home, f"swarm.drones[{d}].settings.home", arc.fail)))
-        lights = settings.get("lights")
+    end = max(k.takeoff_s + k.t_s[-1] for k, _, _ in parsed)
+    per_drone, programs = [], []
+    for d, (keys, _, lights) in enumerate(parsed):
+        single = len(keys.t_s) == 1
+        per_drone.append(_hold(from_nwu(keys.pos_m[0]), 0.0, max(end, 1e-3)) if single else keys.pieces())
         if isinstance(lights, dict) and "data" in lights:
             try:
                 raw = base64.b64decode(lights["data"], validate=True)
@@ -265,6 +332,7 @@ def read_skyc(data: bytes, source: str) -> Show:
             programs.append(decode(raw, f"{source}: swarm.drones[{d}].settings.lights", until_s=end))
         else:
             programs.append((np.array([0.0]), np.zeros((1, 3), dtype=np.uint8)))
+    homes = [from_nwu(home) for _, home, _ in parsed]
     breaks, coeffs = _pack(per_drone, max(end, 1e-3))
     stage = PolyStage("show", breaks, coeffs)
     settings = doc.table("settings")
@@ -496,23 +564,15 @@ def _csv_table(arc: _Archive, name: str) -> np.ndarray:
     return np.array(values)
 
 
-def _spline_pieces(t: np.ndarray, p: np.ndarray, end: float) -> list[tuple[float, float, np.ndarray]]:
-    """A C2 cubic spline through the samples (natural ends), as (t0, t1, coeffs) pieces.
+def _spline_pieces(t: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A C2 cubic spline through the samples (natural ends): breaks (K,), cubics (K-1, 4, 3).
 
     The samples come from a smooth curve; straight lines between them would fly corners with
     unbounded acceleration and report none."""
     from scipy.interpolate import CubicSpline
 
-    pieces = []
-    if t[0] > 0 or len(t) == 1:
-        c = np.zeros((4, 3))
-        c[0] = p[0]
-        pieces.append((0.0, t[0] if t[0] > 0 else max(end, 1e-3), c))
-    if len(t) >= 2:
-        spline = CubicSpline(t, p, axis=0, bc_type="natural")
-        coeffs = spline.c[::-1].transpose(1, 0, 2)  # (pieces, power ascending, xyz)
-        pieces += [(t[k], t[k + 1], coeffs[k]) for k in range(len(t) - 1)]
-    return pieces
+    spline = CubicSpline(t, p, axis=0, bc_type="natural")
+    return t, spline.c[::-1].transpose(1, 0, 2)  # (pieces, power ascending, xyz)
 
 
 def read_csv(data: bytes, source: str) -> Show:
@@ -536,7 +596,8 @@ def read_csv(data: bytes, source: str) -> Show:
     per_drone, programs = [], []
     for table in tables:
         t = table[:, 0] / 1000
-        per_drone.append(_spline_pieces(t, from_nwu(table[:, 1:4]), end))
+        p = from_nwu(table[:, 1:4])
+        per_drone.append(_hold(p[0], 0.0, max(end, 1e-3)) if len(t) == 1 else _spline_pieces(t, p))
         programs.append((t, np.rint(table[:, 4:7]).astype(np.uint8)))
     breaks, coeffs = _pack(per_drone, max(end, 1e-3))
     stage = PolyStage("show", breaks, coeffs)

@@ -18,6 +18,9 @@ from planner.frame import Frame
 from planner.limits import RANGES, Limits
 from planner.placement import Placement
 
+#: Formations in one show; more is a generated file gone wrong (each costs a transition to plan).
+MAX_FORMATIONS = 200
+
 
 @dataclass(frozen=True)
 class Fleet:
@@ -170,6 +173,8 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
         raise top.fail(
             "formation", "must be one or more [[formation]] tables", "add at least one [[formation]] section"
         )
+    if len(raw) > MAX_FORMATIONS:
+        raise top.fail("formation", f"has {len(raw)} formations", f"give at most {MAX_FORMATIONS} in one show")
     steps = tuple(
         _formation(Fields(path, f"formation[{i + 1}]", item), i, fleet, limits, seed) for i, item in enumerate(raw)
     )
