@@ -16,6 +16,8 @@ from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, Posi
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
+from fleet.vehicle_params import Requirement
+
 GCS_SYSID, GCS_COMPID = 245, 190
 
 #: What a show needs from PX4's failsafes: on lost setpoints, hold where you stop (5). PX4's
@@ -84,7 +86,25 @@ class Session:
         self._tel_now, self._offboard_now = native_plugin(self.tel), native_plugin(self.offboard)
         self._direct_now = native_plugin(self.direct)
         self.telemetry = Telemetry()
+        self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
+
+    async def hold_if_needed(self) -> str | None:
+        """Put a disarmed drone in Hold unless it is there: after "Disarmed by landing" PX4 goes
+        back to OFFBOARD, where without setpoints it cannot arm. Returns the mode it was in."""
+        end = time.monotonic() + 3.0  # the mode comes with PX4's 1 Hz HEARTBEAT
+        self.refresh_status()
+        while self.telemetry.mode in ("UNKNOWN", "") and time.monotonic() < end:
+            await asyncio.sleep(0.2)
+            self.refresh_status()
+        if self.telemetry.armed or self.telemetry.mode in ("HOLD", "UNKNOWN", ""):
+            return None
+        was = self.telemetry.mode
+        try:
+            await self.action.hold()
+        except Exception as exc:  # noqa: BLE001 - MAVSDK's ActionError; the arm check names it next
+            return f"{was} (switching to HOLD failed: {exc})"
+        return was
 
     async def wait_ready(self, timeout_s: float = 20.0) -> str | None:
         """None when armable with GPS and home; otherwise the reason, after ``timeout_s``."""
@@ -110,9 +130,29 @@ class Session:
         home = await self.tel.home()
         return home.latitude_deg, home.longitude_deg
 
-    async def apply_show_params(self) -> list[str]:
-        """Set the failsafe parameters a show needs and read them back; problems as sentences."""
+    async def apply_show_params(self, motion: list[Requirement] = ()) -> list[str]:
+        """Set the failsafe parameters a show needs, and the motion limits it needs where the
+        drone's are short of them (``motion``), reading each back; problems as sentences."""
         problems = []
+        for req in motion:
+            try:
+                current = await self.param.get_param_float(req.name)
+                if req.met_by(current):
+                    continue
+                if (why := req.problem()) is not None:
+                    problems.append(f"{why} (it is {current:g})")
+                    continue
+                await self.param.set_param_float(req.name, req.value)
+                got = await self.param.get_param_float(req.name)
+            except ParamError as e:
+                problems.append(f"{req.name} could not be read or set ({e.result.name})")
+                continue
+            if not req.met_by(got):
+                problems.append(f"{req.name} reads back {got:g} after setting {req.value:g}")
+        try:
+            self.spoolup_s = await self.param.get_param_float("COM_SPOOLUP_TIME")
+        except ParamError:
+            pass
         for name, value in {**SHOW_PARAMS_INT, **SHOW_PARAMS_FLOAT}.items():
             integer = name in SHOW_PARAMS_INT
             try:

@@ -18,7 +18,8 @@ import numpy as np
 
 from fleet import ways_out
 from fleet.clock import Leg, ShowClock
-from fleet.show_runner import START_LEAD_S, DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
+from fleet.show_runner import DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
+from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
 from planner.show import Show
 
@@ -40,9 +41,9 @@ def shard(items: list, count: int) -> list[list]:
 class _Worker:
     """This side of one worker: requests answered in order, state pushed while streaming."""
 
-    def __init__(self, ctx, show: Show, urls: list[str], rate_hz: float, on_state) -> None:
+    def __init__(self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz), daemon=True)
+        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz, envelope), daemon=True)
         self.proc.start()
         child.close()
         self.urls, self.on_state = urls, on_state
@@ -85,8 +86,15 @@ class _Worker:
 class ShardedFleet:
     """``Fleet`` over ``workers`` processes (default: one per SESSIONS_PER_WORKER links)."""
 
-    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0, workers: int | None = None) -> None:
-        self.show, self.urls, self.rate_hz = show, urls, rate_hz
+    def __init__(
+        self,
+        show: Show,
+        urls: list[str],
+        rate_hz: float = 20.0,
+        workers: int | None = None,
+        envelope: Envelope | None = None,
+    ) -> None:
+        self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
         self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
@@ -120,7 +128,8 @@ class ShardedFleet:
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
-            _Worker(ctx, self.show, part, self.rate_hz, self._on_state) for part in shard(self.urls, self.count)
+            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope)
+            for part in shard(self.urls, self.count)
         ]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
 
@@ -147,8 +156,8 @@ class ShardedFleet:
         """Every worker arms its drones and holds them on the first setpoint; then one T for all."""
         self._streaming = set(range(len(self.workers)))
         self._ended.clear()
-        await self._all("arm")
-        self.clock.start_in(START_LEAD_S)
+        leads = await self._all("arm")
+        self.clock.start_in(max(leads))
         await self._all("go", *[(self.t0,)] * len(self.workers))
 
     async def stream(self) -> None:
@@ -240,15 +249,15 @@ class ShardedFleet:
         self.workers = []
 
 
-def _serve(conn, show: Show, urls: list[str], rate_hz: float) -> None:  # pragma: no cover - runs in the worker
-    asyncio.run(_Serve(conn, show, urls, rate_hz).run())
+def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope) -> None:  # pragma: no cover - worker
+    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope).run())
 
 
 class _Serve:
     """The worker's side: one Fleet, driven by the coordinator's commands."""
 
-    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float) -> None:
-        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz)
+    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None) -> None:
+        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope)
         self.streaming: asyncio.Task | None = None
 
     def _state(self) -> None:
@@ -298,11 +307,12 @@ class _Serve:
     async def do_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
         self.fleet.take_slots(slot_of, homes)
 
-    async def do_arm(self) -> None:
+    async def do_arm(self) -> float:
         await self.fleet.arm()
         # Hold the first setpoint until the coordinator names T: stream from now on.
         self.fleet.t0 = time.monotonic() + 3600.0
         self.streaming = asyncio.get_running_loop().create_task(self.fleet.stream())
+        return self.fleet.start_lead_s()
 
     async def do_go(self, t0: float) -> None:
         self.fleet.t0 = t0

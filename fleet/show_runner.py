@@ -22,6 +22,7 @@ from fleet import ways_out
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.session import Session
+from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
@@ -36,6 +37,10 @@ LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery fail
 DEVIATION_ALERT_M = 2.0
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
+#: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
+#: last setpoint is held at most this long for the slow ones before LAND.
+DOWN_M = 0.15
+SETTLE_S = 8.0
 
 
 class PreflightError(InputError):
@@ -102,6 +107,8 @@ class FlightRecord:
     slot_of_drone: dict[int, int] = field(default_factory=dict)
     #: Commands and what they did (pause, resume, abort), in the order they happened.
     events: list[str] = field(default_factory=list)
+    #: Drones whose link was lost in flight: system id -> show time it went silent (first time).
+    lost: dict[int, float] = field(default_factory=dict)
 
     @staticmethod
     def merge(records: list[FlightRecord]) -> FlightRecord:
@@ -128,6 +135,7 @@ class FlightRecord:
             out.slot_of_drone.update(r.slot_of_drone)
             out.leds_sent += r.leds_sent
             out.alerts += r.alerts
+            out.lost.update(r.lost)
         out.events = list(base.events)
         return out
 
@@ -148,8 +156,8 @@ class FlightRecord:
 
 
 class Fleet:
-    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0) -> None:
-        self.show, self.urls, self.rate_hz = show, urls, rate_hz
+    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0, envelope: Envelope | None = None) -> None:
+        self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
         self.sessions: list[Session] = []
         self.slot: dict[int, int] = {}  # session index -> show slot
         self.home_show_m: dict[int, np.ndarray] = {}
@@ -213,11 +221,16 @@ class Fleet:
         """Each drone armable with GPS and home, show parameters set, battery enough: the problems
         (naming the drone), and every drone's home in the show frame (N, 3)."""
         problems = []
+        for s, was in zip(self.sessions, await asyncio.gather(*(s.hold_if_needed() for s in self.sessions))):
+            if was:
+                self.record.events.append(f"preflight: drone {s.sysid} was in {was}; switched to HOLD so it can arm")
         reasons = await asyncio.gather(*(s.wait_ready() for s in self.sessions))
         for s, why in zip(self.sessions, reasons):
             if why:
                 problems.append(f"drone {s.sysid}: {why}")
-        for s, issues in zip(self.sessions, await asyncio.gather(*(s.apply_show_params() for s in self.sessions))):
+        motion = requirements(self.show.limits, self.envelope)
+        applied = await asyncio.gather(*(s.apply_show_params(motion) for s in self.sessions))
+        for s, issues in zip(self.sessions, applied):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         self.refresh_status()
@@ -259,9 +272,15 @@ class Fleet:
         return show_to_ned(pos - homes, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
     async def start(self) -> None:
-        """Arm, hold the first setpoint in offboard, then start the show clock for everyone."""
+        """Arm, hold the first setpoint in offboard, then start the show clock for everyone once
+        their motors have spooled up (PX4 gives no thrust for COM_SPOOLUP_TIME after arming)."""
         await self.arm()
-        self.clock.start_in(START_LEAD_S)
+        self.clock.start_in(self.start_lead_s())
+
+    def start_lead_s(self) -> float:
+        """From arming to T: at least every drone's spool-up and half a second."""
+        spoolup = max((self.sessions[k].spoolup_s for k in self.slot), default=0.0)
+        return max(START_LEAD_S, spoolup + 0.5)
 
     async def arm(self) -> None:
         """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
@@ -290,12 +309,18 @@ class Fleet:
         status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
         deadline = time.monotonic()
+        settle_until = None
         while not self._abort.is_set():
             now = self.clock.now()
             t = max(0.0, now - self.t0)
             if self.leg.ended(t):
-                break
-            flying = list(self.slot)  # a drone taken out of the show gets no more setpoints
+                # The plan is on the ground: hold its last setpoint until every drone heard from
+                # is down (PX4 lags its setpoints), so LAND comes when they are at their slots.
+                settle_until = settle_until or now + SETTLE_S
+                if now >= settle_until or self._all_down():
+                    break
+            # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
+            flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
             pos, vel, acc = self._local_setpoints(flying, t)
             for n, k in enumerate(flying):
                 s = self.sessions[k]
@@ -320,7 +345,7 @@ class Fleet:
                 if now >= self.t0:
                     self._check_status(flying, t)
             if now >= self.t0:
-                await self._observe(flying, t)
+                await self._observe(list(self.slot), t)
                 if self.leaving:
                     await self._land_the_left(t)
             tick += 1
@@ -328,6 +353,14 @@ class Fleet:
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
             deadline = max(deadline + period, time.monotonic() - period)
             await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+
+    def _all_down(self) -> bool:
+        """Every flying drone still heard from stands within DOWN_M of its home's height."""
+        for k in self.slot:
+            s = self.sessions[k]
+            if s.sysid not in self.lost and not -s.telemetry.pos_ned_m[2] < DOWN_M:
+                return False
+        return True
 
     def _planned(self, t: float) -> np.ndarray:
         """Where the leg puts every show slot now (N, 3; NaN for slots it does not fly)."""
@@ -349,6 +382,7 @@ class Fleet:
             if age > LINK_ALERT_S:
                 if s.sysid not in self.lost:
                     self.lost[s.sysid] = t - age
+                    self.record.lost.setdefault(s.sysid, t - age)
                     self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link lost ({age:.1f} s without telemetry)")
                 continue
             if s.sysid in self.lost:
@@ -424,8 +458,10 @@ class Fleet:
         return out
 
     async def land_all(self) -> None:
-        """Land every drone where it is (the show's own end is already on the ground slots)."""
-        await asyncio.gather(*(s.action.land() for s in self.sessions), return_exceptions=True)
+        """Land every drone heard from where it is (the show's own end is already on the ground
+        slots); a silent one would only time the command out."""
+        heard = [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
+        await asyncio.gather(*(s.action.land() for s in heard), return_exceptions=True)
 
     def abort(self) -> None:
         """End the streaming loop at once; the caller then lands everyone where they are (``fly``

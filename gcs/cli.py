@@ -415,6 +415,13 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
+    envelope = None
+    if args.envelope:
+        from fleet.vehicle_params import load_envelope
+        from planner.readers import read_bytes
+
+        raw = read_bytes(args.envelope, "a TOML file with an [envelope] table", limit=2**20)
+        envelope = load_envelope(raw.decode("utf-8", errors="replace"), str(args.envelope))
     show = load_show(args.show)
     for e in events:
         e.check(show)
@@ -437,6 +444,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         workers=args.workers,
         events=events,
         recover=args.recover,
+        envelope=envelope,
     )
 
 

@@ -32,7 +32,19 @@ def summary(record: FlightRecord, show) -> dict:
         "events": record.events,
         "end_positions_m": np.round(record.flown_m[-1], 2).tolist() if record.flown_m else [],
         "end_ground_spacing_m": _ground_spacing(record.flown_m[-1]) if record.flown_m else float("nan"),
+        "touchdown_error_m": _touchdown_error(record),
+        "lost_drones": {str(sysid): round(t, 1) for sysid, t in sorted(record.lost.items())},
     }
+
+
+def _touchdown_error(record: FlightRecord) -> float:
+    """The largest horizontal distance, among drones that ended on the ground, between where each
+    stands and where the plan put it at the end (its slot)."""
+    if not record.flown_m:
+        return float("nan")
+    planned, flown = record.planned_m[-1], record.flown_m[-1]
+    down = np.isfinite(flown).all(axis=1) & np.isfinite(planned).all(axis=1) & (flown[:, 2] < 0.5)
+    return float(np.linalg.norm(flown[down, :2] - planned[down, :2], axis=1).max()) if down.any() else float("nan")
 
 
 def _ground_spacing(pos: np.ndarray) -> float:
@@ -58,14 +70,19 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
     _style(front, f"{show.name}: planned (grey) and flown (blue), audience view", "x [m]", "z [m]")
     _style(top, "top view", "x [m]", "y [m]")
     bars.set_facecolor(SKY)
-    bars.bar(np.arange(len(err)), err, color="#ffd060")
+    lost_slots = {record.slot_of_drone.get(sysid) for sysid in record.lost}
+    colors = ["#ff5050" if j in lost_slots else "#ffd060" for j in range(len(err))]
+    bars.bar(np.arange(len(err)), np.nan_to_num(err), color=colors)
+    for j in sorted(x for x in lost_slots if x is not None):
+        bars.annotate("lost", (j, 0), color="#ff5050", fontsize=7, ha="center", va="bottom")
     bars.set_xlabel("show slot", color=GROUND)
     bars.set_ylabel("tracking error RMS [m]", color=GROUND)
     bars.tick_params(colors=GROUND, labelsize=8)
     bars.set_title(
         f"RMS tracking error (max {s['tracking_rms_m']['max']:.2f} m); min flown separation "
         f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
-        f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)",
+        f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)"
+        + (f"; links lost: drones {', '.join(s['lost_drones'])} (red)" if s["lost_drones"] else ""),
         color="white",
         fontsize=9,
     )

@@ -16,6 +16,7 @@ from pathlib import Path
 from fleet.ports import free_port_block, listen_urls
 from fleet.shards import SESSIONS_PER_WORKER, ShardedFleet
 from fleet.show_runner import Fleet
+from fleet.vehicle_params import Envelope
 from gcs.files import atomic_path
 from gcs.flight_report import render_report, summary
 from planner.errors import InputError
@@ -151,17 +152,23 @@ def fly_show(
     workers: int | None = None,
     events: list[ScriptedEvent] = (),
     recover: bool = False,
+    envelope: Envelope | None = None,
 ) -> int:
     proc = SimProcess(show_path, show.drones) if sim else None
+    flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls = proc.urls if proc else urls
-        record = asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover))
+        asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover, flown, envelope))
     finally:
         if proc:
             proc.stop()
-    if not record.t_s:
-        return 0
-    out_dir = Path(out_dir)
+        record = flown["fleet"].record if "fleet" in flown else None
+        if record is not None and record.t_s:
+            write_report(record, show, Path(out_dir))
+    return 0
+
+
+def write_report(record, show, out_dir: Path) -> None:
     report = summary(record, show)
     picture = render_report(record, show, out_dir / "flight.png")
     with atomic_path(out_dir / "flight.json") as tmp:
@@ -172,24 +179,34 @@ def fly_show(
         f"setpoints {report['setpoint_rate_hz']:.1f} Hz"
     )
     print(f"flight report: {picture} {out_dir / 'flight.json'}")
-    return 0
 
 
-def open_fleet(show, urls: list[str], rate_hz: float, workers: int | None = None) -> Fleet | ShardedFleet:
+def open_fleet(
+    show, urls: list[str], rate_hz: float, workers: int | None = None, envelope: Envelope | None = None
+) -> Fleet | ShardedFleet:
     """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
     if workers is None and len(urls) <= SESSIONS_PER_WORKER:
-        return Fleet(show, urls, rate_hz)
-    return ShardedFleet(show, urls, rate_hz, workers)
+        return Fleet(show, urls, rate_hz, envelope)
+    return ShardedFleet(show, urls, rate_hz, workers, envelope)
 
 
 async def _fly(
-    show, urls: list[str], rate_hz: float, workers: int | None, events: list[ScriptedEvent], recover: bool = False
+    show,
+    urls: list[str],
+    rate_hz: float,
+    workers: int | None,
+    events: list[ScriptedEvent],
+    recover: bool = False,
+    flown: dict | None = None,
+    envelope: Envelope | None = None,
 ):
     """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
     down, twice lands every drone where it is. Every end comes to ``finish``. With ``recover``
     the drones are already flying (a GCS lost mid-show): they are brought down instead."""
     # A recovery is short and once: one process takes every link (Fleet.recover).
-    fleet = Fleet(show, urls, rate_hz) if recover else open_fleet(show, urls, rate_hz, workers)
+    fleet = Fleet(show, urls, rate_hz, envelope) if recover else open_fleet(show, urls, rate_hz, workers, envelope)
+    if flown is not None:
+        flown["fleet"] = fleet
     loop = asyncio.get_running_loop()
     interrupts = 0
 

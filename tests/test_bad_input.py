@@ -517,6 +517,15 @@ def cases(good) -> dict[str, Case]:
     ]:
         c[f"cmd-fly{flag}={v}"] = Case(("fly", "show.dls", "--sim", flag, v), flag)
     c["cmd-fly-recover-sim"] = Case(("fly", "show.dls", "--sim", "--recover"), "--recover")
+    for name, text in {
+        "negative": b"[envelope]\nz_vel_down_mps = -1\n",
+        "unknown-key": b"[envelope]\nmax_speed = 3\n",
+        "not-toml": b"[envelope\n",
+    }.items():
+        c[f"cmd-fly-envelope-{name}"] = Case(
+            ("fly", "show.dls", "--sim", "--envelope", "e.toml"), "e.toml", {"e.toml": text}
+        )
+    c["cmd-fly-envelope-missing"] = Case(("fly", "show.dls", "--sim", "--envelope", "nope.toml"), "nope.toml")
     c["cmd-artwork-folder"] = Case(("artwork", "-o", "d"), "-o d", {"d": folder("d")})
     return c
 

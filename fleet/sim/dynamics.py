@@ -34,18 +34,24 @@ class Airframe:
 @dataclass(frozen=True)
 class Gains:
     pos_p: float = 1.0
-    vel_p: float = 2.2
-    vel_i: float = 0.4
+    #: PX4's defaults: MPC_XY_VEL_P_ACC 1.8, MPC_Z_VEL_P_ACC 4, MPC_XY_VEL_I_ACC 0.4, MPC_Z_VEL_I_ACC 2.
+    vel_p_xy: float = 1.8
+    vel_p_z: float = 4.0
+    vel_i_xy: float = 0.4
+    vel_i_z: float = 2.0
     att_p: float = 8.0  # 1/s
     rate_p: float = 25.0  # 1/s
     max_tilt_rad: float = np.radians(40)
-    max_vel_xy: float = 12.0
-    max_vel_z: float = 3.0
 
 
 class Quadrotors:
     """N vehicles. Setpoints: position, velocity and acceleration feed-forward (NED), and yaw;
-    NaN in a setpoint component means "not controlled" (PX4's type mask)."""
+    NaN in a setpoint component means "not controlled" (PX4's type mask).
+
+    ``vel_limit`` (N, 3): the velocity setpoint's bounds, horizontal, up and down (m/s), applied
+    to feed-forward plus position correction as PX4's position controller does; up may be
+    negative (PX4's takeoff ramp starts by pushing down). ``thrust_on``: False while PX4 keeps a
+    vehicle on the ground (spooling up, waiting for a setpoint that asks it to take off)."""
 
     def __init__(self, n: int, airframe: Airframe = Airframe(), gains: Gains = Gains(), rate_hz: float = 250.0) -> None:
         self.n, self.af, self.k, self.dt = n, airframe, gains, 1.0 / rate_hz
@@ -55,6 +61,8 @@ class Quadrotors:
         self.omega = np.zeros((n, 3))
         self.rotor = np.zeros((n, 4))
         self.armed = np.zeros(n, dtype=bool)
+        self.thrust_on = np.ones(n, dtype=bool)
+        self.vel_limit = np.tile([12.0, 3.0, 1.5], (n, 1))
         self.motor_ok = np.ones((n, 4), dtype=bool)
         self.sp_pos = np.full((n, 3), np.nan)
         self.sp_vel = np.zeros((n, 3))
@@ -82,7 +90,7 @@ class Quadrotors:
 
     def step(self, steps: int = 1) -> None:
         af, k = self.af, self.k
-        gains = (k.pos_p, k.vel_p, k.vel_i, k.att_p, k.rate_p, k.max_tilt_rad, k.max_vel_xy, k.max_vel_z)
+        gains = (k.pos_p, k.vel_p_xy, k.vel_p_z, k.vel_i_xy, k.vel_i_z, k.att_p, k.rate_p, k.max_tilt_rad)
         _integrate(
             steps,
             self._steps,
@@ -93,6 +101,8 @@ class Quadrotors:
             self.omega,
             self.rotor,
             self.armed,
+            self.thrust_on,
+            self.vel_limit,
             self.motor_ok,
             self.sp_pos,
             self.sp_vel,
@@ -158,6 +168,8 @@ def _integrate(
     omega,
     rotor,
     armed,
+    thrust_on,
+    vel_limit,
     motor_ok,
     sp_pos,
     sp_vel,
@@ -178,7 +190,7 @@ def _integrate(
     """``steps`` physics steps of every vehicle: the controller and the rigid body, one vehicle at
     a time in scalar code (the same arithmetic as the array code it replaced, without its
     per-operation overhead on small arrays)."""
-    pos_p, vel_p, vel_i, att_p, rate_p, max_tilt, max_vel_xy, max_vel_z = gains
+    pos_p, vel_p_xy, vel_p_z, vel_i_xy, vel_i_z, att_p, rate_p, max_tilt = gains
     tan_tilt = np.tan(max_tilt)
     vc, err, force, zb, yb, xb, tq, acc = (
         np.empty(3),
@@ -201,15 +213,16 @@ def _integrate(
                     0.0 if np.isnan(sp_vel[i, k]) else sp_vel[i, k]
                 )
             xy = np.sqrt(vc[0] * vc[0] + vc[1] * vc[1])
-            scale = min(1.0, max_vel_xy / max(xy, 1e-9))
+            scale = min(1.0, vel_limit[i, 0] / max(xy, 1e-9))
             vc[0] *= scale
             vc[1] *= scale
-            vc[2] = min(max(vc[2], -max_vel_z), max_vel_z)
-            on = 1.0 if armed[i] else 0.0
+            vc[2] = min(max(vc[2], -vel_limit[i, 1]), vel_limit[i, 2])  # NED: up is negative
+            on = 1.0 if armed[i] and thrust_on[i] else 0.0
             for k in range(3):
                 err[k] = vc[k] - vel[i, k]
                 vel_int[i, k] = min(max(vel_int[i, k] + err[k] * dt, -2.0), 2.0) * on
                 acc_ff = 0.0 if np.isnan(sp_acc[i, k]) else sp_acc[i, k]
+                vel_p, vel_i = (vel_p_z, vel_i_z) if k == 2 else (vel_p_xy, vel_i_xy)
                 force[k] = mass * (vel_p * err[k] + vel_i * vel_int[i, k] + acc_ff - (G if k == 2 else 0.0))
             if pos[i, 2] > -LIFTOFF_M:  # taking off: like PX4's takeoff ramp, level, thrust only up
                 force[0], force[1] = 0.0, 0.0
@@ -255,7 +268,7 @@ def _integrate(
             wrench[0], wrench[1], wrench[2], wrench[3] = max(collective, 0.0), tq[0], tq[1], tq[2]
             _allocate(unmix, wrench, max_rotor * max_rotor, w2, rp, yw)
             for m in range(4):
-                if not (armed[i] and motor_ok[i, m] and battery[i] > 0):
+                if not (armed[i] and thrust_on[i] and motor_ok[i, m] and battery[i] > 0):
                     w2[m] = 0.0
                 rotor[i, m] = np.sqrt(w2[m])
             for m in range(4):

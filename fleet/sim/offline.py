@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from fleet.clock import Leg
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.sim.dynamics import Quadrotors
+from fleet.vehicle_params import flown_velocity_limits
 from planner.show import Show
 
 
@@ -42,6 +43,7 @@ def fly_offline(
     q = Quadrotors(n, rate_hz=physics_hz)
     q.pos[:] = show_to_ned(show.slots_m[slots], h)
     q.armed[:] = True
+    q.vel_limit[:] = flown_velocity_limits(show.limits)
     q.wind[:] = wind_ned_mps
     steps = max(1, round(physics_hz / control_hz))
     end_s = leg.start_s + leg.trajectory.duration_s if leg.kind != "show" else show.duration_s

@@ -57,7 +57,15 @@ PARAMS = {
     "GF_MAX_VER_DIST": (0.0, False),
     "MPC_XY_VEL_MAX": (12.0, False),
     "MPC_Z_VEL_MAX_UP": (3.0, False),
+    "MPC_Z_VEL_MAX_DN": (1.5, False),
     "MPC_ACC_HOR": (3.0, False),
+    "MPC_ACC_UP_MAX": (4.0, False),
+    "MPC_ACC_DOWN_MAX": (3.0, False),
+    "MPC_JERK_MAX": (8.0, False),
+    "MPC_TKO_RAMP_T": (3.0, False),
+    "MPC_TKO_SPEED": (1.5, False),
+    "MPC_Z_VEL_P_ACC": (4.0, False),
+    "COM_SPOOLUP_TIME": (1.0, False),
     "SYS_FAILURE_EN": (0, True),
     "COM_DISARM_LAND": (2.0, False),
     "RTL_RETURN_ALT": (4.0, False),
@@ -67,6 +75,11 @@ PARAMS = {
     "BAT_LOW_THR": (0.15, False),
     "BAT_CRIT_THR": (0.07, False),
 }
+#: PX4's takeoff handling (mc_pos_control's TakeoffHandling), in order.
+DISARMED, SPOOLUP, READY_FOR_TAKEOFF, RAMPUP, FLIGHT = range(5)
+#: How long a vehicle rests on the ground before PX4's land detector calls it landed.
+LANDED_AFTER_S = 1.0
+
 #: Default stream rates on PX4's onboard (API) link, Hz.
 STREAMS = {
     "HEARTBEAT": 1.0,
@@ -100,6 +113,19 @@ PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_m
 CONTROL_HZ = 50.0
 #: Flight-log rows kept per vehicle: an hour at the control rate.
 LOG_ROWS = int(CONTROL_HZ * 3600)
+
+
+def _float32_homes(homes_ned_m: np.ndarray, origin: tuple[float, float, float]) -> np.ndarray:
+    """Where vehicles asked to stand at ``homes_ned_m`` really stand: PX4 SITL takes its home as
+    float32 parameters (SIH_LOC_LAT0/LON0), which puts it up to about 0.2 m off."""
+    lat0, lon0, _ = origin
+    coslat = math.cos(math.radians(lat0))
+    lat = np.float32(lat0 + np.degrees(homes_ned_m[:, 0] / EARTH_RADIUS_M)).astype(float)
+    lon = np.float32(lon0 + np.degrees(homes_ned_m[:, 1] / (EARTH_RADIUS_M * coslat))).astype(float)
+    out = homes_ned_m.copy()
+    out[:, 0] = np.radians(lat - lat0) * EARTH_RADIUS_M
+    out[:, 1] = np.radians(lon - lon0) * EARTH_RADIUS_M * coslat
+    return out
 
 
 def _pack_param(value: float, integer: bool) -> float:
@@ -138,6 +164,12 @@ class Vehicle:
     params: dict[str, float] = field(default_factory=lambda: {k: float(v) for k, (v, _) in PARAMS.items()})
     main: int = AUTO
     sub: int = LOITER
+    #: The mode the user last chose (DO_SET_MODE): PX4 goes back to it after "Disarmed by landing".
+    user_mode: tuple[int, int] = (AUTO, LOITER)
+    takeoff: int = DISARMED
+    armed_at: float = 0.0
+    ramp_progress: float = 0.0
+    ground_since: float | None = None
     led: tuple[int, int, int] = (0, 0, 0)
     last_setpoint: float = -1e9
     offboard_sp: tuple | None = None
@@ -207,7 +239,7 @@ class SimFleet:
             cols = math.ceil(math.sqrt(n))
             k = np.arange(n)
             homes_ned_m = np.column_stack([(k // cols) * spacing_m, (k % cols) * spacing_m, np.zeros(n)])
-        self.dyn.pos[:] = homes_ned_m
+        self.dyn.pos[:] = _float32_homes(np.asarray(homes_ned_m, dtype=float), origin)
         self.home = self.dyn.pos.copy()
         self.rng = random.Random(seed)
         self.sel = selectors.DefaultSelector()
@@ -461,7 +493,7 @@ class SimFleet:
                 if problem and p[1] != 21196:
                     self.statustext(v, f"Preflight Fail: {problem}", mav.MAV_SEVERITY_CRITICAL)
                     return self._ack(v, c, DENIED)
-                d.armed[i], v.landed_since = True, None
+                d.armed[i], v.landed_since, v.armed_at = True, None, self.dyn.t
                 v.hold_ned = d.pos[i].copy()
                 self.statustext(v, "Armed by external command")
             else:
@@ -491,6 +523,7 @@ class SimFleet:
             if main not in (AUTO, OFFBOARD, POSCTL, ALTCTL):
                 return self._ack(v, c, UNSUPPORTED)
             self._set_mode(v, main, sub if main == AUTO else 0)
+            v.user_mode = (v.main, v.sub)
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = next((k for k, mid in MSG_IDS.items() if mid == int(p[0])), None)
@@ -541,6 +574,8 @@ class SimFleet:
         return ACCEPTED
 
     def _prearm_problem(self, v: Vehicle) -> str | None:
+        if v.main == OFFBOARD and self.dyn.t - v.last_setpoint > 0.5:
+            return "navigation mode Offboard not ready (no setpoints)"
         if not v.gps_ok:
             return "GPS fix lost"
         if self._battery(v) < v.params["BAT_CRIT_THR"]:
@@ -574,8 +609,53 @@ class SimFleet:
 
     # --- control and failsafes ---------------------------------------------------------------
 
+    def _takeoff_handling(self, v: Vehicle, dt: float) -> None:
+        """PX4's takeoff state machine and the velocity limits it sets: no thrust until spooled up
+        (COM_SPOOLUP_TIME) and asked to climb, then the upward limit ramps over MPC_TKO_RAMP_T
+        from -g / MPC_Z_VEL_P_ACC (pushing down) to MPC_Z_VEL_MAX_UP; the acceleration
+        feed-forward is dropped meanwhile. Offboard motion is bounded only by MPC_XY_VEL_MAX,
+        MPC_Z_VEL_MAX_UP and MPC_Z_VEL_MAX_DN (MPC_ACC_* and MPC_JERK_MAX shape PX4's own modes)."""
+        d, i, p, now = self.dyn, v.index, v.params, self.dyn.t
+        armed = bool(d.armed[i])
+        on_ground = bool(d.on_ground[i])
+        v.ground_since = (v.ground_since if v.ground_since is not None else now) if on_ground else None
+        landed = on_ground and now - v.ground_since >= LANDED_AFTER_S
+        want = armed and (
+            (not np.isnan(d.sp_pos[i, 2]) and d.sp_pos[i, 2] < d.pos[i, 2] - 1e-3)
+            or d.sp_vel[i, 2] < 0
+            or d.sp_acc[i, 2] < 0
+        )
+        if not armed:
+            v.takeoff = DISARMED
+        if v.takeoff == DISARMED and armed:
+            v.takeoff = SPOOLUP
+        if v.takeoff == SPOOLUP and now - v.armed_at >= p["COM_SPOOLUP_TIME"]:
+            v.takeoff = READY_FOR_TAKEOFF
+        if v.takeoff == READY_FOR_TAKEOFF and want:
+            v.takeoff, v.ramp_progress = RAMPUP, 0.0
+        if v.takeoff == RAMPUP:
+            ramp_t = p["MPC_TKO_RAMP_T"]
+            v.ramp_progress = v.ramp_progress + dt / ramp_t if ramp_t > dt else 1.0
+            if v.ramp_progress >= 1.0:
+                v.takeoff = FLIGHT
+        elif v.takeoff == FLIGHT and landed:
+            v.takeoff = READY_FOR_TAKEOFF
+        up_max = p["MPC_Z_VEL_MAX_UP"]
+        start = -9.80665 / max(p["MPC_Z_VEL_P_ACC"], 0.01)
+        if v.takeoff < RAMPUP:
+            up = start
+        elif v.takeoff == RAMPUP:
+            up = start + min(v.ramp_progress, 1.0) * (up_max - start)
+            if d.sp_vel[i, 2] == d.sp_vel[i, 2]:
+                d.sp_acc[i, 2] = np.nan
+        else:
+            up = up_max
+        d.vel_limit[i] = (p["MPC_XY_VEL_MAX"], min(up, up_max), max(p["MPC_Z_VEL_MAX_DN"], 0.0))
+        d.thrust_on[i] = v.takeoff >= RAMPUP
+
     def _control(self) -> None:
         d, now = self.dyn, self.dyn.t
+        control_dt = 1.0 / CONTROL_HZ
         for v in self.vehicles:
             i = v.index
             d.sp_vel[i] = 0.0
@@ -629,6 +709,8 @@ class SimFleet:
                 elif now - v.landed_since > v.params["COM_DISARM_LAND"]:
                     d.armed[i] = False
                     self.statustext(v, "Disarmed by landing")
+                    self._set_mode(v, *v.user_mode)  # PX4 returns to the user's mode, e.g. OFFBOARD
+            self._takeoff_handling(v, control_dt)
             self._fence(v)
             if v.battery_override is not None and d.armed[i] and (v.main, v.sub) != (AUTO, LAND):
                 if v.battery_override < v.params["BAT_CRIT_THR"]:

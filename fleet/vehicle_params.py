@@ -1,0 +1,102 @@
+"""The PX4 parameters a show needs, from its own limits, so that nothing is left for PX4 to clamp.
+
+PX4 bounds an offboard velocity setpoint (feed-forward plus its position correction) by
+MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP and MPC_Z_VEL_MAX_DN (default 1.5 m/s down: a show planned at
+2.5 m/s descended at 1.45 m/s on PX4 SITL), and ramps a takeoff over MPC_TKO_RAMP_T (3 s: drones
+left the ground up to 2.8 s late). MPC_ACC_* and MPC_JERK_MAX shape PX4's own modes (Hold, Land,
+the failsafes a show can fall into), so they are set to at least the show's too. A requirement
+is met by the value a drone has, or set within the operator's ``Envelope``, or refused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from planner.limits import Limits
+
+#: Velocity headroom above the planned speed for PX4's position correction on top of the
+#: feed-forward (its P gain 0.95/s on a 0.3 m error is 0.3 m/s).
+VELOCITY_HEADROOM_MPS = 1.0
+#: Acceleration and jerk headroom, as a factor.
+HEADROOM = 1.25
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """The most a fleet's operator lets dls set on their drones (a show needing more is refused)."""
+
+    xy_vel_mps: float = 20.0
+    z_vel_up_mps: float = 8.0
+    z_vel_down_mps: float = 4.0
+    acc_mps2: float = 10.0
+    jerk_mps3: float = 40.0
+
+
+def load_envelope(text: str, source: str) -> Envelope:
+    """An ``[envelope]`` table (configs/envelope.toml), every bound positive and finite."""
+    import tomllib
+    from dataclasses import fields
+
+    from planner.errors import InputError
+    from planner.fields import Fields
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
+    table = Fields(source, "envelope", data.get("envelope", {}))
+    base = Envelope()
+    values = {
+        f.name: table.number(f.name, getattr(base, f.name), positive=True, maximum=100.0) for f in fields(Envelope)
+    }
+    table.done()
+    return Envelope(**values)
+
+
+@dataclass(frozen=True)
+class Requirement:
+    """``name`` must be at least (or, with ``at_most``, at most) ``value``; ``allowed`` bounds what
+    dls may set; ``why`` names the show limit it comes from."""
+
+    name: str
+    value: float
+    allowed: float
+    why: str
+    at_most: bool = False
+
+    def met_by(self, current: float) -> bool:
+        return current <= self.value + 1e-6 if self.at_most else current >= self.value - 1e-6
+
+    def problem(self) -> str | None:
+        """Why dls may not set it (the fix included), or None."""
+        if self.at_most or self.value <= self.allowed + 1e-9:
+            return None
+        return (
+            f"{self.name} must be at least {self.value:g} for {self.why}, above the {self.allowed:g} the fleet "
+            f"allows; lower {self.why.split(' ')[0]} in the show or raise the fleet's envelope"
+        )
+
+
+def requirements(limits: Limits, envelope: Envelope = Envelope()) -> list[Requirement]:
+    v_xy, v_z = limits.v_xy_mps + VELOCITY_HEADROOM_MPS, limits.v_z_mps + VELOCITY_HEADROOM_MPS / 2
+    a, j = limits.a_mps2 * HEADROOM, limits.j_mps3 * HEADROOM
+    vz_why, a_why = f"limits.v_z_mps {limits.v_z_mps:g}", f"limits.a_mps2 {limits.a_mps2:g}"
+    return [
+        Requirement("MPC_XY_VEL_MAX", v_xy, envelope.xy_vel_mps, f"limits.v_xy_mps {limits.v_xy_mps:g}"),
+        Requirement("MPC_Z_VEL_MAX_UP", v_z, envelope.z_vel_up_mps, vz_why),
+        Requirement("MPC_Z_VEL_MAX_DN", v_z, envelope.z_vel_down_mps, vz_why),
+        Requirement("MPC_ACC_HOR", a, envelope.acc_mps2, a_why),
+        Requirement("MPC_ACC_UP_MAX", a, envelope.acc_mps2, a_why),
+        Requirement("MPC_ACC_DOWN_MAX", a, envelope.acc_mps2, a_why),
+        Requirement("MPC_JERK_MAX", j, envelope.jerk_mps3, f"limits.j_mps3 {limits.j_mps3:g}"),
+        # The show's takeoff is already a jerk-limited climb from rest; PX4's ramp on top of it
+        # only delays the liftoff.
+        Requirement("MPC_TKO_RAMP_T", 0.0, 0.0, "the show's own takeoff profile", at_most=True),
+    ]
+
+
+def flown_velocity_limits(limits: Limits) -> tuple[float, float, float]:
+    """Horizontal, up, down velocity bounds of a drone prepared for this show (PX4 defaults 12, 3,
+    1.5 where the show needs less): what the offline simulation flies with."""
+    need = {r.name: r.value for r in requirements(limits)}
+    return max(12.0, need["MPC_XY_VEL_MAX"]), max(3.0, need["MPC_Z_VEL_MAX_UP"]), max(1.5, need["MPC_Z_VEL_MAX_DN"])

@@ -1,0 +1,144 @@
+"""The simulator behaves as PX4 does where a show feels it (measured on PX4 SITL, see
+../shared/reference/px4-sitl.md), and preflight prepares drones so that PX4 clamps nothing."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fleet import show_runner
+from fleet.show_runner import Fleet, PreflightError
+from fleet.sim.px4 import _float32_homes
+from fleet.simulated import fleet_for_show
+from fleet.vehicle_params import Envelope
+from planner.frame import Frame
+from planner.show import plan_show
+from planner.spec import parse_spec
+
+pytestmark = pytest.mark.timeout(240)
+
+#: Four drones, a ring 12 m up, down at 2.5 m/s: faster than PX4's default MPC_Z_VEL_MAX_DN.
+SPEC = """
+[show]
+name = "ring of four"
+[fleet]
+drones = 4
+grid_spacing_m = 3.0
+[limits]
+v_z_mps = 2.5
+[[formation]]
+kind = "shape"
+shape = "ring"
+drones = 4
+size_m = 8
+center_m = [0.0, 0.0, 16.0]
+hold_s = 1
+"""
+
+
+@pytest.fixture(scope="module")
+def ring():
+    return plan_show(parse_spec(SPEC, Path("ring.toml")))
+
+
+def fly(show, flights=1, envelope=None, before=None):
+    """Fly the show ``flights`` times on one simulator boot; per flight: (record, the sim's logs)."""
+    sim, urls = fleet_for_show(show)
+    sim.start()
+
+    async def main():
+        out = []
+        for _ in range(flights):
+            fleet = Fleet(show, urls, envelope=envelope)
+            try:
+                await fleet.connect()
+                if before:
+                    before(sim)
+                await fleet.preflight()
+                await fleet.start()
+                sim_t0 = sim.now() + (fleet.t0 - fleet.clock.now())
+                try:
+                    await fleet.stream()
+                finally:
+                    await fleet.finish()
+                out.append((fleet.record, sim_t0, [list(v.log) for v in sim.vehicles], dict(sim.vehicles[0].params)))
+            finally:
+                await fleet.close()
+        return out
+
+    try:
+        return asyncio.run(main()), sim
+    finally:
+        sim.stop()
+
+
+def liftoff_delay_s(show, logs, sim_t0: float) -> float:
+    """How much later than planned the drones rose 0.5 m above the ground (worst drone)."""
+    z_plan = show.trajectory.sample(np.arange(0.0, 10.0, 0.01))[:, :, 2] - show.slots_m[None, :, 2]
+    planned = np.argmax(z_plan.max(axis=1) > 0.5) * 0.01
+    flown = [next(row.t_s for row in log if row.t_s > sim_t0 and -row.pos_ned_m[2] > 0.5) - sim_t0 for log in logs]
+    return max(flown) - planned
+
+
+def descent_flown_mps(logs) -> float:
+    """The median descent speed flown while the plan descends at 2.2 m/s or faster (all drones)."""
+    speeds = []
+    for log in logs:
+        t = np.array([row.t_s for row in log])
+        sp = np.array([row.setpoint_ned_m[2] for row in log])
+        planned = np.gradient(sp, t)
+        speeds += [row.vel_ned_mps[2] for row, v in zip(log, planned) if v >= 2.2]
+    return float(np.median(speeds))
+
+
+@pytest.mark.slow
+def test_with_px4_defaults_the_descent_is_clamped_and_the_liftoff_late(ring, monkeypatch):
+    """What PX4 SITL did with its default parameters, so that it cannot come back unseen."""
+    monkeypatch.setattr(show_runner, "requirements", lambda *a: [])  # a preflight that sets no limits
+
+    def px4_ramp(sim):
+        for v in sim.vehicles:
+            assert v.params["MPC_Z_VEL_MAX_DN"] == 1.5 and v.params["MPC_TKO_RAMP_T"] == 3.0
+
+    [(record, sim_t0, logs, _)], _ = fly(ring, before=px4_ramp)
+    assert descent_flown_mps(logs) == pytest.approx(1.5, abs=0.1)  # the show descends at 2.5 m/s
+    assert liftoff_delay_s(ring, logs, sim_t0) > 0.8
+    assert record.tracking_error().max() > 0.5
+    assert any("off its plan" in a for a in record.alerts)
+
+
+@pytest.mark.slow
+def test_prepared_drones_track_land_on_their_slots_and_fly_again_without_a_reboot(ring):
+    flights, sim = fly(ring, flights=2)
+    for k, (record, sim_t0, logs, params) in enumerate(flights):
+        assert params["MPC_Z_VEL_MAX_DN"] >= 3.0 and params["MPC_TKO_RAMP_T"] == 0.0
+        assert descent_flown_mps(logs) > 2.2  # the show's 2.5 m/s, flown
+        assert abs(liftoff_delay_s(ring, logs, sim_t0)) < 0.3
+        assert record.tracking_error().max() < 0.3, k
+        assert not record.alerts, record.alerts
+        end = np.stack(record.flown_m)[-1]
+        assert np.linalg.norm(end[:, :2] - ring.landing_slots_m[:, :2], axis=1).max() < 0.3
+    # PX4 goes back to OFFBOARD after "Disarmed by landing", where it cannot arm: the second
+    # preflight put every drone in Hold first, and said so.
+    second = flights[1][0]
+    assert sum("switched to HOLD so it can arm" in e for e in second.events) == ring.drones
+    assert not sim.dyn.armed.any()
+
+
+@pytest.mark.slow
+def test_preflight_refuses_a_show_faster_than_the_fleet_allows_naming_drone_and_parameter(ring):
+    with pytest.raises(PreflightError) as info:
+        fly(ring, envelope=Envelope(z_vel_down_mps=2.0))
+    message = str(info.value)
+    assert "drone 1: MPC_Z_VEL_MAX_DN must be at least 3 for limits.v_z_mps 2.5" in message
+    assert "drone 4:" in message and "lower limits.v_z_mps" in message
+
+
+def test_homes_are_rounded_as_px4_sitls_float32_home_parameters():
+    homes = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [100.0, -250.0, 0.0], [1234.5, 987.6, 0.0]])
+    got = _float32_homes(homes, Frame().origin)
+    off = np.linalg.norm(got[:, :2] - homes[:, :2], axis=1)
+    assert off.max() < 0.3 and off.max() > 0.01  # as measured: up to about 0.2 m
