@@ -576,6 +576,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"
     )
     fl.add_argument(
+        "--envelope",
+        type=Path,
+        help="TOML with the most preflight may set on PX4's motion limits (default: configs/envelope.toml's values)",
+    )
+    fl.add_argument(
         "--workers",
         type=number(1, 64, whole=True),
         help="GCS worker processes sharing the MAVSDK sessions (default: one per 50 drones, none up to 50)",
