@@ -126,6 +126,12 @@ class Session:
             await asyncio.sleep(0.2)
         return reason
 
+    async def frame_fix(self) -> tuple[float, float, float, tuple[float, float, float]]:
+        """Latitude, longitude, height above home and the local NED position, read together (the
+        global position streams at 5 Hz during a show, the local one at 30 Hz)."""
+        p = await self.tel.position()  # MAVSDK's latest value
+        return p.latitude_deg, p.longitude_deg, p.relative_altitude_m, self.telemetry.pos_ned_m
+
     async def home_latlon(self) -> tuple[float, float]:
         home = await self.tel.home()
         return home.latitude_deg, home.longitude_deg

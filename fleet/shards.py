@@ -137,14 +137,15 @@ class ShardedFleet:
         sysids = [i for ids in self.sysids for i in ids]  # drones in one global order, worker by worker
         check_show(self.show, len(sysids))
         checks = await self._all("check")
-        problems = [p for found, _ in checks for p in found]
-        homes = np.vstack([h for _, h in checks])
-        slot_of, more = match_slots(homes, self.show.slots_m, sysids)
+        problems = [p for found, _, _ in checks for p in found]
+        here = np.vstack([h for _, h, _ in checks])
+        origins = np.vstack([o for _, _, o in checks])
+        slot_of, more = match_slots(here, self.show.slots_m, sysids)
         offset = np.cumsum([0] + [len(ids) for ids in self.sysids])
         await self._all(
             "slots",
             *[
-                ({g - a: j for g, j in slot_of.items() if a <= g < b}, homes[a:b])
+                ({g - a: j for g, j in slot_of.items() if a <= g < b}, origins[a:b])
                 for a, b in zip(offset[:-1], offset[1:])
             ],
         )
@@ -304,8 +305,8 @@ class _Serve:
     async def do_check(self):
         return await self.fleet.check_drones()
 
-    async def do_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
-        self.fleet.take_slots(slot_of, homes)
+    async def do_slots(self, slot_of: dict[int, int], origins: np.ndarray) -> None:
+        self.fleet.take_slots(slot_of, origins)
 
     async def do_arm(self) -> float:
         await self.fleet.arm()

@@ -37,6 +37,7 @@ LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery fail
 DEVIATION_ALERT_M = 2.0
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
+AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
 #: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
 #: last setpoint is held at most this long for the slow ones before LAND.
 DOWN_M = 0.15
@@ -160,7 +161,9 @@ class Fleet:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
         self.sessions: list[Session] = []
         self.slot: dict[int, int] = {}  # session index -> show slot
-        self.home_show_m: dict[int, np.ndarray] = {}
+        #: session index -> where its local NED origin (PX4's EKF origin, at the ground) lies in the
+        #: show frame: not its home, which PX4 moves at every arming while the origin stays put.
+        self.origin_show_m: dict[int, np.ndarray] = {}
         self.record = FlightRecord()
         self.clock = ShowClock()
         self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
@@ -211,15 +214,16 @@ class Fleet:
     async def preflight(self) -> None:
         """Ready, params set, each drone on its own slot; otherwise refuse, naming every drone."""
         check_show(self.show, len(self.sessions))
-        problems, homes = await self.check_drones()
-        slots, more = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
-        self.take_slots(slots, homes)
+        problems, here, origins = await self.check_drones()
+        slots, more = match_slots(here, self.show.slots_m, [s.sysid for s in self.sessions])
+        self.take_slots(slots, origins)
         if problems + more:
             raise PreflightError("preflight failed: " + "; ".join(problems + more))
 
-    async def check_drones(self) -> tuple[list[str], np.ndarray]:
+    async def check_drones(self) -> tuple[list[str], np.ndarray, np.ndarray]:
         """Each drone armable with GPS and home, show parameters set, battery enough: the problems
-        (naming the drone), and every drone's home in the show frame (N, 3)."""
+        (naming the drone), and where every drone stands and its local frame's origin, both in the
+        show frame (N, 3) each (``locate``)."""
         problems = []
         for s, was in zip(self.sessions, await asyncio.gather(*(s.hold_if_needed() for s in self.sessions))):
             if was:
@@ -239,7 +243,21 @@ class Fleet:
                 problems.append(
                     f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
                 )
-        return problems, await self.homes_show_m()
+        return (problems, *await self.locate())
+
+    async def locate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where every drone is now (show frame; on the ground at height 0, in the air at its height
+        above home) and where its local NED origin lies, from its global and local positions read
+        together. PX4's local origin is where its estimator started, which after a first flight on
+        the same boot (or a drone carried to its slot) is not where it stands."""
+        h, f = self.show.frame.heading_deg, self.show.frame
+        fixes = await asyncio.gather(*(s.frame_fix() for s in self.sessions))
+        latlon = np.array([x[:2] for x in fixes], dtype=float).reshape(-1, 2)
+        xy = latlon_to_local(latlon, f.origin_lat_deg, f.origin_lon_deg, f.heading_deg).reshape(-1, 2)
+        height = np.array([x[2] for x in fixes], dtype=float)
+        here = np.column_stack([xy, np.where(height > AIRBORNE_M, height, 0.0)])
+        local = ned_to_show(np.array([x[3] for x in fixes], dtype=float).reshape(-1, 3), h)
+        return here, here - local
 
     async def homes_show_m(self) -> np.ndarray:
         """Every drone's home (its GPS home position) in the show frame, on the ground: (N, 3)."""
@@ -248,10 +266,10 @@ class Fleet:
         local = latlon_to_local(latlon, f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)
         return np.column_stack([local.reshape(-1, 2), np.zeros(len(latlon))])
 
-    def take_slots(self, slot_of: dict[int, int], homes: np.ndarray) -> None:
-        """Fly session k from show slot ``slot_of[k]``; ``homes`` (show frame) are their origins."""
+    def take_slots(self, slot_of: dict[int, int], origins: np.ndarray) -> None:
+        """Fly session k from show slot ``slot_of[k]``; ``origins[k]``: its local frame's origin."""
         self.slot = dict(slot_of)
-        self.home_show_m = {k: homes[k] for k in slot_of}
+        self.origin_show_m = {k: origins[k] for k in slot_of}
         self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.slot.items()}
 
     # --- flying ---------------------------------------------------------------------------------
@@ -268,7 +286,7 @@ class Fleet:
             if k in self.leaving:
                 p, v, a = self.leaving[k].kinematics(t, [self.slot[k]])
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
-        homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
+        homes = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
         return show_to_ned(pos - homes, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
     async def start(self) -> None:
@@ -393,7 +411,7 @@ class Fleet:
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
             slots = [self.slot[k] for k in heard]
             ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in heard])
-            flown[slots] = ned_to_show(ned, h) + np.array([self.home_show_m[k] for k in heard])
+            flown[slots] = ned_to_show(ned, h) + np.array([self.origin_show_m[k] for k in heard])
             for k, error in zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist()):
                 sysid = self.sessions[k].sysid
                 self.errors[sysid] = error
@@ -437,7 +455,7 @@ class Fleet:
         h = self.show.frame.heading_deg
         slot_of = {self.sessions[k].sysid: j for k, j in self.slot.items()}
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions]).reshape(-1, 3)
-        homes = np.array([self.home_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
+        homes = np.array([self.origin_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
         out = []
         for s, pos in zip(self.sessions, (ned_to_show(ned, h) + homes).tolist()):
             t = s.telemetry
@@ -517,7 +535,7 @@ class Fleet:
     def _last_seen_m(self, drones: list[int]) -> np.ndarray:
         """Where these drones last reported being (show frame): (len(drones), 3)."""
         ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in drones]).reshape(-1, 3)
-        homes = np.array([self.home_show_m[k] for k in drones]).reshape(-1, 3)
+        homes = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
         return ned_to_show(ned, self.show.frame.heading_deg) + homes
 
     async def recover(self, telemetry_s: float = 10.0) -> bool:
@@ -534,9 +552,8 @@ class Fleet:
             await asyncio.sleep(0.2)
         await asyncio.gather(*(s.apply_show_params() for s in self.sessions))
         slot_of, _ = match_slots(homes, self.show.slots_m, [s.sysid for s in self.sessions])
-        self.take_slots(slot_of, homes)
-        ned = np.array([s.telemetry.pos_ned_m for s in self.sessions])
-        pos = ned_to_show(ned, self.show.frame.heading_deg) + homes
+        pos, origins = await self.locate()
+        self.take_slots(slot_of, origins)
         airborne = [k for k in slot_of if pos[k, 2] > 0.5]  # (armed is known only from the next HEARTBEAT)
         if not airborne:
             return False

@@ -261,7 +261,7 @@ def test_geofence_upload_and_breach_action():
     async def scenario(fleet, d):
         await d.refresh()
         lat0, lon0, _ = fleet.origin
-        home = fleet.home[0]
+        home = fleet.local_origin[0]
         # A 20 m square around the vehicle's home (sim frame: x north, y east = heading 0 show frame y, x).
         square = np.array([[-10, -10], [10, -10], [10, 10], [-10, 10]], float) + [home[1], home[0]]
         latlon = local_to_latlon(square, lat0, lon0, 0.0)

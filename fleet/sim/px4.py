@@ -178,6 +178,7 @@ class Vehicle:
     landed_since: float | None = None
     first_sysid: int = 1  # system id of vehicle 0 of its SimFleet (shards of one fleet count on)
     hold_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    home_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rtl_phase: int = 0
     gps_ok: bool = True
     battery_override: float | None = None
@@ -240,7 +241,9 @@ class SimFleet:
             k = np.arange(n)
             homes_ned_m = np.column_stack([(k // cols) * spacing_m, (k % cols) * spacing_m, np.zeros(n)])
         self.dyn.pos[:] = _float32_homes(np.asarray(homes_ned_m, dtype=float), origin)
-        self.home = self.dyn.pos.copy()
+        # PX4's local frame starts where its estimator did (at boot); its home moves to where it
+        # stands at every arming.
+        self.local_origin = self.dyn.pos.copy()
         self.rng = random.Random(seed)
         self.sel = selectors.DefaultSelector()
         self.vehicles: list[Vehicle] = []
@@ -252,7 +255,8 @@ class SimFleet:
             v = Vehicle(i, s, remote, first_sysid=first_sysid)
             for name, hz in STREAMS.items():
                 v.interval[name] = hz * (stream_scale if name != "HEARTBEAT" else 1.0)
-            v.hold_ned = self.home[i].copy()
+            v.hold_ned = self.local_origin[i].copy()
+            v.home_ned = self.local_origin[i].copy()
             self.vehicles.append(v)
             self.sel.register(s, selectors.EVENT_READ, v)
         self.mavs = [mav.MAVLink(None, srcSystem=first_sysid + i, srcComponent=1) for i in range(n)]
@@ -495,6 +499,7 @@ class SimFleet:
                     return self._ack(v, c, DENIED)
                 d.armed[i], v.landed_since, v.armed_at = True, None, self.dyn.t
                 v.hold_ned = d.pos[i].copy()
+                v.home_ned = d.pos[i].copy()
                 self.statustext(v, "Armed by external command")
             else:
                 if not d.on_ground[i] and p[1] != 21196:
@@ -602,7 +607,7 @@ class SimFleet:
         if not np.isfinite(vals[[k for k in range(10) if not mask & (1 << (k if k < 9 else 10))]]).all():
             return  # PX4 ignores setpoints with NaN in the fields it is told to use
         v.last_setpoint = self.dyn.t
-        pos = vals[:3] + self.home[v.index] if not mask & 0b111 else np.full(3, np.nan)
+        pos = vals[:3] + self.local_origin[v.index] if not mask & 0b111 else np.full(3, np.nan)
         vel = vals[3:6] if not mask & 0b111000 else np.zeros(3)
         acc = vals[6:9] if not mask & 0b111000000 else np.zeros(3)
         v.offboard_sp = (pos, vel, acc, vals[9] if not mask & (1 << 10) else self.dyn.euler_of(v.index)[2])
@@ -676,7 +681,7 @@ class SimFleet:
                 if v.sub == TAKEOFF and abs(d.pos[i, 2] - v.hold_ned[2]) < 0.3:
                     v.sub = LOITER
             elif v.main == AUTO and v.sub == RTL:
-                home = self.home[i]
+                home = v.home_ned
                 if v.rtl_phase == 0:
                     d.sp_pos[i] = [
                         v.hold_ned[0],
@@ -840,7 +845,7 @@ class SimFleet:
                 landed = mav.MAV_LANDED_STATE_IN_AIR
             return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "LOCAL_POSITION_NED":
-            p, vel = d.pos[i] - self.home[i], d.vel[i]
+            p, vel = d.pos[i] - self.local_origin[i], d.vel[i]
             return mav.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, vel))
         if name == "GLOBAL_POSITION_INT":
             lat, lon = self._latlon(i)
@@ -888,7 +893,7 @@ class SimFleet:
             )
         if name == "HOME_POSITION":
             lat0, lon0, alt0 = self.origin
-            h = self.home[i]
+            h = v.home_ned
             hlat = lat0 + math.degrees(h[0] / EARTH_RADIUS_M)
             hlon = lon0 + math.degrees(h[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
             return mav.MAVLink_home_position_message(
