@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 import re
 import signal
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -158,7 +161,8 @@ def fly_show(
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls = proc.urls if proc else urls
-        asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover, flown, envelope))
+        with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
+            asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover, flown, envelope))
     finally:
         if proc:
             proc.stop()
@@ -166,6 +170,28 @@ def fly_show(
         if record is not None and record.t_s:
             write_report(record, show, Path(out_dir))
     return 0
+
+
+@contextmanager
+def mavsdk_log_to(path: Path) -> Iterator[None]:
+    """MAVSDK's C++ log (about a hundred lines a flight, "Armed by external command" per drone)
+    goes to ``path``; our own messages still reach the terminal. MAVSDK writes to file
+    descriptor 2, so that descriptor points at the log while Python's stderr keeps a copy of the
+    terminal's."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stderr.flush()
+    terminal = os.dup(2)
+    with open(path, "ab") as log:
+        os.dup2(log.fileno(), 2)
+    saved, sys.stderr = sys.stderr, os.fdopen(os.dup(terminal), "w", buffering=1)
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        sys.stderr.close()
+        os.dup2(terminal, 2)
+        os.close(terminal)
+        sys.stderr = saved
 
 
 def write_report(record, show, out_dir: Path) -> None:

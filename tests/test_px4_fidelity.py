@@ -142,3 +142,28 @@ def test_homes_are_rounded_as_px4_sitls_float32_home_parameters():
     got = _float32_homes(homes, Frame().origin)
     off = np.linalg.norm(got[:, :2] - homes[:, :2], axis=1)
     assert off.max() < 0.3 and off.max() > 0.01  # as measured: up to about 0.2 m
+
+
+@pytest.mark.slow
+def test_dls_fly_sim_speaks_in_a_few_lines_and_writes_its_report(ring, tmp_path):
+    """The command a user types: MAVSDK's own log goes to the flight folder, not the terminal."""
+    import json
+    import subprocess
+    import sys
+
+    from planner import showfile
+
+    show_path = tmp_path / "ring.dls"
+    show_path.write_bytes(showfile.dumps(ring))
+    done = subprocess.run(
+        [sys.executable, "-m", "gcs.cli", "fly", str(show_path), "--sim", "-o", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=200,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert len(lines) < 15, lines
+    report = json.loads((tmp_path / "out" / "flight.json").read_text())
+    assert report["tracking_rms_m"]["max"] < 0.3 and report["touchdown_error_m"] < 0.3 and not report["alerts"]
+    assert "Armed by external command" in (tmp_path / "out" / "mavsdk.log").read_text()
