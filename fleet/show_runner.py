@@ -19,6 +19,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from fleet import ways_out
+from fleet.alerts import Alert
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.session import Session
@@ -104,7 +105,7 @@ class FlightRecord:
     send_times: dict[int, list[float]] = field(default_factory=dict)
     start_skew_s: dict[int, float] = field(default_factory=dict)
     leds_sent: int = 0
-    alerts: list[str] = field(default_factory=list)
+    alerts: list[Alert] = field(default_factory=list)
     slot_of_drone: dict[int, int] = field(default_factory=dict)
     #: Commands and what they did (pause, resume, abort), in the order they happened.
     events: list[str] = field(default_factory=list)
@@ -401,7 +402,9 @@ class Fleet:
                 if s.sysid not in self.lost:
                     self.lost[s.sysid] = t - age
                     self.record.lost.setdefault(s.sysid, t - age)
-                    self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: link lost ({age:.1f} s without telemetry)")
+                    self.record.alerts.append(
+                        Alert("link_lost", f"link lost ({age:.1f} s without telemetry)", t, s.sysid)
+                    )
                 continue
             if s.sysid in self.lost:
                 task = asyncio.get_running_loop().create_task(self._report_return(s, t, t - self.lost.pop(s.sysid)))
@@ -417,7 +420,7 @@ class Fleet:
                 self.errors[sysid] = error
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
-                    self.record.alerts.append(f"t={t:.1f} s drone {sysid}: {error:.1f} m off its plan")
+                    self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
@@ -430,20 +433,18 @@ class Fleet:
             tel = s.telemetry
             if tel.battery_pct < LOW_BATTERY_PCT and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
-                self.record.alerts.append(
-                    f"t={t:.1f} s drone {s.sysid}: battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
-                )
+                detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
+                self.record.alerts.append(Alert("battery_low", detail, t, s.sysid))
             was, self.modes[s.sysid] = self.modes.get(s.sysid), tel.mode
             if was == "OFFBOARD" and tel.mode != was:
-                self.record.alerts.append(f"t={t:.1f} s drone {s.sysid}: left OFFBOARD, now {tel.mode}")
+                self.record.alerts.append(Alert("left_offboard", f"left OFFBOARD, now {tel.mode}", t, s.sysid))
 
     async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""
         await asyncio.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
         s.refresh_status()
-        self.record.alerts.append(
-            f"t={t:.1f} s drone {s.sysid}: link back after {gone_s:.1f} s, mode {s.telemetry.mode}"
-        )
+        detail = f"link back after {gone_s:.1f} s, mode {s.telemetry.mode}"
+        self.record.alerts.append(Alert("link_back", detail, t, s.sysid))
 
     def refresh_status(self) -> None:
         """Every drone's armed/mode/battery/GPS from MAVSDK's cache (no messages, no waiting)."""
@@ -663,10 +664,12 @@ class Fleet:
             if not any(s.telemetry.armed for s in heard):
                 for s in self.sessions:
                     if s not in heard and s.telemetry.armed:
-                        self.record.alerts.append(f"drone {s.sysid}: not heard from at the end; it last said armed")
+                        self.record.alerts.append(
+                            Alert("silent_at_end", "not heard from at the end; it last said armed", None, s.sysid)
+                        )
                 return
             await asyncio.sleep(0.5)
-        self.record.alerts.append("some drones were still armed when the flight ended")
+        self.record.alerts.append(Alert("armed_at_end", "some drones were still armed when the flight ended"))
 
     async def close(self) -> None:
         for task in list(self._tasks):

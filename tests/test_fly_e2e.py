@@ -151,13 +151,12 @@ def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
     record, sim = run(digits, body)
     assert not sim.dyn.armed.any()
     assert np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
-    alerts = [a.split(" ", 2)[2] for a in record.alerts]  # without "t=... s"
-    assert "drone 3: battery 20 % (below 30 %)" in alerts
-    assert "drone 12: left OFFBOARD, now HOLD" in alerts
-    when = {a.split(" s ")[1]: float(a[2:].split(" ")[0]) for a in record.alerts}
-    assert 10.0 <= when["drone 3: battery 20 % (below 30 %)"] <= 12.5  # within 2.5 s
-    assert 10.0 <= when["drone 12: left OFFBOARD, now HOLD"] <= 12.5
-    assert all(a.startswith(("drone 3:", "drone 12:")) for a in alerts)  # no one else raised an alarm
+    by_kind = {(a.kind, a.sysid): a for a in record.alerts}
+    battery, left = by_kind[("battery_low", 3)], by_kind[("left_offboard", 12)]
+    assert battery.detail == "battery 20 % (below 30 %)" and battery.severity == "warning"
+    assert left.detail == "left OFFBOARD, now HOLD" and left.severity == "critical"
+    assert 10.0 <= battery.t_s <= 12.5 and 10.0 <= left.t_s <= 12.5  # within 2.5 s
+    assert {a.sysid for a in record.alerts} == {3, 12}  # no one else raised an alarm
 
 
 @pytest.mark.slow
@@ -186,20 +185,26 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
         await asyncio.sleep(10.0)
         cut = time.monotonic()
         sim.vehicles[5].impairment.outage_until = sim.now() + 1e9  # drone 6 stops answering
-        while not any("drone 6: link lost" in a for a in fleet.record.alerts) and time.monotonic() - cut < 5:
+        while (
+            not any((a.kind, a.sysid) == ("link_lost", 6) for a in fleet.record.alerts) and time.monotonic() - cut < 5
+        ):
             await asyncio.sleep(0.05)
         alert_after = time.monotonic() - cut
         ticks_before = len(fleet.record.t_s)
         await asyncio.sleep(4.0)
         sim.vehicles[5].impairment.outage_until = 0.0  # it comes back, after PX4's failsafe acted
         back = time.monotonic()
-        while not any("drone 6: link back" in a for a in fleet.record.alerts) and time.monotonic() - back < 5:
+        while (
+            not any((a.kind, a.sysid) == ("link_back", 6) for a in fleet.record.alerts) and time.monotonic() - back < 5
+        ):
             await asyncio.sleep(0.05)
         fleet.abort()
         await task
         assert sim.vehicles[5].mode_name == "HOLD"
         # The show set COM_OBL_RC_ACT=5: the failsafe held it where it stopped, and the alert says so.
-        assert any("drone 6: link back after" in a and a.endswith("mode HOLD") for a in fleet.record.alerts)
+        assert any(
+            a.kind == "link_back" and a.sysid == 6 and a.detail.endswith("mode HOLD") for a in fleet.record.alerts
+        )
         await fleet.land_all()
         await fleet._wait_disarmed()
         silent_slot = fleet.record.slot_of_drone[6]

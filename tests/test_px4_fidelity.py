@@ -107,7 +107,7 @@ def test_with_px4_defaults_the_descent_is_clamped_and_the_liftoff_late(ring, mon
     assert descent_flown_mps(logs) == pytest.approx(1.5, abs=0.1)  # the show descends at 2.5 m/s
     assert liftoff_delay_s(ring, logs, sim_t0) > 0.8
     assert record.tracking_error().max() > 0.5
-    assert any("off its plan" in a for a in record.alerts)
+    assert any(a.kind == "off_plan" and a.t_s < 4.0 for a in record.alerts)  # during the takeoff
 
 
 @pytest.mark.slow
@@ -165,5 +165,5 @@ def test_dls_fly_sim_speaks_in_a_few_lines_and_writes_its_report(ring, tmp_path)
     lines = (done.stdout + done.stderr).strip().splitlines()
     assert len(lines) < 15, lines
     report = json.loads((tmp_path / "out" / "flight.json").read_text())
-    assert report["tracking_rms_m"]["max"] < 0.3 and report["touchdown_error_m"] < 0.3 and not report["alerts"]
+    assert report["tracking_rms_m"]["max"] < 0.3 and report["touchdown_error_m"] < 0.3 and report["alert_count"] == 0
     assert "Armed by external command" in (tmp_path / "out" / "mavsdk.log").read_text()
