@@ -61,7 +61,7 @@ class Requirement:
     name: str
     value: float
     allowed: float
-    why: str
+    why: str  # the show limit it comes from and its value, e.g. "limits.v_z_mps 2.5"
     at_most: bool = False
 
     def met_by(self, current: float) -> bool:
@@ -73,7 +73,7 @@ class Requirement:
             return None
         return (
             f"{self.name} must be at least {self.value:g} for {self.why}, above the {self.allowed:g} the fleet "
-            f"allows; lower {self.why.split(' ')[0]} in the show or raise the fleet's envelope"
+            f"allows; lower {self.why.split()[0]} in the show or raise the fleet's envelope"
         )
 
 

@@ -70,7 +70,3 @@ def run_dls(argv: list[str], cwd: Path, timeout_s: float = 10.0, memory_bytes: i
     seconds = time.monotonic() - t0
     out.seek(0), err.seek(0)
     return Outcome(code, out.read(), err.read(), seconds, usage.ru_maxrss * 1024)
-
-
-def parent_rss_bytes() -> int:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
