@@ -51,8 +51,10 @@ def read_picture(path: Path) -> np.ndarray:
 
     _existing(path, 64 * 2**20, "a picture")
     try:
-        with warnings.catch_warnings(), Image.open(path) as im:  # the header only: the size comes first
+        with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)  # the header only: the size comes first
+        with im:
             w, h = im.size
             if w * h > MAX_PICTURE_PIXELS:
                 raise InputError(

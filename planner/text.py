@@ -23,6 +23,8 @@ MAX_CHARACTERS = 200
 def _font_properties(font: str | None) -> font_manager.FontProperties:
     if font is None:
         return font_manager.FontProperties(family=DEFAULT_FONT)
+    if Path(font).is_dir():
+        raise InputError(f"font {font}: is a folder; give a .ttf/.otf file inside it or a font family name")
     if Path(font).suffix.lower() in {".ttf", ".otf", ".ttc"} or "/" in font:
         path = Path(font)
         if not path.is_file():

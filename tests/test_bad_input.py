@@ -155,6 +155,20 @@ def _bomb(name: str) -> bytes:
     return buf.getvalue()
 
 
+def huge_picture(folder: Path) -> None:
+    """A 20000 x 20000 picture in a small PNG file (a decompression bomb for a careless reader)."""
+    (folder / "big.png").write_bytes(_huge_png())
+
+
+@functools.cache
+def _huge_png() -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.new("1", (20000, 20000)).save(buf, "PNG")
+    return buf.getvalue()
+
+
 def fifo(name: str) -> Setup:
     return lambda d: os.mkfifo(d / name)
 
@@ -220,6 +234,10 @@ def cases(good) -> dict[str, Case]:
     c["text-control"] = Case(("formation", "text", "A\x07B", "-n", "4", "-o", "o.csv"), "U+0007")
     c["text-too-long"] = Case(("formation", "text", "A" * 300, "-n", "4", "-o", "o.csv"), "300 characters")
     c["font-missing-file"] = Case(formation("--font", "nope.ttf"), "nope.ttf")
+    c["font-folder"] = Case(formation("--font", "d"), "folder", {"d": folder("d")})
+    c["picture-megapixels"] = Case(
+        ("formation", "picture", "big.png", "-n", "4", "-o", "o.csv"), "megapixels", {"big.png": huge_picture}
+    )
     c["font-unknown-family"] = Case(formation("--font", "No Such Family"), "No Such Family")
     c["font-not-a-font"] = Case(formation("--font", "fake.ttf"), "fake.ttf", {"fake.ttf": b"not a font"})
     c["shape-unknown"] = Case(("formation", "shape", "hexagram", "-n", "4", "-o", "o.csv"), "hexagram")
