@@ -287,8 +287,8 @@ class Fleet:
             if k in self.leaving:
                 p, v, a = self.leaving[k].kinematics(t, [self.slot[k]])
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
-        homes = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
-        return show_to_ned(pos - homes, h), show_to_ned(vel, h), show_to_ned(acc, h)
+        origins = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
+        return show_to_ned(pos - origins, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
     async def start(self) -> None:
         """Arm, hold the first setpoint in offboard, then start the show clock for everyone once
@@ -456,9 +456,9 @@ class Fleet:
         h = self.show.frame.heading_deg
         slot_of = {self.sessions[k].sysid: j for k, j in self.slot.items()}
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions]).reshape(-1, 3)
-        homes = np.array([self.origin_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
+        origins = np.array([self.origin_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
         out = []
-        for s, pos in zip(self.sessions, (ned_to_show(ned, h) + homes).tolist()):
+        for s, pos in zip(self.sessions, (ned_to_show(ned, h) + origins).tolist()):
             t = s.telemetry
             out.append(
                 DroneState(
@@ -536,8 +536,8 @@ class Fleet:
     def _last_seen_m(self, drones: list[int]) -> np.ndarray:
         """Where these drones last reported being (show frame): (len(drones), 3)."""
         ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in drones]).reshape(-1, 3)
-        homes = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
-        return ned_to_show(ned, self.show.frame.heading_deg) + homes
+        origins = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
+        return ned_to_show(ned, self.show.frame.heading_deg) + origins
 
     async def recover(self, telemetry_s: float = 10.0) -> bool:
         """A GCS started again while drones are in the air (after losing the first one, PX4's
