@@ -4,6 +4,7 @@ every value's type and range checked, and every problem named by file, field and
 from __future__ import annotations
 
 import math
+from dataclasses import fields as dataclass_fields
 from typing import Any
 
 from planner.errors import InputError
@@ -74,6 +75,23 @@ class Fields:
         if maximum is not None and value > maximum:
             raise self.fail(key, f"must be at most {maximum:g}, got {value:g}", f"give {maximum:g} or less")
         return float(value)
+
+    def record(self, cls: type, ranges: dict[str, tuple[float, float]], *, required: bool = False):
+        """A frozen dataclass of numbers (``Limits``, ``Frame``) read field by field, each within its
+        range; a missing field takes the dataclass's default unless ``required``."""
+        base = cls()
+        return cls(
+            **{
+                f.name: self.number(
+                    f.name,
+                    None if required else getattr(base, f.name),
+                    required=required,
+                    minimum=ranges[f.name][0],
+                    maximum=ranges[f.name][1],
+                )
+                for f in dataclass_fields(cls)
+            }
+        )
 
     def integer(
         self,

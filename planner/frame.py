@@ -7,6 +7,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: Where a show may be: on Earth, at a plausible altitude (m AMSL), any heading (degrees).
+RANGES: dict[str, tuple[float, float]] = {
+    "origin_lat_deg": (-90.0, 90.0),
+    "origin_lon_deg": (-180.0, 180.0),
+    "origin_alt_m": (-500.0, 9000.0),
+    "heading_deg": (-360.0, 360.0),
+}
+
 
 @dataclass(frozen=True)
 class Frame:

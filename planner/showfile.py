@@ -11,18 +11,20 @@ from __future__ import annotations
 import io
 import json
 import zipfile
-from dataclasses import asdict, fields
+from dataclasses import asdict
 
 import numpy as np
 
 from planner import budget
 from planner.archive import Archive
 from planner.fields import Fields
+from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
 from planner.geofence import Geofence
 from planner.kinematics import limits_report
 from planner.lights import LightProgram
-from planner.limits import RANGES, Limits
+from planner.limits import RANGES as LIMIT_RANGES
+from planner.limits import Limits
 from planner.separation import SeparationReport, certify
 from planner.show import Phase, Show
 from planner.timing import Profile
@@ -115,26 +117,6 @@ class _Reader(Archive):
         return arr.astype(dtype, copy=False)
 
 
-def _limits(meta: Fields) -> Limits:
-    t, base = meta.table("limits", required=True), Limits()
-    return Limits(
-        **{
-            f.name: t.number(f.name, getattr(base, f.name), minimum=RANGES[f.name][0], maximum=RANGES[f.name][1])
-            for f in fields(Limits)
-        }
-    )
-
-
-def _frame(meta: Fields) -> Frame:
-    t = meta.table("frame", required=True)
-    return Frame(
-        origin_lat_deg=t.number("origin_lat_deg", required=True, minimum=-90.0, maximum=90.0),
-        origin_lon_deg=t.number("origin_lon_deg", required=True, minimum=-180.0, maximum=180.0),
-        origin_alt_m=t.number("origin_alt_m", required=True, minimum=-500.0, maximum=9000.0),
-        heading_deg=t.number("heading_deg", required=True, minimum=-360.0, maximum=360.0),
-    )
-
-
 def _items(meta: Fields, key: str) -> list[Fields]:
     value = meta.get(key, [])
     if not isinstance(value, list):
@@ -166,7 +148,8 @@ def loads(data: bytes, source: str = "show", separation: SeparationReport | None
             "meta.json version",
             f"{version!r} is not supported (this dls reads version {VERSION}); upgrade dls or re-plan the show",
         )
-    limits, frame = _limits(meta), _frame(meta)
+    limits = meta.table("limits", required=True).record(Limits, LIMIT_RANGES)
+    frame = meta.table("frame", required=True).record(Frame, FRAME_RANGES, required=True)
     phases = tuple(_phase(t) for t in _items(meta, "phases"))
     stage_meta = _items(meta, "stages")
     name = meta.text("name", "show")

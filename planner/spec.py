@@ -6,7 +6,7 @@ Every problem is reported as one line naming the file, the key and the fix.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 from planner import budget
@@ -14,8 +14,10 @@ from planner.choices import DEFAULT_FILL, KINDS, PIXEL_SELECTIONS, PLANES
 from planner.errors import InputError
 from planner.fields import Fields
 from planner.formation import FormationSpec
+from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
-from planner.limits import RANGES, Limits
+from planner.limits import RANGES as LIMIT_RANGES
+from planner.limits import Limits
 from planner.placement import Placement
 
 #: Formations in one show; more is a generated file gone wrong (each costs a transition to plan).
@@ -143,13 +145,7 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
     ft.done()
 
     lt = Fields(path, "limits", top.get("limits", {}))
-    defaults = Limits()
-    limits = Limits(
-        **{
-            f.name: lt.number(f.name, getattr(defaults, f.name), minimum=RANGES[f.name][0], maximum=RANGES[f.name][1])
-            for f in fields(Limits)
-        }
-    )
+    limits = lt.record(Limits, LIMIT_RANGES)
     if fleet.grid_spacing_m < limits.min_separation_m:
         raise ft.fail(
             "grid_spacing_m",
@@ -159,13 +155,7 @@ def parse_spec(text: str, path: Path) -> ShowSpec:
     lt.done()
 
     frt = Fields(path, "frame", top.get("frame", {}))
-    base = Frame()
-    frame = Frame(
-        origin_lat_deg=frt.number("origin_lat_deg", base.origin_lat_deg, minimum=-90.0, maximum=90.0),
-        origin_lon_deg=frt.number("origin_lon_deg", base.origin_lon_deg, minimum=-180.0, maximum=180.0),
-        origin_alt_m=frt.number("origin_alt_m", base.origin_alt_m, minimum=-500.0, maximum=9000.0),
-        heading_deg=frt.number("heading_deg", base.heading_deg, minimum=-360.0, maximum=360.0),
-    )
+    frame = frt.record(Frame, FRAME_RANGES)
     frt.done()
 
     raw = top.get("formation")
