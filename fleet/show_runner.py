@@ -391,7 +391,6 @@ class Fleet:
         return planned
 
     async def _observe(self, flying: list[int], t: float) -> None:
-        h = self.show.frame.heading_deg
         planned = self._planned(t)
         flown = np.full_like(planned, np.nan)
         heard = []
@@ -413,8 +412,7 @@ class Fleet:
             heard.append(k)
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
             slots = [self.slot[k] for k in heard]
-            ned = np.array([self.sessions[k].telemetry.pos_ned_m for k in heard])
-            flown[slots] = ned_to_show(ned, h) + np.array([self.origin_show_m[k] for k in heard])
+            flown[slots] = self._last_seen_m(heard)
             for k, error in zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist()):
                 sysid = self.sessions[k].sysid
                 self.errors[sysid] = error
@@ -479,8 +477,11 @@ class Fleet:
     async def land_all(self) -> None:
         """Land every drone heard from where it is (the show's own end is already on the ground
         slots); a silent one would only time the command out."""
-        heard = [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
-        await asyncio.gather(*(s.action.land() for s in heard), return_exceptions=True)
+        await asyncio.gather(*(s.action.land() for s in self._heard()), return_exceptions=True)
+
+    def _heard(self) -> list[Session]:
+        """The sessions whose telemetry is fresh (a silent drone's last state is only what it last said)."""
+        return [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
 
     def abort(self) -> None:
         """End the streaming loop at once; the caller then lands everyone where they are (``fly``
@@ -660,7 +661,7 @@ class Fleet:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             self.refresh_status()
-            heard = [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
+            heard = self._heard()
             if not any(s.telemetry.armed for s in heard):
                 for s in self.sessions:
                     if s not in heard and s.telemetry.armed:

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 
 from planner.limits import Limits
 
+#: PX4's defaults for the offboard velocity bounds: horizontal, up, down (m/s). The simulator's
+#: vehicles start with them; a drone prepared for a show keeps them where the show needs less.
+PX4_VELOCITY_DEFAULTS = {"MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5}
 #: Velocity headroom above the planned speed for PX4's position correction on top of the
 #: feed-forward (its P gain 0.95/s on a 0.3 m error is 0.3 m/s).
 VELOCITY_HEADROOM_MPS = 1.0
@@ -56,12 +59,13 @@ def load_envelope(text: str, source: str) -> Envelope:
 @dataclass(frozen=True)
 class Requirement:
     """``name`` must be at least (or, with ``at_most``, at most) ``value``; ``allowed`` bounds what
-    dls may set; ``why`` names the show limit it comes from."""
+    dls may set; ``why`` is the show's limit it comes from (a spec key), ``why_value`` its value."""
 
     name: str
     value: float
     allowed: float
-    why: str  # the show limit it comes from and its value, e.g. "limits.v_z_mps 2.5"
+    why: str
+    why_value: float | None = None
     at_most: bool = False
 
     def met_by(self, current: float) -> bool:
@@ -72,23 +76,23 @@ class Requirement:
         if self.at_most or self.value <= self.allowed + 1e-9:
             return None
         return (
-            f"{self.name} must be at least {self.value:g} for {self.why}, above the {self.allowed:g} the fleet "
-            f"allows; lower {self.why.split()[0]} in the show or raise the fleet's envelope"
+            f"{self.name} must be at least {self.value:g} for {self.why} {self.why_value:g}, above the "
+            f"{self.allowed:g} the fleet allows; lower {self.why} in the show or raise the fleet's envelope"
         )
 
 
 def requirements(limits: Limits, envelope: Envelope = Envelope()) -> list[Requirement]:
     v_xy, v_z = limits.v_xy_mps + VELOCITY_HEADROOM_MPS, limits.v_z_mps + VELOCITY_HEADROOM_MPS / 2
     a, j = limits.a_mps2 * HEADROOM, limits.j_mps3 * HEADROOM
-    vz_why, a_why = f"limits.v_z_mps {limits.v_z_mps:g}", f"limits.a_mps2 {limits.a_mps2:g}"
+    vz, acc = ("limits.v_z_mps", limits.v_z_mps), ("limits.a_mps2", limits.a_mps2)
     return [
-        Requirement("MPC_XY_VEL_MAX", v_xy, envelope.xy_vel_mps, f"limits.v_xy_mps {limits.v_xy_mps:g}"),
-        Requirement("MPC_Z_VEL_MAX_UP", v_z, envelope.z_vel_up_mps, vz_why),
-        Requirement("MPC_Z_VEL_MAX_DN", v_z, envelope.z_vel_down_mps, vz_why),
-        Requirement("MPC_ACC_HOR", a, envelope.acc_mps2, a_why),
-        Requirement("MPC_ACC_UP_MAX", a, envelope.acc_mps2, a_why),
-        Requirement("MPC_ACC_DOWN_MAX", a, envelope.acc_mps2, a_why),
-        Requirement("MPC_JERK_MAX", j, envelope.jerk_mps3, f"limits.j_mps3 {limits.j_mps3:g}"),
+        Requirement("MPC_XY_VEL_MAX", v_xy, envelope.xy_vel_mps, "limits.v_xy_mps", limits.v_xy_mps),
+        Requirement("MPC_Z_VEL_MAX_UP", v_z, envelope.z_vel_up_mps, *vz),
+        Requirement("MPC_Z_VEL_MAX_DN", v_z, envelope.z_vel_down_mps, *vz),
+        Requirement("MPC_ACC_HOR", a, envelope.acc_mps2, *acc),
+        Requirement("MPC_ACC_UP_MAX", a, envelope.acc_mps2, *acc),
+        Requirement("MPC_ACC_DOWN_MAX", a, envelope.acc_mps2, *acc),
+        Requirement("MPC_JERK_MAX", j, envelope.jerk_mps3, "limits.j_mps3", limits.j_mps3),
         # The show's takeoff is already a jerk-limited climb from rest; PX4's ramp on top of it
         # only delays the liftoff.
         Requirement("MPC_TKO_RAMP_T", 0.0, 0.0, "the show's own takeoff profile", at_most=True),
@@ -96,7 +100,7 @@ def requirements(limits: Limits, envelope: Envelope = Envelope()) -> list[Requir
 
 
 def flown_velocity_limits(limits: Limits) -> tuple[float, float, float]:
-    """Horizontal, up, down velocity bounds of a drone prepared for this show (PX4 defaults 12, 3,
-    1.5 where the show needs less): what the offline simulation flies with."""
+    """Horizontal, up, down velocity bounds of a drone prepared for this show (PX4's defaults where
+    the show needs less): what the offline simulation flies with."""
     need = {r.name: r.value for r in requirements(limits)}
-    return max(12.0, need["MPC_XY_VEL_MAX"]), max(3.0, need["MPC_Z_VEL_MAX_UP"]), max(1.5, need["MPC_Z_VEL_MAX_DN"])
+    return tuple(max(default, need[name]) for name, default in PX4_VELOCITY_DEFAULTS.items())

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from fleet.vehicle_params import PX4_VELOCITY_DEFAULTS
+
 G = 9.80665
 
 
@@ -62,7 +64,7 @@ class Quadrotors:
         self.rotor = np.zeros((n, 4))
         self.armed = np.zeros(n, dtype=bool)
         self.thrust_on = np.ones(n, dtype=bool)
-        self.vel_limit = np.tile([12.0, 3.0, 1.5], (n, 1))
+        self.vel_limit = np.tile(list(PX4_VELOCITY_DEFAULTS.values()), (n, 1))
         self.motor_ok = np.ones((n, 4), dtype=bool)
         self.sp_pos = np.full((n, 3), np.nan)
         self.sp_vel = np.zeros((n, 3))

@@ -24,6 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from fleet.sim.dynamics import Quadrotors
+from fleet.vehicle_params import PX4_VELOCITY_DEFAULTS
 from planner.frame import Frame
 from planner.geodesy import EARTH_RADIUS_M
 
@@ -55,9 +56,7 @@ PARAMS = {
     "GF_ACTION": (2, True),
     "GF_MAX_HOR_DIST": (0.0, False),
     "GF_MAX_VER_DIST": (0.0, False),
-    "MPC_XY_VEL_MAX": (12.0, False),
-    "MPC_Z_VEL_MAX_UP": (3.0, False),
-    "MPC_Z_VEL_MAX_DN": (1.5, False),
+    **{name: (value, False) for name, value in PX4_VELOCITY_DEFAULTS.items()},
     "MPC_ACC_HOR": (3.0, False),
     "MPC_ACC_UP_MAX": (4.0, False),
     "MPC_ACC_DOWN_MAX": (3.0, False),
