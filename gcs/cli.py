@@ -168,9 +168,17 @@ def _formation(args: argparse.Namespace) -> int:
     return 0
 
 
+def show_bytes(show, target: Path) -> bytes:
+    """The show file's bytes, loaded back first as a later command would: what we write, we accept."""
+    from planner import showfile
+
+    data = showfile.dumps(show)
+    showfile.loads(data, str(target), show.separation)
+    return data
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     from gcs.files import atomic_path, check_output
-    from planner import showfile
     from planner.profiling import Stopwatch
     from planner.show import plan_show
     from planner.spec import load_spec
@@ -185,8 +193,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     show = plan_show(load_spec(args.spec), watch, progress)
     elapsed = time.perf_counter() - t0
-    data = showfile.dumps(show)
-    showfile.loads(data, str(args.output), show.separation)  # what we write is what we accept
+    data = show_bytes(show, args.output)
     with atomic_path(args.output, "-o", [args.spec]) as tmp:
         tmp.write_bytes(data)
     sep = show.separation
@@ -275,7 +282,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from gcs.files import atomic_path, check_output
-    from planner import qgc, showfile, skybrush
+    from planner import qgc, skybrush
     from planner.geofence import fence_violations
 
     inputs = [args.path, args.fence]
@@ -288,8 +295,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     if args.fence:
         fence = qgc.read_plan(_read(args.fence), str(args.fence), show.frame, show.geofence.max_altitude_m)
         show = replace(show, geofence=fence)
-    out = showfile.dumps(show)
-    showfile.loads(out, str(args.output), show.separation)  # what we write is what we accept
+    out = show_bytes(show, args.output)
     with atomic_path(args.output, "-o", inputs) as tmp:
         tmp.write_bytes(out)
     print(
@@ -338,14 +344,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
         n, placement = show.drones, placement_for_show(show)
     if n > MAX_MAVLINK_IDS:
         raise InputError(f"{args.show}: has {n} drones; a simulated fleet has at most {MAX_MAVLINK_IDS} (MAVLink ids)")
-    if args.base_port and args.base_port + n - 1 > 65535:
-        raise InputError(
-            f"--base-port {args.base_port}: {n} vehicles need ports up to {args.base_port + n - 1}; give at most {65536 - n}"
-        )
-    if args.bind_port and args.bind_port + n - 1 > 65535:
-        raise InputError(
-            f"--bind-port {args.bind_port}: {n} vehicles need ports up to {args.bind_port + n - 1}; give at most {65536 - n}"
-        )
+    for flag, port in (("--base-port", args.base_port), ("--bind-port", args.bind_port)):
+        if port and port + n - 1 > 65535:
+            raise InputError(f"{flag} {port}: {n} vehicles need ports up to {port + n - 1}; give at most {65536 - n}")
     first, last = shard_range(args.shard, n)
     if "homes_ned_m" in placement:
         placement["homes_ned_m"] = placement["homes_ned_m"][first:last]

@@ -47,14 +47,7 @@ def check_output(target: Path, flag: str, inputs: Iterable[Path | None] = ()) ->
             continue
         if (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino):
             raise InputError(f"{flag} {target}: is the input {source} itself; write the output to another file")
-    parent = real.parent
-    for folder in (parent, *parent.parents):
-        if folder.exists():
-            if not folder.is_dir():
-                raise InputError(f"{flag} {target}: {folder} is a file, not a folder; choose another path")
-            if not os.access(folder, os.W_OK | os.X_OK) and folder == parent:
-                raise InputError(f"{flag} {target}: the folder {folder} is not writable; choose another path")
-            break
+    _can_make(real.parent, flag, target)
     return real
 
 
@@ -98,12 +91,18 @@ def atomic_path(target: Path, flag: str = "-o", inputs: Iterable[Path | None] = 
 def check_folder(folder: Path, flag: str) -> Path:
     """A folder outputs can go into: it exists as a folder or can be made (no file in its way)."""
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{flag} {folder}: is a file, not a folder; give a folder for the outputs")
+    _can_make(folder, flag, folder)
+    return folder
+
+
+def _can_make(folder: Path, flag: str, named: Path) -> None:
+    """``folder`` exists, or its nearest existing ancestor is a writable folder that can hold it."""
     for path in (folder, *folder.parents):
         if path.exists():
             if not path.is_dir():
-                what = "is a file" if path == folder else f"cannot be made: {path} is a file"
-                raise InputError(f"{flag} {folder}: {what}, not a folder; give a folder for the outputs")
+                raise InputError(f"{flag} {named}: {path} is a file, not a folder; choose another path")
             if not os.access(path, os.W_OK | os.X_OK):
-                raise InputError(f"{flag} {folder}: {path} is not writable; choose another folder")
-            break
-    return folder
+                raise InputError(f"{flag} {named}: {path} is not writable; choose another path")
+            return

@@ -38,13 +38,18 @@ def summary(record: FlightRecord, show) -> dict:
     }
 
 
+def _on_ground(pos: np.ndarray) -> np.ndarray:
+    """Which drones stand within 0.5 m of the ground (known positions only)."""
+    return np.isfinite(pos).all(axis=1) & (pos[:, 2] < 0.5)
+
+
 def _touchdown_error(record: FlightRecord) -> float:
     """The largest horizontal distance, among drones that ended on the ground, between where each
     stands and where the plan put it at the end (its slot)."""
     if not record.flown_m:
         return float("nan")
     planned, flown = record.planned_m[-1], record.flown_m[-1]
-    down = np.isfinite(flown).all(axis=1) & np.isfinite(planned).all(axis=1) & (flown[:, 2] < 0.5)
+    down = _on_ground(flown) & np.isfinite(planned).all(axis=1)
     return float(np.linalg.norm(flown[down, :2] - planned[down, :2], axis=1).max()) if down.any() else float("nan")
 
 
@@ -52,7 +57,7 @@ def _ground_spacing(pos: np.ndarray) -> float:
     """The closest pair's horizontal distance among drones within 0.5 m of the ground."""
     from scipy.spatial.distance import pdist
 
-    down = pos[np.isfinite(pos).all(axis=1) & (pos[:, 2] < 0.5)]
+    down = pos[_on_ground(pos)]
     return float(pdist(down[:, :2]).min()) if len(down) > 1 else float("nan")
 
 

@@ -36,10 +36,8 @@ def _existing(path: Path, max_bytes: int | None = None, what: str = "") -> Path:
 def read_bytes(path: Path, what: str, limit: int = 1024 * 2**20) -> bytes:
     """The whole of an input file, refused with a one-line reason (missing, a folder, unreadable, too big)."""
     path = Path(path)
-    _existing(path)
+    _existing(path, limit, what)
     try:
-        if path.stat().st_size > limit:
-            raise InputError(f"{path}: is larger than {limit // 2**20} MiB; give {what}")
         return path.read_bytes()
     except OSError as exc:
         raise InputError(f"{path}: cannot be read ({exc.strerror or type(exc).__name__}); give {what}") from None

@@ -92,9 +92,7 @@ def _check_glyphs(text: str, props: font_manager.FontProperties, font: str | Non
         face = FT2Font(font_manager.findfont(props))
     except (RuntimeError, OSError, ValueError) as exc:
         raise InputError(f"font {font}: cannot be read ({exc}); give a valid .ttf/.otf file") from None
-    missing = sorted({c for c in text if not c.isspace() and face.get_char_index(ord(c)) == 0})
-    if any(not c.isprintable() for c in text):
-        missing = sorted(set(missing) | {c for c in text if not c.isprintable()})
+    missing = sorted({c for c in text if not c.isprintable() or (not c.isspace() and face.get_char_index(ord(c)) == 0)})
     if missing:
         names = ", ".join(f"{c!r} (U+{ord(c):04X})" for c in missing[:5])
         raise InputError(
