@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from fleet.sim.dynamics import Quadrotors
+from fleet.sim.dynamics import G, Quadrotors
 from fleet.vehicle_params import PX4_VELOCITY_DEFAULTS
 from planner.frame import Frame
 from planner.geodesy import EARTH_RADIUS_M
@@ -522,7 +522,7 @@ class SimFleet:
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_DO_SET_MODE:
             main, sub = int(p[1]), int(p[2])
-            if main == OFFBOARD and self.dyn.t - v.last_setpoint > 0.5:
+            if main == OFFBOARD and not self._has_setpoints(v):
                 return self._ack(v, c, DENIED)
             if main not in (AUTO, OFFBOARD, POSCTL, ALTCTL):
                 return self._ack(v, c, UNSUPPORTED)
@@ -577,8 +577,12 @@ class SimFleet:
             return UNSUPPORTED
         return ACCEPTED
 
+    def _has_setpoints(self, v: Vehicle) -> bool:
+        """Offboard can be entered (or armed in) only on a recent setpoint."""
+        return self.dyn.t - v.last_setpoint <= 0.5
+
     def _prearm_problem(self, v: Vehicle) -> str | None:
-        if v.main == OFFBOARD and self.dyn.t - v.last_setpoint > 0.5:
+        if v.main == OFFBOARD and not self._has_setpoints(v):
             return "navigation mode Offboard not ready (no setpoints)"
         if not v.gps_ok:
             return "GPS fix lost"
@@ -645,16 +649,16 @@ class SimFleet:
         elif v.takeoff == FLIGHT and landed:
             v.takeoff = READY_FOR_TAKEOFF
         up_max = p["MPC_Z_VEL_MAX_UP"]
-        start = -9.80665 / max(p["MPC_Z_VEL_P_ACC"], 0.01)
+        start = -G / max(p["MPC_Z_VEL_P_ACC"], 0.01)
         if v.takeoff < RAMPUP:
             up = start
-        elif v.takeoff == RAMPUP:
-            up = start + min(v.ramp_progress, 1.0) * (up_max - start)
-            if d.sp_vel[i, 2] == d.sp_vel[i, 2]:
+        elif v.takeoff == RAMPUP:  # progress < 1 here: at 1 it became FLIGHT
+            up = start + v.ramp_progress * (up_max - start)
+            if not np.isnan(d.sp_vel[i, 2]):
                 d.sp_acc[i, 2] = np.nan
         else:
             up = up_max
-        d.vel_limit[i] = (p["MPC_XY_VEL_MAX"], min(up, up_max), max(p["MPC_Z_VEL_MAX_DN"], 0.0))
+        d.vel_limit[i] = (p["MPC_XY_VEL_MAX"], up, max(p["MPC_Z_VEL_MAX_DN"], 0.0))
         d.thrust_on[i] = v.takeoff >= RAMPUP
 
     def _control(self) -> None:
