@@ -29,6 +29,7 @@ from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local
 from planner.leaving import plan_exit
+from planner.sampling import min_spacing
 from planner.show import Show
 
 SLOT_TOLERANCE_M = 1.5
@@ -147,14 +148,8 @@ class FlightRecord:
         return np.sqrt(np.nanmean(np.sum((planned - flown) ** 2, axis=2), axis=0))
 
     def min_flown_separation(self) -> float:
-        from scipy.spatial import cKDTree
-
-        best = np.inf
-        for pos in self.flown_m:
-            ok = np.isfinite(pos).all(axis=1)
-            if ok.sum() > 1:
-                best = min(best, float(cKDTree(pos[ok]).query(pos[ok], k=2)[0][:, 1].min()))
-        return best
+        finite = (pos[np.isfinite(pos).all(axis=1)] for pos in self.flown_m)
+        return min((min_spacing(pos) for pos in finite), default=np.inf)
 
 
 class Fleet:

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from gcs.files import atomic_path  # noqa: E402
 from planner.formation import Formation  # noqa: E402
+from planner.sampling import min_spacing  # noqa: E402
 
 SKY = "#05070f"
 GROUND = "#8fa3bf"
@@ -88,13 +89,12 @@ def hold_snapshots(show) -> list[Formation]:
 def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
     """Sampled curves for the charts: closest pair, fastest drone, drones lit."""
     from rich.progress import track
-    from scipy.spatial import cKDTree
 
     times = np.arange(0.0, show.duration_s + 1e-9, 1.0 / rate_hz)
     closest, speed, lit = (np.empty(len(times)) for _ in range(3))
     for k, t in track(list(enumerate(times)), description="charts", transient=True):
         pos = show.trajectory.evaluate(t)
-        closest[k] = cKDTree(pos).query(pos, k=2)[0][:, 1].min()
+        closest[k] = min_spacing(pos)
         speed[k] = np.linalg.norm(show.trajectory.evaluate(t, 1), axis=1).max()
         lit[k] = (show.lights.evaluate(t).max(axis=1) > 0).sum()
     return {"t_s": times, "closest_m": closest, "speed_mps": speed, "lit": lit}

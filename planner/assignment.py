@@ -20,9 +20,8 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 
+from planner import neighbours
 from planner.errors import InputError
 from planner.lap import solve_dense, solve_sparse, worst_reduced_cost
 
@@ -119,13 +118,13 @@ class _Problem:
         return self.n_goals if self.own_only else len(self.slots_m)
 
     @cached_property
-    def drone_tree(self) -> cKDTree:
-        return cKDTree(self.drones_m)
+    def drone_tree(self):
+        return neighbours.tree(self.drones_m)
 
     @cached_property
-    def slot_tree(self) -> cKDTree:
+    def slot_tree(self):
         """Of the geometric columns."""
-        return cKDTree(self.slots_m[: self.geometric])
+        return neighbours.tree(self.slots_m[: self.geometric])
 
     def cost(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         return ((self.drones_m[rows] - self.slots_m[cols]) ** 2).sum(1) + self.bonus_m2[cols]
@@ -159,7 +158,8 @@ def _unique(rows: np.ndarray, cols: np.ndarray, ncols: int) -> tuple[np.ndarray,
 def _dense_matrix(p: _Problem) -> np.ndarray:
     """Every pair's cost (inf for the reserve slots a drone may not take)."""
     g = p.geometric
-    cost = cdist(p.drones_m, p.slots_m[:g], "sqeuclidean")
+    diff = p.drones_m[:, None, :] - p.slots_m[None, :g, :]
+    cost = np.einsum("ijk,ijk->ij", diff, diff)
     if p.bonus_m2.any():
         cost += p.bonus_m2[:g]
     if not p.own_only:
@@ -212,10 +212,10 @@ def _guided_edges(p: _Problem, k: int) -> tuple[np.ndarray, np.ndarray]:
     )
     col_of_sub = _solve(sub)[0]
     move = sub.slots_m[col_of_sub] - sub.drones_m
-    _, nearest = cKDTree(sub.drones_m).query(p.drones_m)
+    _, nearest = neighbours.tree(sub.drones_m, len(p.drones_m)).query(p.drones_m)
     predicted = p.drones_m + move[nearest]
     _, ahead = p.slot_tree.query(predicted, k)
-    _, nearest = cKDTree(sub.slots_m[col_of_sub]).query(p.slots_m[:g])
+    _, nearest = neighbours.tree(sub.slots_m[col_of_sub], g).query(p.slots_m[:g])
     _, behind = p.drone_tree.query(p.slots_m[:g] - move[nearest], min(k, n))
     return np.concatenate([np.repeat(np.arange(n), k), behind.ravel()]), np.concatenate(
         [ahead.ravel(), np.repeat(np.arange(g), behind.shape[1])]
@@ -243,7 +243,7 @@ def _least(points: np.ndarray, potential: np.ndarray, queries: np.ndarray, k: in
     rest = potential - np.einsum("ij,jk,ik->i", points, quad, points) - 2 * points @ shift
     top = rest.max()
     stretch, shrink = (vec * np.sqrt(lam)) @ vec.T, (vec / np.sqrt(lam)) @ vec.T
-    tree = cKDTree(np.column_stack([points @ stretch, np.sqrt(np.maximum(top - rest, 0.0))]))
+    tree = neighbours.tree(np.column_stack([points @ stretch, np.sqrt(np.maximum(top - rest, 0.0))]), len(queries))
     moved = (queries + shift) @ shrink
     d, idx = tree.query(np.column_stack([moved, np.zeros(len(queries))]), k)
     d, idx = d.reshape(len(queries), -1), idx.reshape(len(queries), -1)

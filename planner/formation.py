@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import budget, meshes, readers, sampling
+from planner import budget, meshes, neighbours, readers, sampling
 from planner.choices import DEFAULT_FILL, KINDS, PLANAR_FILLS
 from planner.domain import Domain, PointSet
 from planner.errors import InputError
@@ -200,7 +200,7 @@ def _at_spacing(domain: Domain, transform: Transform, spacing: float, rng: np.ra
 def _does_not_fit(spec: FormationSpec, domain: Domain, cand: np.ndarray, points: np.ndarray, achieved: float) -> str:
     need = spec.min_spacing_m
     if isinstance(domain, PointSet) and spec.placement.size_m is None:
-        a, b = sampling.cKDTree(points).query_pairs(achieved + 1e-9, output_type="ndarray")[0]
+        a, b = neighbours.tree(points).query_pairs(achieved + 1e-9, output_type="ndarray")[0]
         return (
             f"{spec.label}: two points (rows {a + 1} and {b + 1} of the data) are {achieved:.2f} m apart, "
             f"below the minimum spacing of {need:g} m; spread the points or set a size to scale them"

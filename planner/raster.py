@@ -18,6 +18,11 @@ from planner.region import Region
 #: Pixels per expected spacing when a polygon region is rasterised.
 PIXELS_PER_SPACING = 12
 MAX_RASTER_SIDE = 2048
+#: Depth (in spacings) past which the medial band no longer depends on it: 0.45 / 0.7.
+BAND_CAP = 0.45 / 0.7
+#: Pixel x offset work up to which depths are found by shifting the mask (no scipy.ndimage, whose
+#: import costs ~0.3 s, more than a small show's whole plan); larger rasters use scipy's transforms.
+SHIFT_WORK = 30_000_000
 
 
 @dataclass(frozen=True)
@@ -67,11 +72,10 @@ class Raster:
 
     def medial_band(self, spacing: float) -> Raster:
         """Pixels at least ~half a spacing inside the edge, or near the centre line where thinner."""
-        from scipy import ndimage  # 0.1 s of imports that 3D models and point files do without
-
-        inside = ndimage.distance_transform_edt(self.mask) * self.pixel
         window = 2 * int(np.ceil(spacing / self.pixel)) + 1
-        local_max = ndimage.maximum_filter(inside, size=window)
+        # Depths beyond CAP x spacing cannot change the band (0.7 x CAP = 0.45), so they are capped.
+        inside, local_max = _depth_and_local_max(self.mask, int(np.ceil(BAND_CAP * spacing / self.pixel)), window)
+        inside, local_max = inside * self.pixel, local_max * self.pixel
         band = self.mask & (inside >= np.minimum(0.45 * spacing, 0.7 * local_max))
         return replace(self, mask=band)
 
@@ -93,3 +97,37 @@ def rasterize(region: Region, spacing: float | None = None) -> Raster:
             filled ^= np.asarray(canvas, dtype=bool)
         mask |= filled
     return Raster(mask, origin, pixel, region=region)
+
+
+def _depth_and_local_max(mask: np.ndarray, cap_px: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each pixel's distance to the nearest background pixel (scipy's ``distance_transform_edt``,
+    in pixels, capped at ``cap_px``) and its maximum over a ``window`` x ``window`` square."""
+    dy, dx = np.mgrid[-cap_px : cap_px + 1, -cap_px : cap_px + 1]
+    length = np.hypot(dx, dy).ravel()
+    near = (length > 0) & (length <= cap_px)
+    if mask.size * near.sum() > SHIFT_WORK:
+        from scipy import ndimage
+
+        depth = np.minimum(ndimage.distance_transform_edt(mask), cap_px)
+        return depth, ndimage.maximum_filter(depth, size=window)
+    height, width = mask.shape
+    background = np.pad(~mask, cap_px, constant_values=False)  # outside the array is not background
+    depth = np.where(mask, float(cap_px), 0.0)
+    open_ = mask.copy()
+    order = np.argsort(length[near], kind="stable")
+    for oy, ox, dist in zip(dy.ravel()[near][order], dx.ravel()[near][order], length[near][order]):
+        hit = open_ & background[cap_px + oy : cap_px + oy + height, cap_px + ox : cap_px + ox + width]
+        depth[hit] = dist
+        open_ &= ~hit
+    return depth, _max_filter(depth, window)
+
+
+def _max_filter(values: np.ndarray, window: int) -> np.ndarray:
+    """Maximum over a square window centred on each pixel, clipped at the edges (as scipy's
+    ``maximum_filter`` with its default reflecting edges)."""
+    half = window // 2
+    out = values
+    for axis in (0, 1):
+        padded = np.pad(out, [(half, half) if a == axis else (0, 0) for a in (0, 1)], constant_values=-np.inf)
+        out = np.lib.stride_tricks.sliding_window_view(padded, window, axis=axis).max(axis=-1)
+    return out

@@ -10,7 +10,8 @@ spacing without ever lowering its minimum, while keeping every point on the doma
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from planner import neighbours
 
 #: Candidates drawn per selected point; more gives slightly better spacing, slower.
 CANDIDATES_PER_POINT = 16
@@ -21,7 +22,7 @@ def min_spacing(points: np.ndarray) -> float:
     """Smallest distance between two distinct rows of ``points`` (inf for fewer than two)."""
     if len(points) < 2:
         return float("inf")
-    dist, _ = cKDTree(points).query(points, k=2)
+    dist, _ = neighbours.tree(points).query(points, k=2)
     return float(dist[:, 1].min())
 
 
@@ -63,7 +64,7 @@ def farthest_point_order(
 
 
 def _nearest_neighbour(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    dist, idx = cKDTree(points).query(points, k=2)
+    dist, idx = neighbours.tree(points).query(points, k=2)
     return dist[:, 1], idx[:, 1]
 
 
@@ -77,7 +78,7 @@ def spread_on_candidates(candidates: np.ndarray, chosen: np.ndarray, iterations:
     current = chosen.copy()
     nn, _ = _nearest_neighbour(candidates[current])
     for _ in range(iterations):
-        dist, owner = cKDTree(candidates[current]).query(candidates, k=2)
+        dist, owner = neighbours.tree(candidates[current], len(candidates)).query(candidates, k=2)
         own, clearance = owner[:, 0], dist[:, 1]
         order = np.lexsort((-clearance, own))
         best = order[np.r_[True, own[order][1:] != own[order][:-1]]]

@@ -19,8 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from planner import neighbours
 from planner.kernels import Kernels
 from planner.kinematics import poly_maxima
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
@@ -147,7 +147,7 @@ def line_closest(
     for s_lo, s_hi in zip(edges[-2::-1], edges[:0:-1]):
         mid = start + 0.5 * (s_lo + s_hi) * delta
         # Unbalanced, uncompacted trees build faster; each is queried once.
-        pairs = cKDTree(mid, balanced_tree=False, compact_nodes=False).query_pairs(
+        pairs = neighbours.tree(mid, balanced_tree=False, compact_nodes=False).query_pairs(
             radius + 2 * half, output_type="ndarray"
         )
         if len(pairs) == 0:
@@ -175,7 +175,7 @@ def _hold_closest(pos: np.ndarray, radius: float):
         KERNELS.for_work(len(pos) * (len(pos) - 1) / 2)
         i, j, d, _ = _all_pairs_closest(np.ascontiguousarray(pos, float), np.zeros((len(pos), 3)), radius)
         return i, j, d
-    pairs = cKDTree(pos).query_pairs(radius, output_type="ndarray")
+    pairs = neighbours.tree(pos).query_pairs(radius, output_type="ndarray")
     if len(pairs) == 0:
         empty = np.empty(0)
         return empty.astype(np.int64), empty.astype(np.int64), empty
@@ -220,7 +220,7 @@ def poly_closest(stage: PolyStage, radius: float, ratio: float, speeds: np.ndarr
     for k in range(steps):
         t_mid = (k + 0.5) * dt
         pos = _metric(stage.evaluate(t_mid), ratio)
-        pairs = cKDTree(pos).query_pairs(radius + vmax * dt, output_type="ndarray")
+        pairs = neighbours.tree(pos).query_pairs(radius + vmax * dt, output_type="ndarray")
         if len(pairs) == 0:
             continue
         i, j = pairs[:, 0], pairs[:, 1]

@@ -55,8 +55,9 @@ def test_compiled_kernels_answer_as_the_interpreted_ones():
     assert out.split() == ["same", "9"]
 
 
-def test_a_small_show_plans_without_loading_numba():
-    """numba costs ~0.7 s per process before it runs anything; a 16-drone show needs none of it."""
+def test_a_small_show_plans_without_loading_numba_trimesh_or_scipy_spatial():
+    """numba costs ~0.7 s per process before it runs anything, scipy.spatial ~0.5 s; a 16-drone show
+    needs neither."""
     out = _python(
         f"""
         import sys
@@ -65,7 +66,7 @@ def test_a_small_show_plans_without_loading_numba():
 
         show = plan_show(load_spec({str(SHOWS / "letters.toml")!r}))
         assert show.separation.min_distance_m >= 1.5
-        print("numba" in sys.modules, "trimesh" in sys.modules)
+        print("numba" in sys.modules, "trimesh" in sys.modules, "scipy.spatial" in sys.modules)
         """
     )
-    assert out.split() == ["False", "False"]
+    assert out.split() == ["False", "False", "False"]

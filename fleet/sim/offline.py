@@ -10,12 +10,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from fleet.clock import Leg
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.sim.dynamics import Quadrotors
 from fleet.vehicle_params import flown_velocity_limits
+from planner.sampling import min_spacing
 from planner.show import Show
 
 
@@ -58,7 +58,6 @@ def fly_offline(
         np.maximum(worst, err, out=worst)
         if k % round(control_hz / 5) == 0:  # flown separation at 5 Hz
             airborne = q.pos[:, 2] < -0.5
-            if airborne.sum() > 1:
-                closest = min(closest, float(cKDTree(q.pos[airborne]).query(q.pos[airborne], k=2)[0][:, 1].min()))
+            closest = min(closest, min_spacing(q.pos[airborne]))
     final = ned_to_show(q.pos, h)
     return OfflineFlight(np.sqrt(sq_sum / max(len(times), 1)), worst, closest, float(end_s), final)
