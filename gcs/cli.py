@@ -73,12 +73,12 @@ def _triple(text: str) -> tuple[float, float, float]:
 
 
 def _color(text: str) -> tuple[int, int, int]:
-    from matplotlib.colors import to_rgb
+    from planner.colors import parse_rgb
 
-    try:
-        return tuple(int(round(255 * c)) for c in to_rgb(text))  # type: ignore[return-value]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a colour; give #rrggbb or a name like red") from None
+    rgb = parse_rgb(text)
+    if rgb is None:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a colour; give #rrggbb or a name like red")
+    return rgb
 
 
 def write_points_csv(target: Path, points_m: np.ndarray, colors_rgb: np.ndarray, inputs=()) -> None:

@@ -7,6 +7,7 @@ import math
 from dataclasses import fields as dataclass_fields
 from typing import Any
 
+from planner.colors import parse_rgb
 from planner.errors import InputError
 
 
@@ -149,14 +150,12 @@ class Fields:
         return tuple(float(v) for v in value)
 
     def color(self, key: str, default: str = "#ffffff") -> tuple[int, int, int]:
-        from matplotlib.colors import to_rgb
-
         value = self.get(key, default)
-        try:
-            return tuple(int(round(255 * c)) for c in to_rgb(value))  # type: ignore[return-value]
-        except (ValueError, TypeError):
+        rgb = parse_rgb(value)
+        if rgb is None:
             example = self.example(key, '"#rrggbb"')
-            raise self.fail(key, f"{value!r} is not a colour", f"give {example} or a name such as red") from None
+            raise self.fail(key, f"{value!r} is not a colour", f"give {example} or a name such as red")
+        return rgb
 
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib.path import Path as MplPath
 
 from planner.trajectory import LineStage, PolyStage, Trajectory
 
@@ -58,6 +57,8 @@ def default_fence(trajectory: Trajectory) -> Geofence:
 
 
 def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
+    from matplotlib.path import Path as MplPath  # lazily: most shows have no polygon fence
+
     pts = hull_points(trajectory)
     out = []
     if pts[:, 2].max() > fence.max_altitude_m + 1e-9:

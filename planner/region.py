@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib.path import Path as MplPath
 
 Polygon = np.ndarray  # (K, 2) vertices, implicitly closed
 
 
 def _inside_part(part: tuple[Polygon, ...], pts: np.ndarray) -> np.ndarray:
+    from matplotlib.path import Path as MplPath  # 0.2 s of imports that 3D models and pictures do without
+
     inside = np.zeros(len(pts), dtype=bool)
     for poly in part:
         inside ^= MplPath(poly).contains_points(pts)
