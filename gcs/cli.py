@@ -416,6 +416,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
+    if args.wait and (args.recover or events):
+        raise InputError("--wait lets a client start the show: give it without --recover and --event")
     envelope = None
     if args.envelope:
         from fleet.vehicle_params import load_envelope
@@ -446,6 +448,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         events=events,
         recover=args.recover,
         envelope=envelope,
+        control=args.control,
+        wait=args.wait,
     )
 
 
@@ -600,6 +604,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KIND@T",
         help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
         "down, as Ctrl-C), land:SYSID@T; repeat for more",
+    )
+    fl.add_argument(
+        "--control",
+        type=Path,
+        help="Unix socket for the console and scripts to command the flight (default: control.sock in --out)",
+    )
+    fl.add_argument(
+        "--wait",
+        action="store_true",
+        help="connect, preflight and start only when a client of the control socket says so (headless scripts)",
     )
     fl.set_defaults(run=cmd_fly)
 

@@ -16,7 +16,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from fleet.alerts import Alert
 from fleet.ports import free_port_block, listen_urls
+from fleet.protocol import PhaseChange
+from fleet.service import FleetService
 from fleet.shards import SESSIONS_PER_WORKER, ShardedFleet
 from fleet.show_runner import Fleet
 from fleet.vehicle_params import Envelope
@@ -27,6 +30,8 @@ from planner.errors import InputError
 #: Vehicles per simulator process: past about this many one Python process falls behind PX4's
 #: telemetry rates (bench/sim_fleet.py).
 VEHICLES_PER_PROCESS = 50
+#: The control socket's name in the flight's folder.
+CONTROL_SOCKET = "control.sock"
 
 
 class SimProcess:
@@ -156,13 +161,18 @@ def fly_show(
     events: list[ScriptedEvent] = (),
     recover: bool = False,
     envelope: Envelope | None = None,
+    control: Path | None = None,
+    wait: bool = False,
 ) -> int:
+    """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
+    socket (default ``out_dir/control.sock``) while it flies."""
     proc = SimProcess(show_path, show.drones) if sim else None
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls = proc.urls if proc else urls
         with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
-            asyncio.run(_fly(show, urls, rate_hz, workers, list(events), recover, flown, envelope))
+            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope)
+            asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
         if proc:
             proc.stop()
@@ -216,78 +226,88 @@ def open_fleet(
     return ShardedFleet(show, urls, rate_hz, workers, envelope)
 
 
-async def _fly(
-    show,
-    urls: list[str],
-    rate_hz: float,
-    workers: int | None,
-    events: list[ScriptedEvent],
-    recover: bool = False,
-    flown: dict | None = None,
-    envelope: Envelope | None = None,
-):
-    """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
-    down, twice lands every drone where it is. Every end comes to ``finish``. With ``recover``
-    the drones are already flying (a GCS lost mid-show): they are brought down instead."""
-    # A recovery is short and once: one process takes every link (Fleet.recover).
-    fleet = Fleet(show, urls, rate_hz, envelope) if recover else open_fleet(show, urls, rate_hz, workers, envelope)
-    if flown is not None:
-        flown["fleet"] = fleet
-    loop = asyncio.get_running_loop()
-    interrupts = 0
+@dataclass
+class Flight:
+    """One flight as ``dls fly`` runs it: the fleet, its service, the console and Ctrl-C."""
 
-    def on_interrupt() -> None:
-        nonlocal interrupts
-        interrupts += 1
-        if interrupts == 1:
-            print("dls: abort: stopping on the plan, then down to the ground slots (Ctrl-C again lands in place)")
-            loop.create_task(fleet.abort_to_ground())
-        else:
-            print("dls: landing every drone where it is")
-            fleet.abort()
+    show: object
+    urls: list[str]
+    rate_hz: float
+    workers: int | None
+    events: list[ScriptedEvent]
+    recover: bool = False
+    envelope: Envelope | None = None
 
-    try:
-        await fleet.connect()
-        if recover:
-            if not await fleet.recover():
-                print("dls: no drone is in the air; nothing to recover")
-                return fleet.record
+    async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
+        """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
+        down, twice lands every drone where it is. Every end comes to ``finish``. With ``recover``
+        the drones are already flying (a GCS lost mid-show): they are brought down instead. With
+        ``wait`` a client of the control socket says when to connect, preflight and start."""
+        show, urls = self.show, self.urls
+        # A recovery is short and once: one process takes every link (Fleet.recover).
+        if self.recover:
+            fleet = Fleet(show, urls, self.rate_hz, self.envelope)
         else:
-            await fleet.preflight()
-            await fleet.start()
-        loop.add_signal_handler(signal.SIGINT, on_interrupt)
-        helpers = [loop.create_task(_scripted(fleet, events)), loop.create_task(_print_live(fleet))]
+            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope)
+        if flown is not None:
+            flown["fleet"] = fleet
+        service = FleetService(fleet, show, control, wait=wait and not self.recover)
+        service.on_event(render_event)
+        loop = asyncio.get_running_loop()
+        interrupts = 0
+
+        def on_interrupt() -> None:
+            nonlocal interrupts
+            interrupts += 1
+            if interrupts == 1:
+                print("dls: abort: stopping on the plan, then down to the ground slots (Ctrl-C again lands in place)")
+                loop.create_task(fleet.abort_to_ground())
+            else:
+                print("dls: landing every drone where it is")
+                fleet.abort()
+
+        await service.open()
+        if control is not None:
+            print(
+                f"control socket: {control}"
+                + (" (waiting for a client to connect, preflight and start)" if wait else "")
+            )
         try:
-            await fleet.stream()
+            await service.step("connect", fleet.connect, "connecting", "connected", lambda: f"{len(urls)} drones")
+            if self.recover:
+                if not await fleet.recover():
+                    print("dls: no drone is in the air; nothing to recover")
+                    return fleet.record
+                service.set_phase("flying", "bringing the drones in the air down")
+            else:
+                await service.step("preflight", fleet.preflight, "preflight", "ready", lambda: "every drone passed")
+                await service.step(
+                    "start", fleet.start, "arming", "flying", lambda: f"{show.name}, {show.duration_s:.0f} s show"
+                )
+            loop.add_signal_handler(signal.SIGINT, on_interrupt)
+            helper = loop.create_task(_scripted(fleet, self.events))
+            try:
+                await fleet.stream()
+            finally:
+                helper.cancel()
+                service.set_phase("landing")
+                await fleet.finish()
+                service.set_phase("ended")
+            return fleet.record
         finally:
-            for task in helpers:
-                task.cancel()
-            await fleet.finish()
-        return fleet.record
-    finally:
-        loop.remove_signal_handler(signal.SIGINT)
-        await fleet.close()
+            loop.remove_signal_handler(signal.SIGINT)
+            await service.close()
+            await fleet.close()
 
 
-async def _print_live(fleet, period_s: float = 0.5) -> None:
-    """Alerts and events on the console as they happen, the last ones when the stream ends (the
-    flight report keeps them all)."""
-    shown = {"alerts": 0, "events": 0}
-
-    def new_lines() -> None:
-        record = fleet.record
-        for line in record.alerts[shown["alerts"] :]:
-            print(f"  alert: {line}", flush=True)
-        for line in record.events[shown["events"] :]:
-            print(f"  {line}", flush=True)
-        shown.update(alerts=len(record.alerts), events=len(record.events))
-
-    try:
-        while True:
-            await asyncio.sleep(period_s)
-            new_lines()
-    finally:
-        new_lines()
+def render_event(event) -> None:
+    """The console's line for an event (the flight report keeps them all)."""
+    if isinstance(event, Alert):
+        print(f"  alert: {event}", flush=True)
+    elif isinstance(event, PhaseChange):
+        print(f"  {event.phase}{': ' + event.detail if event.detail else ''}", flush=True)
+    else:
+        print(f"  {event.text}", flush=True)
 
 
 async def _scripted(fleet, events: list[ScriptedEvent]) -> None:

@@ -1,0 +1,167 @@
+"""The fleet service's control protocol, version 1: JSON lines over a Unix domain socket.
+
+Every line is one JSON object, UTF-8, at most ``MAX_LINE_BYTES`` long.
+
+- The service greets each client: ``{"event": "hello", "data": {"protocol": 1, "show": ..., "drones": N, "phase": ...}}``.
+- A request: ``{"id": 7, "cmd": "land", "args": {"sysid": 3}}`` (``id`` any JSON number or string,
+  echoed back; ``args`` optional).
+- Its reply: ``{"id": 7, "ok": true, "result": ...}`` or ``{"id": 7, "ok": false, "error": "one line"}``.
+- Events, once subscribed (``subscribe``): ``{"event": "alert" | "phase" | "note", "data": {...}}``.
+
+Commands and their arguments are ``COMMANDS``; a reply's ``result`` for ``snapshot`` is a list of
+``DroneState`` objects as dicts, for ``status`` a ``Status``. Frames: positions in the show frame,
+metres; times in show seconds (``t_s``), None before the start.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+
+from fleet.alerts import Alert
+
+PROTOCOL_VERSION = 1
+#: Longest request or event line: a command is tens of bytes; a snapshot of 20,000 drones ~4 MB.
+MAX_LINE_BYTES = 64 * 1024
+MAX_REPLY_BYTES = 16 * 1024 * 1024
+
+#: Command -> {argument: type}. Phase commands advance a service started with ``--wait``; the
+#: others act on the show or ask about it.
+COMMANDS: dict[str, dict[str, type]] = {
+    "status": {},
+    "snapshot": {},
+    "subscribe": {},
+    "connect": {},
+    "preflight": {},
+    "start": {},
+    "pause": {},
+    "resume": {},
+    "abort": {},
+    "hold": {},
+    "land": {"sysid": int},
+    "kill": {"sysid": int, "confirm": bool},
+}
+
+#: The phases of a flight, in order; ``failed`` and ``ended`` are terminal.
+PHASES = (
+    "waiting",
+    "connecting",
+    "connected",
+    "preflight",
+    "ready",
+    "arming",
+    "flying",
+    "landing",
+    "ended",
+    "failed",
+)
+
+
+class ProtocolError(ValueError):
+    """A request the service refuses, with a one-line reason for the client (and the request's id
+    when it had a valid one, for the reply)."""
+
+    def __init__(self, message: str, rid: object = None) -> None:
+        super().__init__(message)
+        self.rid = rid
+
+
+@dataclass(frozen=True)
+class PhaseChange:
+    phase: str  # one of PHASES
+    t_s: float | None  # show time, once the show clock runs
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Note:
+    """A command's outcome as the fleet logged it (pause, resume, abort, land one)."""
+
+    text: str
+
+
+@dataclass(frozen=True)
+class Status:
+    phase: str
+    show: str
+    drones: int
+    t_s: float | None
+    duration_s: float
+    alerts: int
+    clients: int
+
+
+def parse_request(line: bytes) -> tuple[object, str, dict]:
+    """(id, command, arguments) of one request line, or ProtocolError naming what is wrong."""
+    try:
+        msg = json.loads(line)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ProtocolError(f"not a JSON line ({e.__class__.__name__}: {e})") from None
+    if not isinstance(msg, dict):
+        raise ProtocolError("a request is a JSON object with cmd and optional id and args")
+    rid = msg.get("id")
+    if rid is not None and (isinstance(rid, bool) or not isinstance(rid, (int, float, str))):
+        raise ProtocolError("id must be a number or a string")
+    cmd, args = msg.get("cmd"), msg.get("args", {})
+    if cmd not in COMMANDS:
+        raise ProtocolError(rid=rid, message=f"unknown command {cmd!r}; use one of {', '.join(COMMANDS)}")
+    if not isinstance(args, dict):
+        raise ProtocolError(rid=rid, message=f"{cmd}: args must be an object")
+    spec = COMMANDS[cmd]
+    unknown = sorted(set(args) - set(spec))
+    if unknown:
+        raise ProtocolError(
+            rid=rid, message=f"{cmd}: unknown argument {unknown[0]!r}; it takes {', '.join(spec) or 'none'}"
+        )
+    for name, kind in spec.items():
+        if name == "confirm" and name not in args:
+            continue  # optional: a kill without it is refused by the fleet, with its reason
+        if name not in args:
+            raise ProtocolError(rid=rid, message=f"{cmd}: missing argument {name!r} ({kind.__name__})")
+        value = args[name]
+        if type(value) is not kind:  # no bool for int, no 3.0 for a system id
+            raise ProtocolError(rid=rid, message=f"{cmd}: {name} must be {kind.__name__}, got {json.dumps(value)[:40]}")
+    return rid, cmd, args
+
+
+def finite(value):
+    """``value`` with every NaN or infinity as None (JSON has no such numbers): e.g. the tracking
+    error of a drone not yet flying."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    return value
+
+
+def encode(obj: dict) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False, default=_plain).encode() + b"\n"
+
+
+def _plain(value):
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
+def event_of(message: dict) -> Alert | PhaseChange | Note:
+    """The typed event of an event line's object."""
+    kind, data = message["event"], message["data"]
+    if kind == "alert":
+        return Alert(data["kind"], data["detail"], data["t_s"], data["sysid"])
+    if kind == "phase":
+        return PhaseChange(data["phase"], data["t_s"], data.get("detail", ""))
+    if kind == "note":
+        return Note(data["text"])
+    raise ProtocolError(f"unknown event {kind!r}")
+
+
+def event_message(event: Alert | PhaseChange | Note) -> dict:
+    if isinstance(event, Alert):
+        return {"event": "alert", "data": event.as_dict()}
+    if isinstance(event, PhaseChange):
+        return {"event": "phase", "data": asdict(event)}
+    return {"event": "note", "data": asdict(event)}

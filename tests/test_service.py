@@ -1,0 +1,190 @@
+"""The fleet service's control socket: scripts attach, watch and command; bad requests change nothing."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+from conftest import ROOT, SHOWS
+
+from fleet.client import CommandError, FleetClient
+from fleet.protocol import MAX_LINE_BYTES, PhaseChange
+from fleet.service import FleetService
+from fleet.show_runner import Fleet
+from planner import showfile
+from planner.show import plan_show
+from planner.spec import load_spec
+
+
+@pytest.fixture(scope="module")
+def digits():
+    return plan_show(load_spec(SHOWS / "numbers.toml"))
+
+
+async def _raw(path, *lines: bytes) -> list[dict]:
+    """Send raw lines, return every reply line (the hello first)."""
+    reader, writer = await asyncio.open_unix_connection(str(path), limit=2**24)
+    out = [json.loads(await reader.readline())]
+    for line in lines:
+        writer.write(line)
+        await writer.drain()
+        reply = await asyncio.wait_for(reader.readline(), 5)
+        if not reply:
+            break
+        out.append(json.loads(reply))
+    writer.close()
+    return out
+
+
+def test_bad_requests_get_one_line_errors_and_the_service_keeps_answering(digits, tmp_path):
+    path = tmp_path / "control.sock"
+
+    async def main():
+        service = FleetService(Fleet(digits, []), digits, path)
+        await service.open()
+        try:
+            assert stat.S_IMODE(os.stat(path).st_mode) == 0o600  # only this user may command the fleet
+            replies = await _raw(
+                path,
+                b"this is not json\n",
+                b"[1, 2]\n",
+                b'{"id": 1, "cmd": "fly_to_the_moon"}\n',
+                b'{"id": 2, "cmd": "land"}\n',
+                b'{"id": 3, "cmd": "land", "args": {"sysid": "three"}}\n',
+                b'{"id": 4, "cmd": "land", "args": {"sysid": true}}\n',
+                b'{"id": 5, "cmd": "land", "args": {"sysid": 3, "now": 1}}\n',
+                b'{"id": 6, "cmd": "pause"}\n',
+                b'{"id": 7, "cmd": "connect"}\n',
+                b'{"id": {"x": 1}, "cmd": "status"}\n',
+                b'{"id": 8, "cmd": "kill", "args": {"sysid": 3}}\n',
+                b'{"id": 9, "cmd": "status"}\n',
+            )
+            hello, errors, last = replies[0], replies[1:-1], replies[-1]
+            assert hello == {
+                "event": "hello",
+                "data": {"protocol": 1, "show": digits.name, "drones": 16, "phase": "waiting"},
+            }
+            assert [e["ok"] for e in errors] == [False] * 11
+            text = [e["error"] for e in errors]
+            assert text[0].startswith("not a JSON line") and "JSON object" in text[1]
+            assert "unknown command 'fly_to_the_moon'" in text[2] and "missing argument 'sysid'" in text[3]
+            assert "sysid must be int" in text[4] and "sysid must be int" in text[5] and "'now'" in text[6]
+            assert "only while flying" in text[7] and "--wait" in text[8] and "id must be" in text[9]
+            assert "kill drone 3 needs confirmation" in text[10]
+            assert [e.get("id") for e in errors[2:9]] == [1, 2, 3, 4, 5, 6, 7]
+            assert all("\n" not in t for t in text)
+            assert last["ok"] and last["result"]["phase"] == "waiting" and last["result"]["drones"] == 16
+            # A line past the limit is refused and that connection closed; the next client is served.
+            huge = await _raw(path, b'{"cmd": "status", "pad": "' + b"x" * (2 * MAX_LINE_BYTES) + b'"}\n')
+            assert not huge[1]["ok"] and "longer than" in huge[1]["error"]
+            async with await FleetClient.open(path) as one, await FleetClient.open(path) as two:
+                assert (await one.status()).clients == 2 and await two.snapshot() == []
+                with pytest.raises(CommandError, match="no connected drone has system id 3"):
+                    await two.land(3)
+        finally:
+            await service.close()
+        assert not path.exists()
+
+    asyncio.run(main())
+
+
+def test_a_second_service_refuses_a_live_socket_and_a_stale_one_is_replaced(digits, tmp_path):
+    path = tmp_path / "control.sock"
+    stale = socket.socket(socket.AF_UNIX)
+    stale.bind(str(path))
+    stale.close()  # a socket file nobody listens on, as a crashed service leaves it
+
+    async def main():
+        first = FleetService(Fleet(digits, []), digits, path)
+        await first.open()
+        try:
+            with pytest.raises(Exception, match="another fleet service is running there"):
+                await FleetService(Fleet(digits, []), digits, path).open()
+        finally:
+            await first.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.slow
+def test_a_script_drives_a_waiting_service_and_a_client_dying_mid_show_changes_nothing(digits, tmp_path):
+    """`dls fly --wait`: a script connects, preflights and starts it, a second client watches,
+    pauses and resumes; the first is killed mid-show; the drones fly on as planned."""
+    show_path, out, sock = tmp_path / "digits.dls", tmp_path / "fly", tmp_path / "c.sock"
+    show_path.write_bytes(showfile.dumps(digits))
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs.cli",
+            "fly",
+            str(show_path),
+            "--sim",
+            "-o",
+            str(out),
+            "--wait",
+            "--control",
+            str(sock),
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+    async def script():
+        end = time.monotonic() + 60
+        while not sock.exists() and time.monotonic() < end:
+            await asyncio.sleep(0.1)
+        first = await FleetClient.open(sock)
+        assert (await first.status()).phase == "waiting"
+        with pytest.raises(CommandError, match="next is connect"):
+            await first.start()
+        assert await first.connect() == "connected"
+        assert await first.preflight() == "ready"
+        watcher = await FleetClient.open(sock)
+        seen = []
+
+        async def watch():
+            async for event in watcher.events():
+                seen.append(event)
+
+        watching = asyncio.create_task(watch())
+        assert await first.start() == "flying"
+        await asyncio.sleep(6.0)
+        snap = await watcher.snapshot()
+        first._writer.transport.abort()  # the script dies mid-show, without a goodbye
+        assert await watcher.pause()
+        await asyncio.sleep(4.0)
+        paused = await watcher.status()
+        assert await watcher.resume()
+        await asyncio.sleep(4.0)
+        assert await watcher.abort()
+        await asyncio.wait_for(watching, 120)  # the service closes the stream when the flight ends
+        return snap, paused, seen
+
+    try:
+        snap, paused, seen = asyncio.run(script())
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    output = proc.stdout.read()
+    assert proc.returncode == 0, output
+    assert sorted(s.sysid for s in snap) == list(range(1, 17)) and all(s.armed for s in snap)
+    assert paused.phase == "flying" and paused.t_s is not None
+    phases = [e.phase for e in seen if isinstance(e, PhaseChange)]
+    assert phases[:2] == ["arming", "flying"] and phases[-2:] == ["landing", "ended"]
+    notes = " | ".join(e.text for e in seen if hasattr(e, "text"))
+    assert "pause" in notes and "resume" in notes and "abort" in notes
+    report = json.loads((out / "flight.json").read_text())
+    assert report["tracking_rms_m"]["max"] < 0.5 and report["min_flown_separation_m"] >= 1.5
+    assert report["setpoint_rate_hz"] >= 19.0  # a client dying did not slow the stream
+    assert not sock.exists()
