@@ -1,9 +1,11 @@
 """GCS cost of streaming a show: N simulated drones (simulator in another process) through MAVSDK.
 
-    .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20]
+    .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20] [--client]
 
 Per N: GCS CPU per drone (this process and its GCS workers; not the simulator), achieved setpoint rate,
 p50/p99 setpoint interval. Target: 200 drones at 20 Hz, p99 <= 60 ms, <= 0.5 % of a core per drone.
+With ``--client`` the fleet serves its control socket and a client in another process (as the
+console would) reads the events and asks for the whole snapshot 10 times a second.
 """
 
 from __future__ import annotations
@@ -13,12 +15,16 @@ import asyncio
 import json
 import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 
+from fleet.service import FleetService
 from gcs.fly import SimProcess, open_fleet
 from planner import showfile
 from planner.show import plan_show
@@ -41,6 +47,25 @@ hold_s = {hold}
 """
 
 
+#: The attached client: events as they come, the snapshot at 10 Hz; prints how many it read.
+CLIENT = """
+import asyncio, sys
+from fleet.client import FleetClient
+
+async def main():
+    async with await FleetClient.open(sys.argv[1]) as fleet:
+        async def events():
+            async for _ in fleet.events():
+                pass
+        asyncio.create_task(events())
+        while True:
+            await fleet.snapshot()
+            await asyncio.sleep(0.1)
+
+asyncio.run(main())
+"""
+
+
 def cpu_s(pids: list[int]) -> float:
     """CPU seconds used so far by this process and the given ones (the GCS workers)."""
     r = resource.getrusage(resource.RUSAGE_SELF)
@@ -51,12 +76,17 @@ def cpu_s(pids: list[int]) -> float:
     return total
 
 
-async def stream(show, urls, seconds: float, workers: int | None):
+async def stream(show, urls, seconds: float, workers: int | None, control: Path | None):
     fleet = open_fleet(show, urls, 20.0, workers)
+    service, client = FleetService(fleet, show, control), None
     try:
+        await service.open()
         await fleet.connect(timeout_s=60)
         await fleet.preflight()
         await fleet.start()
+        service.set_phase("flying")
+        if control is not None:
+            client = subprocess.Popen([sys.executable, "-c", CLIENT, str(control)])
         pids = [w.proc.pid for w in getattr(fleet, "workers", [])]
         c0, w0 = cpu_s(pids), time.monotonic()
         task = asyncio.create_task(fleet.stream())
@@ -67,10 +97,14 @@ async def stream(show, urls, seconds: float, workers: int | None):
         record = await fleet.finish(120)
         return record, cpu, wall, max(1, len(pids))
     finally:
+        if client is not None:
+            client.kill()
+            client.wait()
+        await service.close()
         await fleet.close()
 
 
-def run(n: int, seconds: float, workers: int | None = None, stream_scale: float = 0.5) -> dict:
+def run(n: int, seconds: float, workers: int | None = None, stream_scale: float = 0.5, client: bool = False) -> dict:
     size = max(20.0, 2.6 * np.sqrt(n) * 3)
     spec = parse_spec(SPEC.format(n=n, size=size, z=size / 2 + 12, hold=seconds), Path("bench.toml"))
     show = plan_show(spec)
@@ -79,13 +113,15 @@ def run(n: int, seconds: float, workers: int | None = None, stream_scale: float 
         path.write_bytes(showfile.dumps(show))
         sim = SimProcess(path, n, stream_scale=stream_scale)
         try:
-            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers))
+            control = Path(tmp) / "control.sock" if client else None
+            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers, control))
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
     rates = [len(v) / (v[-1] - v[0]) for v in record.send_times.values() if len(v) > 2]
     return {
         "drones": n,
+        "client": client,
         "gcs_processes": processes,
         "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3),
         "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
@@ -93,6 +129,7 @@ def run(n: int, seconds: float, workers: int | None = None, stream_scale: float 
         "interval_p50_ms": round(float(np.percentile(gaps, 50)) * 1000, 1),
         "interval_p99_ms": round(float(np.percentile(gaps, 99)) * 1000, 1),
         "alerts": len(record.alerts),
+        "alert_kinds": dict(Counter(a.kind for a in record.alerts)),
     }
 
 
@@ -105,17 +142,20 @@ def main() -> None:
     parser.add_argument(
         "--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's"
     )
+    parser.add_argument("--client", action="store_true", help="a control client attached, reading at 10 Hz")
+    parser.add_argument("--both", action="store_true", help="each size without and with a client, interleaved")
     args = parser.parse_args()
-    rows = [run(n, args.seconds, args.workers, args.stream_scale) for n in args.drones]
+    variants = [False, True] if args.both else [args.client]
+    rows = [run(n, args.seconds, args.workers, args.stream_scale, c) for n in args.drones for c in variants]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
     print(
-        f"{'drones':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}"
+        f"{'drones':>6} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}"
     )
     for r in rows:
         print(
-            f"{r['drones']:>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
+            f"{r['drones']:>6} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
             f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6}"
         )
 

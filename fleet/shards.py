@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import asyncio
 import multiprocessing
-import time
 
 import numpy as np
 
@@ -30,6 +29,10 @@ from planner.show import Show
 SESSIONS_PER_WORKER = 50
 #: How often a streaming worker sends its drones' state to the coordinator.
 STATE_PERIOD_S = 0.5
+
+
+#: A worker's show clock starts this far ahead until the coordinator names the one start instant.
+UNTIL_NAMED_S = 3600.0
 
 
 def shard(items: list, count: int) -> list[list]:
@@ -310,8 +313,8 @@ class _Serve:
 
     async def do_arm(self) -> float:
         await self.fleet.arm()
-        # Hold the first setpoint until the coordinator names T: stream from now on.
-        self.fleet.t0 = time.monotonic() + 3600.0
+        # Stream from now on, holding the first setpoint until the coordinator names T (do_go).
+        self.fleet.clock.start_in(UNTIL_NAMED_S)
         self.streaming = asyncio.get_running_loop().create_task(self.fleet.stream())
         return self.fleet.start_lead_s()
 

@@ -322,7 +322,7 @@ class Fleet:
         started = set()
         status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
-        deadline = time.monotonic()
+        deadline = self.clock.now()
         settle_until = None
         while not self._abort.is_set():
             now = self.clock.now()
@@ -365,8 +365,8 @@ class Fleet:
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
-            deadline = max(deadline + period, time.monotonic() - period)
-            await asyncio.sleep(max(0.0, deadline - time.monotonic()))
+            deadline = max(deadline + period, self.clock.now() - period)
+            await asyncio.sleep(max(0.0, deadline - self.clock.now()))
 
     def _all_down(self) -> bool:
         """Every flying drone still heard from stands within DOWN_M of its home's height."""
