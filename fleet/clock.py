@@ -39,7 +39,9 @@ class Leg:
     """A trajectory flown from clock time ``start_s`` through ``warp`` (before it, ``previous``
     is flown). Its rows are show slots, or with ``slot_rows`` the listed slots (row k flies slot
     ``slot_rows[k]``). Lights follow the show's program on show time, or stay at ``colors`` (per
-    slot) on a way out."""
+    slot) on a way out. With ``tau_offset_s`` the trajectory begins at that show time on the
+    show's own warp (a way out certified against everyone's plan in show time stays so through
+    any pause or resume); before it, ``previous`` is flown."""
 
     trajectory: Trajectory
     start_s: float = 0.0
@@ -48,6 +50,7 @@ class Leg:
     colors: np.ndarray | None = None
     kind: str = "show"
     previous: Leg | None = None
+    tau_offset_s: float = 0.0
 
     @cached_property
     def _row_of_slot(self) -> dict[int, int]:
@@ -61,20 +64,24 @@ class Leg:
     def state(self, t_s: float) -> tuple[float, float, float]:
         """Show time on this leg's trajectory, its rate and the rate's derivative."""
         tau, r, dr, _ = self.warp.state(t_s - self.start_s)
-        return tau, r, dr
+        return tau - self.tau_offset_s, r, dr
+
+    def _before(self, t_s: float) -> bool:
+        """Whether clock time ``t_s`` comes before this leg (``previous`` is flown then)."""
+        return self.previous is not None and (t_s < self.start_s or (self.tau_offset_s > 0 and self.state(t_s)[0] < 0))
 
     def _on_trajectory(self, tau: float) -> float:
         return min(max(tau, 0.0), self.trajectory.duration_s)
 
     def positions(self, t_s: float, slots: list[int]) -> np.ndarray:
         """Where these slots are at clock time ``t_s`` (show frame)."""
-        if t_s < self.start_s and self.previous is not None:
+        if self._before(t_s):
             return self.previous.positions(t_s, slots)
         return self.trajectory.evaluate(self._on_trajectory(self.state(t_s)[0]))[self.rows(slots)]
 
     def kinematics(self, t_s: float, slots: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration (show frame) of these slots at clock time ``t_s``."""
-        if t_s < self.start_s and self.previous is not None:
+        if self._before(t_s):
             return self.previous.kinematics(t_s, slots)
         tau, r, dr = self.state(t_s)
         rows, tau = self.rows(slots), self._on_trajectory(tau)

@@ -90,6 +90,7 @@ class Status:
     duration_s: float
     alerts: int
     clients: int
+    motion: str = "show"  # what the drones fly: "show", "paused", "abort" (the way down)
 
 
 def parse_request(line: bytes) -> tuple[object, str, dict]:

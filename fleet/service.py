@@ -299,4 +299,9 @@ class FleetService:
             float(self.show.duration_s),
             len(self.fleet.record.alerts),
             len(self._clients),
+            self._motion(),
         )
+
+    def _motion(self) -> str:
+        leg = self.fleet.leg
+        return "paused" if leg.kind == "show" and leg.warp.paused else leg.kind

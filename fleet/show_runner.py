@@ -13,7 +13,7 @@ import asyncio
 import gc
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -272,8 +272,15 @@ class Fleet:
 
     def _local_setpoints(self, drones: list[int], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration setpoints (each (len(drones), 3)) in each drone's own
-        NED frame, whose origin is its home."""
+        NED frame, whose origin is its local origin."""
         h = self.show.frame.heading_deg
+        pos, vel, acc = self.planned_kinematics(drones, t)
+        origins = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
+        return show_to_ned(pos - origins, h), show_to_ned(vel, h), show_to_ned(acc, h)
+
+    def planned_kinematics(self, drones: list[int], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What these drones (session indices) fly at clock time ``t``, in the show frame: the
+        leg, or each one's own way out."""
         pos, vel, acc = (np.empty((len(drones), 3)) for _ in range(3))
         staying = [n for n, k in enumerate(drones) if k not in self.leaving]
         if staying:
@@ -282,8 +289,7 @@ class Fleet:
             if k in self.leaving:
                 p, v, a = self.leaving[k].kinematics(t, [self.slot[k]])
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
-        origins = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
-        return show_to_ned(pos - origins, h), show_to_ned(vel, h), show_to_ned(acc, h)
+        return pos, vel, acc
 
     async def start(self) -> None:
         """Arm, hold the first setpoint in offboard, then start the show clock for everyone once
@@ -501,6 +507,9 @@ class Fleet:
         if change is None:
             return False
         self.leg, text = change
+        for k, leaving in self.leaving.items():  # ways out on show time take the new warp too
+            if leaving.tau_offset_s > 0:
+                self.leaving[k] = replace(leaving, start_s=self.leg.start_s, warp=self.leg.warp, previous=self.leg)
         self._event(self.clock.elapsed(), text)
         return True
 
@@ -513,19 +522,32 @@ class Fleet:
             return False
         await self.pause()
         t = self.clock.elapsed()
+        # A way out on show time stops with everyone: one not begun by then is called off (the
+        # drone comes down with the others); one begun comes down from where it stops on it.
+        stop_tau = self.leg.state(ways_out.stop_time(self.leg))[0]
+        for k, leaving in list(self.leaving.items()):
+            if leaving.tau_offset_s > stop_tau:
+                del self.leaving[k]
+                self._event(t, f"land {self.sessions[k].sysid}: called off by the abort; it comes down with everyone")
+        exiting = {self.slot[k]: leg for k, leg in self.leaving.items() if leg.tau_offset_s > 0}
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
-        # Drones leaving go on leaving; those whose link is lost are obstacles, their columns kept clear.
-        descending = sorted(j for k, j in self.slot.items() if k not in self.leaving and k not in lost)
+        # Drones on a way out on the clock (asked while paused) go on; those whose link is lost
+        # are obstacles, their columns kept clear.
+        on_clock = {k for k, leg in self.leaving.items() if leg.tau_offset_s == 0}
+        descending = sorted(j for k, j in self.slot.items() if k not in on_clock and k not in lost)
         lost_m = self._last_seen_m(sorted(lost))
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting
             )
         except SeparationError as exc:
             self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
             return False
         self.leg, text = change
+        for k, leaving in list(self.leaving.items()):  # from where its way out stopped, down with everyone
+            if self.slot[k] in exiting:
+                self.leaving[k] = replace(self.leg, previous=leaving)
         self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
         return True
 
@@ -612,7 +634,18 @@ class Fleet:
             return False
         at = leg.warp.time_at(out.leave_tau_s)
         begin = t if rate == 0.0 or at is None else leg.start_s + at
-        self.leaving[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
+        if rate == 0.0:  # paused: it leaves now, on the clock
+            self.leaving[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
+        else:  # on the show's own clock: a pause or resume slows its way out with everyone's
+            self.leaving[k] = Leg(
+                out.trajectory,
+                leg.start_s,
+                leg.warp,
+                slot_rows=np.array([slot]),
+                kind="leave",
+                previous=leg,
+                tau_offset_s=out.leave_tau_s,
+            )
         self._event(
             t,
             f"land {sysid}: leaves the show at t={begin:.1f} s on a way out certified "

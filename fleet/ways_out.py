@@ -41,15 +41,29 @@ def resumed(leg: Leg, show: Show, t_s: float) -> tuple[Leg, str] | None:
     )
 
 
+def stop_time(paused_leg: Leg) -> float:
+    """The clock time a paused leg comes to rest."""
+    return paused_leg.start_s + paused_leg.warp.ramps[-1].t1_s
+
+
 def way_down(
-    paused_leg: Leg, show: Show, slots: list[int], t_s: float, lost_m: np.ndarray | None = None
+    paused_leg: Leg,
+    show: Show,
+    slots: list[int],
+    t_s: float,
+    lost_m: np.ndarray | None = None,
+    exiting: dict[int, Leg] | None = None,
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
-    clear of the columns below ``lost_m`` (where drones whose link is lost were last seen). The
-    lights keep the colours they stopped with. Raises SeparationError when none is found."""
-    stop_t = paused_leg.start_s + paused_leg.warp.ramps[-1].t1_s
+    clear of the columns below ``lost_m`` (where drones whose link is lost were last seen). Slots
+    in ``exiting`` stop on their own way out (on the same warp) instead. The lights keep the
+    colours they stopped with. Raises SeparationError when none is found."""
+    stop_t = stop_time(paused_leg)
     start_m = paused_leg.positions(stop_t, slots)
+    for row, slot in enumerate(slots):
+        if exiting and slot in exiting:
+            start_m[row] = exiting[slot].positions(stop_t, [slot])[0]
     descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m)
     begin = max(stop_t, t_s)
     colors = paused_leg.colors_at(stop_t, show.lights)

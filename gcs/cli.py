@@ -453,6 +453,35 @@ def cmd_fly(args: argparse.Namespace) -> int:
     )
 
 
+def cmd_gcs(args: argparse.Namespace) -> int:
+    """The console: attach to a running service, or start one (``dls fly --wait``) in its own
+    session first, so that closing the console never ends the show."""
+    import subprocess
+
+    from gcs.console.app import run_console
+    from gcs.files import check_folder
+    from gcs.fly import CONTROL_SOCKET
+
+    if args.attach:
+        if args.show or args.sim or args.connect:
+            raise InputError("--attach joins a running flight: give it without a show, --sim or --connect")
+        return run_console(args.attach)
+    if args.show is None or not (args.sim or args.connect):
+        raise InputError("give --attach SOCKET, or a show with --sim or --connect URL ... to start a flight")
+    check_folder(args.out, "-o")
+    load_show(args.show)  # bad input is refused here, not in the background
+    args.out.mkdir(parents=True, exist_ok=True)
+    socket_path = args.out / CONTROL_SOCKET
+    argv = [sys.executable, "-m", "gcs.cli", "fly", str(args.show), "--wait", "-o", str(args.out)]
+    argv += ["--sim"] if args.sim else ["--connect", *args.connect]
+    with open(args.out / "fly.log", "ab") as log:
+        subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    print(
+        f"fleet service starting: {socket_path} (log {args.out / 'fly.log'}); dls gcs --attach {socket_path} rejoins it"
+    )
+    return run_console(socket_path)
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.demo import run_demo
     from gcs.files import check_folder
@@ -616,6 +645,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="connect, preflight and start only when a client of the control socket says so (headless scripts)",
     )
     fl.set_defaults(run=cmd_fly)
+
+    g = sub.add_parser("gcs", help="the operator's console: attach to a flight, or start one and attach")
+    g.add_argument("show", type=Path, nargs="?", help="a show file to fly (with --sim or --connect)")
+    g.add_argument("--attach", type=Path, metavar="SOCKET", help="the control socket of a running dls fly")
+    g.add_argument("--sim", action="store_true", help="fly simulated drones standing on the show's slots")
+    g.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone")
+    g.add_argument("-o", "--out", type=Path, default=Path("out/gcs"), help="the flight's folder")
+    g.set_defaults(run=cmd_gcs)
 
     d = sub.add_parser("demo", help="plan a built-in show, draw it and fly it in simulation (the README's main job)")
     d.add_argument("--spec", type=Path, default=Path("configs/shows/letters.toml"))

@@ -152,3 +152,57 @@ def test_the_way_down_keeps_clear_of_a_lost_drones_column_or_is_refused(digits):
     rest = np.array([k for k in range(digits.drones) if k != middle])
     with pytest.raises(SeparationError, match="lost drone's column"):
         plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[middle][None])
+
+
+def _fleet_on_a_driven_clock(show):
+    """A Fleet with no links whose show clock a test sets: its legs and ways out, no MAVLink."""
+    from types import SimpleNamespace
+
+    from fleet.clock import ShowClock
+    from fleet.show_runner import Fleet
+
+    now = {"t": 0.0}
+    fleet = Fleet(show, [])
+    fleet.sessions = [SimpleNamespace(sysid=k + 1) for k in range(show.drones)]
+    fleet.slot = {k: k for k in range(show.drones)}
+    fleet.clock = ShowClock(t0=0.0, now=lambda: now["t"])
+    return fleet, now
+
+
+def _closest_flown(fleet, t_from: float, t_to: float, step_s: float = 0.01) -> tuple[float, float]:
+    drones = list(fleet.slot)
+    closest = (np.inf, 0.0)
+    for t in np.arange(t_from, t_to, step_s):
+        pos = fleet.planned_kinematics(drones, t)[0]
+        airborne = pos[:, 2] > 0.3
+        if airborne.sum() > 1:
+            closest = min(closest, (float(pdist(pos[airborne]).min()), float(t)))
+    return closest
+
+
+@pytest.mark.parametrize("abort", [False, True])
+def test_a_drone_on_its_way_out_stays_certified_through_a_pause_resume_or_abort(digits, abort):
+    """Measured from the console: land 7 asked at 8.8 s, then a pause and an abort at 10.9 s; the
+    way out ran on its own clock while everyone else stopped and came down: 0.91 m apart. The way
+    out now runs on the show's warp, and the abort brings its drone down with everyone."""
+    import asyncio
+
+    fleet, now = _fleet_on_a_driven_clock(digits)
+
+    async def scenario():
+        now["t"] = 8.8
+        assert await fleet.land_one(7)
+        now["t"] = 10.9
+        if abort:
+            assert await fleet.abort_to_ground()
+        else:
+            assert await fleet.pause()
+            now["t"] = 14.0
+            assert await fleet.resume()
+
+    asyncio.run(scenario())
+    end = fleet.leg.start_s + fleet.leg.trajectory.duration_s + 2.0 if abort else 45.0
+    closest, when = _closest_flown(fleet, 8.8, end)
+    assert closest >= digits.limits.min_separation_m - 0.05, (closest, when, fleet.record.events)
+    if abort:
+        assert "abort: way down for 16 drones" in fleet.record.events[-1]  # drone 7 among them

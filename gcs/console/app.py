@@ -1,0 +1,186 @@
+"""``dls gcs``: the operator's console, a client of a running fleet service.
+
+The console never hosts the setpoint stream: it attaches to the service's control socket, reads
+the snapshot twice a second and the events as they come, and sends commands. Closing it (or its
+crash) leaves the show flying; started again it attaches again. A lost connection is retried.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+from textual.app import App, ComposeResult
+from textual.binding import Binding
+from textual.widgets import Footer, Input
+
+from fleet.client import CommandError, FleetClient
+from gcs.console.alerts import AlertsPanel
+from gcs.console.confirm import ConfirmScreen
+from gcs.console.inventory import InventoryTable
+from gcs.console.model import ConsoleModel, parse_ids
+from gcs.console.timeline import Timeline
+
+#: Snapshot reads a second: the inventory's refresh rate.
+REFRESH_HZ = 2.0
+
+
+class ConsoleApp(App):
+    """Fleet inventory, the show's line, alerts and notes, and the commands, on one screen."""
+
+    TITLE = "dls"
+    CSS = """
+    #filter { display: none; height: 3; }
+    #filter.shown { display: block; }
+    """
+    BINDINGS = [
+        Binding("s", "start", "start"),
+        Binding("p", "pause", "pause"),
+        Binding("r", "resume", "resume"),
+        Binding("a", "abort", "abort"),
+        Binding("l", "land", "land one"),
+        Binding("h", "hold", "hold all"),
+        Binding("k", "kill", "kill one"),
+        Binding("slash", "filter", "ids"),
+        Binding("x", "acknowledge", "ack"),
+        Binding("q", "quit", "quit (show goes on)"),
+    ]
+
+    def __init__(self, socket_path: Path | str) -> None:
+        super().__init__()
+        self.socket_path = Path(socket_path)
+        self.model = ConsoleModel()
+        self.client: FleetClient | None = None
+
+    def compose(self) -> ComposeResult:
+        yield Timeline("attaching…", id="timeline")
+        yield Input(placeholder="drone ids, e.g. 5, 7-9, 100-200 (empty: all)", id="filter")
+        yield InventoryTable(id="inventory")
+        yield AlertsPanel(id="alerts")
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.query_one(InventoryTable).focus()
+        self.run_worker(self._attach(), exclusive=True, group="attach")
+
+    # --- the link to the service ----------------------------------------------------------------
+
+    async def _attach(self) -> None:
+        """Attach, then refresh until the service goes; then try again every second."""
+        while True:
+            try:
+                self.client = await FleetClient.open(self.socket_path, timeout_s=2.0)
+            except (TimeoutError, OSError, CommandError, ValueError):
+                self.model.attached = False
+                self.query_one(Timeline).update(f"no fleet service at {self.socket_path}; retrying")
+                await asyncio.sleep(1.0)
+                continue
+            events = asyncio.create_task(self._events(self.client))
+            try:
+                while not events.done():
+                    await self.refresh_now()
+                    await asyncio.sleep(1.0 / REFRESH_HZ)
+            except (CommandError, OSError, ConnectionError):
+                pass
+            finally:
+                events.cancel()
+                await self.client.close()
+                self.client = None
+                self.model.attached = False
+                self.query_one(Timeline).update("the fleet service closed the connection; re-attaching")
+            await asyncio.sleep(1.0)
+
+    async def _events(self, client: FleetClient) -> None:
+        async for event in client.events():
+            self.model.add_event(event)
+            self.query_one(AlertsPanel).show(self.model)
+
+    async def refresh_now(self) -> None:
+        client = self.client
+        if client is None:
+            return
+        status, states = await client.status(), await client.snapshot()
+        self.model.update(status, states)
+        self.query_one(Timeline).update(self.model.clock_line())
+        self.query_one(InventoryTable).show(self.model.visible_rows())
+        self.query_one(AlertsPanel).show(self.model)
+
+    # --- commands -------------------------------------------------------------------------------
+
+    async def _send(self, label: str, *steps: tuple[str, dict]) -> None:
+        """Send commands in order; the first refusal stops and says why."""
+        if self.client is None:
+            self.notify(f"{label}: not attached to a fleet service", severity="error")
+            return
+        try:
+            for cmd, args in steps:
+                await self.client.request(cmd, **args)
+        except CommandError as exc:
+            self.notify(f"{label} refused: {exc}", severity="error", timeout=8)
+            return
+        self.notify(f"{label}: done")
+        await self.refresh_now()
+
+    def _confirmed(self, question: str, label: str, *steps: tuple[str, dict]) -> None:
+        def answered(yes: bool | None) -> None:
+            if yes:
+                self.run_worker(self._send(label, *steps), group="command")
+            else:
+                self.notify(f"{label}: cancelled")
+
+        self.push_screen(ConfirmScreen(question), answered)
+
+    def _selected(self, label: str) -> int | None:
+        sysid = self.query_one(InventoryTable).selected_sysid
+        if sysid is None:
+            self.notify(f"{label}: select a drone first (arrow keys)", severity="warning")
+        return sysid
+
+    def action_start(self) -> None:
+        self._confirmed(self.model.question("start"), "start", ("connect", {}), ("preflight", {}), ("start", {}))
+
+    def action_pause(self) -> None:
+        self.run_worker(self._send("pause", ("pause", {})), group="command")
+
+    def action_resume(self) -> None:
+        self.run_worker(self._send("resume", ("resume", {})), group="command")
+
+    def action_abort(self) -> None:
+        self._confirmed(self.model.question("abort"), "abort", ("abort", {}))
+
+    def action_hold(self) -> None:
+        self._confirmed(self.model.question("hold"), "hold", ("hold", {}))
+
+    def action_land(self) -> None:
+        if (sysid := self._selected("land")) is not None:
+            self._confirmed(self.model.question("land", sysid), f"land {sysid}", ("land", {"sysid": sysid}))
+
+    def action_kill(self) -> None:
+        if (sysid := self._selected("kill")) is not None:
+            self._confirmed(
+                self.model.question("kill", sysid), f"kill {sysid}", ("kill", {"sysid": sysid, "confirm": True})
+            )
+
+    def action_acknowledge(self) -> None:
+        self.notify(f"{self.model.acknowledge_all()} alerts acknowledged")
+        self.query_one(AlertsPanel).show(self.model)
+
+    def action_filter(self) -> None:
+        box = self.query_one("#filter", Input)
+        box.add_class("shown")
+        box.focus()
+
+    def on_input_submitted(self, message: Input.Submitted) -> None:
+        try:
+            self.model.selection = parse_ids(message.value)
+        except ValueError as exc:
+            self.notify(str(exc), severity="error")
+            return
+        message.input.remove_class("shown")
+        self.query_one(InventoryTable).focus()
+        self.query_one(InventoryTable).show(self.model.visible_rows())
+
+
+def run_console(socket_path: Path) -> int:
+    ConsoleApp(socket_path).run()
+    return 0

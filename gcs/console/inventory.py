@@ -1,0 +1,68 @@
+"""The fleet inventory: one row per drone, problems first."""
+
+from __future__ import annotations
+
+import math
+
+from rich.text import Text
+from textual.widgets import DataTable
+
+from gcs.console.model import Row
+
+COLUMNS = ("id", "role", "mode", "armed", "batt %", "GPS", "link s", "err m", "LED", "problem")
+
+
+def _number(value: float, digits: int) -> str:
+    return "–" if value != value or math.isinf(value) else f"{value:.{digits}f}"
+
+
+def cells(row: Row) -> tuple:
+    r, g, b = row.led_rgb
+    return (
+        str(row.sysid),
+        row.role,
+        row.mode,
+        "yes" if row.armed else "no",
+        _number(row.battery_pct, 0),
+        "ok" if row.gps_ok else Text("no", style="bold red"),
+        _number(row.link_age_s, 1),
+        _number(row.error_m, 2),
+        Text("██", style=f"rgb({r},{g},{b})") if (r, g, b) != (0, 0, 0) else Text("··", style="dim"),
+        Text(row.problem, style="bold red") if row.problem else "",
+    )
+
+
+class InventoryTable(DataTable):
+    """Drones by row; the cursor stays on the same drone as rows move."""
+
+    DEFAULT_CSS = """
+    InventoryTable { height: 1fr; }
+    """
+
+    def on_mount(self) -> None:
+        self.cursor_type = "row"
+        self.zebra_stripes = True
+        for name in COLUMNS:
+            self.add_column(name, key=name)
+        self._keys: list[str] = []
+
+    @property
+    def selected_sysid(self) -> int | None:
+        if not self._keys or self.cursor_row is None or not 0 <= self.cursor_row < len(self._keys):
+            return None
+        return int(self._keys[self.cursor_row])
+
+    def show(self, rows: list[Row]) -> None:
+        keys = [str(r.sysid) for r in rows]
+        if keys == self._keys:  # same drones in the same order: change only what changed
+            for row in rows:
+                for name, value in zip(COLUMNS, cells(row)):
+                    self.update_cell(str(row.sysid), name, value)
+            return
+        chosen = self.selected_sysid
+        self.clear()
+        for row in rows:
+            self.add_row(*cells(row), key=str(row.sysid))
+        self._keys = keys
+        if chosen is not None and str(chosen) in keys:
+            self.move_cursor(row=keys.index(str(chosen)))
