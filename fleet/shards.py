@@ -197,10 +197,18 @@ class ShardedFleet:
             return False
         await self.pause()
         t = self.clock.elapsed()
-        slots = sorted(s.slot for s in self.snapshot() if s.slot is not None)
+        exiting_m, on_clock = {}, set()
+        for stops, clocked, called_off in await self._all("stop_exits"):  # as Fleet.stop_exits, per worker
+            exiting_m.update(stops)
+            on_clock |= clocked
+            for sysid in called_off:
+                self.record.events.append(
+                    f"t={t:.1f} s land {sysid}: called off by the abort; it comes down with everyone"
+                )
+        slots = sorted(s.slot for s in self.snapshot() if s.slot is not None and s.slot not in on_clock)
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2
+                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, None, exiting_m
             )
         except SeparationError as exc:
             self.record.events.append(f"t={t:.1f} s abort: no certified way down ({exc}); holding on the plan")
@@ -322,7 +330,10 @@ class _Serve:
         self.fleet.t0 = t0
 
     async def do_leg(self, leg: Leg) -> None:
-        self.fleet.leg = leg
+        self.fleet.fly_leg(leg)
+
+    async def do_stop_exits(self):
+        return self.fleet.stop_exits()
 
     async def do_land_all(self) -> None:
         await self.fleet.land_all()

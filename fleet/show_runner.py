@@ -506,11 +506,8 @@ class Fleet:
     def _apply(self, change: tuple[Leg, str] | None) -> bool:
         if change is None:
             return False
-        self.leg, text = change
-        for k, leaving in self.leaving.items():  # ways out on show time take the new warp too
-            if leaving.tau_offset_s > 0:
-                self.leaving[k] = replace(leaving, start_s=self.leg.start_s, warp=self.leg.warp, previous=self.leg)
-        self._event(self.clock.elapsed(), text)
+        self.fly_leg(change[0])
+        self._event(self.clock.elapsed(), change[1])
         return True
 
     async def abort_to_ground(self) -> bool:
@@ -522,34 +519,50 @@ class Fleet:
             return False
         await self.pause()
         t = self.clock.elapsed()
-        # A way out on show time stops with everyone: one not begun by then is called off (the
-        # drone comes down with the others); one begun comes down from where it stops on it.
-        stop_tau = self.leg.state(ways_out.stop_time(self.leg))[0]
-        for k, leaving in list(self.leaving.items()):
-            if leaving.tau_offset_s > stop_tau:
-                del self.leaving[k]
-                self._event(t, f"land {self.sessions[k].sysid}: called off by the abort; it comes down with everyone")
-        exiting = {self.slot[k]: leg for k, leg in self.leaving.items() if leg.tau_offset_s > 0}
+        exiting_m, on_clock, called_off = self.stop_exits()
+        for sysid in called_off:
+            self._event(t, f"land {sysid}: called off by the abort; it comes down with everyone")
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
         # Drones on a way out on the clock (asked while paused) go on; those whose link is lost
         # are obstacles, their columns kept clear.
-        on_clock = {k for k, leg in self.leaving.items() if leg.tau_offset_s == 0}
-        descending = sorted(j for k, j in self.slot.items() if k not in on_clock and k not in lost)
+        descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         lost_m = self._last_seen_m(sorted(lost))
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m
             )
         except SeparationError as exc:
             self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
             return False
-        self.leg, text = change
-        for k, leaving in list(self.leaving.items()):  # from where its way out stopped, down with everyone
-            if self.slot[k] in exiting:
-                self.leaving[k] = replace(self.leg, previous=leaving)
-        self._event(t, f"{text} (planned in {time.perf_counter() - started:.2f} s)")
+        self.fly_leg(change[0])
+        self._event(t, f"{change[1]} (planned in {time.perf_counter() - started:.2f} s)")
         return True
+
+    def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:
+        """Before a way down (the leg paused): a way out on show time stops with everyone, so one
+        not begun by then is called off (its drone comes down with the others) and one begun
+        comes down from where it stops on it. Returns those stop positions by slot, the slots on
+        a way out on the clock (asked while paused), which go on, and the drones called off."""
+        stop_t = ways_out.stop_time(self.leg)
+        stop_tau = self.leg.state(stop_t)[0]
+        called_off = [k for k, leaving in self.leaving.items() if leaving.tau_offset_s > stop_tau]
+        for k in called_off:
+            del self.leaving[k]
+        exiting = {self.slot[k]: leg for k, leg in self.leaving.items() if leg.tau_offset_s > 0}
+        on_clock = {self.slot[k] for k, leg in self.leaving.items() if leg.tau_offset_s == 0}
+        stops = {j: leg.positions(stop_t, [j])[0] for j, leg in exiting.items()}
+        return stops, on_clock, [self.sessions[k].sysid for k in called_off]
+
+    def fly_leg(self, leg: Leg) -> None:
+        """Fly ``leg`` from now on: ways out on show time take its warp (a pause or resume), and
+        on a way down those its slots include come down from where their way out stopped."""
+        self.leg = leg
+        for k, leaving in list(self.leaving.items()):
+            if leaving.tau_offset_s > 0 and leg.kind == "show":
+                self.leaving[k] = replace(leaving, start_s=leg.start_s, warp=leg.warp, previous=leg)
+            elif leaving.kind == "leave" and leaving.tau_offset_s > 0 and leg.kind == "abort":
+                self.leaving[k] = replace(leg, previous=leaving)
 
     def _last_seen_m(self, drones: list[int]) -> np.ndarray:
         """Where these drones last reported being (show frame): (len(drones), 3)."""

@@ -52,18 +52,18 @@ def way_down(
     slots: list[int],
     t_s: float,
     lost_m: np.ndarray | None = None,
-    exiting: dict[int, Leg] | None = None,
+    exiting_m: dict[int, np.ndarray] | None = None,
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
     clear of the columns below ``lost_m`` (where drones whose link is lost were last seen). Slots
-    in ``exiting`` stop on their own way out (on the same warp) instead. The lights keep the
+    in ``exiting_m`` start where they stopped on their own way out instead. The lights keep the
     colours they stopped with. Raises SeparationError when none is found."""
     stop_t = stop_time(paused_leg)
     start_m = paused_leg.positions(stop_t, slots)
     for row, slot in enumerate(slots):
-        if exiting and slot in exiting:
-            start_m[row] = exiting[slot].positions(stop_t, [slot])[0]
+        if exiting_m and slot in exiting_m:
+            start_m[row] = exiting_m[slot]
     descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m)
     begin = max(stop_t, t_s)
     colors = paused_leg.colors_at(stop_t, show.lights)
