@@ -14,6 +14,8 @@ SEVERITY = {
     "left_offboard": "critical",
     "silent_at_end": "warning",
     "armed_at_end": "critical",
+    "bubble_left": "critical",
+    "fence_predicted": "critical",
 }
 
 

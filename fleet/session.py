@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, GeofenceError, Point, Polygon
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
@@ -19,6 +20,8 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
+#: PX4's GF_ACTION for each fence action a show may name (planner.geofence.FENCE_ACTIONS).
+GF_ACTIONS = {"none": 0, "warn": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5}
 
 #: What a show needs from PX4's failsafes: on lost setpoints, hold where you stop (5). PX4's
 #: default is RTL, a climb and a straight line home through the formation; Land (4) stacks drones
@@ -169,6 +172,36 @@ class Session:
                 continue
             if abs(got - value) > 1e-6:
                 problems.append(f"{name} reads back {got}, expected {value}")
+        return problems
+
+    async def upload_fence(
+        self, polygons_latlon: list, inclusion: list[bool], ceiling_m: float, action: str
+    ) -> list[str]:
+        """PX4's own fence, the last layer and independent of the GCS: the show's polygons, its
+        ceiling (``GF_MAX_VER_DIST``, above home) and what to do on a breach (``GF_ACTION``), each
+        set and read back. Problems as sentences."""
+        kinds = {True: FenceType.INCLUSION, False: FenceType.EXCLUSION}
+        fence = GeofenceData(
+            [
+                Polygon([Point(float(lat), float(lon)) for lat, lon in poly], kinds[bool(inside)])
+                for poly, inside in zip(polygons_latlon, inclusion)
+            ],
+            [],
+        )
+        try:
+            await GeofenceAsync(self.system).upload_geofence(fence)
+        except GeofenceError as e:
+            return [f"the geofence upload failed ({e.result.name})"]
+        problems = []
+        for name, value, integer in (("GF_ACTION", GF_ACTIONS[action], True), ("GF_MAX_VER_DIST", ceiling_m, False)):
+            try:
+                await (self.param.set_param_int if integer else self.param.set_param_float)(name, value)
+                got = await (self.param.get_param_int if integer else self.param.get_param_float)(name)
+            except ParamError as e:
+                problems.append(f"setting {name} failed ({e.result.name})")
+                continue
+            if abs(got - value) > 1e-3:
+                problems.append(f"{name} reads back {got:g}, expected {value:g}")
         return problems
 
     async def apply_show_rates(self) -> None:

@@ -20,15 +20,17 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from fleet import ways_out
 from fleet.alerts import Alert
+from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
+from fleet.predictive_fence import PredictiveFence
 from fleet.session import Session
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
-from planner.geodesy import latlon_to_local
-from planner.leaving import plan_exit
+from planner.geodesy import latlon_to_local, local_to_latlon
+from planner.leaving import column_clearance_m, plan_exit
 from planner.sampling import min_spacing
 from planner.show import Show
 
@@ -37,6 +39,10 @@ LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
 MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
 LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery failsafe (BAT_LOW_THR 15 %)
 DEVIATION_ALERT_M = 2.0
+#: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
+#: that bounds how long its column must stay clear.
+HOLD_STOP_S = 1.5
+LAND_SPEED_MPS = 0.7
 LED_MIN_CHANGE = 6  # colour levels
 START_LEAD_S = 2.0
 AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
@@ -172,6 +178,10 @@ class Fleet:
         self.modes: dict[int, str] = {}  # sysid -> flight mode last seen while streaming
         self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
         self.errors: dict[int, float] = {}  # sysid -> latest tracking error
+        self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m))
+        self.held: dict[int, np.ndarray] = {}  # session index -> where it was held off its plan (show frame)
+        fence = show.geofence
+        self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
 
     @property
@@ -232,6 +242,13 @@ class Fleet:
         applied = await asyncio.gather(*(s.apply_show_params(motion) for s in self.sessions))
         for s, issues in zip(self.sessions, applied):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
+        if self.show.geofence is not None:
+            fence, f = self.show.geofence, self.show.frame
+            latlon = [local_to_latlon(p, f.origin_lat_deg, f.origin_lon_deg, f.heading_deg) for p in fence.polygons]
+            args = (latlon, list(fence.inclusion), fence.max_altitude_m, fence.action)
+            fenced = await asyncio.gather(*(s.upload_fence(*args) for s in self.sessions))
+            for s, issues in zip(self.sessions, fenced):
+                problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         self.refresh_status()
         for s in self.sessions:
@@ -407,22 +424,96 @@ class Fleet:
                     )
                 continue
             if s.sysid in self.lost:
-                task = asyncio.get_running_loop().create_task(self._report_return(s, t, t - self.lost.pop(s.sysid)))
-                self._tasks.add(task)
-                task.add_done_callback(self._tasks.discard)
+                self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))
             heard.append(k)
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
             slots = [self.slot[k] for k in heard]
             flown[slots] = self._last_seen_m(heard)
+            errors = {}
             for k, error in zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist()):
                 sysid = self.sessions[k].sysid
-                self.errors[sysid] = error
+                self.errors[sysid] = errors[sysid] = error
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
                     self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
+            self._watch_bubbles(t, errors)
+            self._watch_fence(t, heard, flown[slots])
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
+
+    def _watch_bubbles(self, t: float, errors: dict[int, float]) -> None:
+        """The bubble layer: a drone outside its bubble past the grace is no longer where the
+        certificate has it, and may not follow setpoints: PX4's own Hold stops it and no more
+        setpoints go to it. It then comes straight down if nobody's remaining plan comes near
+        the column below it; otherwise the show aborts to the ground clear of that column."""
+        if self.leg.kind != "show" or self.bubbles.radius_m <= 0:
+            return  # a way down is certified from where the drones stopped, with its own margins
+        for sysid in self.bubbles.check(t, errors):
+            k = next(k for k, s in enumerate(self.sessions) if s.sysid == sysid)
+            where = self._last_seen_m([k])[0]
+            self.slot.pop(k, None)
+            self.leaving.pop(k, None)
+            tau = self.leg.state(t)[0]
+            others = np.array(sorted(self.slot.values()), dtype=np.intp)
+            speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
+            window = HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS
+            clear = column_clearance_m(self.leg.trajectory, where, tau, window, others, speed)
+            ok = clear >= self.show.limits.min_separation_m
+            self.record.alerts.append(
+                Alert(
+                    "bubble_left",
+                    f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; "
+                    + ("PX4 Hold, then straight down" if ok else "PX4 Hold; the show aborts clear of it"),
+                    t,
+                    sysid,
+                )
+            )
+            self.held[k] = where
+            self._spawn(self._hold_then_land(k) if ok else self._hold_and_abort(k))
+
+    async def _hold_then_land(self, k: int) -> None:
+        await self.sessions[k].action.hold()
+        await asyncio.sleep(HOLD_STOP_S)
+        await self.sessions[k].action.land()
+
+    async def _hold_and_abort(self, k: int) -> None:
+        await self.sessions[k].action.hold()
+        await self.abort_to_ground()
+
+    def _watch_fence(self, t: float, heard: list[int], flown_m: np.ndarray) -> None:
+        """The predictive layer: a drone whose stopping point nears the fence is stopped by PX4's
+        own Hold (no more setpoints go to it); several at once abort the show to the ground."""
+        if self.fence_watch is None:
+            return
+        vel = ned_to_show(
+            np.array([self.sessions[k].telemetry.vel_ned_mps for k in heard]), self.show.frame.heading_deg
+        )
+        sysids = [self.sessions[k].sysid for k in heard]
+        breaches = self.fence_watch.check(sysids, flown_m, vel)
+        if not breaches:
+            return
+        abort = self.fence_watch.aborts(len(breaches), len(self.sessions)) and self.leg.kind != "abort"
+        for sysid, clearance in breaches:
+            action = "the show aborts" if abort else "PX4 Hold"
+            detail = (
+                f"could be {abs(clearance):.1f} m {'inside' if clearance >= 0 else 'past'} the fence before it stops"
+            )
+            self.record.alerts.append(Alert("fence_predicted", f"{detail}; {action}", t, sysid))
+        if abort:
+            self._spawn(self.abort_to_ground())
+            return
+        for sysid, _ in breaches:
+            k = next(k for k, s in enumerate(self.sessions) if s.sysid == sysid)
+            self.leaving.pop(k, None)
+            self.slot.pop(k, None)
+            self._spawn(self.sessions[k].action.hold())
+
+    def _spawn(self, coro) -> None:
+        """Run ``coro`` beside the streaming loop (kept until done, so it is not collected)."""
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     def _check_status(self, flying: list[int], t: float) -> None:
         """Alerts from the status: a battery low for a show, and a drone that left OFFBOARD (a
@@ -523,10 +614,10 @@ class Fleet:
         for sysid in called_off:
             self._event(t, f"land {sysid}: called off by the abort; it comes down with everyone")
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
-        # Drones on a way out on the clock (asked while paused) go on; those whose link is lost
-        # are obstacles, their columns kept clear.
+        # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
+        # and those held off their plan, are obstacles, their columns kept clear.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
-        lost_m = self._last_seen_m(sorted(lost))
+        lost_m = np.vstack([self._last_seen_m(sorted(lost)), *self.held.values()]).reshape(-1, 3)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(

@@ -15,6 +15,8 @@ from planner.trajectory import LineStage, PolyStage, Trajectory
 
 #: Room left around the show when the planner draws the default fence.
 MARGIN_M = 10.0
+#: What a drone's own autopilot does when it crosses the fence (PX4's GF_ACTION choices).
+FENCE_ACTIONS = ("land", "hold", "rtl", "terminate", "warn", "none")
 
 
 @dataclass(frozen=True)
@@ -72,3 +74,44 @@ def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
         if not inside and within.any():
             out.append(f"the show enters exclusion polygon {k + 1}")
     return out
+
+
+#: The predictive layer acts when a drone's stopping point comes this close to the fence (m).
+PREDICTIVE_MARGIN_M = 2.0
+#: Telemetry's age plus a command's way to the drone, assumed when predicting (s).
+LATENCY_S = 0.3
+
+
+def _edge_distance(points: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Distance of each point (n, 2) to the polygon's boundary."""
+    a, b = poly, np.roll(poly, -1, axis=0)
+    ab = b - a
+    rel = points[:, None, :] - a[None, :, :]
+    s = np.clip(np.einsum("nkj,kj->nk", rel, ab) / np.maximum((ab**2).sum(1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(rel - s[..., None] * ab[None], axis=2).min(axis=1)
+
+
+def fence_clearance_m(points_m: np.ndarray, fence: Geofence) -> np.ndarray:
+    """How far inside the fence each point (n, 3) is (negative outside): to the nearest polygon
+    edge (inside an inclusion polygon, outside every exclusion one) and below the ceiling."""
+    from matplotlib.path import Path as MplPath
+
+    pts = np.atleast_2d(points_m)
+    clearance = fence.max_altitude_m - pts[:, 2]
+    included = None
+    for poly, inclusion in zip(fence.polygons, fence.inclusion):
+        edge = _edge_distance(pts[:, :2], poly)
+        inside = MplPath(poly).contains_points(pts[:, :2])
+        signed = np.where(inside, edge, -edge)
+        if inclusion:
+            included = signed if included is None else np.maximum(included, signed)
+        else:
+            clearance = np.minimum(clearance, -signed)
+    return clearance if included is None else np.minimum(clearance, included)
+
+
+def stopping_points(pos_m: np.ndarray, vel_mps: np.ndarray, decel_mps2: float, latency_s: float = LATENCY_S):
+    """Where drones at ``pos_m`` moving at ``vel_mps`` could be before they stop: the latency at
+    their speed, then braking at ``decel_mps2``, along their velocity."""
+    speed = np.linalg.norm(vel_mps, axis=1, keepdims=True)
+    return pos_m + vel_mps * (latency_s + speed / (2.0 * decel_mps2))

@@ -107,3 +107,24 @@ def _certify(
         d = float(np.linalg.norm(them - me, axis=1).min(initial=np.inf))
         worst = min(worst, d - (mine_speed + others_speed) * dt / 2)
     return worst
+
+
+def column_clearance_m(
+    trajectory: Trajectory,
+    top_m: np.ndarray,
+    tau_s: float,
+    window_s: float,
+    others: np.ndarray,
+    speed_bound_mps: float,
+    dt_s: float = CHECK_DT_S,
+) -> float:
+    """Lower bound of the distance between the rows ``others`` flying ``trajectory`` from show
+    time ``tau_s`` for ``window_s`` and the vertical column below ``top_m`` (a drone held off its
+    plan, coming straight down at its own pace: every point of the column, at every instant)."""
+    worst = np.inf
+    for tau in np.arange(tau_s, tau_s + window_s + dt_s, dt_s):
+        them = trajectory.evaluate(min(tau, trajectory.duration_s))[others]
+        above = np.maximum(them[:, 2] - top_m[2], 0.0)
+        d = np.hypot(np.linalg.norm(them[:, :2] - top_m[:2], axis=1), above)
+        worst = min(worst, float(d.min(initial=np.inf)) - speed_bound_mps * dt_s / 2)
+    return worst

@@ -20,7 +20,7 @@ from planner.archive import Archive
 from planner.fields import Fields
 from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
-from planner.geofence import Geofence
+from planner.geofence import FENCE_ACTIONS, Geofence
 from planner.kinematics import limits_report
 from planner.lights import LightProgram
 from planner.limits import RANGES as LIMIT_RANGES
@@ -240,5 +240,5 @@ def _geofence(meta: Fields) -> Geofence:
     ):
         raise g.fail("inclusion", "must be one true/false per polygon", "the file is damaged")
     top = g.number("max_altitude_m", required=True, positive=True, maximum=10000.0)
-    action = g.text("action", "land")
+    action = g.text("action", "land", choices=FENCE_ACTIONS)
     return Geofence(tuple(polygons), tuple(inclusion), top, action)

@@ -416,3 +416,94 @@ def test_a_gcs_started_again_brings_the_held_drones_down_on_a_certified_way(digi
     assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
     assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
     assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
+
+
+@pytest.mark.slow
+def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(digits):
+    """Drone 5's offboard setpoints drift off at 1 m/s (a fly-away): outside its bubble for the
+    grace it is taken out, PX4's Hold stops it and it comes straight down (or the show aborts
+    clear of it). It never comes within the separation of a neighbour."""
+    seen = {}
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 10.0)
+        runaway = sim.vehicles[4]
+        runaway.flyaway_mps, runaway.flyaway_t0 = np.array([0.0, 1.0, 0.0]), sim.now()
+        cut = time.monotonic()
+        while not any(a.kind == "bubble_left" for a in fleet.record.alerts) and time.monotonic() - cut < 15:
+            await asyncio.sleep(0.05)
+        seen["taken_out_after_s"] = time.monotonic() - cut
+        await asyncio.sleep(1.0)
+        seen["mode"] = runaway.mode_name
+        await asyncio.sleep(8.0)
+        fleet.abort()
+        await task
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        return fleet.record
+
+    record, sim = run(digits, body)
+    kinds = [(a.kind, a.sysid) for a in record.alerts]
+    assert ("bubble_left", 5) in kinds, kinds
+    bubble = next(a for a in record.alerts if a.kind == "bubble_left")
+    assert "bubble; PX4 Hold" in bubble.detail and bubble.severity == "critical"
+    assert seen["mode"] == "HOLD" and seen["taken_out_after_s"] < 2.0
+    flown = np.stack(record.flown_m)
+    slot = record.slot_of_drone[5]
+    others = [j for j in range(flown.shape[1]) if j != slot]
+    gaps = np.linalg.norm(flown[:, others] - flown[:, [slot]], axis=2)
+    airborne = flown[:, others, 2] > 0.5
+    assert np.nanmin(np.where(airborne, gaps, np.inf)) >= 1.5  # never near a neighbour
+    assert {s for _, s in kinds} == {5}  # nobody else raised an alarm
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("layer", ["predictive", "hard"])
+def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits, layer):
+    """With the bubbles off, the predictive layer holds a drone flying at 3 m/s toward the fence
+    before it crosses; with the GCS's layers off too, PX4's uploaded fence (GF_ACTION land) lands
+    it at the boundary."""
+    from planner.geofence import fence_clearance_m
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        fleet.bubbles.radius_m = 0.0  # the first layer off
+        if layer == "hard":
+            fleet.fence_watch = None
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 10.0)
+        v = sim.vehicles[4]
+        v.flyaway_mps, v.flyaway_t0 = np.array([0.0, 3.0, 0.0]), sim.now()
+        cut = time.monotonic()
+        while time.monotonic() - cut < 20 and not (
+            any(a.kind == "fence_predicted" for a in fleet.record.alerts) if layer == "predictive" else v.fence_breached
+        ):
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(4.0)
+        mode = v.mode_name
+        fleet.abort()
+        await task
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        return fleet.record, mode
+
+    (record, mode), sim = run(digits, body)
+    v = sim.vehicles[4]
+    flown = np.stack(record.flown_m)[:, record.slot_of_drone[5]]
+    from fleet.frames import ned_to_show
+
+    truth = ned_to_show(
+        np.array([row.pos_ned_m for row in v.log]), digits.frame.heading_deg
+    )  # the simulator's own record
+    worst = fence_clearance_m(truth, digits.geofence)
+    if layer == "predictive":
+        assert any((a.kind, a.sysid) == ("fence_predicted", 5) for a in record.alerts) and mode == "HOLD"
+        assert not v.fence_breached and worst.min() > 0.0  # stopped inside: PX4's fence never acted
+    else:
+        assert v.fence_breached and mode == "LAND"
+        assert worst.min() > -3.0  # caught at the boundary
+    assert np.isfinite(flown).any()

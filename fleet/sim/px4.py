@@ -181,6 +181,11 @@ class Vehicle:
     rtl_phase: int = 0
     gps_ok: bool = True
     battery_override: float | None = None
+    #: A fly-away in OFFBOARD (NED m/s, from sim time ``flyaway_t0``): the setpoints it flies drift
+    #: off the GCS's at this speed, as when its position feed goes wrong; PX4's own modes (Hold,
+    #: Land) are not affected, so they stop it.
+    flyaway_mps: np.ndarray | None = None
+    flyaway_t0: float = 0.0
     link_lost: bool = False
     fence: list = field(default_factory=list)
     fence_upload: list | None = None
@@ -678,6 +683,8 @@ class SimFleet:
                         self.statustext(v, "RTL: start return", mav.MAV_SEVERITY_INFO)
                 else:
                     pos, vel, acc, yaw = v.offboard_sp or (d.pos[i].copy(), np.zeros(3), np.zeros(3), 0.0)
+                    if v.flyaway_mps is not None:
+                        pos, vel = pos + v.flyaway_mps * (now - v.flyaway_t0), vel + v.flyaway_mps
                     d.sp_pos[i], d.sp_vel[i], d.sp_acc[i], d.sp_yaw[i] = pos, vel, acc, yaw
             elif v.main == AUTO and v.sub in (TAKEOFF, LOITER):
                 d.sp_pos[i] = v.hold_ned
@@ -726,32 +733,50 @@ class SimFleet:
                     self._set_mode(v, AUTO, LAND)
 
     def _fence(self, v: Vehicle) -> None:
-        if not v.fence or v.fence_breached or not self.dyn.armed[v.index]:
+        """PX4's geofence: the uploaded polygons and circles, and GF_MAX_VER_DIST above home."""
+        if v.fence_breached or not self.dyn.armed[v.index]:
+            return
+        ceiling = float(v.params["GF_MAX_VER_DIST"])
+        if ceiling > 0 and v.home_ned[2] - self.dyn.pos[v.index, 2] > ceiling:
+            self._breach(v)
+            return
+        if not v.fence:
             return
         lat, lon = self._latlon(v.index)
-        inside_any, polygon = False, []
+        inclusions, inside_any, excluded, polygon = 0, False, False, []
         for cmd, p1, flat, flon in v.fence:
             if cmd == mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION:
                 dn = math.radians(lat - flat) * EARTH_RADIUS_M
                 de = math.radians(lon - flon) * EARTH_RADIUS_M * math.cos(math.radians(flat))
+                inclusions += 1
                 inside_any |= math.hypot(dn, de) <= p1
-            elif cmd == mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+            elif cmd in (
+                mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+            ):
                 polygon.append((flat, flon))  # a polygon's vertices come in a row; param1 is their count
                 if len(polygon) == int(p1):
-                    inside_any |= _inside(lat, lon, polygon)
+                    inside = _inside(lat, lon, polygon)
+                    if cmd == mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+                        inclusions, inside_any = inclusions + 1, inside_any or inside
+                    else:
+                        excluded |= inside
                     polygon = []
-        if not inside_any:
-            v.fence_breached = True
-            self.statustext(v, "Geofence violated", mav.MAV_SEVERITY_CRITICAL)
-            action = int(v.params["GF_ACTION"])
-            if action == 2:
-                self._set_mode(v, AUTO, LOITER)
-            elif action == 3:
-                self._set_mode(v, AUTO, RTL)
-            elif action == 5:
-                self._set_mode(v, AUTO, LAND)
-            elif action == 4:
-                self.dyn.armed[v.index] = False
+        if (inclusions and not inside_any) or excluded:
+            self._breach(v)
+
+    def _breach(self, v: Vehicle) -> None:
+        v.fence_breached = True
+        self.statustext(v, "Geofence violated", mav.MAV_SEVERITY_CRITICAL)
+        action = int(v.params["GF_ACTION"])
+        if action == 2:
+            self._set_mode(v, AUTO, LOITER)
+        elif action == 3:
+            self._set_mode(v, AUTO, RTL)
+        elif action == 5:
+            self._set_mode(v, AUTO, LAND)
+        elif action == 4:
+            self.dyn.armed[v.index] = False
 
     def _log(self) -> None:
         d = self.dyn

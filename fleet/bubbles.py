@@ -1,0 +1,45 @@
+"""The first geofence layer: a bubble around each drone's plan, watched by the GCS.
+
+A drone must stay within ``radius_m`` of where its plan puts it now. The certificate says every
+two planned positions are at least ``certified_min_m`` apart at every instant, so two drones
+each inside their bubbles are never closer than ``certified_min_m - 2 radius_m``: the default
+radius keeps that at ``HARD_CLEARANCE_M``, the distance two bodies must never come within. A
+drone outside its bubble for ``grace_s`` is taken out of the show (re-entering in time cancels):
+the fleet holds it (``Fleet._watch_bubbles``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: Two drones' centres must never come closer than this (m): frames and propellers of show
+#: drones (about 0.3 m across) with room to spare.
+HARD_CLEARANCE_M = 0.8
+#: Outside the bubble this long (s) before a drone is taken out: a gust is not a failure.
+GRACE_S = 0.3
+
+
+def bubble_radius_m(certified_min_m: float, clearance_m: float = HARD_CLEARANCE_M) -> float:
+    """The largest radius with which two drones in their bubbles keep ``clearance_m`` apart."""
+    return max((certified_min_m - clearance_m) / 2.0, 0.0)
+
+
+@dataclass
+class Bubbles:
+    radius_m: float
+    grace_s: float = GRACE_S
+    outside_since: dict[int, float] = field(default_factory=dict)  # sysid -> show time it left
+    tripped: set[int] = field(default_factory=set)
+
+    def check(self, t_s: float, errors_m: dict[int, float]) -> list[int]:
+        """The drones (sysids) whose bubble has just been left for longer than the grace, once each."""
+        out = []
+        for sysid, error in errors_m.items():
+            if error <= self.radius_m:
+                self.outside_since.pop(sysid, None)
+                continue
+            since = self.outside_since.setdefault(sysid, t_s)
+            if t_s - since >= self.grace_s and sysid not in self.tripped:
+                self.tripped.add(sysid)
+                out.append(sysid)
+        return out
