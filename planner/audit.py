@@ -4,7 +4,7 @@ Drones are numbered from 1, as in the exported files (``drone_0001``, ``Drone 1.
 
 from __future__ import annotations
 
-from planner.geofence import fence_violations
+from planner.geofence import fence_violations, margin_violations
 from planner.show import Show
 
 #: Separation violations listed one by one (all are counted).
@@ -27,7 +27,11 @@ def check_report(show: Show) -> dict:
     ]
     violations += [{"kind": "limit", "message": m} for m in kin.violations(show.limits)]
     if show.geofence is not None:
-        violations += [{"kind": "geofence", "message": m} for m in fence_violations(show.trajectory, show.geofence)]
+        outside = fence_violations(show.trajectory, show.geofence)
+        violations += [{"kind": "geofence", "message": m} for m in outside]
+        if not outside:
+            margin = margin_violations(show.trajectory, show.geofence, show.limits)
+            violations += [{"kind": "geofence_margin", "message": m} for m in margin]
     return {
         "name": show.name,
         "drones": show.drones,

@@ -51,11 +51,13 @@ def hull_points(trajectory: Trajectory) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def default_fence(trajectory: Trajectory) -> Geofence:
+def default_fence(trajectory: Trajectory, limits=None) -> Geofence:
+    """A box around the show, MARGIN_M out (more if the in-flight fence needs more at its speeds)."""
+    margin = MARGIN_M if limits is None else max(MARGIN_M, required_margin_m(limits) + 1.0)
     pts = hull_points(trajectory)
-    lo, hi = pts[:, :2].min(axis=0) - MARGIN_M, pts[:, :2].max(axis=0) + MARGIN_M
+    lo, hi = pts[:, :2].min(axis=0) - margin, pts[:, :2].max(axis=0) + margin
     box = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
-    return Geofence((box,), (True,), float(pts[:, 2].max() + MARGIN_M))
+    return Geofence((box,), (True,), float(pts[:, 2].max() + margin))
 
 
 def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
@@ -74,6 +76,34 @@ def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
         if not inside and within.any():
             out.append(f"the show enters exclusion polygon {k + 1}")
     return out
+
+
+def _top_speed(limits) -> float:
+    return float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+
+
+def required_margin_m(limits) -> float:
+    """Room the in-flight layers need between a plan and its fence: a drone at the show's top
+    speed must be able to stop ``PREDICTIVE_MARGIN_M`` inside it."""
+    speed = _top_speed(limits)
+    return PREDICTIVE_MARGIN_M + speed * (LATENCY_S + speed / (2.0 * limits.a_mps2))
+
+
+def margin_violations(trajectory: Trajectory, fence: Geofence, limits) -> list[str]:
+    """The plan closer to its fence than ``required_margin_m``: the predictive layer would stop
+    drones flying it."""
+    speed, need = _top_speed(limits), required_margin_m(limits)
+    pts = hull_points(trajectory)
+    clearance = fence_clearance_m(pts, fence)
+    worst = int(np.argmin(clearance))
+    if clearance[worst] >= need:
+        return []
+    x, y, z = pts[worst]
+    return [
+        f"the show comes within {max(clearance[worst], 0.0):.1f} m of the geofence (near x={x:.1f}, y={y:.1f}, "
+        f"z={z:.1f}); the in-flight fence needs {need:.1f} m there (a {PREDICTIVE_MARGIN_M:g} m margin beyond "
+        f"stopping from {speed:.1f} m/s): enlarge the fence or move the show"
+    ]
 
 
 #: The predictive layer acts when a drone's stopping point comes this close to the fence (m).

@@ -177,5 +177,5 @@ def plan_show(
         separation,
         kinematics,
         tuple(repaired),
-        default_fence(trajectory),
+        default_fence(trajectory, spec.limits),
     )

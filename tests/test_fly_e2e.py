@@ -164,10 +164,14 @@ def test_preflight_failure_names_the_drone(digits):
     async def body(fleet, sim):
         sim.vehicles[3].gps_ok = False
         sim.vehicles[8].battery_override = 0.3
+        sim.vehicles[5].fence_capacity = 2  # the show's fence does not fit drone 6
         with pytest.raises(PreflightError) as info:
             await fleet.preflight()
         message = str(info.value)
         assert "drone 4: " in message and "drone 9: battery 30 %" in message
+        assert "drone 6: the geofence upload failed" in message
+        assert all(len(v.fence) == 4 for k, v in enumerate(sim.vehicles) if k != 5)  # the others hold it
+        assert sim.vehicles[0].params["GF_ACTION"] == 5 and sim.vehicles[0].params["GF_MAX_VER_DIST"] > 0
         assert "\n" not in message
         states = {s.sysid: s for s in fleet.snapshot()}
         assert not states[4].gps_ok and states[9].battery_pct == pytest.approx(30) and states[1].gps_ok

@@ -190,6 +190,7 @@ class Vehicle:
     fence: list = field(default_factory=list)
     fence_upload: list | None = None
     fence_breached: bool = False
+    fence_capacity: int = 1000  # fence items it can store (a test may make it refuse a fence)
     next_send: dict = field(default_factory=dict)
     interval: dict = field(default_factory=lambda: dict(STREAMS))
     impairment: Impairment = field(default_factory=Impairment)
@@ -464,7 +465,12 @@ class SimFleet:
                 self._param_value(v, name)
         elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
             v.fence_upload = [None] * m.count
-            if m.count == 0:
+            if m.count > v.fence_capacity:  # PX4 answers a fence it cannot store with NO_SPACE
+                v.fence_upload = None
+                self._send(
+                    v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_NO_SPACE, mav.MAV_MISSION_TYPE_FENCE)
+                )
+            elif m.count == 0:
                 v.fence = []
                 self._send(
                     v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE)
