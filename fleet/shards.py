@@ -11,6 +11,7 @@ the GCS and scripts use either.
 from __future__ import annotations
 
 import asyncio
+import logging
 import multiprocessing
 
 import numpy as np
@@ -26,6 +27,8 @@ from planner.show import Show
 #: its instance, so one instance with N links sends N^2/5 pings a second (8,000 at 200 drones)
 #: and every drone answers its share; shards of 50 cut that fourfold at 200 (bench/fleet_stream.py:
 #: p99 65 ms and 292 alerts against 75-87 ms and 1,100+ in one or two processes, on 2 cores).
+log = logging.getLogger(__name__)
+
 SESSIONS_PER_WORKER = 50
 #: How often a streaming worker sends its drones' state to the coordinator.
 STATE_PERIOD_S = 0.5
@@ -299,6 +302,7 @@ class _Serve:
                 try:
                     reply = await getattr(self, f"do_{command}")(*args)
                 except Exception as e:  # noqa: BLE001 - every failure goes back as one line
+                    log.exception("GCS worker: %s failed", command)  # the whole story on the worker's stderr
                     self.conn.send(("error", str(e) or type(e).__name__))
                     continue
                 self.conn.send(("reply", reply))

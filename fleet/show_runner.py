@@ -429,14 +429,22 @@ class Fleet:
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
             slots = [self.slot[k] for k in heard]
             flown[slots] = self._last_seen_m(heard)
-            errors = {}
-            for k, error in zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist()):
+            aloft = {}
+            low = np.minimum(flown[slots, 2], planned[slots, 2]) < AIRBORNE_M
+            # The bubble compares where a drone said it was with where its plan was then: telemetry
+            # is up to a few tens of ms old, 0.1-0.3 m at show speeds.
+            ages = np.array([self.sessions[k].link_age_s() for k in heard])
+            then = planned[slots] - self.planned_kinematics(heard, t)[1] * ages[:, None]
+            off = np.linalg.norm(flown[slots] - then, axis=1).tolist()
+            for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist())):
                 sysid = self.sessions[k].sysid
-                self.errors[sysid] = errors[sysid] = error
+                self.errors[sysid] = error
+                if not low[n]:  # lifting off late or touching down is no danger to anyone: bubbles aloft only
+                    aloft[sysid] = off[n]
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
                     self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
-            self._watch_bubbles(t, errors)
+            self._watch_bubbles(t, aloft)
             self._watch_fence(t, heard, flown[slots])
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)

@@ -37,6 +37,8 @@ class Profile:
     def evaluate(self, t_s, derivative: int = 0) -> np.ndarray:
         """s or its derivatives at times ``t_s`` (clamped to the profile: rest outside it)."""
         t_arr = np.asarray(t_s, dtype=float)
+        if len(self.coeffs) == 0:  # REST: a line nobody moves along (a way down from where all stand)
+            return np.zeros_like(t_arr)
         k, tau = self._piece(t_arr)
         c = self.coeffs[k]
         if derivative == 0:

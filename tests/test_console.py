@@ -13,7 +13,8 @@ import pytest
 from conftest import ROOT, SHOWS
 
 from fleet.alerts import Alert
-from fleet.protocol import Status
+from fleet.client import FleetClient
+from fleet.protocol import PhaseChange, Status
 from fleet.service import FleetService
 from fleet.show_runner import DroneState, Fleet
 from gcs.console.app import ConsoleApp
@@ -127,7 +128,8 @@ async def _until(condition, timeout_s: float = 5.0) -> None:
 def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, tmp_path):
     """`dls fly --sim --wait` in its own process; the console starts it (confirmed), sees the
     drones move, pauses, resumes, lands one, aborts (confirmed); then closes mid-descent and the
-    flight ends on its own."""
+    flight ends on its own. A script attached beside it dies mid-show without a goodbye: the
+    setpoint stream does not notice."""
     show_path, out = tmp_path / "digits.dls", tmp_path / "fly"
     show_path.write_bytes(showfile.dumps(digits))
     sock = out / "control.sock"
@@ -143,8 +145,20 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
         app = ConsoleApp(sock)
         async with app.run_test(size=(160, 48)) as pilot:
             await _until(lambda: app.model.attached, 60)
+            script = await FleetClient.open(sock)  # a second client, attached while the console is
+            phases = []
+
+            async def watch():
+                async for event in script.events():
+                    if isinstance(event, PhaseChange):
+                        phases.append(event.phase)
+
+            watching = asyncio.create_task(watch())
             await pilot.press("s", "y")
             await _until(lambda: app.model.status.phase == "flying", 60)
+            assert {"preflight", "ready", "arming", "flying"} <= set(phases)
+            watching.cancel()
+            script._writer.transport.abort()  # the script dies mid-show
             await _until(lambda: app.model.status.t_s > 6.0, 30)
             heights = {r.sysid: r.pos_show_m[2] for r in app.model.rows}
             await asyncio.sleep(2.0)
@@ -177,4 +191,5 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
     report = json.loads((out / "flight.json").read_text())
     assert report["tracking_rms_m"]["max"] < 0.5 and report["min_flown_separation_m"] >= 1.5
     assert not [a for a in report.get("alerts", []) if a["severity"] == "critical"]
+    assert report["setpoint_rate_hz"] >= 19.0 and report["setpoint_interval_p99_s"] < 0.1
     assert "slot 7" in (tmp_path / "console_160x48.svg").read_text() or "land 7" in output

@@ -106,12 +106,13 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 12.0)
         seen["snapshot"] = fleet.snapshot()
+        assert await fleet.abort_to_ground()  # planned here for every worker's drones at once
         await task
         return await fleet.finish()
 
     record, sim = run(digits, body, workers=3)
     assert sorted(s.sysid for s in seen["snapshot"]) == sorted(v.sysid for v in sim.vehicles)
-    assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"])
+    assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"]), (seen["snapshot"], record.alerts, record.events)
     assert sorted(record.slot_of_drone.values()) == list(range(16))  # one assignment over all workers
     assert max(record.start_skew_s.values()) < 0.1  # one T for every worker
     assert record.tracking_error().max() < 0.5
@@ -119,9 +120,10 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
     assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
     from fleet.frames import show_to_ned
 
-    landing = show_to_ned(digits.landing_slots_m, digits.frame.heading_deg)
-    for v in sim.vehicles:
-        assert np.linalg.norm(sim.dyn.pos[v.index, :2] - landing[record.slot_of_drone[v.sysid], :2]) < 0.5
+    ground = show_to_ned(digits.landing_slots_m, digits.frame.heading_deg)[:, :2]
+    landed = sim.dyn.pos[:, :2]
+    assert np.linalg.norm(landed[:, None] - ground[None], axis=2).min(axis=1).max() < 0.5  # each on a ground slot
+    assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
 
 
 def test_shards_are_contiguous_and_near_equal():

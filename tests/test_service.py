@@ -7,18 +7,14 @@ import json
 import os
 import socket
 import stat
-import subprocess
-import sys
-import time
 
 import pytest
-from conftest import ROOT, SHOWS
+from conftest import SHOWS
 
 from fleet.client import CommandError, FleetClient
-from fleet.protocol import MAX_LINE_BYTES, PhaseChange
+from fleet.protocol import MAX_LINE_BYTES
 from fleet.service import FleetService
 from fleet.show_runner import Fleet
-from planner import showfile
 from planner.show import plan_show
 from planner.spec import load_spec
 
@@ -95,6 +91,25 @@ def test_bad_requests_get_one_line_errors_and_the_service_keeps_answering(digits
     asyncio.run(main())
 
 
+def test_a_waiting_service_takes_its_phases_in_order_only(digits, tmp_path):
+    path = tmp_path / "control.sock"
+
+    async def main():
+        service = FleetService(Fleet(digits, []), digits, path, wait=True)
+        await service.open()
+        try:
+            async with await FleetClient.open(path) as client:
+                with pytest.raises(CommandError, match="next is connect"):
+                    await client.start()
+                with pytest.raises(CommandError, match="next is connect"):
+                    await client.preflight()
+                assert (await client.status()).phase == "waiting"
+        finally:
+            await service.close()
+
+    asyncio.run(main())
+
+
 def test_a_second_service_refuses_a_live_socket_and_a_stale_one_is_replaced(digits, tmp_path):
     path = tmp_path / "control.sock"
     stale = socket.socket(socket.AF_UNIX)
@@ -111,80 +126,3 @@ def test_a_second_service_refuses_a_live_socket_and_a_stale_one_is_replaced(digi
             await first.close()
 
     asyncio.run(main())
-
-
-@pytest.mark.slow
-def test_a_script_drives_a_waiting_service_and_a_client_dying_mid_show_changes_nothing(digits, tmp_path):
-    """`dls fly --wait`: a script connects, preflights and starts it, a second client watches,
-    pauses and resumes; the first is killed mid-show; the drones fly on as planned."""
-    show_path, out, sock = tmp_path / "digits.dls", tmp_path / "fly", tmp_path / "c.sock"
-    show_path.write_bytes(showfile.dumps(digits))
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "gcs.cli",
-            "fly",
-            str(show_path),
-            "--sim",
-            "-o",
-            str(out),
-            "--wait",
-            "--control",
-            str(sock),
-        ],
-        cwd=ROOT,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-
-    async def script():
-        end = time.monotonic() + 60
-        while not sock.exists() and time.monotonic() < end:
-            await asyncio.sleep(0.1)
-        first = await FleetClient.open(sock)
-        assert (await first.status()).phase == "waiting"
-        with pytest.raises(CommandError, match="next is connect"):
-            await first.start()
-        assert await first.connect() == "connected"
-        assert await first.preflight() == "ready"
-        watcher = await FleetClient.open(sock)
-        seen = []
-
-        async def watch():
-            async for event in watcher.events():
-                seen.append(event)
-
-        watching = asyncio.create_task(watch())
-        assert await first.start() == "flying"
-        await asyncio.sleep(6.0)
-        snap = await watcher.snapshot()
-        first._writer.transport.abort()  # the script dies mid-show, without a goodbye
-        assert await watcher.pause()
-        await asyncio.sleep(4.0)
-        paused = await watcher.status()
-        assert await watcher.resume()
-        await asyncio.sleep(4.0)
-        assert await watcher.abort()
-        await asyncio.wait_for(watching, 120)  # the service closes the stream when the flight ends
-        return snap, paused, seen
-
-    try:
-        snap, paused, seen = asyncio.run(script())
-        proc.wait(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    output = proc.stdout.read()
-    assert proc.returncode == 0, output
-    assert sorted(s.sysid for s in snap) == list(range(1, 17)) and all(s.armed for s in snap)
-    assert paused.phase == "flying" and paused.t_s is not None
-    phases = [e.phase for e in seen if isinstance(e, PhaseChange)]
-    assert phases[:2] == ["arming", "flying"] and phases[-2:] == ["landing", "ended"]
-    notes = " | ".join(e.text for e in seen if hasattr(e, "text"))
-    assert "pause" in notes and "resume" in notes and "abort" in notes
-    report = json.loads((out / "flight.json").read_text())
-    assert report["tracking_rms_m"]["max"] < 0.5 and report["min_flown_separation_m"] >= 1.5
-    assert report["setpoint_rate_hz"] >= 19.0  # a client dying did not slow the stream
-    assert not sock.exists()

@@ -59,3 +59,12 @@ def test_times_at_inverts_the_profile():
     s = p.evaluate(t)
     inner = (s > 1e-9) & (s < 1 - 1e-9)
     assert np.allclose(p.times_at(s[inner]), t[inner], atol=1e-6)
+
+
+def test_a_line_nobody_moves_along_rests_at_its_start():
+    """A way down planned while every drone already stands on its staging point has such a line;
+    evaluating it crashed a GCS worker mid-abort."""
+    rest = line_profile(np.zeros((3, 3)), Limits())
+    assert rest.duration_s == 0.0
+    for d in range(4):
+        assert np.all(rest.evaluate(np.array([0.0, 1.0, 5.0]), d) == 0.0)
