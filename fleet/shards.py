@@ -47,9 +47,11 @@ def shard(items: list, count: int) -> list[list]:
 class _Worker:
     """This side of one worker: requests answered in order, state pushed while streaming."""
 
-    def __init__(self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None) -> None:
+    def __init__(
+        self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None, bubble_m=None
+    ) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz, envelope), daemon=True)
+        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz, envelope, bubble_m), daemon=True)
         self.proc.start()
         child.close()
         self.urls, self.on_state = urls, on_state
@@ -99,8 +101,10 @@ class ShardedFleet:
         rate_hz: float = 20.0,
         workers: int | None = None,
         envelope: Envelope | None = None,
+        bubble_m: float | None = None,
     ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
+        self.bubble_m = bubble_m
         self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
@@ -134,7 +138,7 @@ class ShardedFleet:
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
-            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope)
+            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m)
             for part in shard(self.urls, self.count)
         ]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
@@ -264,15 +268,15 @@ class ShardedFleet:
         self.workers = []
 
 
-def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope) -> None:  # pragma: no cover - worker
-    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope).run())
+def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m) -> None:  # pragma: no cover
+    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m).run())
 
 
 class _Serve:
     """The worker's side: one Fleet, driven by the coordinator's commands."""
 
-    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None) -> None:
-        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope)
+    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None) -> None:
+        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope, bubble_m)
         self.streaming: asyncio.Task | None = None
 
     def _state(self) -> None:

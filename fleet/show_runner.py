@@ -159,7 +159,14 @@ class FlightRecord:
 
 
 class Fleet:
-    def __init__(self, show: Show, urls: list[str], rate_hz: float = 20.0, envelope: Envelope | None = None) -> None:
+    def __init__(
+        self,
+        show: Show,
+        urls: list[str],
+        rate_hz: float = 20.0,
+        envelope: Envelope | None = None,
+        bubble_m: float | None = None,
+    ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
         self.sessions: list[Session] = []
         self.slot: dict[int, int] = {}  # session index -> show slot
@@ -178,7 +185,8 @@ class Fleet:
         self.modes: dict[int, str] = {}  # sysid -> flight mode last seen while streaming
         self.leds: dict[int, tuple[int, int, int]] = {}  # sysid -> last colour sent
         self.errors: dict[int, float] = {}  # sysid -> latest tracking error
-        self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m))
+        # Each drone's bubble (fleet/bubbles.py): by default what the certificate allows, 0 for none.
+        self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m) if bubble_m is None else bubble_m)
         self.held: dict[int, np.ndarray] = {}  # session index -> where it was held off its plan (show frame)
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)

@@ -450,6 +450,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         envelope=envelope,
         control=args.control,
         wait=args.wait,
+        bubble_m=args.bubble,
     )
 
 
@@ -633,6 +634,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KIND@T",
         help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
         "down, as Ctrl-C), land:SYSID@T; repeat for more",
+    )
+    fl.add_argument(
+        "--bubble",
+        type=number(0, 50, unit="m"),
+        metavar="M",
+        help="radius each drone must stay within of its plan, or it is taken out (default: what the show's "
+        "certificate allows above a 0.8 m clearance; 0 turns the layer off)",
     )
     fl.add_argument(
         "--control",

@@ -163,6 +163,7 @@ def fly_show(
     envelope: Envelope | None = None,
     control: Path | None = None,
     wait: bool = False,
+    bubble_m: float | None = None,
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
     socket (default ``out_dir/control.sock``) while it flies."""
@@ -171,7 +172,7 @@ def fly_show(
     try:
         urls = proc.urls if proc else urls
         with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
-            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope)
+            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m)
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
         if proc:
@@ -218,12 +219,17 @@ def write_report(record, show, out_dir: Path) -> None:
 
 
 def open_fleet(
-    show, urls: list[str], rate_hz: float, workers: int | None = None, envelope: Envelope | None = None
+    show,
+    urls: list[str],
+    rate_hz: float,
+    workers: int | None = None,
+    envelope: Envelope | None = None,
+    bubble_m: float | None = None,
 ) -> Fleet | ShardedFleet:
     """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
     if workers is None and len(urls) <= SESSIONS_PER_WORKER:
-        return Fleet(show, urls, rate_hz, envelope)
-    return ShardedFleet(show, urls, rate_hz, workers, envelope)
+        return Fleet(show, urls, rate_hz, envelope, bubble_m)
+    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m)
 
 
 @dataclass
@@ -237,6 +243,7 @@ class Flight:
     events: list[ScriptedEvent]
     recover: bool = False
     envelope: Envelope | None = None
+    bubble_m: float | None = None
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -246,9 +253,9 @@ class Flight:
         show, urls = self.show, self.urls
         # A recovery is short and once: one process takes every link (Fleet.recover).
         if self.recover:
-            fleet = Fleet(show, urls, self.rate_hz, self.envelope)
+            fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m)
         else:
-            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope)
+            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m)
         if flown is not None:
             flown["fleet"] = fleet
         service = FleetService(fleet, show, control, wait=wait and not self.recover)

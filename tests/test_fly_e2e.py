@@ -24,12 +24,15 @@ def digits():
     return plan_show(load_spec(SHOWS / "numbers.toml"))
 
 
-def run(show, body, workers=None, **sim_options):
+def run(show, body, workers=None, bubble_m=None, **sim_options):
     sim, urls = fleet_for_show(show, **sim_options)
     sim.start()
 
     async def main():
-        fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
+        if workers is None:
+            fleet = Fleet(show, urls, bubble_m=bubble_m)
+        else:
+            fleet = ShardedFleet(show, urls, workers=workers, bubble_m=bubble_m)
         try:
             await fleet.connect()
             return await body(fleet, sim)
@@ -110,9 +113,15 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
         await task
         return await fleet.finish()
 
-    record, sim = run(digits, body, workers=3)
+    # On the shared 2-core CI machine a starved simulator lags its plan by up to 1 m in fast moves
+    # (the snapshot below allows that): bubbles of 1 m, as an operator would set on such a machine.
+    record, sim = run(digits, body, workers=3, bubble_m=1.0)
     assert sorted(s.sysid for s in seen["snapshot"]) == sorted(v.sysid for v in sim.vehicles)
-    assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"]), (seen["snapshot"], record.alerts, record.events)
+    assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"]), (
+        seen["snapshot"],
+        record.alerts,
+        record.events,
+    )
     assert sorted(record.slot_of_drone.values()) == list(range(16))  # one assignment over all workers
     assert max(record.start_skew_s.values()) < 0.1  # one T for every worker
     assert record.tracking_error().max() < 0.5

@@ -98,6 +98,8 @@ def descent_flown_mps(logs) -> float:
 def test_with_px4_defaults_the_descent_is_clamped_and_the_liftoff_late(ring, monkeypatch):
     """What PX4 SITL did with its default parameters, so that it cannot come back unseen."""
     monkeypatch.setattr(show_runner, "requirements", lambda *a: [])  # a preflight that sets no limits
+    # The vehicles as PX4 flies them, not the GCS's bubbles taking the lagging drones out.
+    monkeypatch.setattr(show_runner, "bubble_radius_m", lambda *a: 0.0)
 
     def px4_ramp(sim):
         for v in sim.vehicles:
