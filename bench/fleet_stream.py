@@ -47,6 +47,9 @@ hold_s = {hold}
 """
 
 
+#: Bubble radius for the streaming figures (None: the fleet's default).
+BUBBLE_M = None
+
 #: The attached client: events as they come, the snapshot at 10 Hz; prints how many it read.
 CLIENT = """
 import asyncio, sys
@@ -77,7 +80,7 @@ def cpu_s(pids: list[int]) -> float:
 
 
 async def stream(show, urls, seconds: float, workers: int | None, control: Path | None):
-    fleet = open_fleet(show, urls, 20.0, workers)
+    fleet = open_fleet(show, urls, 20.0, workers, bubble_m=BUBBLE_M)
     service, client = FleetService(fleet, show, control), None
     try:
         await service.open()

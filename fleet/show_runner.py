@@ -23,7 +23,7 @@ from fleet.alerts import Alert
 from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
-from fleet.predictive_fence import PredictiveFence
+from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
@@ -178,6 +178,7 @@ class Fleet:
         self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
         self.leaving: dict[int, Leg] = {}  # session index -> its certified way out of the show
         self._abort = asyncio.Event()
+        self._aborting = asyncio.Lock()
         self.mavsdk: Mavsdk | None = None
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
         self.deviating: set[int] = set()
@@ -465,37 +466,46 @@ class Fleet:
         the column below it; otherwise the show aborts to the ground clear of that column."""
         if self.leg.kind != "show" or self.bubbles.radius_m <= 0:
             return  # a way down is certified from where the drones stopped, with its own margins
-        for sysid in self.bubbles.check(t, errors):
+        tripped = self.bubbles.check(t, errors)
+        for sysid in tripped:
             k = next(k for k, s in enumerate(self.sessions) if s.sysid == sysid)
-            where = self._last_seen_m([k])[0]
+            self.held[k] = self._last_seen_m([k])[0]
             self.slot.pop(k, None)
             self.leaving.pop(k, None)
-            tau = self.leg.state(t)[0]
-            others = np.array(sorted(self.slot.values()), dtype=np.intp)
-            speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
-            window = HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS
-            clear = column_clearance_m(self.leg.trajectory, where, tau, window, others, speed)
-            ok = clear >= self.show.limits.min_separation_m
             self.record.alerts.append(
                 Alert(
                     "bubble_left",
-                    f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; "
-                    + ("PX4 Hold, then straight down" if ok else "PX4 Hold; the show aborts clear of it"),
+                    f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; PX4 Hold",
                     t,
                     sysid,
                 )
             )
-            self.held[k] = where
-            self._spawn(self._hold_then_land(k) if ok else self._hold_and_abort(k))
+            self._spawn(self.sessions[k].action.hold())
+        if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's
+            self._event(t, f"{len(tripped)} drones left their bubbles at once; the show aborts clear of them")
+            self._spawn(self.abort_to_ground())
+        else:
+            for sysid in tripped:
+                self._spawn(self._bring_down_held(next(k for k, s in enumerate(self.sessions) if s.sysid == sysid), t))
 
-    async def _hold_then_land(self, k: int) -> None:
-        await self.sessions[k].action.hold()
-        await asyncio.sleep(HOLD_STOP_S)
-        await self.sessions[k].action.land()
-
-    async def _hold_and_abort(self, k: int) -> None:
-        await self.sessions[k].action.hold()
-        await self.abort_to_ground()
+    async def _bring_down_held(self, k: int, t: float) -> None:
+        """A drone held off its plan comes straight down if nobody's remaining plan comes near the
+        column below it (checked off the event loop), or else the show aborts clear of it."""
+        where, tau = self.held[k], self.leg.state(t)[0]
+        others = np.array(sorted(self.slot.values()), dtype=np.intp)
+        speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
+        window = HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS
+        clear = await asyncio.get_running_loop().run_in_executor(
+            None, column_clearance_m, self.leg.trajectory, where, tau, window, others, speed
+        )
+        sysid = self.sessions[k].sysid
+        if clear >= self.show.limits.min_separation_m:
+            self._event(t, f"drone {sysid}: held off its plan; its column is clear ({clear:.2f} m): straight down")
+            await asyncio.sleep(HOLD_STOP_S)
+            await self.sessions[k].action.land()
+        else:
+            self._event(t, f"drone {sysid}: held off its plan, {clear:.2f} m from others' plans below; the show aborts")
+            await self.abort_to_ground()
 
     def _watch_fence(self, t: float, heard: list[int], flown_m: np.ndarray) -> None:
         """The predictive layer: a drone whose stopping point nears the fence is stopped by PX4's
@@ -622,6 +632,10 @@ class Fleet:
         way down (``planner.descent``) to the ground slots; the stream ends when all are down and
         ``finish`` disarms them. If no certified way is found the drones stay paused, at rest and
         apart on the plan, and the event says so. False if already on the way down."""
+        async with self._aborting:  # one way down, however many ask for it at once
+            return await self._abort_to_ground()
+
+    async def _abort_to_ground(self) -> bool:
         if self.t0 is None or self.leg.kind == "abort":
             return False
         await self.pause()
