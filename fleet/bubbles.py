@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 #: drones (about 0.3 m across) with room to spare.
 HARD_CLEARANCE_M = 0.8
 #: Outside the bubble this long (s) before a drone is taken out: a gust is not a failure.
-GRACE_S = 0.5
+GRACE_S = 0.3
 
 
 def bubble_radius_m(certified_min_m: float, clearance_m: float = HARD_CLEARANCE_M) -> float:
