@@ -468,25 +468,27 @@ class Fleet:
             return  # a way down is certified from where the drones stopped, with its own margins
         tripped = self.bubbles.check(t, errors)
         for sysid in tripped:
-            k = next(k for k, s in enumerate(self.sessions) if s.sysid == sysid)
-            self.held[k] = self._last_seen_m([k])[0]
-            self.slot.pop(k, None)
-            self.leaving.pop(k, None)
-            self.record.alerts.append(
-                Alert(
-                    "bubble_left",
-                    f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; PX4 Hold",
-                    t,
-                    sysid,
-                )
-            )
-            self._spawn(self.sessions[k].action.hold())
+            detail = f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; PX4 Hold"
+            self.record.alerts.append(Alert("bubble_left", detail, t, sysid))
+            self._hold_out(self._index(sysid))
         if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's
             self._event(t, f"{len(tripped)} drones left their bubbles at once; the show aborts clear of them")
             self._spawn(self.abort_to_ground())
         else:
             for sysid in tripped:
-                self._spawn(self._bring_down_held(next(k for k, s in enumerate(self.sessions) if s.sysid == sysid), t))
+                self._spawn(self._bring_down_held(self._index(sysid), t))
+
+    def _index(self, sysid: int) -> int:
+        """The session index of a connected drone."""
+        return self.sessions.index(self._session(sysid))
+
+    def _hold_out(self, k: int) -> None:
+        """Take a drone out of the show where it is: PX4's own Hold, no more setpoints, and its
+        position kept as an obstacle any way down keeps clear of."""
+        self.held[k] = self._last_seen_m([k])[0]
+        self.slot.pop(k, None)
+        self.leaving.pop(k, None)
+        self._spawn(self.sessions[k].action.hold())
 
     async def _bring_down_held(self, k: int, t: float) -> None:
         """A drone held off its plan comes straight down if nobody's remaining plan comes near the
@@ -530,10 +532,7 @@ class Fleet:
             self._spawn(self.abort_to_ground())
             return
         for sysid, _ in breaches:
-            k = next(k for k, s in enumerate(self.sessions) if s.sysid == sysid)
-            self.leaving.pop(k, None)
-            self.slot.pop(k, None)
-            self._spawn(self.sessions[k].action.hold())
+            self._hold_out(self._index(sysid))
 
     def _spawn(self, coro) -> None:
         """Run ``coro`` beside the streaming loop (kept until done, so it is not collected)."""
@@ -748,8 +747,8 @@ class Fleet:
         behind it; the stream lands it for good once down. If no clear way is found it stays on
         its plan (False, and the event says why). Before the show or on a way down it lands
         where it is."""
-        s = self._session(sysid)
-        k = self.sessions.index(s)
+        k = self._index(sysid)
+        s = self.sessions[k]
         leg, t = self.leg, self.clock.elapsed() if self.t0 is not None else 0.0
         if k in self.leaving:
             return True
