@@ -45,6 +45,8 @@ NEXT_STEP = {"waiting": "connect", "connected": "preflight", "ready": "start"}
 MAX_SOCKET_PATH = 100
 
 Event = Alert | PhaseChange | Note
+#: The reply to a line past the limit (the connection then closes).
+TOO_LONG = encode({"id": None, "ok": False, "error": f"line longer than {MAX_LINE_BYTES} bytes"})
 
 
 class FleetService:
@@ -223,17 +225,12 @@ class FleetService:
                 try:
                     line = await reader.readuntil(b"\n")
                 except asyncio.LimitOverrunError:
-                    self._send(
-                        writer, encode({"id": None, "ok": False, "error": f"line longer than {MAX_LINE_BYTES} bytes"})
-                    )
-                    break  # the rest of that line cannot be told from the next request
+                    line = None
                 except asyncio.IncompleteReadError:
                     break  # the client went away
-                if len(line) > MAX_LINE_BYTES:
-                    self._send(
-                        writer, encode({"id": None, "ok": False, "error": f"line longer than {MAX_LINE_BYTES} bytes"})
-                    )
-                    break
+                if line is None or len(line) > MAX_LINE_BYTES:
+                    self._send(writer, TOO_LONG)
+                    break  # the rest of that line cannot be told from the next request
                 if line.strip():
                     self._send(writer, await self._answer(line, writer))
         except (ConnectionError, OSError):
