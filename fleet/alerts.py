@@ -16,6 +16,10 @@ SEVERITY = {
     "armed_at_end": "critical",
     "bubble_left": "critical",
     "fence_predicted": "critical",
+    "task_failed": "critical",
+    "spare_sent": "warning",
+    "spare_joined": "warning",
+    "hole_open": "critical",
 }
 
 

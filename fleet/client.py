@@ -138,5 +138,9 @@ class FleetClient:
     async def land(self, sysid: int) -> bool:
         return (await self.request("land", sysid=sysid))["done"]
 
+    async def swap(self, sysid: int) -> bool:
+        """The drone leaves on its way out and a spare takes its slot (False: it cannot leave)."""
+        return (await self.request("swap", sysid=sysid))["done"]
+
     async def kill(self, sysid: int, confirm: bool = False) -> bool:
         return (await self.request("kill", sysid=sysid, confirm=confirm))["done"]

@@ -40,6 +40,7 @@ COMMANDS: dict[str, dict[str, type]] = {
     "abort": {},
     "hold": {},
     "land": {"sysid": int},
+    "swap": {"sysid": int},
     "kill": {"sysid": int, "confirm": bool},
 }
 

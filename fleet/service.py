@@ -282,6 +282,8 @@ class FleetService:
             return {"done": True}
         if cmd == "land":
             return {"done": (await fleet.land_one(args["sysid"])) is not False}
+        if cmd == "swap":
+            return {"done": await fleet.swap(args["sysid"])}
         if cmd == "kill":
             await fleet.kill_one(args["sysid"], confirm=args.get("confirm", False))
             return {"done": True}

@@ -240,6 +240,10 @@ class ShardedFleet:
     async def land_one(self, sysid: int) -> None:
         await self._worker_of(sysid).request("land_one", sysid)
 
+    async def swap(self, sysid: int) -> bool:
+        """Spares refill holes in their own worker's share of the fleet (not across workers yet)."""
+        return await self._worker_of(sysid).request("swap", sysid)
+
     async def kill_one(self, sysid: int, confirm: bool = False) -> None:
         if not confirm:
             raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
@@ -354,6 +358,9 @@ class _Serve:
 
     async def do_land_one(self, sysid: int) -> None:
         await self.fleet.land_one(sysid)
+
+    async def do_swap(self, sysid: int) -> bool:
+        return await self.fleet.swap(sysid)
 
     async def do_kill_one(self, sysid: int) -> None:
         await self.fleet.kill_one(sysid, confirm=True)

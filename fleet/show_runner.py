@@ -12,8 +12,10 @@ from __future__ import annotations
 import asyncio
 import gc
 import time
+import traceback
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -30,9 +32,11 @@ from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local, local_to_latlon
+from planner.insertion import Way, choose_spares, plan_insertion
 from planner.leaving import column_clearance_m, plan_exit
 from planner.sampling import min_spacing
 from planner.show import Show
+from planner.trajectory import HoldStage, Trajectory
 
 SLOT_TOLERANCE_M = 1.5
 LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
@@ -44,7 +48,11 @@ DEVIATION_ALERT_M = 2.0
 HOLD_STOP_S = 1.5
 LAND_SPEED_MPS = 0.7
 LED_MIN_CHANGE = 6  # colour levels
+NEVER_LIT = np.full(3, -100)  # the last colour sent to a drone before any: every colour differs
 START_LEAD_S = 2.0
+#: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
+SPARE_LEAD_S = 4.0
+ABORT_RETRY_S = 1.0
 AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
 #: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
 #: last setpoint is held at most this long for the slow ones before LAND.
@@ -86,6 +94,12 @@ def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> 
     return slot_of, problems
 
 
+def _widened(rows: np.ndarray, width: int) -> np.ndarray:
+    """(T, R, 3) record rows padded with NaN to ``width`` rows."""
+    pad = np.full((rows.shape[0], width - rows.shape[1], 3), np.nan)
+    return np.concatenate([rows, pad], axis=1)
+
+
 @dataclass(frozen=True)
 class DroneState:
     """One row of the fleet snapshot the GCS shows."""
@@ -100,6 +114,9 @@ class DroneState:
     link_age_s: float
     led_rgb: tuple[int, int, int]
     tracking_error_m: float
+    #: In the show ("show", at ``slot``), "spare", "joining" or "leaving" its slot, "held" off its
+    #: plan (PX4 Hold), "lost" (no link) or "out" (landed, or never flew).
+    role: str = "show"
 
 
 @dataclass
@@ -126,10 +143,11 @@ class FlightRecord:
         records = [r for r in records if r.t_s] or records[:1]
         base = records[0]
         out = FlightRecord(list(base.t_s), list(base.planned_m))
-        flown = np.stack(base.flown_m) if base.flown_m else np.empty((0, 0, 3))
+        width = max((len(r.flown_m[0]) for r in records if r.flown_m), default=0)  # spares' rows differ
+        flown = _widened(np.stack(base.flown_m), width) if base.flown_m else np.empty((0, 0, 3))
         t = np.asarray(base.t_s)
         for r in records[1:]:
-            tr, fr = np.asarray(r.t_s), np.stack(r.flown_m)
+            tr, fr = np.asarray(r.t_s), _widened(np.stack(r.flown_m), width)
             k = np.clip(np.searchsorted(tr, t), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(t), int)
             lo = np.maximum(k - 1, 0)
             w = np.clip((t - tr[lo]) / np.maximum(tr[k] - tr[lo], 1e-9), 0.0, 1.0)[:, None, None]
@@ -138,6 +156,7 @@ class FlightRecord:
             other[outside] = np.nan
             flown = np.where(np.isnan(flown), other, flown)
         out.flown_m = list(flown)
+        out.planned_m = list(_widened(np.stack(out.planned_m), width)) if out.planned_m else []
         for r in records:
             out.send_times.update(r.send_times)
             out.start_skew_s.update(r.start_skew_s)
@@ -176,7 +195,15 @@ class Fleet:
         self.record = FlightRecord()
         self.clock = ShowClock()
         self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
-        self.leaving: dict[int, Leg] = {}  # session index -> its certified way out of the show
+        #: session index -> its own certified way, off the shared leg: out of the show, or a spare's in
+        self.ways: dict[int, Leg] = {}
+        self.row: dict[int, int] = {}  # session index -> its row in the flight record
+        self.spares: list[int] = []  # session indices of spares standing by on the ground
+        self.auto_swap = True  # a drone taken out mid-show is replaced by a spare, if one can be
+        self._swapping = asyncio.Lock()
+        self._spent: set[int] = set()  # spares that failed to take off
+        self._told: set[int] = set()  # holes the operator has been told stay empty
+        self._refused = False  # the last way down asked for was refused
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
         self.mavsdk: Mavsdk | None = None
@@ -289,10 +316,13 @@ class Fleet:
         return np.column_stack([local.reshape(-1, 2), np.zeros(len(latlon))])
 
     def take_slots(self, slot_of: dict[int, int], origins: np.ndarray) -> None:
-        """Fly session k from show slot ``slot_of[k]``; ``origins[k]``: its local frame's origin."""
+        """Fly session k from show slot ``slot_of[k]``; ``origins[k]``: its local frame's origin.
+        The others are spares: each gets a row in the record after the show's slots."""
         self.slot = dict(slot_of)
-        self.origin_show_m = {k: origins[k] for k in slot_of}
-        self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.slot.items()}
+        self.origin_show_m = {k: origins[k] for k in range(len(origins))}
+        self.spares = [k for k in range(len(origins)) if k not in slot_of]
+        self.row = {**self.slot, **{k: self.show.drones + n for n, k in enumerate(self.spares)}}
+        self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.row.items()}
 
     # --- flying ---------------------------------------------------------------------------------
 
@@ -308,12 +338,12 @@ class Fleet:
         """What these drones (session indices) fly at clock time ``t``, in the show frame: the
         leg, or each one's own way out."""
         pos, vel, acc = (np.empty((len(drones), 3)) for _ in range(3))
-        staying = [n for n, k in enumerate(drones) if k not in self.leaving]
+        staying = [n for n, k in enumerate(drones) if k not in self.ways]
         if staying:
             pos[staying], vel[staying], acc[staying] = self.leg.kinematics(t, [self.slot[drones[n]] for n in staying])
         for n, k in enumerate(drones):  # the few leaving the show fly their own way out
-            if k in self.leaving:
-                p, v, a = self.leaving[k].kinematics(t, [self.slot[k]])
+            if k in self.ways:
+                p, v, a = self.ways[k].kinematics(t, [self.slot[k]])
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
         return pos, vel, acc
 
@@ -350,7 +380,7 @@ class Fleet:
 
     async def _ticks(self) -> None:
         period = 1.0 / self.rate_hz
-        last_led = {k: np.full(3, -100) for k in self.slot}
+        last_led = {}
         started = set()
         status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
@@ -365,6 +395,7 @@ class Fleet:
                 settle_until = settle_until or now + SETTLE_S
                 if now >= settle_until or self._all_down():
                     break
+            self._hand_over(t)
             # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
             pos, vel, acc = self._local_setpoints(flying, t)
@@ -376,12 +407,12 @@ class Fleet:
                     started.add(k)
                     self.record.start_skew_s[s.sysid] = now - self.t0
             colors = self.leg.colors_at(t, self.show.lights)
-            if self.leaving:
+            if self.ways:
                 colors = colors.copy()
-                colors[[self.slot[k] for k in self.leaving]] = 0  # a drone leaving the show goes dark
+                colors[[self.slot[k] for k in self.ways]] = 0  # a drone leaving the show goes dark
             for k in flying:
-                c = colors[self.slot[k]].astype(int)
-                if np.abs(c - last_led[k]).max() >= LED_MIN_CHANGE or (c != last_led[k]).any() and tick % 10 == 0:
+                c, last = colors[self.slot[k]].astype(int), last_led.get(k, NEVER_LIT)
+                if np.abs(c - last).max() >= LED_MIN_CHANGE or (c != last).any() and tick % 10 == 0:
                     last_led[k] = c
                     self.sessions[k].led_now(c)
                     self.leds[self.sessions[k].sysid] = tuple(int(x) for x in c)
@@ -392,7 +423,7 @@ class Fleet:
                     self._check_status(flying, t)
             if now >= self.t0:
                 await self._observe(list(self.slot), t)
-                if self.leaving:
+                if self.ways:
                     await self._land_the_left(t)
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
@@ -408,20 +439,18 @@ class Fleet:
                 return False
         return True
 
-    def _planned(self, t: float) -> np.ndarray:
-        """Where the leg puts every show slot now (N, 3; NaN for slots it does not fly)."""
-        planned = np.full((self.show.drones, 3), np.nan)
-        slots = list(range(self.show.drones)) if self.leg.slot_rows is None else self.leg.slot_rows.tolist()
-        planned[slots] = self.leg.positions(t, slots)
-        for k, leg in self.leaving.items():
-            planned[self.slot[k]] = leg.positions(t, [self.slot[k]])[0]
-        return planned
-
     async def _observe(self, flying: list[int], t: float) -> None:
-        planned = self._planned(t)
+        """The record's row for every drone flying (planned and flown, show frame) and the checks
+        on them: link, tracking, bubbles, fence."""
+        held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
+        if held:  # the column kept clear below a held drone is from where it is now
+            self.held.update(zip(held, self._last_seen_m(held)))
+        planned = np.full((len(self.row), 3), np.nan)
         flown = np.full_like(planned, np.nan)
-        heard = []
-        for k in flying:
+        pos, vel, _ = self.planned_kinematics(flying, t)
+        planned[[self.row[k] for k in flying]] = pos
+        heard, at = [], []
+        for n, k in enumerate(flying):
             s = self.sessions[k]
             age = s.link_age_s()
             if age > LINK_ALERT_S:
@@ -431,21 +460,23 @@ class Fleet:
                     self.record.alerts.append(
                         Alert("link_lost", f"link lost ({age:.1f} s without telemetry)", t, s.sysid)
                     )
+                    self._spawn(self.refill())
                 continue
             if s.sysid in self.lost:
                 self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))
             heard.append(k)
+            at.append(n)
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
-            slots = [self.slot[k] for k in heard]
-            flown[slots] = self._last_seen_m(heard)
+            rows = [self.row[k] for k in heard]
+            flown[rows] = self._last_seen_m(heard)
             aloft = {}
-            low = np.minimum(flown[slots, 2], planned[slots, 2]) < AIRBORNE_M
+            low = np.minimum(flown[rows, 2], planned[rows, 2]) < AIRBORNE_M
             # The bubble compares where a drone said it was with where its plan was then: telemetry
             # is up to a few tens of ms old, 0.1-0.3 m at show speeds.
             ages = np.array([self.sessions[k].link_age_s() for k in heard])
-            then = planned[slots] - self.planned_kinematics(heard, t)[1] * ages[:, None]
-            off = np.linalg.norm(flown[slots] - then, axis=1).tolist()
-            for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[slots] - planned[slots], axis=1).tolist())):
+            then = pos[at] - vel[at] * ages[:, None]
+            off = np.linalg.norm(flown[rows] - then, axis=1).tolist()
+            for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[rows] - planned[rows], axis=1).tolist())):
                 sysid = self.sessions[k].sysid
                 self.errors[sysid] = error
                 if not low[n]:  # lifting off late or touching down is no danger to anyone: bubbles aloft only
@@ -454,7 +485,7 @@ class Fleet:
                     self.deviating.add(sysid)
                     self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
             self._watch_bubbles(t, aloft)
-            self._watch_fence(t, heard, flown[slots])
+            self._watch_fence(t, heard, flown[rows])
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
@@ -487,8 +518,9 @@ class Fleet:
         position kept as an obstacle any way down keeps clear of."""
         self.held[k] = self._last_seen_m([k])[0]
         self.slot.pop(k, None)
-        self.leaving.pop(k, None)
+        self.ways.pop(k, None)
         self._spawn(self.sessions[k].action.hold())
+        self._spawn(self.refill())
 
     async def _bring_down_held(self, k: int, t: float) -> None:
         """A drone held off its plan comes straight down if nobody's remaining plan comes near the
@@ -538,7 +570,17 @@ class Fleet:
         """Run ``coro`` beside the streaming loop (kept until done, so it is not collected)."""
         task = asyncio.get_running_loop().create_task(coro)
         self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+        task.add_done_callback(self._done)
+
+    def _done(self, task: asyncio.Task) -> None:
+        """A task beside the stream ended: one that failed is an alert (the stream flies on)."""
+        self._tasks.discard(task)
+        if not task.cancelled() and (exc := task.exception()) is not None:
+            name = task.get_coro().__qualname__.rsplit(".", 1)[-1].strip("_").replace("_", " ")
+            self.record.alerts.append(
+                Alert("task_failed", f"{name} failed: {exc!r}", self.clock.elapsed() if self.t0 is not None else None)
+            )
+            traceback.print_exception(exc)
 
     def _check_status(self, flying: list[int], t: float) -> None:
         """Alerts from the status: a battery low for a show, and a drone that left OFFBOARD (a
@@ -573,7 +615,7 @@ class Fleet:
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions]).reshape(-1, 3)
         origins = np.array([self.origin_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
         out = []
-        for s, pos in zip(self.sessions, (ned_to_show(ned, h) + origins).tolist()):
+        for k, (s, pos) in enumerate(zip(self.sessions, (ned_to_show(ned, h) + origins).tolist())):
             t = s.telemetry
             out.append(
                 DroneState(
@@ -587,9 +629,23 @@ class Fleet:
                     s.link_age_s(),
                     self.leds.get(s.sysid, (0, 0, 0)),
                     self.errors.get(s.sysid, float("nan")),
+                    self._role(k),
                 )
             )
         return out
+
+    def _role(self, k: int) -> str:
+        if k in self.ways:
+            return "joining" if self.ways[k].kind == "join" else "leaving"
+        if self.sessions[k].sysid in self.lost:
+            return "lost"
+        if k in self.slot:
+            return "show"
+        if k in self.held:
+            return "held"
+        if not self.row or (k in self.spares and k not in self._spent):
+            return "spare"  # (before the slots are taken, every drone stands by)
+        return "out"
 
     async def land_all(self) -> None:
         """Land every drone heard from where it is (the show's own end is already on the ground
@@ -646,6 +702,11 @@ class Fleet:
         # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
         # and those held off their plan, are obstacles, their columns kept clear.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
+        if not descending:  # every drone left is held off its plan, lost or on its way out
+            self._event(t, "abort: no drone left on the plan; those held off it come straight down")
+            for k in list(self.held):
+                self._spawn(self._bring_down_held(k, t))
+            return False
         lost_m = np.vstack([self._last_seen_m(sorted(lost)), *self.held.values()]).reshape(-1, 3)
         started = time.perf_counter()
         try:
@@ -653,11 +714,22 @@ class Fleet:
                 None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m
             )
         except SeparationError as exc:
-            self._event(t, f"abort: no certified way down ({exc}); holding on the plan")
+            if not self._refused:  # said once; tried again as the drones in the way move
+                self._refused = True
+                self._event(t, f"abort: no certified way down ({exc}); holding on the plan, trying again")
+                self._spawn(self._retry_abort())
             return False
+        self._refused = False
         self.fly_leg(change[0])
         self._event(t, f"{change[1]} (planned in {time.perf_counter() - started:.2f} s)")
         return True
+
+    async def _retry_abort(self) -> None:
+        """A refused way down is planned again every ABORT_RETRY_S while the drones hold on the
+        plan: a held drone landing, or a lost one heard again, may clear the way."""
+        while self._refused and self.leg.kind == "show" and not self._abort.is_set():
+            await asyncio.sleep(ABORT_RETRY_S)
+            await self.abort_to_ground()
 
     def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:
         """Before a way down (the leg paused): a way out on show time stops with everyone, so one
@@ -666,11 +738,15 @@ class Fleet:
         a way out on the clock (asked while paused), which go on, and the drones called off."""
         stop_t = ways_out.stop_time(self.leg)
         stop_tau = self.leg.state(stop_t)[0]
-        called_off = [k for k, leaving in self.leaving.items() if leaving.tau_offset_s > stop_tau]
-        for k in called_off:
-            del self.leaving[k]
-        exiting = {self.slot[k]: leg for k, leg in self.leaving.items() if leg.tau_offset_s > 0}
-        on_clock = {self.slot[k] for k, leg in self.leaving.items() if leg.tau_offset_s == 0}
+        called_off = []
+        for k in [k for k, way in self.ways.items() if way.tau_offset_s > stop_tau]:
+            if self.ways.pop(k).kind == "join":  # a spare not yet off the ground stays there
+                self.slot.pop(k)
+                self._spawn(self.sessions[k].action.land())
+            else:
+                called_off.append(k)
+        exiting = {self.slot[k]: leg for k, leg in self.ways.items() if leg.tau_offset_s > 0}
+        on_clock = {self.slot[k] for k, leg in self.ways.items() if leg.tau_offset_s == 0}
         stops = {j: leg.positions(stop_t, [j])[0] for j, leg in exiting.items()}
         return stops, on_clock, [self.sessions[k].sysid for k in called_off]
 
@@ -678,11 +754,12 @@ class Fleet:
         """Fly ``leg`` from now on: ways out on show time take its warp (a pause or resume), and
         on a way down those its slots include come down from where their way out stopped."""
         self.leg = leg
-        for k, leaving in list(self.leaving.items()):
+        for k, leaving in list(self.ways.items()):
             if leaving.tau_offset_s > 0 and leg.kind == "show":
-                self.leaving[k] = replace(leaving, start_s=leg.start_s, warp=leg.warp, previous=leg)
-            elif leaving.kind == "leave" and leaving.tau_offset_s > 0 and leg.kind == "abort":
-                self.leaving[k] = replace(leg, previous=leaving)
+                previous = leg if leaving.kind == "leave" else leaving.previous
+                self.ways[k] = replace(leaving, start_s=leg.start_s, warp=leg.warp, previous=previous)
+            elif leaving.kind in ("leave", "join") and leaving.tau_offset_s > 0 and leg.kind == "abort":
+                self.ways[k] = replace(leg, previous=leaving)
 
     def _last_seen_m(self, drones: list[int]) -> np.ndarray:
         """Where these drones last reported being (show frame): (len(drones), 3)."""
@@ -750,7 +827,7 @@ class Fleet:
         k = self._index(sysid)
         s = self.sessions[k]
         leg, t = self.leg, self.clock.elapsed() if self.t0 is not None else 0.0
-        if k in self.leaving:
+        if k in self.ways:
             return True
         if self.t0 is None or leg.kind != "show" or k not in self.slot:
             self.slot.pop(k, None)
@@ -768,9 +845,9 @@ class Fleet:
         at = leg.warp.time_at(out.leave_tau_s)
         begin = t if rate == 0.0 or at is None else leg.start_s + at
         if rate == 0.0:  # paused: it leaves now, on the clock
-            self.leaving[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
+            self.ways[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
         else:  # on the show's own clock: a pause or resume slows its way out with everyone's
-            self.leaving[k] = Leg(
+            self.ways[k] = Leg(
                 out.trajectory,
                 leg.start_s,
                 leg.warp,
@@ -787,11 +864,135 @@ class Fleet:
         return True
 
     async def _land_the_left(self, t: float) -> None:
-        """Drones whose way out has ended stand on the ground: land (disarm) them, out of the show."""
-        for k in [k for k, leg in self.leaving.items() if leg.ended(t, hold_s=0.5)]:
-            del self.leaving[k]
+        """Drones whose way out has ended stand on the ground: land (disarm) them, out of the show;
+        the hole each leaves is refilled."""
+        done = [k for k, leg in self.ways.items() if leg.kind != "join" and leg.ended(t, hold_s=0.5)]
+        for k in done:
+            del self.ways[k]
             self.slot.pop(k, None)
             await self.sessions[k].action.land()
+        if done:
+            self._spawn(self.refill())
+
+    # --- spares: a drone taken out mid-show is replaced on a certified way in ----------------------
+
+    def _holes(self) -> list[int]:
+        """Show slots nobody flies in good standing: their drone held, landed or lost."""
+        flown = {j for k, j in self.slot.items() if self.sessions[k].sysid not in self.lost}
+        return [j for j in range(self.show.drones) if j not in flown]
+
+    def _idle_spares(self) -> list[int]:
+        """Spares standing by, heard from, on the ground, with a battery for a show."""
+        return [
+            k
+            for k in self.spares
+            if k not in self.slot
+            and k not in self.held
+            and k not in self._spent
+            and self.sessions[k].link_age_s() <= LINK_ALERT_S
+            and -self.sessions[k].telemetry.pos_ned_m[2] < AIRBORNE_M
+            and self.sessions[k].telemetry.battery_pct >= MIN_BATTERY_PCT
+        ]
+
+    async def swap(self, sysid: int) -> bool:
+        """The operator's swap: the drone leaves on its certified way out, and a spare takes its
+        slot once it is out. False if it cannot leave (the event says why)."""
+        if self.sessions[self._index(sysid)].sysid in self.lost:
+            self._spawn(self.refill(force=True))
+            return True
+        return await self.land_one(sysid)
+
+    async def refill(self, force: bool = False) -> int:
+        """Send spares to the holes: the optimal choice of spare for each (time to get there),
+        each way in certified against everyone's plan, the ways already flown off it and the
+        columns of drones out of control; a hole whose drone is lost is taken over, the lost
+        drone's column kept clear. Holes that stay are told once with why. Returns spares sent."""
+        async with self._swapping:
+            if not self.spares or not (self.auto_swap or force) or self.t0 is None or self.leg.kind != "show":
+                return 0
+            t = self.clock.elapsed()
+            tau, rate, _ = self.leg.state(t)
+            holes = self._holes()
+            if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs
+                return 0
+            idle = self._idle_spares()
+            spots = self._last_seen_m(idle)
+            choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
+            for j in holes:
+                if j not in choice:
+                    self._tell_hole(t, j, "no spare left")
+            sent = 0
+            for j, r in sorted(choice.items()):
+                sent += await self._send_spare(idle[r], spots[r], j, t)
+            return sent
+
+    async def _send_spare(self, k: int, spot_m: np.ndarray, slot: int, t: float) -> bool:
+        s, limits = self.sessions[k], self.show.limits
+        tau = self.leg.state(t)[0]
+        lead = max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
+        lost_here = [q for q, j in self.slot.items() if j == slot]  # the hole's lost drone, if any
+        lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
+        columns = [*self.held.values(), *self._last_seen_m(lost)]
+        ways = tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0)
+        others = np.array([j for j in range(self.show.drones) if j != slot])
+        speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+        args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
+        started = time.perf_counter()
+        try:
+            ins = await asyncio.get_running_loop().run_in_executor(
+                None, partial(plan_insertion, *args, ways=ways, columns_m=np.array(columns).reshape(-1, 3))
+            )
+        except SeparationError as exc:
+            self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
+            return False
+        now_tau, rate, _ = self.leg.state(self.clock.elapsed())
+        if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - s.spoolup_s - 0.5:
+            self._tell_hole(t, slot, f"spare {s.sysid}: the show moved on while its way in was planned")
+            return False
+        for q in lost_here:  # the lost drone is out of the show: its column is kept clear from now on
+            self.held[q] = self._last_seen_m([q])[0]
+            self.slot.pop(q)
+        waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
+        leg = self.leg
+        self.ways[k] = Leg(
+            ins.trajectory, leg.start_s, leg.warp, slot_rows=np.array([slot]), kind="join",
+            previous=waiting, tau_offset_s=ins.depart_tau_s,
+        )  # fmt: skip
+        self.slot[k] = slot
+        self._told.discard(slot)
+        detail = (
+            f"spare for slot {slot + 1}: way in certified {ins.min_distance_m:.2f} m from everyone "
+            f"(planned in {time.perf_counter() - started:.2f} s), joins at show time {ins.join_tau_s:.1f} s"
+        )
+        self.record.alerts.append(Alert("spare_sent", detail, t, s.sysid))
+        try:
+            pos, vel, acc = self._local_setpoints([k], self.clock.elapsed())
+            await s.setpoint(pos[0], vel[0], acc[0])
+            await s.action.arm()
+            await s.offboard.start()
+        except Exception as exc:  # MAVSDK's ActionError, OffboardError: the spare stays down
+            self.ways.pop(k, None)
+            self.slot.pop(k, None)
+            self._spent.add(k)
+            self._spawn(s.action.land())
+            self._tell_hole(t, slot, f"spare {s.sysid} could not take off ({exc})")
+            return False
+        return True
+
+    def _tell_hole(self, t: float, slot: int, why: str) -> None:
+        """A hole that stays, told once until a spare is sent to it."""
+        if slot not in self._told:
+            self._told.add(slot)
+            self.record.alerts.append(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
+
+    def _hand_over(self, t: float) -> None:
+        """A spare at its join time flies the hole's own path from now on, lights and all."""
+        for k, w in list(self.ways.items()):
+            if w.kind == "join" and w.state(t)[0] >= w.trajectory.duration_s:
+                del self.ways[k]
+                self.record.alerts.append(
+                    Alert("spare_joined", f"joined slot {self.slot[k] + 1}", t, self.sessions[k].sysid)
+                )
 
     async def kill_one(self, sysid: int, confirm: bool = False) -> None:
         """Cut one drone's motors (it falls): only with ``confirm``, and it leaves the show."""

@@ -17,3 +17,16 @@ def ground_grid(
     x = (k % cols - (cols - 1) / 2) * spacing_m + center_m[0]
     y = (k // cols - (rows - 1) / 2) * spacing_m + center_m[1]
     return np.column_stack([x, y, np.zeros(drones)])
+
+
+def spare_spots(slots_m: np.ndarray, count: int) -> np.ndarray:
+    """Where ground spares stand (count, 3): a column two grid steps beside the grid (-x, clear of
+    the ways out, which go +y, and of the ring a way down may use, one step out), a step apart."""
+    if count == 0:
+        return np.empty((0, 3))
+    xy = np.asarray(slots_m, float)[:, :2]
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9 if len(xy) > 1 else None
+    step = float(gaps.min()) if gaps is not None else 3.0
+    x = xy[:, 0].min() - 2 * step
+    y = xy[:, 1].min() + step * np.arange(count)
+    return np.column_stack([np.full(count, x), y, np.zeros(count)])

@@ -13,6 +13,7 @@ from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
+from planner.sampling import min_spacing
 from planner.show import plan_show
 from planner.spec import load_spec
 
@@ -522,3 +523,67 @@ def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits,
         assert v.fence_breached and mode == "LAND"
         assert worst.min() > -3.0  # caught at the boundary
     assert np.isfinite(flown).any()
+
+
+def test_an_abort_with_nobody_left_on_the_plan_says_so_and_a_failed_safety_task_is_an_alert(digits):
+    """Every drone held off its plan (say, all left their bubbles on a starved machine): there is
+    no way down to plan, and the abort must say so rather than fail; and a task beside the stream
+    that fails is an alert, never a silent "exception was never retrieved"."""
+
+    async def body():
+        fleet = Fleet(digits, [])
+        fleet.clock.start_in(-10.0)
+        assert not await fleet.abort_to_ground()
+
+        async def broken():
+            raise ValueError("no identity")
+
+        fleet._spawn(broken())
+        await asyncio.sleep(0.01)
+        return fleet.record
+
+    record = asyncio.run(body())
+    assert any("no drone left on the plan" in e for e in record.events)
+    assert [(a.kind, a.severity) for a in record.alerts] == [("task_failed", "critical")]
+    assert "broken failed: ValueError('no identity')" in record.alerts[0].detail
+
+
+@pytest.mark.slow
+def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_whole_again(digits):
+    """Two spares stand beside the grid. A motor fails in the first hold; the drone falls out of
+    its bubble and is held (its column is clear: it comes down), the nearest spare is sent on a
+    certified way in, joins the hole's path and takes its lights, and at the next hold every
+    slot is flown again."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 13.0)  # the first hold: 12.7-14.7 s
+        sim.dyn.motor_ok[0, 0] = False  # slot 1's drone, waiting dark at the staging layer
+        await task
+        await fleet.finish()
+        return fleet.record
+
+    record, sim = run(digits, body, spares=2)
+    sent = [a for a in record.alerts if a.kind == "spare_sent"]
+    joined = [a for a in record.alerts if a.kind == "spare_joined"]
+    assert ("bubble_left", 1) in [(a.kind, a.sysid) for a in record.alerts], record.alerts
+    assert len(sent) == 1 and [a.sysid for a in joined] == [sent[0].sysid] == [17], record.alerts  # the nearer
+    assert joined[0].t_s - sent[0].t_s < 20.0
+    # The formation is whole at the next hold: each slot's drone within 0.5 m of the plan there,
+    # the spare (its own row in the record) on the hole's.
+    t, planned, flown = np.asarray(record.t_s), np.stack(record.planned_m), np.stack(record.flown_m)
+    i, spare = int(np.argmin(np.abs(t - 33.2))), record.slot_of_drone[17]
+    rows = [*range(1, digits.drones), spare]
+    assert spare == digits.drones
+    assert np.linalg.norm(planned[i, rows] - flown[i, rows], axis=1).max() < 0.5
+    assert np.linalg.norm(flown[i, spare] - digits.trajectory.evaluate(33.2)[0]) < 0.5
+    # Its lights are the hole's from the join on (dark before).
+    log = {round(r.t_s, 1): r.led_rgb for r in sim.vehicles[16].log}
+    assert any(rgb != (0, 0, 0) for rgb in log.values())
+    # Nobody came near anyone else in the air, the spare included (the falling drone apart).
+    air = flown[:, 1:]
+    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
+    assert min(sep) >= 1.5
+    assert not sim.dyn.armed.any()

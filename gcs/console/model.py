@@ -51,7 +51,10 @@ def _problem(s: DroneState, flying: bool) -> str:
 
 
 def row_of(s: DroneState, flying: bool) -> Row:
-    role = f"slot {s.slot + 1}" if s.slot is not None else ("out" if flying else "spare")
+    if s.slot is not None:
+        role = f"slot {s.slot + 1}" if s.role == "show" else f"{s.role} {s.slot + 1}"
+    else:
+        role = s.role if s.role != "show" else ("out" if flying else "spare")
     return Row(
         s.sysid,
         role,

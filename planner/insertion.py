@@ -1,0 +1,243 @@
+"""A spare drone taking over a hole in the show, arriving on the hole's own path.
+
+The spare flies from where it waits (on the ground, or dark at the staging layer) to the hole's
+position, velocity and acceleration at a join time; from then on it flies the hole's trajectory,
+which is already certified. A spare on the ground first climbs straight up to the staging layer.
+The way over is Ruckig's jerk-limited state-to-state profile with a fixed duration, turned into
+exact per-drone cubics (Ruckig's profiles have constant jerk between switching times).
+
+Each candidate join time, earliest first, is checked in continuous time: at samples every
+``CHECK_DT_S`` with the most the pair can close between samples taken off the distance, against
+every other slot's plan, the hole's own path until its drone has left it, other drones' ways
+(a failed drone's exit, other insertions) and the columns below drones out of control.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ruckig import InputParameter, Result, Ruckig, RuckigError
+from ruckig import Trajectory as RuckigTrajectory
+
+from planner.assignment import assign
+from planner.errors import SeparationError
+from planner.limits import Limits
+from planner.trajectory import HoldStage, PolyStage, Trajectory
+from planner.transition import line
+
+CHECK_DT_S = 0.05
+#: Join times tried, this far apart, up to ``horizon_s`` after the spare could set off.
+JOIN_STEP_S = 0.25
+HORIZON_S = 60.0
+#: Lanes tried behind the rearmost point of anyone's plan, in separations.
+LANES = (2.0, 3.0)
+#: Ruckig's limits are per axis: these shares of the show's limits keep the norms within them.
+XY_SHARE, XYZ_SHARE = 1 / np.sqrt(2), 1 / np.sqrt(3)
+
+
+@dataclass(frozen=True)
+class Way:
+    """A drone's way that is not on the show's trajectory: ``trajectory`` (one drone) flown from
+    show time ``tau0_s``, standing at its start before and at its end after."""
+
+    tau0_s: float
+    trajectory: Trajectory
+
+    def at(self, tau_s: np.ndarray) -> np.ndarray:
+        """Positions at show times ``tau_s``: (T, 3)."""
+        local = np.clip(np.asarray(tau_s, float) - self.tau0_s, 0.0, self.trajectory.duration_s)
+        return _sample(self.trajectory, local)
+
+
+@dataclass(frozen=True)
+class Insertion:
+    slot: int  # the hole's row on the show trajectory
+    depart_tau_s: float  # show time the spare sets off from where it waits
+    join_tau_s: float  # show time it is on the hole's path, with its velocity and acceleration
+    trajectory: Trajectory  # one drone, from depart_tau_s to join_tau_s
+    min_distance_m: float  # certified lower bound against everyone else
+
+    @property
+    def way(self) -> Way:
+        return Way(self.depart_tau_s, self.trajectory)
+
+
+def plan_insertion(
+    show: Trajectory,
+    slot: int,
+    start_m: np.ndarray,
+    depart_tau_s: float,
+    others: np.ndarray,
+    limits: Limits,
+    speed_bound_mps: float,
+    lift_m: float,
+    hole_free_tau_s: float | None = None,
+    ways: tuple[Way, ...] = (),
+    columns_m: np.ndarray | None = None,
+    horizon_s: float = HORIZON_S,
+) -> Insertion:
+    """The earliest certified insertion of a spare standing at ``start_m`` into ``slot``, setting
+    off at show time ``depart_tau_s``. ``others`` are the slots flown by everyone else (their
+    speed bounded by ``speed_bound_mps``); the hole's own path is taken by its failed drone until
+    ``hole_free_tau_s``; ``ways`` are drones off the show's trajectory, ``columns_m`` the tops of
+    columns (down to the ground) kept clear. A spare below ``lift_m`` climbs to it first; it then
+    comes in straight, or (where that is not clear) by a lane behind everyone's plan, from which
+    it meets the hole head-on from behind. Raises SeparationError if no join time up to
+    ``horizon_s`` later passes."""
+    sep = limits.min_separation_m
+    start = np.asarray(start_m, float)
+    lifted = np.array([start[0], start[1], max(start[2], lift_m)])
+    end_tau = min(depart_tau_s + horizon_s, show.duration_s)
+    # Everything the candidates are checked against, sampled once on one grid of show times.
+    grid = np.arange(depart_tau_s, end_tau + CHECK_DT_S, CHECK_DT_S)
+    clear_of = _Obstacles(show, slot, others, grid, hole_free_tau_s, ways, columns_m)
+    rear = float(clear_of.others[..., 1].max(initial=lifted[1]))
+    my_speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+    margin = (my_speed + speed_bound_mps) * CHECK_DT_S / 2
+    best = -np.inf
+    for join in np.arange(depart_tau_s + JOIN_STEP_S, end_tau, JOIN_STEP_S):
+        hole_m = show.evaluate(float(join))[slot]
+        routes = [[lifted]]  # up to the staging layer and straight in; or by a lane behind everyone
+        for lane in LANES:
+            back = max(rear, hole_m[1]) + lane * sep
+            behind = np.array([hole_m[0], back, hole_m[2]])
+            routes += [[behind], [np.array([start[0], back, lifted[2]]), behind]]
+        for route in routes:
+            points = [start, *route]
+            moves = tuple(
+                line("spare moves", a[None], b[None], limits)
+                for a, b in zip(points, points[1:])
+                if np.linalg.norm(b - a) > 1e-6
+            )
+            approach = _approach(points[-1], show, slot, float(join), limits)
+            if approach is None:
+                break  # the hole moves too fast there to be met
+            slack = join - depart_tau_s - sum(m.duration_s for m in moves) - approach.duration_s
+            if slack < 0:
+                continue
+            wait = HoldStage("spare waits", points[-1][None], float(slack))
+            way = Trajectory((*moves, wait, approach))
+            n = int(round((join - depart_tau_s) / CHECK_DT_S)) + 1
+            me = _sample(way, np.minimum(grid[:n] - depart_tau_s, way.duration_s))
+            # After the join it flies the hole's path: that must keep clear of the ways still flown.
+            bound = min(clear_of.distance(me, 0) - margin, clear_of.hole_after(n - 1) - margin)
+            if bound >= sep:
+                return Insertion(slot, depart_tau_s, float(join), way, bound)
+            best = max(best, bound)
+    raise SeparationError(
+        f"no certified way in for slot {slot} within {horizon_s:g} s "
+        f"(closest {best:.2f} m to another drone, separation {sep:g} m)"
+        if np.isfinite(best)
+        else f"no way in for slot {slot} within {horizon_s:g} s the limits allow"
+    )
+
+
+class _Obstacles:
+    """Positions of everything a spare must keep clear of, on a grid of show times."""
+
+    def __init__(self, show, slot, others, grid, hole_free_tau_s, ways, columns_m) -> None:
+        self.grid = grid
+        taus = np.minimum(grid, show.duration_s)
+        self.others = np.stack([show.evaluate(t)[others] for t in taus]) if len(others) else np.empty((len(grid), 0, 3))
+        self.hole = np.stack([show.evaluate(t)[slot] for t in taus])
+        self.hole_taken = grid < (hole_free_tau_s if hole_free_tau_s is not None else -np.inf)
+        self.ways = np.stack([w.at(grid) for w in ways], axis=1) if ways else np.empty((len(grid), 0, 3))
+        self.columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
+
+    def distance(self, me: np.ndarray, first: int) -> float:
+        """Least distance from ``me`` (T, 3) at grid rows ``first``.. to every obstacle."""
+        rows = slice(first, first + len(me))
+        worst = np.inf
+        for them in (self.others[rows], self.ways[rows]):
+            if them.shape[1]:
+                worst = min(worst, float(np.linalg.norm(them - me[:, None], axis=2).min()))
+        taken = self.hole_taken[rows]
+        if taken.any():
+            worst = min(worst, float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()))
+        if len(self.columns):
+            horizontal = np.linalg.norm(me[:, None, :2] - self.columns[None, :, :2], axis=2)
+            above = np.maximum(me[:, None, 2] - self.columns[None, :, 2], 0.0)
+            worst = min(worst, float(np.hypot(horizontal, above).min()))
+        return worst
+
+    def hole_after(self, first: int) -> float:
+        """Least distance from the hole's path, from grid row ``first`` on, to the other ways."""
+        if not self.ways.shape[1]:
+            return np.inf
+        return float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
+
+
+def _approach(start_m: np.ndarray, show: Trajectory, slot: int, join_tau_s: float, limits: Limits) -> PolyStage | None:
+    """Ruckig's time-optimal profile from rest at ``start_m`` to the hole's position, velocity and
+    acceleration at ``join_tau_s``, as exact cubics; None if the hole moves faster there than the
+    per-axis limits allow to match."""
+    target = [show.evaluate(join_tau_s, d)[slot] for d in (0, 1, 2)]
+    inp = InputParameter(3)
+    inp.current_position = start_m.tolist()
+    inp.current_velocity = [0.0, 0.0, 0.0]
+    inp.current_acceleration = [0.0, 0.0, 0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
+    inp.max_velocity = [limits.v_xy_mps * XY_SHARE] * 2 + [limits.v_z_mps]
+    inp.max_acceleration = [limits.a_mps2 * XYZ_SHARE] * 3
+    inp.max_jerk = [limits.j_mps3 * XYZ_SHARE] * 3
+    out = RuckigTrajectory(3)
+    try:
+        result = Ruckig(3).calculate(inp, out)
+    except RuckigError:
+        return None
+    return _as_cubics(out) if result == Result.Working else None
+
+
+def _as_cubics(profile: RuckigTrajectory) -> PolyStage:
+    """A Ruckig trajectory as one drone's piecewise cubics, breaking at every axis' switches."""
+    breaks = {0.0, profile.duration}
+    for axis in profile.profiles[0]:
+        breaks.update(np.cumsum(axis.t).tolist())
+    times = np.array(sorted(b for b in breaks if 0.0 <= b <= profile.duration))
+    times = times[np.concatenate([[True], np.diff(times) > 1e-9])]
+    coeffs = []
+    for t0, t1 in zip(times[:-1], times[1:]):
+        p, v, a = (np.array(x) for x in profile.at_time(t0))
+        a_mid = np.array(profile.at_time(0.5 * (t0 + t1))[2])
+        jerk = (a_mid - a) / (0.5 * (t1 - t0))
+        coeffs.append([p, v, a / 2, jerk / 6])
+    return PolyStage("spare joins", times[None], np.array(coeffs)[None])
+
+
+def _sample(trajectory: Trajectory, local_s: np.ndarray) -> np.ndarray:
+    """One drone's positions at times ``local_s`` into ``trajectory``: (T, 3)."""
+    local_s = np.asarray(local_s, float)
+    out = np.empty((len(local_s), 3))
+    starts = trajectory.starts_s
+    stage_of = np.clip(np.searchsorted(starts, local_s, side="right") - 1, 0, len(trajectory.stages) - 1)
+    for k, stage in enumerate(trajectory.stages):
+        rows = np.flatnonzero(stage_of == k)
+        if not len(rows):
+            continue
+        t = local_s[rows] - starts[k]
+        if isinstance(stage, PolyStage):
+            out[rows] = stage.at(np.zeros(len(rows), dtype=np.intp), t)
+        else:
+            out[rows] = np.stack([stage.evaluate(x)[0] for x in t])
+    return out
+
+
+def choose_spares(
+    show: Trajectory, holes: list[int], spares_m: np.ndarray, tau_s: float, limits: Limits
+) -> dict[int, int]:
+    """Which spare takes which hole when several open at once: the assignment (the planner's
+    Hungarian family) minimising the summed squared time for each spare to reach its hole's
+    place at ``tau_s``, a spare per hole while they last. Returns hole slot -> spare row."""
+    if not holes or not len(spares_m):
+        return {}
+    targets = show.evaluate(min(tau_s, show.duration_s))[holes]
+    # Time to get there at the show's speeds (horizontal and vertical legs at once): a time, in
+    # the place of the distance the assignment squares.
+    scale = np.array([1 / limits.v_xy_mps, 1 / limits.v_xy_mps, 1 / limits.v_z_mps])
+    spares = np.asarray(spares_m, float) * scale
+    if len(spares) >= len(holes):
+        a = assign(spares, targets * scale)
+        return {holes[int(h)]: r for r, h in enumerate(a.goal_of_drone) if h >= 0}
+    a = assign(targets * scale, spares)
+    return {holes[h]: int(r) for h, r in enumerate(a.goal_of_drone) if r >= 0}
