@@ -241,8 +241,8 @@ class ShardedFleet:
         await self._worker_of(sysid).request("land_one", sysid)
 
     async def swap(self, sysid: int) -> bool:
-        """Spares refill holes in their own worker's share of the fleet (not across workers yet)."""
-        return await self._worker_of(sysid).request("swap", sysid)
+        """The drone leaves on its way out; spares do not take over in a sharded fleet yet."""
+        return await self._worker_of(sysid).request("land_one", sysid) is not False
 
     async def kill_one(self, sysid: int, confirm: bool = False) -> None:
         if not confirm:
@@ -281,6 +281,9 @@ class _Serve:
 
     def __init__(self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None) -> None:
         self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope, bubble_m)
+        # Spares join only within one Fleet for now: the coordinator's way down plans from the
+        # show's slots, and would not know where a spare on its way in stands.
+        self.fleet.auto_swap = False
         self.streaming: asyncio.Task | None = None
 
     def _state(self) -> None:
@@ -358,9 +361,6 @@ class _Serve:
 
     async def do_land_one(self, sysid: int) -> None:
         await self.fleet.land_one(sysid)
-
-    async def do_swap(self, sysid: int) -> bool:
-        return await self.fleet.swap(sysid)
 
     async def do_kill_one(self, sysid: int) -> None:
         await self.fleet.kill_one(sysid, confirm=True)

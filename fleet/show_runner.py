@@ -13,6 +13,7 @@ import asyncio
 import gc
 import time
 import traceback
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from functools import partial
@@ -168,9 +169,15 @@ class FlightRecord:
         return out
 
     def tracking_error(self) -> np.ndarray:
-        """RMS error per show slot over the flight (m)."""
+        """RMS error per row (show slot, then spares) over the flight (m); NaN for a row never flown."""
         planned, flown = np.stack(self.planned_m), np.stack(self.flown_m)
-        return np.sqrt(np.nanmean(np.sum((planned - flown) ** 2, axis=2), axis=0))
+        with warnings.catch_warnings():  # a spare that never flew has no samples
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.sqrt(np.nanmean(np.sum((planned - flown) ** 2, axis=2), axis=0))
+
+    def drones_flown(self) -> int:
+        """Rows with a flown position at some tick (a spare that stayed down has none)."""
+        return int(np.isfinite(np.stack(self.flown_m)).all(axis=2).any(axis=0).sum()) if self.flown_m else 0
 
     def min_flown_separation(self) -> float:
         finite = (pos[np.isfinite(pos).all(axis=1)] for pos in self.flown_m)
@@ -403,7 +410,7 @@ class Fleet:
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])
                 self.record.send_times.setdefault(s.sysid, []).append(now)
-                if now >= self.t0 and k not in started:
+                if now >= self.t0 and k not in started and k not in self.spares:  # (a spare starts later)
                     started.add(k)
                     self.record.start_skew_s[s.sysid] = now - self.t0
             colors = self.leg.colors_at(t, self.show.lights)

@@ -341,7 +341,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from fleet.simulated import placement_for_show
 
         show = load_show(args.show)
-        n, placement = show.drones, placement_for_show(show)
+        n, placement = show.drones + args.spares, placement_for_show(show, args.spares)
     if n > MAX_MAVLINK_IDS:
         raise InputError(f"{args.show}: has {n} drones; a simulated fleet has at most {MAX_MAVLINK_IDS} (MAVLink ids)")
     for flag, port in (("--base-port", args.base_port), ("--bind-port", args.bind_port)):
@@ -428,14 +428,17 @@ def cmd_fly(args: argparse.Namespace) -> int:
     show = load_show(args.show)
     for e in events:
         e.check(show)
-    if args.sim and show.drones > MAX_MAVLINK_IDS:
+    if args.sim and show.drones + args.spares > MAX_MAVLINK_IDS:
         raise InputError(
-            f"{args.show}: has {show.drones} drones; --sim flies at most {MAX_MAVLINK_IDS} (one MAVLink id each)"
+            f"{args.show}: has {show.drones} drones and --spares {args.spares}; --sim flies at most "
+            f"{MAX_MAVLINK_IDS} (one MAVLink id each)"
         )
-    if args.connect and len(args.connect) != show.drones:
+    if args.spares and not args.sim:
+        raise InputError("--spares stands simulated spares: give it with --sim (with --connect, add their URLs)")
+    if args.connect and len(args.connect) < show.drones:
         raise InputError(
             f"--connect: {len(args.connect)} URL{'s' * (len(args.connect) != 1)} for a {show.drones}-drone show; "
-            f"give one MAVSDK URL per drone, in the show's drone order"
+            f"give one MAVSDK URL per drone (more are spares)"
         )
     return fly_show(
         show,
@@ -451,6 +454,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         control=args.control,
         wait=args.wait,
         bubble_m=args.bubble,
+        spares=args.spares,
+        auto_swap=not args.no_auto_swap,
     )
 
 
@@ -590,6 +595,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--speed", type=number(above=0, hi=100), default=1.0, help="simulated seconds per wall second")
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
     s.add_argument(
+        "--spares",
+        type=number(0, MAX_MAVLINK_IDS, whole=True),
+        default=0,
+        help="with --show: this many more vehicles on the spare spots beside the grid",
+    )
+    s.add_argument(
         "--stream-scale", type=number(above=0, hi=10), default=1.0, help="telemetry rates as a fraction of PX4's"
     )
     s.add_argument(
@@ -607,6 +618,18 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("show", type=Path)
     fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
+    fl.add_argument(
+        "--spares",
+        type=number(0, MAX_MAVLINK_IDS, whole=True),
+        default=0,
+        help="with --sim: this many simulated spares beside the grid (with --connect, URLs past the show's "
+        "drone count are spares)",
+    )
+    fl.add_argument(
+        "--no-auto-swap",
+        action="store_true",
+        help="a drone taken out mid-show leaves a hole; spares join only on the operator's swap",
+    )
     fl.add_argument(
         "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"
     )
@@ -633,7 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KIND@T",
         help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
-        "down, as Ctrl-C), land:SYSID@T; repeat for more",
+        "down, as Ctrl-C), land:SYSID@T, swap:SYSID@T (it leaves, a spare takes its slot); repeat for more",
     )
     fl.add_argument(
         "--bubble",

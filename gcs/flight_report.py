@@ -20,7 +20,7 @@ def summary(record: FlightRecord, show) -> dict:
     intervals = [np.diff(v) for v in record.send_times.values() if len(v) > 2]
     gaps = np.concatenate(intervals) if intervals else np.zeros(1)
     return {
-        "drones": len(record.slot_of_drone),
+        "drones": record.drones_flown(),
         "tracking_rms_m": {"max": float(np.nanmax(err)), "mean": float(np.nanmean(err))},
         "min_flown_separation_m": record.min_flown_separation(),
         "planned_min_separation_m": show.separation.min_distance_m,
@@ -81,7 +81,7 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
     bars.bar(np.arange(len(err)), np.nan_to_num(err), color=colors)
     for j in sorted(x for x in lost_slots if x is not None):
         bars.annotate("lost", (j, 0), color="#ff5050", fontsize=7, ha="center", va="bottom")
-    bars.set_xlabel("show slot", color=GROUND)
+    bars.set_xlabel(f"show slot (past {show.drones}: spares)" if len(err) > show.drones else "show slot", color=GROUND)
     bars.set_ylabel("tracking error RMS [m]", color=GROUND)
     bars.tick_params(colors=GROUND, labelsize=8)
     bars.set_title(

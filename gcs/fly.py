@@ -39,7 +39,10 @@ class SimProcess:
     shard with its own system ids); vehicle i writes to GCS port ``base_port + i`` (by default a
     free block), as PX4 SITL does; the vehicles' own ports are read from their output."""
 
-    def __init__(self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5) -> None:
+    def __init__(
+        self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5, spares: int = 0
+    ) -> None:
+        drones += spares
         count = max(1, -(-drones // VEHICLES_PER_PROCESS))
         self.base_port, self.drones = base_port or free_port_block(drones), drones
         # Errors go to files, not pipes: nobody reads a pipe during the show, and a full one
@@ -60,6 +63,8 @@ class SimProcess:
                     str(self.base_port),
                     "--shard",
                     f"{k}/{count}",
+                    "--spares",
+                    str(spares),
                 ],
                 stdout=subprocess.PIPE,
                 stderr=err,
@@ -111,20 +116,21 @@ class SimProcess:
 class ScriptedEvent:
     """``--event KIND[:SYSID]@T``: a command at clock time T (seconds after the show's start)."""
 
-    kind: str  # pause | resume | abort | land
+    kind: str  # pause | resume | abort | land | swap
     t_s: float
     sysid: int | None = None
 
-    KINDS = ("pause", "resume", "abort", "land")
+    KINDS = ("pause", "resume", "abort", "land", "swap")
+    ONE_DRONE = ("land", "swap")
 
     @classmethod
     def parse(cls, text: str) -> ScriptedEvent:
         m = re.fullmatch(r"([a-z]+)(?::(\d+))?@([0-9.]+)", text.strip())
         kind, sysid, when = (m.group(1), m.group(2), m.group(3)) if m else (None, None, None)
-        if kind not in cls.KINDS or (kind == "land") != (sysid is not None):
+        if kind not in cls.KINDS or (kind in cls.ONE_DRONE) != (sysid is not None):
             raise InputError(
                 f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or land:SYSID@SECONDS "
-                "(e.g. --event pause@20 --event land:5@12)"
+                "or swap:SYSID@SECONDS (e.g. --event pause@20 --event land:5@12)"
             )
         try:
             t = float(when)
@@ -139,11 +145,15 @@ class ScriptedEvent:
                 f"--event {self.kind}@{self.t_s:g}: the show lasts {show.duration_s:.1f} s; give a time within it"
             )
         if self.sysid is not None and not 1 <= self.sysid <= show.drones:
-            raise InputError(f"--event land:{self.sysid}: the show's drones are 1 to {show.drones}; give one of them")
+            raise InputError(
+                f"--event {self.kind}:{self.sysid}: the show's drones are 1 to {show.drones}; give one of them"
+            )
 
     async def apply(self, fleet) -> None:
         if self.kind == "land":
             await fleet.land_one(self.sysid)
+        elif self.kind == "swap":
+            await fleet.swap(self.sysid)
         elif self.kind == "abort":
             await fleet.abort_to_ground()
         else:
@@ -164,15 +174,18 @@ def fly_show(
     control: Path | None = None,
     wait: bool = False,
     bubble_m: float | None = None,
+    spares: int = 0,
+    auto_swap: bool = True,
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
-    socket (default ``out_dir/control.sock``) while it flies."""
-    proc = SimProcess(show_path, show.drones) if sim else None
+    socket (default ``out_dir/control.sock``) while it flies. Drones past the show's count are
+    spares (``spares`` more simulated ones with ``sim``)."""
+    proc = SimProcess(show_path, show.drones, spares=spares) if sim else None
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls = proc.urls if proc else urls
         with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
-            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m)
+            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m, auto_swap)
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
         if proc:
@@ -244,6 +257,7 @@ class Flight:
     recover: bool = False
     envelope: Envelope | None = None
     bubble_m: float | None = None
+    auto_swap: bool = True
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -256,6 +270,8 @@ class Flight:
             fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m)
         else:
             fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m)
+        if not self.auto_swap:
+            fleet.auto_swap = False
         if flown is not None:
             flown["fleet"] = fleet
         service = FleetService(fleet, show, control, wait=wait and not self.recover)

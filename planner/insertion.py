@@ -23,7 +23,7 @@ from ruckig import Trajectory as RuckigTrajectory
 from planner.assignment import assign
 from planner.errors import SeparationError
 from planner.limits import Limits
-from planner.trajectory import HoldStage, PolyStage, Trajectory
+from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 from planner.transition import line
 
 CHECK_DT_S = 0.05
@@ -96,23 +96,26 @@ def plan_insertion(
     my_speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
     margin = (my_speed + speed_bound_mps) * CHECK_DT_S / 2
     best = -np.inf
+    # Straight up to the staging layer first (PX4 does not move sideways before it is off the
+    # ground), then straight in, or by a lane behind everyone to meet the hole from behind.
+    climb = (line("spare climbs", start[None], lifted[None], limits),) if lifted[2] > start[2] + 1e-6 else ()
     for join in np.arange(depart_tau_s + JOIN_STEP_S, end_tau, JOIN_STEP_S):
-        hole_m = show.evaluate(float(join))[slot]
-        routes = [[lifted]]  # up to the staging layer and straight in; or by a lane behind everyone
+        target = [show.evaluate(float(join), d)[slot] for d in (0, 1, 2)]
+        if not _reachable(target, limits):
+            continue  # the hole moves too fast there to be met
+        routes = [[]]
         for lane in LANES:
-            back = max(rear, hole_m[1]) + lane * sep
-            behind = np.array([hole_m[0], back, hole_m[2]])
+            back = max(rear, target[0][1]) + lane * sep
+            behind = np.array([target[0][0], back, target[0][2]])
             routes += [[behind], [np.array([start[0], back, lifted[2]]), behind]]
         for route in routes:
-            points = [start, *route]
-            moves = tuple(
-                line("spare moves", a[None], b[None], limits)
-                for a, b in zip(points, points[1:])
-                if np.linalg.norm(b - a) > 1e-6
-            )
-            approach = _approach(points[-1], show, slot, float(join), limits)
+            points = [lifted, *route]
+            moves = climb + tuple(line("spare moves", a[None], b[None], limits) for a, b in zip(points, points[1:]))
+            if join - depart_tau_s < sum(m.duration_s for m in moves):
+                continue
+            approach = _approach(points[-1], target, limits)
             if approach is None:
-                break  # the hole moves too fast there to be met
+                break
             slack = join - depart_tau_s - sum(m.duration_s for m in moves) - approach.duration_s
             if slack < 0:
                 continue
@@ -125,11 +128,11 @@ def plan_insertion(
             if bound >= sep:
                 return Insertion(slot, depart_tau_s, float(join), way, bound)
             best = max(best, bound)
+    window = f"by show time {end_tau:.1f} s"
     raise SeparationError(
-        f"no certified way in for slot {slot} within {horizon_s:g} s "
-        f"(closest {best:.2f} m to another drone, separation {sep:g} m)"
+        f"no certified way in for slot {slot} {window} (closest {best:.2f} m to another drone, separation {sep:g} m)"
         if np.isfinite(best)
-        else f"no way in for slot {slot} within {horizon_s:g} s the limits allow"
+        else f"no way in for slot {slot} {window} that the limits allow"
     )
 
 
@@ -168,23 +171,34 @@ class _Obstacles:
         return float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
 
 
-def _approach(start_m: np.ndarray, show: Trajectory, slot: int, join_tau_s: float, limits: Limits) -> PolyStage | None:
+def _per_axis(limits: Limits) -> tuple[list[float], list[float], list[float]]:
+    """Ruckig's per-axis velocity, acceleration and jerk limits within the show's (norm) limits."""
+    return (
+        [limits.v_xy_mps * XY_SHARE] * 2 + [limits.v_z_mps],
+        [limits.a_mps2 * XYZ_SHARE] * 3,
+        [limits.j_mps3 * XYZ_SHARE] * 3,
+    )
+
+
+def _reachable(target: list[np.ndarray], limits: Limits) -> bool:
+    """Whether the hole's velocity and acceleration there lie within the per-axis limits."""
+    v_max, a_max, _ = _per_axis(limits)
+    return bool((np.abs(target[1]) <= v_max).all() and (np.abs(target[2]) <= a_max).all())
+
+
+def _approach(start_m: np.ndarray, target: list[np.ndarray], limits: Limits) -> PolyStage | None:
     """Ruckig's time-optimal profile from rest at ``start_m`` to the hole's position, velocity and
-    acceleration at ``join_tau_s``, as exact cubics; None if the hole moves faster there than the
-    per-axis limits allow to match."""
-    target = [show.evaluate(join_tau_s, d)[slot] for d in (0, 1, 2)]
+    acceleration (``target``), as exact cubics; None where the limits cannot meet that state."""
     inp = InputParameter(3)
     inp.current_position = start_m.tolist()
     inp.current_velocity = [0.0, 0.0, 0.0]
     inp.current_acceleration = [0.0, 0.0, 0.0]
     inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
-    inp.max_velocity = [limits.v_xy_mps * XY_SHARE] * 2 + [limits.v_z_mps]
-    inp.max_acceleration = [limits.a_mps2 * XYZ_SHARE] * 3
-    inp.max_jerk = [limits.j_mps3 * XYZ_SHARE] * 3
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = _per_axis(limits)
     out = RuckigTrajectory(3)
     try:
         result = Ruckig(3).calculate(inp, out)
-    except RuckigError:
+    except RuckigError:  # e.g. accelerating there, it would pass the velocity limit whatever it does
         return None
     return _as_cubics(out) if result == Result.Working else None
 
@@ -218,8 +232,10 @@ def _sample(trajectory: Trajectory, local_s: np.ndarray) -> np.ndarray:
         t = local_s[rows] - starts[k]
         if isinstance(stage, PolyStage):
             out[rows] = stage.at(np.zeros(len(rows), dtype=np.intp), t)
+        elif isinstance(stage, LineStage):
+            out[rows] = stage.start_m[0] + stage.profile.evaluate(t)[:, None] * stage.delta_m[0]
         else:
-            out[rows] = np.stack([stage.evaluate(x)[0] for x in t])
+            out[rows] = stage.evaluate(0.0)[0]
     return out
 
 

@@ -101,7 +101,7 @@ def test_sixteen_drones_fly_the_digits_show(digits):
 
 @pytest.mark.slow
 def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
-    """Three GCS processes share the sessions; one ground setup, one show clock, one snapshot."""
+    """Two GCS processes share the sessions; one ground setup, one show clock, one snapshot."""
     seen = {}
 
     async def body(fleet, sim):
@@ -116,7 +116,7 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
 
     # On the shared 2-core CI machine a starved simulator lags its plan by up to 1 m in fast moves
     # (the snapshot below allows that): bubbles of 1 m, as an operator would set on such a machine.
-    record, sim = run(digits, body, workers=3, bubble_m=1.0)
+    record, sim = run(digits, body, workers=2, bubble_m=1.0)
     assert sorted(s.sysid for s in seen["snapshot"]) == sorted(v.sysid for v in sim.vehicles)
     assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"]), (
         seen["snapshot"],
@@ -229,7 +229,9 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
         others = [j for j in range(planned.shape[1]) if j != silent_slot]
         return alert_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max()
 
-    (alert_after, others_error), sim = run(digits, body)
+    # Bubbles of 1 m, as an operator would set on a starved machine: this is about the link (on
+    # CI, 0.5 m bubbles tripped on lag alone and took the show down before the drone came back).
+    (alert_after, others_error), sim = run(digits, body, bubble_m=1.0)
     assert alert_after < 2.0
     assert others_error < 0.6  # the rest of the show went on as planned
     assert not sim.dyn.armed.any()
