@@ -54,6 +54,9 @@ START_LEAD_S = 2.0
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
 SPARE_LEAD_S = 4.0
 ABORT_RETRY_S = 1.0
+#: A battery's use is judged over at least this much of the show; PX4's BAT_LOW_THR stays in reserve.
+BATTERY_WATCH_S = 10.0
+BATTERY_RESERVE_PCT = 15.0
 AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
 #: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
 #: last setpoint is held at most this long for the slow ones before LAND.
@@ -93,6 +96,17 @@ def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> 
             )
         slot_of[int(k)] = int(j)
     return slot_of, problems
+
+
+def _resampled(times_s: list[float], rows: list[np.ndarray], t: np.ndarray, width: int) -> np.ndarray:
+    """Record rows taken at ``times_s``, linearly interpolated to the times ``t`` (NaN outside)."""
+    tr, fr = np.asarray(times_s), _widened(np.stack(rows), width)
+    k = np.clip(np.searchsorted(tr, t), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(t), int)
+    lo = np.maximum(k - 1, 0)
+    w = np.clip((t - tr[lo]) / np.maximum(tr[k] - tr[lo], 1e-9), 0.0, 1.0)[:, None, None]
+    out = fr[lo] + (fr[k] - fr[lo]) * w
+    out[(t < tr[0]) | (t > tr[-1])] = np.nan
+    return out
 
 
 def _widened(rows: np.ndarray, width: int) -> np.ndarray:
@@ -139,25 +153,19 @@ class FlightRecord:
 
     @staticmethod
     def merge(records: list[FlightRecord]) -> FlightRecord:
-        """One record from those of fleet shards (each flew some of the slots, on the same show
-        clock but its own ticks): the others' flown positions are interpolated to the first's ticks."""
+        """One record from those of fleet shards (each flew some of the drones, on the same show
+        clock but its own ticks): the others' rows, planned and flown, are interpolated to the
+        first's ticks."""
         records = [r for r in records if r.t_s] or records[:1]
         base = records[0]
-        out = FlightRecord(list(base.t_s), list(base.planned_m))
+        out = FlightRecord(list(base.t_s))
         width = max((len(r.flown_m[0]) for r in records if r.flown_m), default=0)  # spares' rows differ
-        flown = _widened(np.stack(base.flown_m), width) if base.flown_m else np.empty((0, 0, 3))
         t = np.asarray(base.t_s)
-        for r in records[1:]:
-            tr, fr = np.asarray(r.t_s), _widened(np.stack(r.flown_m), width)
-            k = np.clip(np.searchsorted(tr, t), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(t), int)
-            lo = np.maximum(k - 1, 0)
-            w = np.clip((t - tr[lo]) / np.maximum(tr[k] - tr[lo], 1e-9), 0.0, 1.0)[:, None, None]
-            other = fr[lo] + (fr[k] - fr[lo]) * w
-            outside = (t < tr[0]) | (t > tr[-1])
-            other[outside] = np.nan
-            flown = np.where(np.isnan(flown), other, flown)
-        out.flown_m = list(flown)
-        out.planned_m = list(_widened(np.stack(out.planned_m), width)) if out.planned_m else []
+        for name in ("planned_m", "flown_m"):
+            rows = _widened(np.stack(getattr(base, name)), width) if base.t_s else np.empty((0, 0, 3))
+            for r in records[1:]:
+                rows = np.where(np.isnan(rows), _resampled(r.t_s, getattr(r, name), t, width), rows)
+            setattr(out, name, list(rows))
         for r in records:
             out.send_times.update(r.send_times)
             out.start_skew_s.update(r.start_skew_s)
@@ -211,6 +219,7 @@ class Fleet:
         self._spent: set[int] = set()  # spares that failed to take off
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._refused = False  # the last way down asked for was refused
+        self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
         self.mavsdk: Mavsdk | None = None
@@ -452,7 +461,7 @@ class Fleet:
         held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
         if held:  # the column kept clear below a held drone is from where it is now
             self.held.update(zip(held, self._last_seen_m(held)))
-        planned = np.full((len(self.row), 3), np.nan)
+        planned = np.full((self.show.drones + len(self.spares), 3), np.nan)  # rows: slots, then spares
         flown = np.full_like(planned, np.nan)
         pos, vel, _ = self.planned_kinematics(flying, t)
         planned[[self.row[k] for k in flying]] = pos
@@ -508,7 +517,7 @@ class Fleet:
         for sysid in tripped:
             detail = f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; PX4 Hold"
             self.record.alerts.append(Alert("bubble_left", detail, t, sysid))
-            self._hold_out(self._index(sysid))
+            self._take_out(self._index(sysid), hold=True)
         if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's
             self._event(t, f"{len(tripped)} drones left their bubbles at once; the show aborts clear of them")
             self._spawn(self.abort_to_ground())
@@ -520,13 +529,15 @@ class Fleet:
         """The session index of a connected drone."""
         return self.sessions.index(self._session(sysid))
 
-    def _hold_out(self, k: int) -> None:
-        """Take a drone out of the show where it is: PX4's own Hold, no more setpoints, and its
-        position kept as an obstacle any way down keeps clear of."""
+    def _take_out(self, k: int, hold: bool) -> None:
+        """No more setpoints to this drone; where it is stays an obstacle (``held``, followed while
+        it is heard), and a spare is sent for its slot. With ``hold`` PX4's own Hold stops it;
+        without, what flies it now (PX4's failsafe, a pilot) goes on."""
         self.held[k] = self._last_seen_m([k])[0]
         self.slot.pop(k, None)
         self.ways.pop(k, None)
-        self._spawn(self.sessions[k].action.hold())
+        if hold:
+            self._spawn(self.sessions[k].action.hold())
         self._spawn(self.refill())
 
     async def _bring_down_held(self, k: int, t: float) -> None:
@@ -571,7 +582,7 @@ class Fleet:
             self._spawn(self.abort_to_ground())
             return
         for sysid, _ in breaches:
-            self._hold_out(self._index(sysid))
+            self._take_out(self._index(sysid), hold=True)
 
     def _spawn(self, coro) -> None:
         """Run ``coro`` beside the streaming loop (kept until done, so it is not collected)."""
@@ -590,18 +601,40 @@ class Fleet:
             traceback.print_exception(exc)
 
     def _check_status(self, flying: list[int], t: float) -> None:
-        """Alerts from the status: a battery low for a show, and a drone that left OFFBOARD (a
-        pilot's switch or PX4's own failsafe; the show's setpoints no longer steer it)."""
+        """Alerts from the status: a battery too low to finish the show, and a drone that left
+        OFFBOARD (a pilot's switch or PX4's own failsafe; the show's setpoints no longer steer it),
+        which is taken out of the show as it is, PX4 or the pilot flying it."""
         for k in flying:
             s = self.sessions[k]
             tel = s.telemetry
-            if tel.battery_pct < LOW_BATTERY_PCT and s.sysid not in self.low_battery:
+            short = self._battery_short(s, t)
+            if (tel.battery_pct < LOW_BATTERY_PCT or short) and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
-                detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
+                detail = (
+                    f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
+                    if not short
+                    else f"battery {tel.battery_pct:.0f} % will not last the show ({short}); it leaves for a spare"
+                )
                 self.record.alerts.append(Alert("battery_low", detail, t, s.sysid))
+                if self.spares and self.auto_swap and k not in self.ways:
+                    self._spawn(self.swap(s.sysid))
             was, self.modes[s.sysid] = self.modes.get(s.sysid), tel.mode
-            if was == "OFFBOARD" and tel.mode != was:
+            if was == "OFFBOARD" and tel.mode != was and tel.armed:
                 self.record.alerts.append(Alert("left_offboard", f"left OFFBOARD, now {tel.mode}", t, s.sysid))
+                if self.leg.kind == "show" and k not in self.ways:
+                    self._take_out(k, hold=False)
+
+    def _battery_short(self, s: Session, t: float) -> str:
+        """Why this drone's charge will not last the rest of the show, from its own use so far
+        (at least BATTERY_WATCH_S of it) with PX4's low-battery reserve kept; "" if it will."""
+        pct = s.telemetry.battery_pct
+        t0, pct0 = self._charge.setdefault(s.sysid, (t, pct))
+        if t - t0 < BATTERY_WATCH_S or not pct0 > pct or self.leg.kind != "show":
+            return ""
+        rate = (pct0 - pct) / (t - t0)
+        left_s = self.leg.trajectory.duration_s - self.leg.state(t)[0]
+        need = rate * left_s + BATTERY_RESERVE_PCT
+        return f"{rate * 60:.1f} %/min for {left_s:.0f} s more needs {need:.0f} %" if pct < need else ""
 
     async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""

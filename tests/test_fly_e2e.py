@@ -589,3 +589,22 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
     sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
     assert min(sep) >= 1.5
     assert not sim.dyn.armed.any()
+
+
+def test_a_battery_that_will_not_last_the_show_is_seen_from_its_own_use(digits):
+    """90 % at the start, 70 % ten seconds in: 2 %/s is too much for the 42 s left with PX4's
+    15 % reserve kept; a drone using a twentieth of that is fine."""
+    from types import SimpleNamespace
+
+    from fleet.session import Telemetry
+
+    fleet = Fleet(digits, [])
+    fleet.clock.start_in(0.0)
+    thirsty = SimpleNamespace(sysid=1, telemetry=Telemetry(battery_pct=90.0))
+    frugal = SimpleNamespace(sysid=2, telemetry=Telemetry(battery_pct=90.0))
+    for s in (thirsty, frugal):
+        assert fleet._battery_short(s, 2.0) == ""  # first seen
+    thirsty.telemetry.battery_pct, frugal.telemetry.battery_pct = 70.0, 89.0
+    assert fleet._battery_short(frugal, 12.0) == ""
+    assert fleet._battery_short(thirsty, 8.0) == ""  # too soon to judge
+    assert "needs" in fleet._battery_short(thirsty, 12.0)

@@ -39,6 +39,7 @@ class ConsoleApp(App):
         Binding("r", "resume", "resume"),
         Binding("a", "abort", "abort"),
         Binding("l", "land", "land one"),
+        Binding("w", "swap", "swap for a spare"),
         Binding("h", "hold", "hold all"),
         Binding("k", "kill", "kill one"),
         Binding("slash", "filter", "ids"),
@@ -154,6 +155,10 @@ class ConsoleApp(App):
     def action_land(self) -> None:
         if (sysid := self._selected("land")) is not None:
             self._confirmed(self.model.question("land", sysid), f"land {sysid}", ("land", {"sysid": sysid}))
+
+    def action_swap(self) -> None:
+        if (sysid := self._selected("swap")) is not None:
+            self._confirmed(self.model.question("swap", sysid), f"swap {sysid}", ("swap", {"sysid": sysid}))
 
     def action_kill(self) -> None:
         if (sysid := self._selected("kill")) is not None:

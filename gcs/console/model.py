@@ -157,5 +157,6 @@ class ConsoleModel:
             "abort": f"Abort: all {n} drones stop on the plan, then descend to the ground slots on a certified way?",
             "hold": f"Hold: all {n} drones stop streaming and hover where they are (PX4 Hold)?",
             "land": f"Land drone {sysid}: it leaves the show on a certified way out and lands?",
+            "swap": f"Swap drone {sysid}: it leaves the show on a certified way out and a spare takes its slot?",
             "kill": f"KILL drone {sysid}: its motors stop and it falls out of the sky?",
         }[command]

@@ -1,0 +1,149 @@
+"""A fault campaign: drones fail mid-show and spares take over, flown in the simulator through MAVSDK.
+
+    .venv/bin/python bench/faults.py [--json] [--show numbers] [--spares 2] [--seeds 3] [--share 0.05]
+
+Each seed flies the show with spares standing beside the grid; at random moments in the
+formations a share of the drones (at least one) fail: a motor (the drone falls), the battery
+(PX4's critical-battery failsafe lands it) or the link (silent; PX4's offboard-loss failsafe holds
+it), each through the simulator's MAV_CMD_INJECT_FAILURE handler (the link as the radio would).
+Printed per seed: holes opened (drones taken out of a slot), refilled, time from the take-out to
+the spare joining (median, max), the closest pair of airborne drones that did not fail, drones lost
+(that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
+flew in, and whether the show aborted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mav
+
+from fleet.show_runner import Fleet
+from fleet.simulated import fleet_for_show
+from planner.sampling import min_spacing
+from planner.show import plan_show
+from planner.spec import load_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+FAULTS = {
+    "motor": (mav.FAILURE_UNIT_SYSTEM_MOTOR, 1),
+    "battery": (mav.FAILURE_UNIT_SYSTEM_BATTERY, 0),
+    "link": (mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, 0),
+}
+TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
+
+
+def campaign(show, spares: int, seed: int, share: float) -> dict:
+    rng = random.Random(seed)
+    count = max(1, round(share * show.drones))
+    victims = rng.sample(range(show.drones), count)
+    formations = [p for p in show.phases if p.kind in ("hold", "transition") and p.start_s > 5.0]
+    window = (formations[0].start_s, formations[-1].end_s) if formations else (5.0, show.duration_s / 2)
+    plan = sorted((rng.uniform(*window), v, rng.choice(sorted(FAULTS))) for v in victims)
+    sim, urls = fleet_for_show(show, spares=spares)
+    sim.start()
+
+    async def main():
+        fleet = Fleet(show, urls)
+        await fleet.connect()
+        try:
+            await fleet.preflight()
+            await fleet.start()
+            task = asyncio.create_task(fleet.stream())
+            for at, v, kind in plan:
+                await asyncio.sleep(max(0.0, fleet.t0 + at - time.monotonic()))
+                unit, instance = FAULTS[kind]
+                vehicle = sim.vehicles[v]
+                with sim.lock:
+                    sim._inject(vehicle, unit, mav.FAILURE_TYPE_OFF, instance)
+                    if kind == "link":
+                        vehicle.link_lost = True
+            await task
+            await fleet.finish()
+        finally:
+            await fleet.close()
+        return fleet.record
+
+    try:
+        record = asyncio.run(main())
+    finally:
+        sim.stop()
+    failed = {v + 1 for _, v, _ in plan}
+    taken = {}
+    for a in record.alerts:
+        if a.kind in TAKE_OUTS and a.sysid in failed and a.sysid not in taken:
+            taken[a.sysid] = a.t_s
+    sent = [a for a in record.alerts if a.kind == "spare_sent"]
+    joined = {a.sysid: a.t_s for a in record.alerts if a.kind == "spare_joined"}
+    waits = []
+    for a in sent:  # each spare answers the take-out just before it was sent
+        before = [t for t in taken.values() if t <= a.t_s + 1e-6]
+        if a.sysid in joined and before:
+            waits.append(joined[a.sysid] - max(before))
+    rows = [record.slot_of_drone[s] for s in record.slot_of_drone if s not in failed]
+    flown = np.stack(record.flown_m)[:, rows]
+    closest = min(
+        (min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown),
+        default=float("inf"),
+    )
+    t = np.asarray(record.t_s)
+    joining = np.zeros(len(t), dtype=bool)
+    for a in sent:
+        joining |= (t >= a.t_s) & (t <= joined.get(a.sysid, a.t_s))
+    gaps = [np.diff(v) for v in record.send_times.values() if len(v) > 2]
+    lost = [
+        s.sysid
+        for s in sim.vehicles
+        if s.sysid not in failed and (sim.dyn.armed[s.index] or sim.dyn.pos[s.index, 2] < -0.5)
+    ]
+    return {
+        "seed": seed,
+        "faults": [{"t_s": round(at, 1), "drone": v + 1, "kind": kind} for at, v, kind in plan],
+        "holes": len(taken),
+        "refilled": len(joined),
+        "spares": spares,
+        "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
+        "min_airborne_m": round(float(closest), 2),
+        "drones_lost": lost,
+        "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
+        "joining_ticks": int(joining.sum()),
+        "aborted": any("abort: way down" in e for e in record.events),
+        "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined")],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--show", default="numbers", help="a show in configs/shows (default numbers)")
+    ap.add_argument("--spares", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--share", type=float, default=0.05, help="share of the show's drones that fail (at least one)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    show = plan_show(load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml"))
+    runs = [campaign(show, args.spares, seed, args.share) for seed in range(args.seeds)]
+    if args.json:
+        print(json.dumps(runs, indent=2))
+        return
+    print(f"{show.name}: {show.drones} drones + {args.spares} spares, {args.seeds} seeds")
+    print("seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort")
+    for r in runs:
+        faults = ", ".join(f"{f['kind']}:{f['drone']}@{f['t_s']:g}" for f in r["faults"])
+        j = r["join_s"]
+        join = f"{j['median']:.1f}/{j['max']:.1f}" if j["median"] is not None else "-"
+        print(
+            f"{r['seed']:>4}  {faults:<30} {r['holes']:>5} {r['refilled']:>8}  {join:>17}  {r['min_airborne_m']:>9.2f}"
+            f"  {len(r['drones_lost']):>4}  {r['setpoint_p99_ms']:>6}  {'yes' if r['aborted'] else 'no':>5}"
+        )
+        for line in r["alerts"]:
+            print(f"      {line}")
+
+
+if __name__ == "__main__":
+    main()
