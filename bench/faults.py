@@ -18,6 +18,7 @@ import argparse
 import asyncio
 import json
 import random
+import sys
 import time
 from pathlib import Path
 
@@ -64,7 +65,12 @@ def campaign(show, spares: int, seed: int, share: float) -> dict:
                     sim._inject(vehicle, unit, mav.FAILURE_TYPE_OFF, instance)
                     if kind == "link":
                         vehicle.link_lost = True
-            await task
+            try:  # a show that never ends (held on the plan, say) is a finding, not a hang
+                await asyncio.wait_for(asyncio.shield(task), fleet.t0 + show.duration_s + 60.0 - time.monotonic())
+            except TimeoutError:
+                fleet.record.events.append("bench: the show had not ended 60 s after its end; stopped")
+                fleet.abort()
+                await task
             await fleet.finish()
         finally:
             await fleet.close()
@@ -114,6 +120,8 @@ def campaign(show, spares: int, seed: int, share: float) -> dict:
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),
         "aborted": any("abort: way down" in e for e in record.events),
+        "hung": any(e.startswith("bench:") for e in record.events),
+        "events": record.events,
         "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined")],
     }
 
@@ -123,11 +131,16 @@ def main() -> None:
     ap.add_argument("--show", default="numbers", help="a show in configs/shows (default numbers)")
     ap.add_argument("--spares", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--share", type=float, default=0.05, help="share of the show's drones that fail (at least one)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     show = plan_show(load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml"))
-    runs = [campaign(show, args.spares, seed, args.share) for seed in range(args.seeds)]
+    runs = []
+    for seed in range(args.first_seed, args.first_seed + args.seeds):
+        started = time.perf_counter()
+        runs.append(campaign(show, args.spares, seed, args.share))
+        print(f"seed {seed}: flown in {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(runs, indent=2))
         return

@@ -20,6 +20,7 @@ SEVERITY = {
     "spare_sent": "warning",
     "spare_joined": "warning",
     "hole_open": "critical",
+    "abort_blocked": "critical",
 }
 
 

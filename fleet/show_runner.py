@@ -54,6 +54,9 @@ START_LEAD_S = 2.0
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
 SPARE_LEAD_S = 4.0
 ABORT_RETRY_S = 1.0
+#: Telemetry older than this is not judged by the bubbles (its age times the speed is no longer a
+#: fair correction mid-transition).
+BUBBLE_MAX_AGE_S = 0.5
 #: A battery's use is judged over at least this much of the show; PX4's BAT_LOW_THR stays in reserve.
 BATTERY_WATCH_S = 10.0
 BATTERY_RESERVE_PCT = 15.0
@@ -218,6 +221,7 @@ class Fleet:
         self._swapping = asyncio.Lock()
         self._spent: set[int] = set()  # spares that failed to take off
         self._told: set[int] = set()  # holes the operator has been told stay empty
+        self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
         self._refused = False  # the last way down asked for was refused
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
@@ -495,7 +499,9 @@ class Fleet:
             for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[rows] - planned[rows], axis=1).tolist())):
                 sysid = self.sessions[k].sysid
                 self.errors[sysid] = error
-                if not low[n]:  # lifting off late or touching down is no danger to anyone: bubbles aloft only
+                # Bubbles aloft only (lifting off late or touching down is no danger to anyone), and
+                # on fresh telemetry: going silent is the link's alert, not a drone off its plan.
+                if not low[n] and ages[n] <= BUBBLE_MAX_AGE_S:
                     aloft[sysid] = off[n]
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
@@ -712,8 +718,17 @@ class Fleet:
         return self.t0 is not None and self._apply(ways_out.paused(self.leg, self.show, self.clock.elapsed()))
 
     async def resume(self) -> bool:
-        """Speed the show clock up again from a pause. False if not paused (or on the way down)."""
-        return self.t0 is not None and self._apply(ways_out.resumed(self.leg, self.show, self.clock.elapsed()))
+        """Speed the show clock up again from a pause; holes left meanwhile get their spares once
+        it runs at full speed. False if not paused (or on the way down)."""
+        if self.t0 is None or not self._apply(ways_out.resumed(self.leg, self.show, self.clock.elapsed())):
+            return False
+        self._spawn(self._refill_at_full_speed())
+        return True
+
+    async def _refill_at_full_speed(self) -> None:
+        ramp = self.leg.warp.ramps[-1]  # the resume's, ending at full speed
+        await asyncio.sleep(max(0.0, self.leg.start_s + ramp.t1_s - self.clock.elapsed()) + 0.1)
+        await self.refill()
 
     def _apply(self, change: tuple[Leg, str] | None) -> bool:
         if change is None:
@@ -743,6 +758,7 @@ class Fleet:
         # and those held off their plan, are obstacles, their columns kept clear.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         if not descending:  # every drone left is held off its plan, lost or on its way out
+            self._refused = False  # nothing to plan, so nothing to try again
             self._event(t, "abort: no drone left on the plan; those held off it come straight down")
             for k in list(self.held):
                 self._spawn(self._bring_down_held(k, t))
@@ -757,6 +773,8 @@ class Fleet:
             if not self._refused:  # said once; tried again as the drones in the way move
                 self._refused = True
                 self._event(t, f"abort: no certified way down ({exc}); holding on the plan, trying again")
+                detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
+                self.record.alerts.append(Alert("abort_blocked", detail, t))
                 self._spawn(self._retry_abort())
             return False
         self._refused = False
@@ -935,25 +953,30 @@ class Fleet:
         ]
 
     async def swap(self, sysid: int) -> bool:
-        """The operator's swap: the drone leaves on its certified way out, and a spare takes its
-        slot once it is out. False if it cannot leave (the event says why)."""
-        if self.sessions[self._index(sysid)].sysid in self.lost:
-            self._spawn(self.refill(force=True))
+        """The operator's swap (also with ``--no-auto-swap``): the drone leaves on its certified
+        way out, and a spare takes its slot once it is out; a lost drone's slot is taken over at
+        once. False if it cannot leave (the event says why)."""
+        k = self._index(sysid)
+        if k in self.slot:
+            self._wanted.add(self.slot[k])
+        if sysid in self.lost:
+            self._spawn(self.refill())
             return True
         return await self.land_one(sysid)
 
-    async def refill(self, force: bool = False) -> int:
-        """Send spares to the holes: the optimal choice of spare for each (time to get there),
-        each way in certified against everyone's plan, the ways already flown off it and the
-        columns of drones out of control; a hole whose drone is lost is taken over, the lost
-        drone's column kept clear. Holes that stay are told once with why. Returns spares sent."""
+    async def refill(self) -> int:
+        """Send spares to the holes (with ``auto_swap`` off, those the operator asked for): the
+        optimal choice of spare for each (time to get there), each way in certified against
+        everyone's plan, the ways already flown off it and the columns of drones out of control;
+        a hole whose drone is lost is taken over, the lost drone's column kept clear. Holes that
+        stay are told once with why. Returns how many spares were sent."""
         async with self._swapping:
-            if not self.spares or not (self.auto_swap or force) or self.t0 is None or self.leg.kind != "show":
+            if not self.spares or self.t0 is None or self.leg.kind != "show":
                 return 0
             t = self.clock.elapsed()
             tau, rate, _ = self.leg.state(t)
-            holes = self._holes()
-            if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs
+            holes = [j for j in self._holes() if self.auto_swap or j in self._wanted]
+            if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
                 return 0
             idle = self._idle_spares()
             spots = self._last_seen_m(idle)
