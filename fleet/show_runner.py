@@ -462,11 +462,12 @@ class Fleet:
     async def _observe(self, flying: list[int], t: float) -> None:
         """The record's row for every drone flying (planned and flown, show frame) and the checks
         on them: link, tracking, bubbles, fence."""
-        held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
-        if held:  # the column kept clear below a held drone is from where it is now
-            self.held.update(zip(held, self._last_seen_m(held)))
         planned = np.full((self.show.drones + len(self.spares), 3), np.nan)  # rows: slots, then spares
         flown = np.full_like(planned, np.nan)
+        held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
+        if held:  # the column kept clear below a held drone is from where it is now (and it is flown)
+            self.held.update(zip(held, self._last_seen_m(held)))
+            flown[[self.row[k] for k in held]] = [self.held[k] for k in held]
         pos, vel, _ = self.planned_kinematics(flying, t)
         planned[[self.row[k] for k in flying]] = pos
         heard, at = [], []
