@@ -223,6 +223,7 @@ class Fleet:
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
         self._refused = False  # the last way down asked for was refused
+        self._landing: set[int] = set()  # held drones told to come straight down
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
@@ -547,24 +548,31 @@ class Fleet:
             self._spawn(self.sessions[k].action.hold())
         self._spawn(self.refill())
 
-    async def _bring_down_held(self, k: int, t: float) -> None:
+    async def _bring_down_held(self, k: int, t: float, abort: bool = True) -> bool:
         """A drone held off its plan comes straight down if nobody's remaining plan comes near the
-        column below it (checked off the event loop), or else the show aborts clear of it."""
+        column below it while it does (checked off the event loop, in the show time the leg's
+        warp gives: none while paused), or else (with ``abort``) the show aborts clear of it.
+        True if it comes down."""
+        if k in self._landing:
+            return True
         where, tau = self.held[k], self.leg.state(t)[0]
         others = np.array(sorted(self.slot.values()), dtype=np.intp)
         speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
-        window = HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS
+        window = self.leg.state(t + HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS)[0] - tau
         clear = await asyncio.get_running_loop().run_in_executor(
             None, column_clearance_m, self.leg.trajectory, where, tau, window, others, speed
         )
         sysid = self.sessions[k].sysid
         if clear >= self.show.limits.min_separation_m:
+            self._landing.add(k)
             self._event(t, f"drone {sysid}: held off its plan; its column is clear ({clear:.2f} m): straight down")
             await asyncio.sleep(HOLD_STOP_S)
             await self.sessions[k].action.land()
-        else:
+            return True
+        if abort:
             self._event(t, f"drone {sysid}: held off its plan, {clear:.2f} m from others' plans below; the show aborts")
             await self.abort_to_ground()
+        return False
 
     def _watch_fence(self, t: float, heard: list[int], flown_m: np.ndarray) -> None:
         """The predictive layer: a drone whose stopping point nears the fence is stopped by PX4's
@@ -617,13 +625,14 @@ class Fleet:
             short = self._battery_short(s, t)
             if (tel.battery_pct < LOW_BATTERY_PCT or short) and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
-                detail = (
-                    f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
-                    if not short
-                    else f"battery {tel.battery_pct:.0f} % will not last the show ({short}); it leaves for a spare"
-                )
+                swap = bool(short) and bool(self.spares) and self.auto_swap and k not in self.ways
+                if tel.battery_pct < LOW_BATTERY_PCT and not swap:
+                    detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
+                else:
+                    detail = f"battery {tel.battery_pct:.0f} % will not last the show ({short})"
+                    detail += "; it leaves for a spare" if swap else ""
                 self.record.alerts.append(Alert("battery_low", detail, t, s.sysid))
-                if self.spares and self.auto_swap and k not in self.ways:
+                if swap:
                     self._spawn(self.swap(s.sysid))
             was, self.modes[s.sysid] = self.modes.get(s.sysid), tel.mode
             if was == "OFFBOARD" and tel.mode != was and tel.armed:
@@ -785,9 +794,12 @@ class Fleet:
 
     async def _retry_abort(self) -> None:
         """A refused way down is planned again every ABORT_RETRY_S while the drones hold on the
-        plan: a held drone landing, or a lost one heard again, may clear the way."""
+        plan: a held drone landing (its column is checked again against the stopped plan), or a
+        lost one heard again, may clear the way."""
         while self._refused and self.leg.kind == "show" and not self._abort.is_set():
             await asyncio.sleep(ABORT_RETRY_S)
+            for k in [k for k in self.held if k not in self._landing]:
+                await self._bring_down_held(k, self.clock.elapsed(), abort=False)
             await self.abort_to_ground()
 
     def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:

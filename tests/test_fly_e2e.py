@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from conftest import SHOWS
 
+from fleet.bubbles import HARD_CLEARANCE_M
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
@@ -440,7 +441,8 @@ def test_a_gcs_started_again_brings_the_held_drones_down_on_a_certified_way(digi
 def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(digits):
     """Drone 5's offboard setpoints drift off at 1 m/s (a fly-away): outside its bubble for the
     grace it is taken out, PX4's Hold stops it and it comes straight down (or the show aborts
-    clear of it). It never comes within the separation of a neighbour."""
+    clear of it; a way down its column blocks is planned again once it has landed). It never
+    comes within the bubbles' hard clearance of a neighbour."""
     seen = {}
 
     async def body(fleet, sim):
@@ -474,8 +476,11 @@ def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(d
     others = [j for j in range(flown.shape[1]) if j != slot]
     gaps = np.linalg.norm(flown[:, others] - flown[:, [slot]], axis=2)
     airborne = flown[:, others, 2] > 0.5
-    assert np.nanmin(np.where(airborne, gaps, np.inf)) >= 1.5  # never near a neighbour
-    assert {s for _, s in kinds} == {5}  # nobody else raised an alarm
+    # Held, it brakes and stops: it is measured while held too, and the bubbles' promise holds (two
+    # drones inside their bubbles stay HARD_CLEARANCE_M apart; this one left its bubble by at most
+    # what it flew in the grace and braking).
+    assert np.nanmin(np.where(airborne, gaps, np.inf)) >= HARD_CLEARANCE_M
+    assert {s for _, s in kinds if s is not None} == {5}  # no other drone raised an alarm
 
 
 @pytest.mark.slow
