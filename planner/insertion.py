@@ -2,9 +2,11 @@
 
 The spare flies from where it waits (on the ground, or dark at the staging layer) to the hole's
 position, velocity and acceleration at a join time; from then on it flies the hole's trajectory,
-which is already certified. A spare on the ground first climbs straight up to the staging layer.
-The way over is Ruckig's jerk-limited state-to-state profile with a fixed duration, turned into
-exact per-drone cubics (Ruckig's profiles have constant jerk between switching times).
+which is already certified. A spare on the ground first climbs straight up to the staging layer
+(PX4 does not move sideways before it is off the ground), then comes in straight, or by a lane
+behind everyone's plan to meet the hole from behind, waits there as long as the join time
+leaves, and meets the hole on Ruckig's time-optimal jerk-limited state-to-state profile, turned
+into exact per-drone cubics (Ruckig's profiles have constant jerk between switching times).
 
 Each candidate join time, earliest first, is checked in continuous time: at samples every
 ``CHECK_DT_S`` with the most the pair can close between samples taken off the distance, against
