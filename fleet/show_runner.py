@@ -557,7 +557,7 @@ class Fleet:
             return True
         where, tau = self.held[k], self.leg.state(t)[0]
         others = np.array(sorted(self.slot.values()), dtype=np.intp)
-        speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
+        speed = self.show.limits.top_speed_mps
         window = self.leg.state(t + HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS)[0] - tau
         clear = await asyncio.get_running_loop().run_in_executor(
             None, column_clearance_m, self.leg.trajectory, where, tau, window, others, speed
@@ -907,7 +907,7 @@ class Fleet:
         slot = self.slot[k]
         tau, rate, _ = leg.state(t)
         others = np.array([j for j in range(self.show.drones) if j != slot])  # everyone else, to be safe
-        speed = float(np.hypot(self.show.limits.v_xy_mps, self.show.limits.v_z_mps))
+        speed = self.show.limits.top_speed_mps
         try:
             out = plan_exit(leg.trajectory, slot, max(tau, 0.0), others, self.show.limits, speed)
         except SeparationError as exc:
@@ -1011,7 +1011,7 @@ class Fleet:
         columns = [*self.held.values(), *self._last_seen_m(lost)]
         ways = tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0)
         others = np.array([j for j in range(self.show.drones) if j != slot])
-        speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+        speed = limits.top_speed_mps
         args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
         started = time.perf_counter()
         try:

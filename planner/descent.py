@@ -99,7 +99,7 @@ def column_clearance(trajectory: Trajectory, columns_m: np.ndarray, limits: Limi
     """Lower bound of every drone's distance to the vertical segments from ``columns_m`` down to
     the ground, over the whole trajectory (samples every COLUMN_DT_S, minus the most a drone at the
     show's speed limits moves in half a step)."""
-    speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+    speed = limits.top_speed_mps
     worst = np.inf
     for t in np.arange(0.0, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
         p = trajectory.evaluate(min(t, trajectory.duration_s))

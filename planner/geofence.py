@@ -78,21 +78,17 @@ def fence_violations(trajectory: Trajectory, fence: Geofence) -> list[str]:
     return out
 
 
-def _top_speed(limits) -> float:
-    return float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
-
-
 def required_margin_m(limits) -> float:
     """Room the in-flight layers need between a plan and its fence: a drone at the show's top
     speed must be able to stop ``PREDICTIVE_MARGIN_M`` inside it."""
-    speed = _top_speed(limits)
+    speed = limits.top_speed_mps
     return PREDICTIVE_MARGIN_M + speed * (LATENCY_S + speed / (2.0 * limits.a_mps2))
 
 
 def margin_violations(trajectory: Trajectory, fence: Geofence, limits) -> list[str]:
     """The plan closer to its fence than ``required_margin_m``: the predictive layer would stop
     drones flying it."""
-    speed, need = _top_speed(limits), required_margin_m(limits)
+    speed, need = limits.top_speed_mps, required_margin_m(limits)
     pts = hull_points(trajectory)
     clearance = fence_clearance_m(pts, fence)
     worst = int(np.argmin(clearance))

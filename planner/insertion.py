@@ -95,8 +95,7 @@ def plan_insertion(
     grid = np.arange(depart_tau_s, end_tau + CHECK_DT_S, CHECK_DT_S)
     clear_of = _Obstacles(show, slot, others, grid, hole_free_tau_s, ways, columns_m)
     rear = float(clear_of.others[..., 1].max(initial=lifted[1]))
-    my_speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
-    margin = (my_speed + speed_bound_mps) * CHECK_DT_S / 2
+    margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
     best = -np.inf
     # Straight up to the staging layer first (PX4 does not move sideways before it is off the
     # ground), then straight in, or by a lane behind everyone to meet the hole from behind.

@@ -99,7 +99,7 @@ def _certify(
     """Lower bound of the distance between the exit and every other drone over the exit."""
     dt = CHECK_DT_S
     times = np.arange(0.0, exit_traj.duration_s + dt, dt)
-    mine_speed = float(np.hypot(limits.v_xy_mps, limits.v_z_mps))
+    mine_speed = limits.top_speed_mps
     worst = np.inf
     for t in times:
         me = exit_traj.evaluate(t)[0]

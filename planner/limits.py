@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -15,6 +16,11 @@ class Limits:
     min_separation_m: float = 1.5
     #: Keep-out ellipsoid height over width (1 = a sphere); >1 keeps drones out of each other's downwash.
     downwash_ratio: float = 1.0
+
+    @property
+    def top_speed_mps(self) -> float:
+        """The fastest a drone moves within these limits (full horizontal and vertical at once)."""
+        return math.hypot(self.v_xy_mps, self.v_z_mps)
 
 
 #: Plausible values of each limit: outside them a show is a typo (0.001 m/s/s makes an 8-hour show,

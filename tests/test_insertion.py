@@ -23,7 +23,7 @@ def digits():
 
 
 def _speed(show) -> float:
-    return float(np.hypot(show.limits.v_xy_mps, show.limits.v_z_mps))
+    return show.limits.top_speed_mps
 
 
 def _others(show, hole: int) -> np.ndarray:

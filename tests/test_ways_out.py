@@ -110,7 +110,7 @@ def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
     hold = next(p for p in digits.phases if p.name == "one")
     top = int(np.argmax(digits.trajectory.evaluate(hold.start_s)[:, 2]))  # the top of the '1': others below
     others = np.array([k for k in range(digits.drones) if k != top])
-    speed = float(np.hypot(digits.limits.v_xy_mps, digits.limits.v_z_mps))
+    speed = digits.limits.top_speed_mps
     out = plan_exit(digits.trajectory, top, hold.start_s + 0.2, others, digits.limits, speed)
     assert out.leave_tau_s == pytest.approx(hold.start_s + 0.2)  # at rest in a hold: leaves at once
     assert len(out.trajectory.stages) == 2  # not straight down onto the drones below it: back, then down
