@@ -3,7 +3,7 @@
 The spare flies from where it waits (on the ground, or dark at the staging layer) to the hole's
 position, velocity and acceleration at a join time; from then on it flies the hole's trajectory,
 which is already certified. A spare on the ground first climbs straight up to the staging layer
-(PX4 does not move sideways before it is off the ground), then comes in straight, or by a lane
+(it does not move sideways before it is off the ground), then comes in straight, or by a lane
 behind everyone's plan to meet the hole from behind, waits there as long as the join time
 leaves, and meets the hole on Ruckig's time-optimal jerk-limited state-to-state profile, turned
 into exact per-drone cubics (Ruckig's profiles have constant jerk between switching times).
@@ -97,8 +97,8 @@ def plan_insertion(
     rear = float(clear_of.others[..., 1].max(initial=lifted[1]))
     margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
     best = -np.inf
-    # Straight up to the staging layer first (PX4 does not move sideways before it is off the
-    # ground), then straight in, or by a lane behind everyone to meet the hole from behind.
+    # Straight up to the staging layer first (a drone on the ground does not move sideways: a
+    # slanted takeoff lagged its plan), then straight in, or by a lane behind everyone.
     climb = (line("spare climbs", start[None], lifted[None], limits),) if lifted[2] > start[2] + 1e-6 else ()
     for join in np.arange(depart_tau_s + JOIN_STEP_S, end_tau, JOIN_STEP_S):
         target = [show.evaluate(float(join), d)[slot] for d in (0, 1, 2)]
@@ -125,7 +125,7 @@ def plan_insertion(
             n = int(round((join - depart_tau_s) / CHECK_DT_S)) + 1
             me = _sample(way, np.minimum(grid[:n] - depart_tau_s, way.duration_s))
             # After the join it flies the hole's path: that must keep clear of the ways still flown.
-            bound = min(clear_of.distance(me, 0) - margin, clear_of.hole_after(n - 1) - margin)
+            bound = min(clear_of.distance(me) - margin, clear_of.hole_after(n - 1) - margin)
             if bound >= sep:
                 return Insertion(slot, depart_tau_s, float(join), way, bound)
             best = max(best, bound)
@@ -141,17 +141,15 @@ class _Obstacles:
     """Positions of everything a spare must keep clear of, on a grid of show times."""
 
     def __init__(self, show, slot, others, grid, hole_free_tau_s, ways, columns_m) -> None:
-        self.grid = grid
-        taus = np.minimum(grid, show.duration_s)
-        self.others = np.stack([show.evaluate(t)[others] for t in taus]) if len(others) else np.empty((len(grid), 0, 3))
-        self.hole = np.stack([show.evaluate(t)[slot] for t in taus])
+        everyone = show.sample(np.minimum(grid, show.duration_s))
+        self.others, self.hole = everyone[:, others], everyone[:, slot]
         self.hole_taken = grid < (hole_free_tau_s if hole_free_tau_s is not None else -np.inf)
         self.ways = np.stack([w.at(grid) for w in ways], axis=1) if ways else np.empty((len(grid), 0, 3))
         self.columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
 
-    def distance(self, me: np.ndarray, first: int) -> float:
-        """Least distance from ``me`` (T, 3) at grid rows ``first``.. to every obstacle."""
-        rows = slice(first, first + len(me))
+    def distance(self, me: np.ndarray) -> float:
+        """Least distance from ``me`` (T, 3, at the grid's first T times) to every obstacle."""
+        rows = slice(0, len(me))
         worst = np.inf
         for them in (self.others[rows], self.ways[rows]):
             if them.shape[1]:
