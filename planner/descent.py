@@ -17,6 +17,7 @@ import numpy as np
 from planner.assignment import assign
 from planner.errors import SeparationError
 from planner.limits import Limits
+from planner.sampling import min_spacing
 from planner.separation import SeparationReport, certify_stages
 from planner.trajectory import Trajectory
 from planner.transition import line, plan_transition
@@ -81,9 +82,7 @@ def _ring(slots_m: np.ndarray) -> np.ndarray:
     """Ground spots one grid step outside the slots' bounding box, at the grid's spacing."""
     if len(slots_m) < 2:
         return np.empty((0, 3))
-    step = float(
-        np.min(np.linalg.norm(slots_m[:, None, :2] - slots_m[None, :, :2], axis=2) + np.eye(len(slots_m)) * 1e9)
-    )
+    step = min_spacing(slots_m[:, :2])
     (x0, y0), (x1, y1) = slots_m[:, :2].min(axis=0) - step, slots_m[:, :2].max(axis=0) + step
     xs, ys = np.arange(x0, x1 + step / 2, step), np.arange(y0, y1 + step / 2, step)
     edge = [(x, y) for x in xs for y in ys if x in (xs[0], xs[-1]) or y in (ys[0], ys[-1])]

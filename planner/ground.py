@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from planner.sampling import min_spacing
+
 
 def ground_grid(
     drones: int, spacing_m: float, columns: int | None = None, center_m: tuple[float, float] = (0.0, 0.0)
@@ -25,8 +27,7 @@ def spare_spots(slots_m: np.ndarray, count: int) -> np.ndarray:
     if count == 0:
         return np.empty((0, 3))
     xy = np.asarray(slots_m, float)[:, :2]
-    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=2) + np.eye(len(xy)) * 1e9 if len(xy) > 1 else None
-    step = float(gaps.min()) if gaps is not None else 3.0
+    step = min_spacing(xy) if len(xy) > 1 else 3.0
     x = xy[:, 0].min() - 2 * step
     y = xy[:, 1].min() + step * np.arange(count)
     return np.column_stack([np.full(count, x), y, np.zeros(count)])
