@@ -253,12 +253,75 @@ def load_show(path: Path):
     return showfile.loads(_read(path), str(path))
 
 
+def _origin(text: str) -> tuple[float, float, float]:
+    from planner.frame import RANGES
+
+    try:
+        lat, lon, alt = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not LAT,LON,ALT (e.g. 47.397742,8.545594,488)") from None
+    for value, key in zip((lat, lon, alt), ("origin_lat_deg", "origin_lon_deg", "origin_alt_m")):
+        lo, hi = RANGES[key]
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: latitude -90..90, longitude -180..180 degrees and altitude -500..9000 m AMSL"
+            )
+    return lat, lon, alt
+
+
+def add_placing(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--origin",
+        type=_origin,
+        metavar="LAT,LON,ALT",
+        help="put the show frame's origin here (degrees, degrees, m AMSL): a show file with no location needs it",
+    )
+    p.add_argument(
+        "--heading",
+        type=number(-360, 360, unit="degrees"),
+        help="with --origin: the compass direction of +y (away from the audience), degrees",
+    )
+
+
+def placed(show, args: argparse.Namespace, path: Path, needed: str | None = None):
+    """The show where ``--origin``/``--heading`` put it; a show with no location on Earth is
+    refused where ``needed`` names what needs one (flying, a geofence in latitude and longitude)."""
+    from dataclasses import replace
+
+    from planner.frame import Frame
+
+    origin, heading = getattr(args, "origin", None), getattr(args, "heading", None)
+    if origin is not None:
+        kept = show.frame.heading_deg if show.frame else 0.0
+        show = replace(show, frame=Frame(*origin, kept if heading is None else heading))
+    elif heading is not None:
+        if show.frame is None:
+            raise InputError(f"--heading: {path} gives no location on Earth; give --origin LAT,LON,ALT with it")
+        show = replace(show, frame=replace(show.frame, heading_deg=heading))
+    if show.frame is None and needed:
+        raise InputError(
+            f"{path}: the show gives no location on Earth, and {needed} needs one; "
+            "place it with --origin LAT,LON,ALT --heading DEG"
+        )
+    return show
+
+
+def placing_argv(args: argparse.Namespace) -> list[str]:
+    """``--origin``/``--heading`` as given, for a child process that loads the same show."""
+    out = []
+    if getattr(args, "origin", None) is not None:
+        out += ["--origin", ",".join(repr(v) for v in args.origin)]
+    if getattr(args, "heading", None) is not None:
+        out += ["--heading", repr(args.heading)]
+    return out
+
+
 def cmd_export(args: argparse.Namespace) -> int:
     from gcs.files import atomic_path, check_output
     from planner import qgc, skybrush
 
     check_output(args.output, "-o", [args.show])
-    show = load_show(args.show)
+    show = placed(load_show(args.show), args, args.show, "a QGroundControl plan" if args.format == "qgc-plan" else None)
     if args.format == "skyc":
         data = skybrush.write_skyc(show)
     elif args.format == "skybrush-csv":
@@ -279,7 +342,6 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    from dataclasses import replace
 
     from gcs.files import atomic_path, check_output
     from planner import qgc, skybrush
@@ -292,9 +354,10 @@ def cmd_import(args: argparse.Namespace) -> int:
         raise InputError(f"{args.path}: unknown show type {suffix!r}; give a Skybrush .skyc or a Skybrush CSV .zip")
     data = _read(args.path)
     show = skybrush.read_skyc(data, str(args.path)) if suffix == ".skyc" else skybrush.read_csv(data, str(args.path))
+    show = placed(show, args, args.path, "--fence (a plan in latitude and longitude)" if args.fence else None)
     if args.fence:
         fence = qgc.read_plan(_read(args.fence), str(args.fence), show.frame, show.geofence.max_altitude_m)
-        show = replace(show, geofence=fence)
+        show = skybrush.with_given_fence(show, fence)
     out = show_bytes(show, args.output)
     with atomic_path(args.output, "-o", inputs) as tmp:
         tmp.write_bytes(out)
@@ -334,13 +397,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from fleet.sim.px4 import SimFleet
 
     if args.offline:
-        return sim_offline(load_show(args.offline))
+        return sim_offline(placed(load_show(args.offline), args, args.offline, "the simulator"))
 
     n, placement = args.drones, {}
     if args.show:
         from fleet.simulated import placement_for_show
 
-        show = load_show(args.show)
+        show = placed(load_show(args.show), args, args.show, "the simulator")
         n, placement = show.drones + args.spares, placement_for_show(show, args.spares)
     if n > MAX_MAVLINK_IDS:
         raise InputError(f"{args.show}: has {n} drones; a simulated fleet has at most {MAX_MAVLINK_IDS} (MAVLink ids)")
@@ -425,7 +488,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
         raw = read_bytes(args.envelope, "a TOML file with an [envelope] table", limit=2**20)
         envelope = load_envelope(raw.decode("utf-8", errors="replace"), str(args.envelope))
-    show = load_show(args.show)
+    show = placed(load_show(args.show), args, args.show, "flying")
     for e in events:
         e.check(show)
     if args.sim and show.drones + args.spares > MAX_MAVLINK_IDS:
@@ -456,6 +519,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         bubble_m=args.bubble,
         spares=args.spares,
         auto_swap=not args.no_auto_swap,
+        sim_argv=placing_argv(args),
     )
 
 
@@ -475,10 +539,10 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     if args.show is None or not (args.sim or args.connect):
         raise InputError("give --attach SOCKET, or a show with --sim or --connect URL ... to start a flight")
     check_folder(args.out, "-o")
-    load_show(args.show)  # bad input is refused here, not in the background
+    placed(load_show(args.show), args, args.show, "flying")  # bad input is refused here, not in the background
     args.out.mkdir(parents=True, exist_ok=True)
     socket_path = args.out / CONTROL_SOCKET
-    argv = [sys.executable, "-m", "gcs.cli", "fly", str(args.show), "--wait", "-o", str(args.out)]
+    argv = [sys.executable, "-m", "gcs.cli", "fly", str(args.show), "--wait", "-o", str(args.out), *placing_argv(args)]
     argv += ["--sim"] if args.sim else ["--connect", *args.connect]
     with open(args.out / "fly.log", "ab") as log:
         subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
@@ -564,12 +628,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--rate", type=number(above=0, hi=MAX_EXPORT_RATE_HZ, unit="Hz"), default=4.0, help="CSV samples per second"
     )
     e.add_argument("-o", "--output", type=Path, required=True)
+    add_placing(e)
     e.set_defaults(run=cmd_export)
 
     i = sub.add_parser("import", help="read a Skybrush .skyc or CSV ZIP into our show file")
     i.add_argument("path", type=Path)
     i.add_argument("--fence", type=Path, help="QGroundControl .plan whose geofence the show gets")
     i.add_argument("-o", "--output", type=Path, required=True)
+    add_placing(i)
     i.set_defaults(run=cmd_import)
 
     v = sub.add_parser("preview", help="pictures of a show: formations, paths, charts, animation")
@@ -612,6 +678,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SHOW",
         help="fly this show through the dynamics without MAVLink and report tracking error",
     )
+    add_placing(s)
     s.set_defaults(run=cmd_sim)
 
     fl = sub.add_parser("fly", help="fly a show file over MAVSDK: real drones or PX4 SITL (--connect), or --sim N")
@@ -675,6 +742,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="connect, preflight and start only when a client of the control socket says so (headless scripts)",
     )
+    add_placing(fl)
     fl.set_defaults(run=cmd_fly)
 
     g = sub.add_parser("gcs", help="the operator's console: attach to a flight, or start one and attach")
@@ -683,6 +751,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--sim", action="store_true", help="fly simulated drones standing on the show's slots")
     g.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone")
     g.add_argument("-o", "--out", type=Path, default=Path("out/gcs"), help="the flight's folder")
+    add_placing(g)
     g.set_defaults(run=cmd_gcs)
 
     d = sub.add_parser("demo", help="plan a built-in show, draw it and fly it in simulation (the README's main job)")

@@ -40,7 +40,13 @@ class SimProcess:
     free block), as PX4 SITL does; the vehicles' own ports are read from their output."""
 
     def __init__(
-        self, show_path: Path, drones: int, base_port: int = 0, stream_scale: float = 0.5, spares: int = 0
+        self,
+        show_path: Path,
+        drones: int,
+        base_port: int = 0,
+        stream_scale: float = 0.5,
+        spares: int = 0,
+        argv: list[str] = (),
     ) -> None:
         drones += spares
         count = max(1, -(-drones // VEHICLES_PER_PROCESS))
@@ -65,6 +71,7 @@ class SimProcess:
                     f"{k}/{count}",
                     "--spares",
                     str(spares),
+                    *argv,
                 ],
                 stdout=subprocess.PIPE,
                 stderr=err,
@@ -176,11 +183,12 @@ def fly_show(
     bubble_m: float | None = None,
     spares: int = 0,
     auto_swap: bool = True,
+    sim_argv: list[str] = (),
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
     socket (default ``out_dir/control.sock``) while it flies. Drones past the show's count are
-    spares (``spares`` more simulated ones with ``sim``)."""
-    proc = SimProcess(show_path, show.drones, spares=spares) if sim else None
+    spares (``spares`` more simulated ones with ``sim``, started with ``sim_argv`` more arguments)."""
+    proc = SimProcess(show_path, show.drones, spares=spares, argv=list(sim_argv)) if sim else None
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls = proc.urls if proc else urls

@@ -48,7 +48,7 @@ class LimitsReport:
         return out
 
 
-def _cubic_roots_in(coef: np.ndarray, upper: np.ndarray) -> np.ndarray:
+def cubic_roots_in(coef: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Real roots in [0, upper] of c0 + c1 t + c2 t^2 + c3 t^3 for each row of ``coef`` (P, 4);
     NaN where there is none (rows padded to 3 roots)."""
     out = np.full((len(coef), 3), np.nan)
@@ -73,8 +73,9 @@ def _cubic_roots_in(coef: np.ndarray, upper: np.ndarray) -> np.ndarray:
     return np.where((out >= 0) & (out <= upper[:, None]), out, np.nan)
 
 
-def poly_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per drone: exact max horizontal speed, vertical speed, |acceleration|, |jerk| of a PolyStage."""
+def piece_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per drone and piece (N, K): exact max horizontal speed, vertical speed, |acceleration|,
+    |jerk| of a PolyStage; 0 on empty pieces."""
     c = stage.coeffs  # (N, K, 4, 3)
     n, k = c.shape[:2]
     dur = np.diff(stage.breaks_s, axis=1).reshape(-1)
@@ -84,7 +85,7 @@ def poly_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
         return np.einsum("ij,ij->i", u[:, :2], w[:, :2])
 
     # d/dt |v_xy|^2 = 2 v.v' is a cubic in t: its roots are the candidate maxima inside a piece.
-    crit = _cubic_roots_in(
+    crit = cubic_roots_in(
         np.column_stack([dot_xy(b0, b1), 2 * dot_xy(b0, b2) + dot_xy(b1, b1), 3 * dot_xy(b1, b2), 2 * dot_xy(b2, b2)]),
         dur,
     )
@@ -100,7 +101,12 @@ def poly_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     acc = np.maximum(np.linalg.norm(a0, axis=1), np.linalg.norm(a0 + a1 * dur[:, None], axis=1))  # |a|^2 is convex
     jerk = np.linalg.norm(a1, axis=1)
     live = (dur > 0).reshape(n, k)
-    return tuple(np.where(live, x.reshape(n, k), 0.0).max(axis=1) for x in (vxy, vz, acc, jerk))  # type: ignore[return-value]
+    return tuple(np.where(live, x.reshape(n, k), 0.0) for x in (vxy, vz, acc, jerk))  # type: ignore[return-value]
+
+
+def poly_maxima(stage: PolyStage) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per drone: exact max horizontal speed, vertical speed, |acceleration|, |jerk| of a PolyStage."""
+    return tuple(x.max(axis=1) for x in piece_maxima(stage))  # type: ignore[return-value]
 
 
 def limits_report(trajectory: Trajectory) -> LimitsReport:

@@ -15,6 +15,7 @@ from planner.errors import InputError
 FPS = 50
 END, NOP, SLEEP, WAIT_UNTIL, SET_COLOR, SET_GRAY, SET_BLACK, SET_WHITE = range(8)
 FADE_TO_COLOR, FADE_TO_GRAY, FADE_TO_BLACK, FADE_TO_WHITE, LOOP_BEGIN, LOOP_END, RESET_CLOCK = range(8, 15)
+SET_COLOR_FROM_CHANNELS, FADE_TO_COLOR_FROM_CHANNELS, JUMP, TRIGGERED_JUMP, SET_PYRO, SET_PYRO_ALL = range(16, 22)
 
 
 def _varint(value: int) -> bytes:
@@ -49,9 +50,14 @@ class _Program:
 
 
 def decode(data: bytes, where: str = "lights", until_s: float = 3600.0) -> tuple[np.ndarray, np.ndarray]:
-    """Keyframes of a light program, run until END or ``until_s`` (for endless loops)."""
+    """Keyframes of a light program, run until END or ``until_s`` (for endless loops).
+
+    As libskybrush's player runs it: a fade starts from the colour the last command left,
+    WAIT_UNTIL counts from the last RESET_CLOCK, a JUMP forgets open loops. Colours taken from RC
+    channels are black (nothing drives the channels before the show) and a triggered jump never
+    fires; pyro commands are read past."""
     prog = _Program(data, where)
-    frame, color = 0, (0, 0, 0)
+    frame, color, origin = 0, (0, 0, 0), 0
     times, colors = [0.0], [color]
     loops: list[list[int]] = []
     limit = int(until_s * FPS)
@@ -90,7 +96,7 @@ def decode(data: bytes, where: str = "lights", until_s: float = 3600.0) -> tuple
         if op == SLEEP:
             hold(prog.varint())
         elif op == WAIT_UNTIL:
-            frame = max(frame, prog.varint())
+            frame = max(frame, origin + prog.varint())
         elif op == SET_COLOR:
             rgb = (prog.byte(), prog.byte(), prog.byte())
             step_to(rgb, prog.varint())
@@ -121,7 +127,20 @@ def decode(data: bytes, where: str = "lights", until_s: float = 3600.0) -> tuple
                     loops[-1][1] = count - 1
                 prog.pc = start
         elif op == RESET_CLOCK:
-            continue
+            origin = frame
+        elif op in (SET_COLOR_FROM_CHANNELS, FADE_TO_COLOR_FROM_CHANNELS):
+            prog.byte(), prog.byte(), prog.byte()
+            (step_to if op == SET_COLOR_FROM_CHANNELS else fade_to)((0, 0, 0), prog.varint())
+        elif op == JUMP:
+            target = prog.varint()
+            if target >= len(data):
+                raise InputError(f"{where}: light program jumps to byte {target}, past its end; the file is damaged")
+            prog.pc, loops = target, []
+        elif op == TRIGGERED_JUMP:
+            if prog.byte() & 0x30:
+                prog.varint()
+        elif op in (SET_PYRO, SET_PYRO_ALL):
+            prog.byte()
         else:
             raise InputError(
                 f"{where}: unknown light instruction 0x{op:02x} at byte {prog.pc - 1}; the file is damaged or newer than dls"

@@ -16,13 +16,13 @@ class LightProgram:
     colors_rgb: np.ndarray  # (K, N, 3) uint8
 
     def evaluate(self, t_s: float) -> np.ndarray:
-        """Every drone's colour at ``t_s`` (N, 3) uint8."""
+        """Every drone's colour at ``t_s`` (N, 3) uint8; at a step, the colour after it."""
         times = self.times_s
-        if t_s <= times[0]:
-            return self.colors_rgb[0]
-        if t_s >= times[-1]:
-            return self.colors_rgb[-1]
         k = int(np.searchsorted(times, t_s, side="right")) - 1
+        if k < 0:
+            return self.colors_rgb[0]
+        if k >= len(times) - 1:
+            return self.colors_rgb[-1]
         span = times[k + 1] - times[k]
         w = 0.0 if span <= 0 else (t_s - times[k]) / span
         mixed = (1 - w) * self.colors_rgb[k].astype(float) + w * self.colors_rgb[k + 1].astype(float)

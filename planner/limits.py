@@ -5,6 +5,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: Lines are timed this fraction under each limit, so that a show written to a file (times on
+#: whole milliseconds, coordinates rounded) still meets the limits exactly (planner.keypoints).
+HEADROOM = 0.005
+
 
 @dataclass(frozen=True)
 class Limits:

@@ -4,7 +4,7 @@ and landing, with the LED program, all certified. ``plan_show`` is the UATG pipe
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -24,6 +24,9 @@ from planner.trajectory import HoldStage, Trajectory
 from planner.transition import line, plan_transition
 
 PHASE_KINDS = ("takeoff", "transition", "hold", "return", "landing")
+#: The takeoff climbs no faster than Skybrush's firmware assumes a takeoff does (2 m/s to 2.5 m),
+#: so that a drone flying the show from a Skybrush file need not leave before the show starts.
+TAKEOFF_SPEED_MPS = 2.0
 #: Staging height for shows that say none (imported ones without a takeoff phase), as in [fleet].
 DEFAULT_STAGING_LIFT_M = 6.0
 
@@ -43,12 +46,15 @@ class Show:
     lights: LightProgram
     slots_m: np.ndarray  # (N, 3) ground slot each drone takes off from
     limits: Limits
-    frame: Frame
+    frame: Frame | None  # None: a show file that gave no place on Earth; flying it needs one
     phases: tuple[Phase, ...]
     separation: SeparationReport
     kinematics: LimitsReport
     repaired: tuple[str, ...] = ()
     geofence: Geofence | None = None
+    #: What the show's source file held that dls does not use, written back when the show is
+    #: exported to that format again (JSON values, keyed by format: {"skybrush": {...}}).
+    source: dict | None = None
 
     @property
     def drones(self) -> int:
@@ -125,7 +131,7 @@ def plan_show(
         return start, t
 
     with clock("trajectories"):
-        takeoff = line("takeoff", slots, staging, limits)
+        takeoff = line("takeoff", slots, staging, replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS)))
     add([takeoff], "takeoff", "takeoff")
     pos, members = staging, np.zeros(n, dtype=bool)
     for step, f in zip(spec.steps, formations):

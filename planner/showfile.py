@@ -65,7 +65,8 @@ def dumps(show: Show) -> bytes:
         "name": show.name,
         "drones": show.drones,
         "duration_s": show.duration_s,
-        "frame": asdict(show.frame),
+        "frame": None if show.frame is None else asdict(show.frame),
+        "source": show.source,
         "limits": asdict(show.limits),
         "phases": [asdict(p) for p in show.phases],
         "stages": stages,
@@ -149,7 +150,10 @@ def loads(data: bytes, source: str = "show", separation: SeparationReport | None
             f"{version!r} is not supported (this dls reads version {VERSION}); upgrade dls or re-plan the show",
         )
     limits = meta.table("limits", required=True).record(Limits, LIMIT_RANGES)
-    frame = meta.table("frame", required=True).record(Frame, FRAME_RANGES, required=True)
+    frame = None if meta.get("frame") is None else meta.table("frame").record(Frame, FRAME_RANGES, required=True)
+    kept = meta.get("source")
+    if kept is not None and not isinstance(kept, dict):
+        raise r.fail("meta.json source", f"must be an object, got {type(kept).__name__}; the file is damaged")
     phases = tuple(_phase(t) for t in _items(meta, "phases"))
     stage_meta = _items(meta, "stages")
     name = meta.text("name", "show")
@@ -215,6 +219,7 @@ def loads(data: bytes, source: str = "show", separation: SeparationReport | None
         limits_report(trajectory),
         repaired,
         fence,
+        kept,
     )
 
 

@@ -8,13 +8,14 @@ and nowhere else. Everything works on bytes; the command line reads and writes t
 from __future__ import annotations
 
 import base64
+import copy
 import csv
 import io
 import json
 import math
 import re
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +25,15 @@ from planner.archive import Archive
 from planner.errors import InputError
 from planner.fields import Fields, is_number
 from planner.frame import Frame
-from planner.geofence import Geofence, default_fence
-from planner.kinematics import limits_report
+from planner.geofence import FENCE_ACTIONS, Geofence, default_fence
+from planner.keypoints import FileKeypoints, fit
+from planner.kinematics import cubic_roots_in, limits_report
 from planner.lightcode import decode, encode
 from planner.lights import LightProgram
 from planner.limits import RANGES, Limits
 from planner.separation import certify
 from planner.show import Phase, Show
-from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
+from planner.trajectory import PolyStage, Trajectory
 
 #: Positions are written in millimetres; the curve then stays within this of ours.
 SKYC_TOLERANCE_M = 0.001
@@ -220,8 +222,19 @@ def _pack(per_drone: list[tuple[np.ndarray, np.ndarray]], duration: float) -> tu
     return out_breaks, out_coeffs
 
 
+def _colour_at(t: np.ndarray, c: np.ndarray, query: np.ndarray, side: str) -> np.ndarray:
+    """One drone's colour (float RGB) at ``query`` from its keyframes: the value just before each
+    query time (``side="left"``) or just after it (``"right"``); a step is a time listed more than once."""
+    k = np.searchsorted(t, query, side=side)
+    lo, hi = np.clip(k - 1, 0, len(t) - 1), np.clip(k, 0, len(t) - 1)
+    span = t[hi] - t[lo]
+    w = np.divide(query - t[lo], span, out=np.zeros_like(query), where=span > 0)
+    return (1 - w)[:, None] * c[lo].astype(float) + w[:, None] * c[hi].astype(float)
+
+
 def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]], source: str) -> LightProgram:
-    """Per-drone keyframes on one shared timeline; a step is a time listed twice (before, after)."""
+    """Per-drone keyframes on one shared timeline. Where any drone steps, the shared time is listed
+    twice: every drone's colour just before it, then just after it."""
     times = np.unique(np.concatenate([t for t, _ in programs]))
     steps = np.zeros(len(times), dtype=bool)
     for t, _ in programs:
@@ -232,22 +245,17 @@ def _merge_lights(programs: list[tuple[np.ndarray, np.ndarray]], source: str) ->
             f"{source}: {len(programs)} drones' lights change at {len(shared)} distinct times, more than dls reads "
             f"({budget.MAX_LIGHT_CELLS} in all); simplify the light programs"
         )
-    after = np.r_[False, shared[1:] == shared[:-1]]  # second copy of a step time
+    before = np.r_[shared[1:] == shared[:-1], False]  # first copy of a step time
     colors = np.zeros((len(shared), len(programs), 3), dtype=np.uint8)
     for d, (t, c) in enumerate(programs):
-        dup = np.r_[t[1:] == t[:-1], False]  # entry followed by a copy of its time
-        left_t, left_c = t[~np.r_[False, dup[:-1]]], c[~np.r_[False, dup[:-1]]]  # keep values before steps
-        right_t, right_c = t[~dup], c[~dup]  # keep values after steps
-        for axis in range(3):
-            lv = np.interp(shared, left_t, left_c[:, axis].astype(float))
-            rv = np.interp(shared, right_t, right_c[:, axis].astype(float))
-            colors[:, d, axis] = np.rint(np.where(after, rv, lv))
+        left, right = _colour_at(t, c, shared, "left"), _colour_at(t, c, shared, "right")
+        colors[:, d] = np.rint(np.where(before[:, None], left, right))
     return LightProgram(shared, colors)
 
 
 def _finish(
     name: str,
-    frame: Frame,
+    frame: Frame | None,
     limits: Limits,
     stage: PolyStage,
     lights: LightProgram,
@@ -289,13 +297,14 @@ def read_skyc(data: bytes, source: str) -> Show:
         raise arc.fail(
             "show.json version", f"{doc.get('version')!r} is not supported; dls reads Skybrush show version 1"
         )
-    drones = Fields(source, "show.json.swarm", arc.resolve(doc.get("swarm", required=True), "swarm"), "json").get(
-        "drones"
-    )
+    swarm = arc.resolve(doc.get("swarm", required=True), "swarm")
+    if not isinstance(swarm, dict):
+        raise arc.fail("swarm", "must be an object with a list of drones")
+    drones = swarm.get("drones")
     if not isinstance(drones, list) or not drones:
         raise arc.fail("swarm.drones", "is missing or empty; a show needs at least one drone")
     budget.check_drones(len(drones), f"{source}: swarm.drones")
-    parsed, keypoints = [], 0
+    parsed, keypoints, kept_drones = [], 0, []
     for d, drone in enumerate(drones):
         where = f"swarm.drones[{d}]"
         drone = arc.resolve(drone, where)
@@ -312,6 +321,7 @@ def read_skyc(data: bytes, source: str) -> Show:
             )
         home = _vec(settings.get("home", list(keys.pos_m[0])), f"{where}.settings.home", arc.fail)
         parsed.append((keys, home, settings.get("lights")))
+        kept_drones.append(_kept_drone(drone))
     longest = max(len(k.t_s) for k, _, _ in parsed) + 2
     if longest * len(parsed) > budget.MAX_PIECES:
         raise arc.fail(
@@ -352,7 +362,7 @@ def read_skyc(data: bytes, source: str) -> Show:
     )
     location = doc.table("environment").table("location")
     origin = location.get("origin")
-    frame = Frame()
+    frame = None  # a show without a location stays without one: flying it needs --origin
     if origin is not None:
         if not isinstance(origin, list) or len(origin) not in (2, 3) or not all(is_number(v) for v in origin):
             raise location.fail("origin", f"{origin!r} is not [lat, lon] or [lat, lon, alt]", "export the show again")
@@ -369,117 +379,175 @@ def read_skyc(data: bytes, source: str) -> Show:
     items = cues.get("items", []) if isinstance(cues, dict) else []
     if not isinstance(items, list):
         raise settings.fail("cues.items", "must be a list of cues", "export the show again")
-    times = []
+    marks = []
     for k, c in enumerate(items):
         cue = Fields(source, f"show.json.settings.cues.items[{k}]", c, "json")
-        times.append(cue.number("time", 0.0, minimum=0.0, maximum=budget.MAX_SHOW_S, unit="seconds"))
-    times = sorted(t for t in times if t < stage.duration_s) + [stage.duration_s]
-    phases = tuple(
-        Phase(f"cue {k + 1}", "show", t0, t1) for k, (t0, t1) in enumerate(zip([0.0] + times[:-1], times)) if t1 > t0
-    )
-    return _finish(str(title), frame, limits, stage, _merge_lights(programs, source), np.array(homes), phases, None)
+        t = cue.number("time", 0.0, minimum=0.0, maximum=budget.MAX_SHOW_S, unit="seconds")
+        marks.append((t, cue.text("name") or f"cue {k + 1}"))
+    phases = _cue_phases(marks, stage.duration_s)
+    fence = _read_geofence(settings, source)
+    kept = {
+        "show": {k: v for k, v in top.items() if k != "swarm"}
+        | {"swarm": {k: v for k, v in swarm.items() if k != "drones"}},
+        "drones": kept_drones,
+        "fence": "file" if fence is not None else "default",
+    }
+    show = _finish(str(title), frame, limits, stage, _merge_lights(programs, source), np.array(homes), phases, fence)
+    return replace(show, source={"skybrush": kept})
+
+
+def _kept_drone(drone: dict) -> dict:
+    """A drone's entry without what dls reads and writes itself (its keypoints and light program)."""
+    settings = dict(drone.get("settings") or {})
+    settings["trajectory"] = {k: v for k, v in settings["trajectory"].items() if k != "points"}
+    if isinstance(settings.get("lights"), dict):
+        settings["lights"] = {k: v for k, v in settings["lights"].items() if k != "data"}
+    return dict(drone, settings=settings)
+
+
+def _cue_phases(marks: list[tuple[float, str]], duration_s: float) -> tuple[Phase, ...]:
+    """The show cut at its cues, each phase named for the cue that starts it."""
+    marks = sorted((t, name) for t, name in marks if t < duration_s)
+    if not marks or marks[0][0] > 0:
+        marks.insert(0, (0.0, "start"))
+    ends = [t for t, _ in marks[1:]] + [duration_s]
+    return tuple(Phase(name, "show", t0, t1) for (t0, name), t1 in zip(marks, ends) if t1 > t0)
+
+
+def _read_geofence(settings: Fields, source: str) -> Geofence | None:
+    """The show's own geofence (settings.geofence), in the show frame; None if it has none."""
+    g = settings.table("geofence")
+    polygons = g.get("polygons")
+    if not polygons:
+        return None
+    if not isinstance(polygons, list):
+        raise g.fail("polygons", "must be a list of polygons", "export the show again")
+    shapes, inclusion = [], []
+    for k, poly in enumerate(polygons):
+        where = f"show.json.settings.geofence.polygons[{k}]"
+        item = Fields(source, where, poly, "json")
+        points = item.get("points", required=True)
+        try:
+            xyz = np.asarray([list(p) + [0.0] * (3 - len(p)) for p in points], dtype=float)
+        except (TypeError, ValueError):
+            xyz = np.zeros((0, 3))
+        if xyz.ndim != 2 or len(xyz) < 3 or not np.isfinite(xyz).all() or np.abs(xyz).max() > budget.MAX_COORD_M:
+            raise item.fail("points", "is not a list of 3 or more [x, y] points", "export the show again")
+        shapes.append(from_nwu(xyz)[:, :2])
+        inclusion.append(bool(item.get("isInclusion", True)))
+    validation = settings.table("validation")
+    top = validation.number("maxAltitude", budget.MAX_COORD_M, minimum=0.0, maximum=budget.MAX_COORD_M)
+    action = g.get("action", "land")
+    return Geofence(tuple(shapes), tuple(inclusion), float(top), action if action in FENCE_ACTIONS else "land")
+
+
+def with_given_fence(show: Show, fence: Geofence) -> Show:
+    """The show with a geofence the operator gave: written into the file on export."""
+    kept = dict((show.source or {}).get("skybrush") or {})
+    source = dict(show.source or {}, skybrush=dict(kept, fence="given")) if kept else show.source
+    return replace(show, geofence=fence, source=source)
+
+
+# --- what Skybrush's firmware derives from a trajectory (libskybrush, trajectory stats) ---------
+
+#: libskybrush's takeoff model: a climb of 2.5 m at up to 2 m/s with 4 m/s^2 (stopping at the top);
+#: the landing: switch to land mode 2.5 m above the end of the last vertical descent.
+FIRMWARE_MIN_ASCENT_M = 2.5
+FIRMWARE_TAKEOFF_SPEED_MPS = 2.0
+FIRMWARE_TAKEOFF_ACCEL_MPS2 = 4.0
+FIRMWARE_PREFERRED_DESCENT_M = 2.5
+FIRMWARE_VERTICALITY_M = 0.05
+
+
+def _travel_time_s(distance: float, speed: float, accel: float) -> float:
+    """Accelerate, cruise, decelerate over ``distance`` from rest to rest."""
+    t1 = speed / accel
+    if distance >= accel * t1 * t1:
+        return 2 * t1 + (distance - accel * t1 * t1) / speed
+    return 2 * math.sqrt(distance / accel)
+
+
+def _first_crossing(stage: PolyStage, level: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Per drone, the first time its height reaches ``level`` (N,) within the pieces ``mask`` (N, K)."""
+    n, k = mask.shape
+    dur = np.diff(stage.breaks_s, axis=1)
+    z = stage.coeffs[..., 2].copy()  # (N, K, 4)
+    z[..., 0] -= level[:, None]
+    roots = cubic_roots_in(z.reshape(-1, 4), dur.reshape(-1)).reshape(n, k, 3)
+    roots = np.where(np.abs(z[..., 0:1]) < 1e-9, 0.0, roots)  # already there at the piece's start
+    first = np.where(mask[..., None] & ~np.isnan(roots), roots, np.inf).min(axis=2)
+    return (stage.breaks_s[:, :-1] + first).min(axis=1)
+
+
+def firmware_takeoff_s(keys: FileKeypoints) -> np.ndarray:
+    """When libskybrush would send each drone its takeoff command (may be negative: before the show)."""
+    stage = keys.stage()
+    live = np.arange(keys.linear.shape[1])[None] < keys.segments[:, None]
+    above = _first_crossing(stage, stage.coeffs[:, 0, 0, 2] + FIRMWARE_MIN_ASCENT_M, live)
+    return above - _travel_time_s(FIRMWARE_MIN_ASCENT_M, FIRMWARE_TAKEOFF_SPEED_MPS, FIRMWARE_TAKEOFF_ACCEL_MPS2)
+
+
+def firmware_landing_s(keys: FileKeypoints) -> np.ndarray:
+    """When libskybrush would switch each drone to land mode: in its final run of vertically
+    descending segments, where it is 2.5 m above that run's end (or at the run's start)."""
+    p = keys.controls_m
+    start, end = p[:, :, 0], p[:, :, 3]
+    dxy = np.abs(start[..., :2] - end[..., :2])
+    dz = start[..., 2] - end[..., 2]
+    live = np.arange(p.shape[1])[None] < keys.segments[:, None]
+    vertical = (dz >= 0) & (dxy <= FIRMWARE_VERTICALITY_M).all(axis=-1) & (dz[..., None] >= dxy).all(axis=-1)
+    vertical |= ~live
+    last = np.where(~vertical, np.arange(p.shape[1])[None], -1).max(axis=1)  # last non-vertical segment
+    rows = np.arange(len(p))
+    first_run = last + 1
+    count = keys.segments
+    has_run = first_run < count
+    run_start_z = start[rows, np.minimum(first_run, p.shape[1] - 1), 2]
+    run_end_z = end[rows, np.maximum(count - 1, 0), 2]
+    to_descend = run_start_z - (run_end_z + FIRMWARE_PREFERRED_DESCENT_M)
+    t = keys.t_s
+    landing = np.where(last >= 0, t[rows, last + 1], t[rows, 0])  # the end of the last non-vertical one
+    run_start_t = t[rows, np.minimum(first_run, count)]
+    in_run = (np.arange(p.shape[1])[None] >= first_run[:, None]) & live
+    crossing = _first_crossing(keys.stage(), run_end_z + FIRMWARE_PREFERRED_DESCENT_M, in_run)
+    crossing = np.where(np.isfinite(crossing), crossing, run_start_t)
+    return np.where(has_run, np.where(to_descend > 0, crossing, run_start_t), landing)
 
 
 # --- writing ---------------------------------------------------------------------------------
 
 
-def _pieces_of(stage, t0: float) -> list[tuple[float, float, np.ndarray]]:
-    """(start, end, coeffs (N, 4, 3)) cubic pieces of any stage, shared times for all drones."""
-    if isinstance(stage, LineStage):
-        out = []
-        p = stage.profile
-        for k in range(len(p.coeffs)):
-            a, b = p.breaks_s[k], p.breaks_s[k + 1]
-            if b <= a:
-                continue
-            c = np.zeros((stage.start_m.shape[0], 4, 3))
-            c[:, 0] = stage.start_m + p.coeffs[k, 0] * stage.delta_m
-            for q in (1, 2, 3):
-                c[:, q] = p.coeffs[k, q] * stage.delta_m
-            out.append((t0 + a, t0 + b, c))
-        return out
-    if isinstance(stage, HoldStage):
-        c = np.zeros((len(stage.pos_m), 4, 3))
-        c[:, 0] = stage.pos_m
-        return [(t0, t0 + stage.duration_s, c)] if stage.duration_s > 0 else []
-    raise TypeError
+def _number(v: float) -> float:
+    return float(v) + 0.0  # no "-0.0" in the file
 
 
-def _drone_keypoints(show: Show, drone: int) -> list:
-    points = []
-    first = show.trajectory.evaluate(0.0)[drone]
-    points.append([0.0, _r(to_nwu(first)), []])
-    for stage, t0 in zip(show.trajectory.stages, show.trajectory.starts_s):
-        if isinstance(stage, PolyStage):
-            pieces = []
-            for k in range(stage.coeffs.shape[1]):
-                a, b = stage.breaks_s[drone, k], stage.breaks_s[drone, k + 1]
-                if b > a:
-                    pieces.append((t0 + a, t0 + b, stage.coeffs[drone, k][None]))
-        else:
-            pieces = [(a, b, c[drone : drone + 1]) for a, b, c in _pieces_of(stage, t0)]
-        for a, b, c in pieces:
-            c = c[0]
-            T = b - a
-            p0 = c[0]
-            p1 = p0 + c[1] * T / 3
-            p2 = p0 + (2 * c[1] * T + c[2] * T**2) / 3
-            p3 = p0 + c[1] * T + c[2] * T**2 + c[3] * T**3
-            linear = np.allclose(c[2:], 0.0, atol=1e-12)
-            points.append([round(b, 4), _r(to_nwu(p3)), [] if linear else [_r(to_nwu(p1)), _r(to_nwu(p2))]])
-    return points
+def _points(keys: FileKeypoints, drone: int, takeoff_s: float) -> list:
+    """One drone's keypoints as written: [t, [x, y, z], controls], times after ``takeoff_s``."""
+    t = keys.t_s[drone, : keys.segments[drone] + 1]
+    ctrl = to_nwu(keys.controls_m[drone, : keys.segments[drone]])
+    first = min(int(np.searchsorted(t, takeoff_s - 1e-9)), len(ctrl) - 1)
+    out = [[round(float(t[first]) - takeoff_s, 3) + 0.0, [_number(v) for v in ctrl[first, 0]], []]]
+    for k in range(first, len(t) - 1):
+        controls = [] if keys.linear[drone, k] else [[_number(v) for v in ctrl[k, 1]], [_number(v) for v in ctrl[k, 2]]]
+        out.append([round(float(t[k + 1]) - takeoff_s, 3) + 0.0, [_number(v) for v in ctrl[k, 3]], controls])
+    return out
 
 
 def _r(p: np.ndarray) -> list[float]:
     return [round(float(v), 3) + 0.0 for v in p]
 
 
-def write_skyc(show: Show) -> bytes:
-    end = show.trajectory.evaluate(show.duration_s)
-    drones = []
-    for i in range(show.drones):
-        program = encode(show.lights.times_s, show.lights.colors_rgb[:, i])
-        drones.append(
-            {
-                "type": "generic",
-                "settings": {
-                    "name": f"drone_{i + 1:04d}",
-                    "home": _r(to_nwu(show.slots_m[i])),
-                    "landAt": _r(to_nwu(end[i])),
-                    "trajectory": {
-                        "version": 1,
-                        "takeoffTime": 0.0,
-                        "landingTime": round(show.duration_s, 4),
-                        "points": _drone_keypoints(show, i),
-                    },
-                    "lights": {"version": 1, "data": base64.b64encode(program).decode()},
-                },
-            }
-        )
-    f = show.frame
+def _our_document(show: Show) -> dict:
+    """show.json's parts other than the drones, for a show dls planned."""
     fence = show.geofence
     doc = {
         "version": 1,
-        "environment": {
-            "type": "outdoor",
-            "location": {
-                "origin": [round(f.origin_lat_deg * 1e7), round(f.origin_lon_deg * 1e7), round(f.origin_alt_m * 1e3)],
-                "orientation": f.heading_deg,
-            },
-        },
+        "environment": {"type": "outdoor"},
         "meta": {"title": show.name, "segments": _segments(show)},
         "settings": {
             "cues": {"version": 1, "items": [{"name": p.name, "time": round(p.start_s, 3)} for p in show.phases]},
-            "geofence": {
-                "version": 1,
-                "action": fence.action,
-                "polygons": [
-                    {"isInclusion": bool(inc), "points": [_r(to_nwu(np.array([x, y, 0.0]))) for x, y in poly]}
-                    for poly, inc in zip(fence.polygons, fence.inclusion)
-                ],
-            },
             "validation": {
-                "maxAltitude": fence.max_altitude_m,
+                "maxAltitude": fence.max_altitude_m if fence else None,
                 "maxVelocityXY": show.limits.v_xy_mps,
                 "maxVelocityZ": show.limits.v_z_mps,
                 "maxAccelerationXY": show.limits.a_mps2,
@@ -487,8 +555,62 @@ def write_skyc(show: Show) -> bytes:
                 "minDistance": show.limits.min_separation_m,
             },
         },
-        "swarm": {"drones": drones},
+        "swarm": {},
     }
+    if show.frame is not None:
+        f = show.frame
+        doc["environment"]["location"] = {
+            "origin": [round(f.origin_lat_deg * 1e7), round(f.origin_lon_deg * 1e7), round(f.origin_alt_m * 1e3)],
+            "orientation": f.heading_deg,
+        }
+    return doc
+
+
+def _fence_json(fence: Geofence) -> dict:
+    return {
+        "version": 1,
+        "action": fence.action,
+        "polygons": [
+            {"isInclusion": bool(inc), "points": [_r(to_nwu(np.array([x, y, 0.0]))) for x, y in poly]}
+            for poly, inc in zip(fence.polygons, fence.inclusion)
+        ],
+    }
+
+
+def write_skyc(show: Show) -> bytes:
+    """The show as a compiled Skybrush show. A show read from a .skyc gets back what dls did not
+    use (ids, cues, names, takeoff and landing times, unknown keys); keypoints are refitted on
+    whole milliseconds and rounded within the show's limits (planner.keypoints)."""
+    keys = fit(show.trajectory, show.limits)
+    landing = firmware_landing_s(keys)
+    kept = (show.source or {}).get("skybrush") or {}
+    kept_drones = kept.get("drones") if len(kept.get("drones") or []) == show.drones else None
+    doc = copy.deepcopy(kept["show"]) if "show" in kept else _our_document(show)
+    if show.geofence is not None and kept.get("fence", "given") != "default":
+        doc.setdefault("settings", {})["geofence"] = _fence_json(show.geofence)
+    end = show.trajectory.evaluate(show.duration_s)
+    drones = []
+    for i in range(show.drones):
+        if kept_drones:
+            entry = copy.deepcopy(kept_drones[i])
+        else:
+            entry = {
+                "type": "generic",
+                "settings": {
+                    "name": f"drone_{i + 1:04d}",
+                    "home": _r(to_nwu(show.slots_m[i])),
+                    "landAt": _r(to_nwu(end[i])),
+                    "trajectory": {"version": 1, "takeoffTime": 0.0, "landingTime": round(float(landing[i]), 3)},
+                    "lights": {"version": 1},
+                },
+            }
+        settings = entry["settings"]
+        trajectory = settings["trajectory"]
+        trajectory["points"] = _points(keys, i, float(trajectory.get("takeoffTime", 0.0)))
+        program = encode(show.lights.times_s, show.lights.colors_rgb[:, i])
+        settings["lights"] = dict(settings.get("lights") or {"version": 1}, data=base64.b64encode(program).decode())
+        drones.append(entry)
+    doc["swarm"] = dict(doc.get("swarm") or {}, drones=drones)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("show.json", json.dumps(doc))
@@ -604,7 +726,7 @@ def read_csv(data: bytes, source: str) -> Show:
     homes = stage.evaluate(0.0)
     return _finish(
         Path(source).stem,
-        Frame(),
+        None,  # a CSV export has no location: flying it needs --origin
         Limits(),
         stage,
         _merge_lights(programs, source),

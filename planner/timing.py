@@ -15,7 +15,7 @@ from ruckig import InputParameter, Result, Ruckig, Trajectory
 
 from planner.errors import InputError
 from planner.kernels import Kernels
-from planner.limits import Limits
+from planner.limits import HEADROOM, Limits
 
 
 @dataclass(frozen=True)
@@ -133,11 +133,13 @@ def unit_profile(v_max: float, a_max: float, j_max: float) -> Profile:
 
 
 def line_profile(delta_m: np.ndarray, limits: Limits) -> Profile:
-    """The shared s(t) for drones moving by ``delta_m`` (N, 3), set by the most constraining drone."""
+    """The shared s(t) for drones moving by ``delta_m`` (N, 3), set by the most constraining drone,
+    ``HEADROOM`` under the limits."""
     xy = np.linalg.norm(delta_m[:, :2], axis=1).max(initial=0.0)
     z = np.abs(delta_m[:, 2]).max(initial=0.0)
     full = np.linalg.norm(delta_m, axis=1).max(initial=0.0)
     if full <= 1e-12:
         return REST
-    v = min(limits.v_xy_mps / xy if xy > 0 else np.inf, limits.v_z_mps / z if z > 0 else np.inf)
-    return unit_profile(v, limits.a_mps2 / full, limits.j_mps3 / full)
+    scale = 1.0 - HEADROOM
+    v = scale * min(limits.v_xy_mps / xy if xy > 0 else np.inf, limits.v_z_mps / z if z > 0 else np.inf)
+    return unit_profile(v, scale * limits.a_mps2 / full, scale * limits.j_mps3 / full)

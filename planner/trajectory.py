@@ -145,3 +145,28 @@ class Trajectory:
     def sample(self, times_s: np.ndarray, derivative: int = 0) -> np.ndarray:
         """(T, N, 3) at the given times."""
         return np.stack([self.evaluate(t, derivative) for t in np.asarray(times_s, dtype=float)])
+
+
+def _stage_pieces(stage: Stage) -> tuple[np.ndarray, np.ndarray]:
+    """A stage's pieces for every drone: local breaks (N, K+1) and power-basis cubics (N, K, 4, 3)."""
+    if isinstance(stage, PolyStage):
+        return stage.breaks_s, stage.coeffs
+    n = len(stage.start_m)
+    if isinstance(stage, HoldStage) or not len(stage.profile.coeffs):
+        coeffs = np.zeros((n, 1, 4, 3))
+        coeffs[:, 0, 0] = stage.start_m
+        return np.tile([0.0, stage.duration_s], (n, 1)), coeffs
+    p = stage.profile
+    coeffs = p.coeffs[None, :, :, None] * stage.delta_m[:, None, None, :]  # s(t) scales each drone's delta
+    coeffs[:, :, 0] += stage.start_m[:, None]
+    return np.tile(p.breaks_s, (n, 1)), coeffs
+
+
+def as_poly(trajectory: Trajectory, name: str = "show") -> PolyStage:
+    """The whole trajectory as one PolyStage on the show clock (every drone on its own cubics)."""
+    breaks, coeffs = [], []
+    for stage, t0 in zip(trajectory.stages, trajectory.starts_s):
+        b, c = _stage_pieces(stage)
+        breaks.append(t0 + (b[:, 1:] if breaks else b))
+        coeffs.append(c)
+    return PolyStage(name, np.concatenate(breaks, axis=1), np.concatenate(coeffs, axis=1))

@@ -257,8 +257,14 @@ def test_export_and_preview_commands(run_cli, tmp_path, letters):
     for fmt, name in (("skyc", "s.skyc"), ("skybrush-csv", "s.zip"), ("qgc-plan", "s.plan")):
         code, _, err = run_cli("export", tmp_path / "s.dls", "--format", fmt, "-o", tmp_path / name)
         assert code == 0, err
-    code, _, _ = run_cli("import", tmp_path / "s.zip", "--fence", tmp_path / "s.plan", "-o", tmp_path / "again.dls")
+    # A CSV export has no location: its fence (latitude, longitude) needs the show placed first.
+    fence = ("import", tmp_path / "s.zip", "--fence", tmp_path / "s.plan", "-o", tmp_path / "again.dls")
+    code, _, err = run_cli(*fence)
+    assert code == 2 and "--origin" in err and not (tmp_path / "again.dls").exists()
+    code, _, _ = run_cli(*fence, "--origin", ",".join(map(str, letters.frame.origin)))
     assert code == 0
+    again = showfile.loads((tmp_path / "again.dls").read_bytes(), "again.dls")
+    assert np.allclose(again.geofence.polygons[0], letters.geofence.polygons[0], atol=0.01)
     code, out, _ = run_cli("preview", tmp_path / "s.dls", "-o", tmp_path / "pics")
     assert code == 0
     pngs = sorted(p.name for p in (tmp_path / "pics").glob("*.png"))

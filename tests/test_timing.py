@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.errors import InputError
-from planner.limits import Limits
+from planner.limits import HEADROOM, Limits
 from planner.timing import line_profile, unit_profile
 
 positive = st.floats(min_value=0.05, max_value=20.0)
@@ -43,7 +43,8 @@ def test_line_profile_is_set_by_the_most_constraining_drone():
     limits = Limits(v_xy_mps=4.0, v_z_mps=1.0, a_mps2=2.0, j_mps3=5.0)
     delta = np.array([[40.0, 0, 0], [0, 0, 5.0], [1.0, 1.0, 0]])
     p = line_profile(delta, limits)
-    assert np.isclose(p.max_abs(1) * 40.0, 4.0) or np.isclose(p.max_abs(1) * 5.0, 1.0)
+    top = 1 - HEADROOM  # lines are timed just under the limits, for show files' rounding
+    assert np.isclose(p.max_abs(1) * 40.0, 4.0 * top) or np.isclose(p.max_abs(1) * 5.0, 1.0 * top)
     assert p.max_abs(1) * 40.0 <= 4.0 * (1 + 1e-9) and p.max_abs(1) * 5.0 <= 1.0 * (1 + 1e-9)
     assert p.max_abs(2) * 40.0 <= 2.0 * (1 + 1e-9)
 
