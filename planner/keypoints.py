@@ -28,6 +28,8 @@ MS = 1000.0
 #: millimetre rounding gives a segment of a second or more); shorter segments get finer digits.
 JOIN_DV_MPS = 0.005
 JOIN_DA_MPS2 = 0.05
+#: Skybrush's binary show format keeps a segment's duration in 16 bits of milliseconds.
+MAX_SEGMENT_MS = 60_000
 
 
 @dataclass(frozen=True)
@@ -57,8 +59,15 @@ class FileKeypoints:
 
 
 def _ms_breaks(stage: PolyStage) -> tuple[np.ndarray, np.ndarray]:
-    """Each drone's piece breaks rounded to whole milliseconds, repeats dropped: (N, K+1), counts."""
+    """Each drone's piece breaks rounded to whole milliseconds, repeats dropped, segments longer
+    than the binary format holds cut in equal parts: (N, K+1) seconds, segments per drone."""
     ms = np.rint(stage.breaks_s * MS)
+    gaps = np.diff(ms, axis=1)
+    if (gaps > MAX_SEGMENT_MS).any():
+        parts = np.maximum(1, np.ceil(gaps / MAX_SEGMENT_MS)).astype(int)  # same count for every drone
+        width = parts.max(axis=0)
+        steps = np.concatenate([np.floor(np.arange(w)[None] * gaps[:, [k]] / w) + ms[:, [k]] for k, w in enumerate(width)], axis=1)
+        ms = np.concatenate([steps, ms[:, -1:]], axis=1)
     keep = np.ones(ms.shape, dtype=bool)
     keep[:, 1:] = ms[:, 1:] > ms[:, :-1]
     order = np.argsort(~keep, axis=1, kind="stable")

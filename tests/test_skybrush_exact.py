@@ -266,3 +266,25 @@ def test_keypoints_of_any_cubics_stay_within_what_they_reach(seed):
     got = [x.max(axis=1) for x in piece_maxima(written)]
     for mine, theirs, cap in zip(got, own, (limits.v_xy_mps, limits.v_z_mps, limits.a_mps2, limits.j_mps3)):
         assert (mine <= np.maximum(cap, theirs / (1 - HEADROOM)) * (1 + 1e-6)).all()
+
+
+def test_long_holds_are_cut_to_what_the_binary_format_holds():
+    from planner.timing import line_profile
+    from planner.trajectory import HoldStage, LineStage
+
+    limits = Limits()
+    ground = np.array([[0.0, 0, 0], [3, 0, 0]])
+    up = ground + [0, 0, 10]
+    traj = Trajectory(
+        (
+            LineStage("up", ground, up - ground, line_profile(up - ground, limits)),
+            HoldStage("hold", up, 150.0),
+            LineStage("down", up, ground - up, line_profile(ground - up, limits)),
+        )
+    )
+    keys = keypoints.fit(traj, limits)
+    assert np.diff(keys.t_s, axis=1).max() * 1000 <= keypoints.MAX_SEGMENT_MS
+    ts = np.linspace(0, traj.duration_s, 3000)
+    drones = np.repeat([0, 1], len(ts))
+    exact = as_poly(traj).at(drones, np.tile(ts, 2))
+    assert np.abs(keys.stage().at(drones, np.tile(ts, 2)) - exact).max() <= 0.001
