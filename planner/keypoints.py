@@ -66,7 +66,9 @@ def _ms_breaks(stage: PolyStage) -> tuple[np.ndarray, np.ndarray]:
     if (gaps > MAX_SEGMENT_MS).any():
         parts = np.maximum(1, np.ceil(gaps / MAX_SEGMENT_MS)).astype(int)  # same count for every drone
         width = parts.max(axis=0)
-        steps = np.concatenate([np.floor(np.arange(w)[None] * gaps[:, [k]] / w) + ms[:, [k]] for k, w in enumerate(width)], axis=1)
+        steps = np.concatenate(
+            [np.floor(np.arange(w)[None] * gaps[:, [k]] / w) + ms[:, [k]] for k, w in enumerate(width)], axis=1
+        )
         ms = np.concatenate([steps, ms[:, -1:]], axis=1)
     keep = np.ones(ms.shape, dtype=bool)
     keep[:, 1:] = ms[:, 1:] > ms[:, :-1]

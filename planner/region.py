@@ -15,12 +15,23 @@ Polygon = np.ndarray  # (K, 2) vertices, implicitly closed
 
 
 def _inside_part(part: tuple[Polygon, ...], pts: np.ndarray) -> np.ndarray:
-    from matplotlib.path import Path as MplPath  # 0.2 s of imports that 3D models and pictures do without
-
+    """Even-odd rule over all the part's polygons: a ray from each point toward +x crosses their
+    edges an odd number of times when the point is inside (an edge holds its lower end only).
+    Points sorted by height, each edge flips just the points level with it."""
+    order = np.argsort(pts[:, 1], kind="stable")
+    xs, ys = pts[order, 0], pts[order, 1]
     inside = np.zeros(len(pts), dtype=bool)
     for poly in part:
-        inside ^= MplPath(poly).contains_points(pts)
-    return inside
+        a, b = poly, np.roll(poly, -1, axis=0)
+        lo, hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+        first, last = np.searchsorted(ys, lo, side="left"), np.searchsorted(ys, hi, side="left")
+        for k in np.nonzero(last > first)[0]:
+            i, j = first[k], last[k]
+            (ax, ay), (bx, by) = a[k], b[k]
+            inside[i:j] ^= xs[i:j] < ax + (ys[i:j] - ay) * (bx - ax) / (by - ay)
+    out = np.empty_like(inside)
+    out[order] = inside
+    return out
 
 
 @dataclass(frozen=True)
