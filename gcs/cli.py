@@ -585,7 +585,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--size",
         type=number(above=0, hi=MAX_SIZE_M, unit="m"),
         default=None,
-        help="largest extent [m] (default 10; point files keep theirs)",
+        help="the drones' largest extent [m] (default 10; point files keep theirs)",
     )
     f.add_argument("--center", type=_triple, default=None, help="x,y,z of the centre [m], show frame")
     f.add_argument("--plane", choices=PLANES, default="vertical", help="for 2D sources")

@@ -14,8 +14,22 @@ from planner.show import plan_show
 from planner.spec import load_spec
 
 
+def compile_ahead() -> None:
+    """Write the bytecode of dls's own modules once, so every later command starts without
+    compiling them (where PYTHONDONTWRITEBYTECODE is set, Python would otherwise do it each run)."""
+    import compileall
+
+    root = Path(__file__).resolve().parent.parent
+    for package in ("gcs", "planner", "fleet"):
+        try:
+            compileall.compile_dir(root / package, quiet=2)
+        except OSError:  # a read-only install: nothing to gain
+            return
+
+
 def run_demo(spec_path: Path, out_dir: Path, fly: bool = True) -> int:
     out_dir = Path(out_dir)
+    compile_ahead()
     spec = load_spec(spec_path)
     t0 = time.perf_counter()
     show = plan_show(spec)

@@ -8,7 +8,7 @@ or count that would fit.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +57,7 @@ class Formation:
     points_m: np.ndarray  # (M, 3) show frame
     colors_rgb: np.ndarray  # (M, 3) uint8
     min_spacing_m: float  # achieved
+    placement: Placement | None = None  # where the source was put to give these drones
 
     def __len__(self) -> int:
         return len(self.points_m)
@@ -97,7 +98,35 @@ def build_domain(spec: FormationSpec, base_dir: Path | None = None) -> Domain:
     raise InputError(f"unknown formation kind {spec.kind!r}; use one of {', '.join(KINDS)}")
 
 
+#: A formation whose drones span more than this fraction off its size is placed again, scaled.
+SIZE_TOLERANCE = 0.01
+
+
 def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
+    """The formation's drones, spanning ``size_m`` themselves: drones sampled inside an outline stop
+    short of its edge (40 on a 20 m circle spanned 17.6 m), so the source is placed once more,
+    larger by what the first placement fell short."""
+    formation = _make(spec, base_dir)
+    size = spec.placement.size_m
+    if size is None or len(formation) < 2 or spec.kind == "points":
+        return formation
+    span = _span(formation, spec, base_dir)
+    if span <= 0 or abs(span / size - 1) <= SIZE_TOLERANCE:
+        return formation
+    grown = replace(spec, placement=replace(spec.placement, size_m=size * size / span))
+    try:
+        return _make(grown, base_dir)
+    except InputError:
+        return formation  # the larger placement does not fit: keep the first
+
+
+def _span(formation: Formation, spec: FormationSpec, base_dir: Path | None) -> float:
+    """The drones' largest extent along the source's own axes, in metres."""
+    transform = formation.placement.fit(*build_domain(spec, base_dir).bounds())
+    return float(np.ptp(transform.inverse(formation.points_m), axis=0).max()) * transform.scale
+
+
+def _make(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
     if spec.count is not None and spec.count < 1:
         raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
     if spec.count is not None:
@@ -141,7 +170,7 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
     colors = (
         np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
     )
-    return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved)
+    return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved, spec.placement)
 
 
 def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transform, rng: np.random.Generator) -> None:

@@ -39,6 +39,6 @@ def test_text_formation_fits_or_gives_working_advice(text, count, size_m, seed):
     d, _ = cKDTree(f.points_m).query(f.points_m, k=2)
     assert d[:, 1].min() >= spec.min_spacing_m
     domain = build_domain(spec)
-    uv = spec.placement.fit(*domain.bounds()).inverse(f.points_m)
+    uv = f.placement.fit(*domain.bounds()).inverse(f.points_m)
     assert domain.contains(uv).all()
     assert np.ptp(f.points_m, axis=0).max() <= spec.placement.size_m + 1e-6

@@ -22,7 +22,7 @@ def closest_pair(points: np.ndarray) -> float:
 
 def local_points(spec: FormationSpec, formation):
     domain = build_domain(spec)
-    transform = spec.placement.fit(*domain.bounds())
+    transform = formation.placement.fit(*domain.bounds())
     return domain, transform, transform.inverse(formation.points_m)
 
 
@@ -144,8 +144,27 @@ def test_volume_sampling_fills_the_inside():
     f = make_formation(spec)
     check_common(spec, f)
     r = np.linalg.norm(f.points_m - [0, 0, 30], axis=1)
-    assert r.max() <= 10.0 + 1e-9
+    assert r.max() <= f.placement.size_m / 2 + 1e-9  # inside the sphere they were sampled in
+    assert np.ptp(f.points_m, axis=0).max() == pytest.approx(20.0, rel=0.01)  # which the drones span
     assert r.min() < 5.0  # some drones deep inside, not only on the skin
+
+
+@pytest.mark.parametrize(
+    "kind,source,fill",
+    [("shape", s, fill) for s in sorted(SHAPES) for fill in ("fill", "outline")]
+    + [("text", "HELLO", "fill"), ("text", "8", "outline"), ("mesh", "torus", "surface"), ("mesh", "cup", "volume")],
+)
+def test_the_drones_span_the_size_asked(kind, source, fill):
+    """--size is the drones' own largest extent (sampled drones stop short of a shape's edge)."""
+    spec = FormationSpec(kind, source, count=40, fill=fill, placement=Placement(size_m=30.0))
+    f = make_formation(spec)
+    check_common(spec, f)
+    domain = build_domain(spec)
+    span = (
+        np.ptp(f.placement.fit(*domain.bounds()).inverse(f.points_m), axis=0).max()
+        * f.placement.fit(*domain.bounds()).scale
+    )
+    assert span == pytest.approx(30.0, rel=0.01)
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply", ".glb"])
