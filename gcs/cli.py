@@ -165,6 +165,8 @@ def _formation(args: argparse.Namespace) -> int:
         f"{formation.name}: {len(formation)} drones, min spacing {formation.min_spacing_m:.2f} m, "
         f"extent {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} x {hi[2] - lo[2]:.1f} m, made in {elapsed:.2f} s -> {args.output}"
     )
+    for note in formation.notes:
+        print(f"warning: {note}")
     return 0
 
 
@@ -191,7 +193,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         if time.perf_counter() - t0 > 2.0:
             print(f"  {time.perf_counter() - t0:6.1f} s  {line}", flush=True)
 
-    show = plan_show(load_spec(args.spec), watch, progress)
+    show = plan_show(load_spec(args.spec), watch, progress, warn=lambda note: print(f"warning: {note}"))
     elapsed = time.perf_counter() - t0
     data = show_bytes(show, args.output)
     with atomic_path(args.output, "-o", [args.spec]) as tmp:

@@ -58,6 +58,7 @@ class Formation:
     colors_rgb: np.ndarray  # (M, 3) uint8
     min_spacing_m: float  # achieved
     placement: Placement | None = None  # where the source was put to give these drones
+    notes: tuple[str, ...] = ()  # what the operator should know (a shape of an SVG left empty)
 
     def __len__(self) -> int:
         return len(self.points_m)
@@ -138,6 +139,7 @@ def _make(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
         raise InputError(f"{spec.label}: give a drone count or a spacing in metres")
     if spec.spacing_m is not None and not isinstance(domain, PointSet):
         _check_spacing_cost(spec, domain, transform, np.random.default_rng(spec.seed))
+    source = domain
     if isinstance(domain, (Region, Raster)):
         domain = _banded(domain, spec, transform)
 
@@ -170,7 +172,38 @@ def _make(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
     colors = (
         np.tile(np.array(spec.color_rgb, dtype=np.uint8), (len(points), 1)) if cand_rgb is None else cand_rgb[chosen]
     )
-    return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved, spec.placement)
+    notes = _empty_shapes(spec, source, transform, points) if spec.kind == "svg" else ()
+    return Formation(spec.label, points, np.ascontiguousarray(colors, dtype=np.uint8), achieved, spec.placement, notes)
+
+
+def _empty_shapes(spec: FormationSpec, domain: Domain, transform: Transform, points: np.ndarray) -> tuple[str, ...]:
+    """A sentence for each closed shape of an SVG that got no drone (smaller than the spacing)."""
+    local = transform.inverse(points)
+    if isinstance(domain, Outline):
+        shapes, holes = domain.lines, [False] * len(domain.lines)
+        reach = max(spec.min_spacing_m, spec.spacing_m or 0.0) / transform.scale
+        near = [bool((np.linalg.norm(local[:, None] - line[None], axis=2) < reach).any()) for line in shapes]
+    else:
+        shapes = domain.parts[0] if isinstance(domain, Region) else ()
+        holes = [_inside_others(k, shapes) for k in range(len(shapes))]
+        near = [bool(Region(((poly,),)).contains(local).any()) for poly in shapes]
+    out = []
+    for k, (poly, hole, lit) in enumerate(zip(shapes, holes, near)):
+        if lit or hole:
+            continue
+        centre = transform.apply((poly.min(axis=0) + poly.max(axis=0)) / 2)
+        across = float(np.ptp(poly, axis=0).max()) * transform.scale
+        out.append(
+            f"{spec.label}: shape {k + 1} ({across:.1f} m across, at x = {centre[0]:.1f}, z = {centre[2]:.1f} m) got "
+            "no drone: it is small for the spacing; give more drones, a larger size, or leave it out of the SVG"
+        )
+    return tuple(out)
+
+
+def _inside_others(k: int, polygons) -> bool:
+    """Whether polygon k lies inside another one (a counter, like the hole of an O)."""
+    first = polygons[k][:1]
+    return any(Region(((p,),)).contains(first)[0] for j, p in enumerate(polygons) if j != k)
 
 
 def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transform, rng: np.random.Generator) -> None:

@@ -16,13 +16,14 @@ def picture_domain(
 
     ``foreground``: opaque pixels whose colour differs from the picture's border colour by more
     than ``threshold`` (fraction of full scale, default 0.25). ``bright``: opaque pixels whose
-    luminance exceeds ``threshold`` (default 0.5).
+    brightest channel exceeds ``threshold`` (default 0.5): how lit an LED showing that colour is,
+    so pure red and pure blue count as bright (their luminance, 0.21 and 0.07, would not).
     """
     rgb = rgba[..., :3]
     opaque = rgba[..., 3] >= 128
     if select == "bright":
-        lum = (rgb.astype(float) @ np.array([0.2126, 0.7152, 0.0722])) / 255.0
-        mask = opaque & (lum > (0.5 if threshold is None else threshold))
+        value = rgb.max(axis=2) / 255.0
+        mask = opaque & (value > (0.5 if threshold is None else threshold))
     elif select == "foreground":
         border = np.concatenate([rgb[0], rgb[-1], rgb[:, 0], rgb[:, -1]]).astype(float)
         background = np.median(border, axis=0)

@@ -93,7 +93,12 @@ class Outline:
             if region is not None:
                 sel = owner[seg] == i
                 keep[sel] = ~region.contains(pts[sel])
-        return pts[keep][:n], None
+        # Positions are sorted along the lines: a random subset, not the first n (which left the
+        # last ~15 % of the length, a whole small shape at the end of an SVG, without candidates).
+        kept = np.nonzero(keep)[0]
+        if len(kept) > n:
+            kept = np.sort(rng.choice(kept, n, replace=False))
+        return pts[kept], None
 
 
 def ellipse(center: tuple[float, float], axes: tuple[float, float], angle_deg: float = 0.0, k: int = 256) -> Polygon:

@@ -95,9 +95,13 @@ def _formation(spec: ShowSpec, index: int) -> Formation:
 
 
 def plan_show(
-    spec: ShowSpec, stopwatch: Stopwatch | None = None, progress: Callable[[str], None] | None = None
+    spec: ShowSpec,
+    stopwatch: Stopwatch | None = None,
+    progress: Callable[[str], None] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> Show:
-    """``progress`` hears a short line after each step (a command line shows them on long plans)."""
+    """``progress`` hears a short line after each step (a command line shows them on long plans),
+    ``warn`` what the operator should know about a formation (an SVG shape left without drones)."""
     clock = timer(stopwatch)
     say = progress or (lambda line: None)
     n, limits, sep = spec.fleet.drones, spec.limits, spec.limits.min_separation_m
@@ -108,6 +112,8 @@ def plan_show(
         for i in range(len(spec.steps)):
             formations.append(_formation(spec, i))
             say(f"formation {formations[-1].name}: {len(formations[-1])} points")
+            for note in formations[-1].notes if warn else ():
+                warn(note)
     slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
     lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
     staging = slots + lift

@@ -110,6 +110,22 @@ def test_bright_pixel_selection_ignores_dark_pixels(tmp_path):
     assert (f.colors_rgb.astype(int).mean(axis=1) > 128).all()
 
 
+def test_bright_pixels_include_saturated_colours(tmp_path):
+    from PIL import Image
+
+    rgb = np.zeros((40, 40, 3), dtype=np.uint8)
+    rgb[5:35, 4:18] = (255, 0, 0)
+    rgb[5:35, 22:36] = (0, 0, 255)
+    Image.fromarray(rgb).save(tmp_path / "flags.png")
+    spec = FormationSpec(
+        "picture", str(tmp_path / "flags.png"), count=16, pixels="bright", placement=Placement(size_m=40.0)
+    )
+    f = make_formation(spec)
+    check_common(spec, f)
+    colours = {tuple(c) for c in f.colors_rgb.tolist()}
+    assert colours == {(255, 0, 0), (0, 0, 255)}
+
+
 def test_svg_outline_points_lie_on_the_paths(tmp_path):
     (tmp_path / "logo.svg").write_text(
         '<svg xmlns="http://www.w3.org/2000/svg" width="200" height="100">'
@@ -230,3 +246,34 @@ def test_placement_size_centre_and_orientation():
         FormationSpec("shape", "star", count=20, placement=Placement(size_m=25.0, yaw_deg=90.0, center_m=(0, 0, 30)))
     )
     assert np.ptp(turned.points_m[:, 0]) < 1e-6 and np.ptp(turned.points_m[:, 1]) > 10
+
+
+def test_small_svg_shapes_get_drones_or_are_named(run_cli, tmp_path):
+    """A small square and a small triangle beside a large rectangle get drones (candidates were
+    taken along the first 85 % of the outline only, so the last shapes of an SVG got none); a speck
+    too small to hold any is named, with where it is, instead of being found dark in the sky."""
+    (tmp_path / "logo.svg").write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" width="200" height="100">'
+        '<rect x="10" y="10" width="120" height="80"/><path d="M 160 40 L 166 40 L 166 46 L 160 46 Z"/>'
+        '<path d="M 150 80 L 156 80 L 153 85 Z"/><path d="M 180 80 L 180.01 80 L 180.01 80.01 L 180 80.01 Z"/></svg>'
+    )
+    spec = FormationSpec("svg", str(tmp_path / "logo.svg"), count=30, fill="outline", placement=Placement(size_m=40.0))
+    f = make_formation(spec)
+    assert len(f.notes) == 1 and "shape 4 (" in f.notes[0] and "got no drone" in f.notes[0]
+    local = f.placement.fit(*build_domain(spec).bounds()).inverse(f.points_m)
+    assert ((local[:, 0] > 159) & (local[:, 0] < 167)).sum() >= 1  # the square
+    assert ((local[:, 0] > 149) & (local[:, 0] < 157)).sum() >= 1  # the triangle
+    code, out, _ = run_cli(
+        "formation",
+        "svg",
+        tmp_path / "logo.svg",
+        "-n",
+        "30",
+        "--fill",
+        "outline",
+        "--size",
+        "40",
+        "-o",
+        tmp_path / "p.csv",
+    )
+    assert code == 0 and "warning: svg" in out and "shape 4" in out
