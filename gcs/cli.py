@@ -402,6 +402,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
         return sim_offline(placed(load_show(args.offline), args, args.offline, "the simulator"))
 
     n, placement = args.drones, {}
+    if args.spares and not args.show:
+        raise InputError("--spares stands vehicles on a show's spare spots: give it with --show SHOW")
     if args.show:
         from fleet.simulated import placement_for_show
 

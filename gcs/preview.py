@@ -148,8 +148,15 @@ def render_show(show, target: Path) -> Path:
     chart.tick_params(colors=GROUND, labelsize=8)
     handles = chart.get_legend_handles_labels()
     extra = lit_axis.get_legend_handles_labels()
-    chart.legend(
-        handles[0] + extra[0], handles[1] + extra[1], loc="upper right", fontsize=8, facecolor=SKY, labelcolor="white"
+    chart.legend(  # below the chart, where it covers no line
+        handles[0] + extra[0],
+        handles[1] + extra[1],
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.14),
+        ncol=4,
+        fontsize=8,
+        frameon=False,
+        labelcolor="white",
     )
     fig.tight_layout()
     with atomic_path(target) as tmp:

@@ -521,6 +521,11 @@ def cases(good) -> dict[str, Case]:
         c[f"cmd-sim{flag}={v}"] = Case(("sim", flag, v), flag)
     c["cmd-sim-ports-overflow"] = Case(("sim", "--drones", "10", "--base-port", "65530"), "--base-port")
     c["cmd-sim-offline-missing"] = Case(("sim", "--offline", "nope.dls"), "nope.dls")
+    c["cmd-sim-spares-without-show"] = Case(("sim", "--spares", "2"), "--spares")
+    c["cmd-origin-latitude"] = Case(("import", "show.skyc", "-o", "o.dls", "--origin", "91,8,400"), "--origin")
+    c["cmd-origin-text"] = Case(
+        ("export", "show.dls", "--format", "skyc", "-o", "o.skyc", "--origin", "north"), "--origin"
+    )
     c["cmd-fly-nowhere"] = Case(("fly", "show.dls"), "--sim")
     c["cmd-fly-urls"] = Case(("fly", "show.dls", "--connect", "udpin://0.0.0.0:14540"), "--connect")
     for flag, v in [
