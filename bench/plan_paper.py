@@ -1,4 +1,5 @@
-"""The seven paper scenarios, each planned and certified, beside the paper's execution times.
+"""The seven paper scenarios, each planned and certified, beside the paper's execution times, and our
+moving specs (a formation that turns while it is shown).
 
     .venv/bin/python bench/plan_paper.py [--json] [--repeat N]
 
@@ -29,6 +30,8 @@ PAPER = {
     "car": (1008, 1, 1.5795),
     "picture": (1588, 1, 5.1196),
 }
+#: Our moving specs (planner/motion.py): no paper figure to compare with.
+MOVING = ("ring-turning",)
 
 
 def run(name: str, repeat: int) -> dict:
@@ -51,7 +54,7 @@ def run(name: str, repeat: int) -> dict:
                 best, split = elapsed, dict(watch.seconds)
     finally:
         show_module.make_formation = real
-    drones, transitions, paper_s = PAPER[name]
+    drones, transitions, paper_s = PAPER.get(name, (show.drones, len(spec.steps), None))
     m = show.kinematics.maxima()
     return {
         "scenario": name,
@@ -64,7 +67,7 @@ def run(name: str, repeat: int) -> dict:
         "certificate_s": round(split.get("certificate", 0.0), 4),
         "formations_s": round(formation_s, 4),
         "paper_s": paper_s,
-        "speedup": round(paper_s / best, 1),
+        "speedup": round(paper_s / best, 1) if paper_s else None,
         "min_separation_m": round(show.separation.min_distance_m, 3),
         "violations": int(len(show.separation.violations)) + len(show.kinematics.violations(show.limits)),
         "repaired": list(show.repaired),
@@ -73,12 +76,16 @@ def run(name: str, repeat: int) -> dict:
     }
 
 
+def _or_dash(value, fmt: str) -> str:
+    return format(value, fmt) if value is not None else format("-", ">" + fmt.split(".")[0])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    rows = [run(name, args.repeat) for name in PAPER]
+    rows = [run(name, args.repeat) for name in (*PAPER, *MOVING)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
@@ -90,7 +97,8 @@ def main() -> None:
     for r in rows:
         print(
             f"{r['scenario']:<10} {r['drones']:>6} {r['plan_s']:>7.3f} {r['assignment_s']:>7.3f} {r['trajectories_s']:>6.3f} "
-            f"{r['certificate_s']:>6.3f} {r['paper_s']:>8.3f} {r['speedup']:>8.1f} {r['min_separation_m']:>7.2f} "
+            f"{r['certificate_s']:>6.3f} {_or_dash(r['paper_s'], '8.3f')} {_or_dash(r['speedup'], '8.1f')} "
+            f"{r['min_separation_m']:>7.2f} "
             f"{r['max_speed_xy_mps']:>5.2f} {r['max_speed_z_mps']:>5.2f} {r['max_accel_mps2']:>5.2f} {r['max_jerk_mps3']:>5.2f} "
             f"{r['violations']:>4} {r['show_s']:>6.1f} {r['formations_s']:>12.3f}"
         )

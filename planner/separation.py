@@ -23,7 +23,7 @@ import numpy as np
 from planner import neighbours
 from planner.kernels import Kernels
 from planner.kinematics import poly_maxima
-from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
+from planner.trajectory import HoldStage, LineStage, PolyStage, RigidStage, Trajectory
 
 VIOLATION_DTYPE = np.dtype(
     [("i", np.int64), ("j", np.int64), ("distance_m", float), ("time_s", float), ("stage", np.int64)]
@@ -262,7 +262,12 @@ def certify_stage(
         raise ValueError(f"separation threshold must be positive, got {threshold_m}")
     radius = 1.5 * threshold_m
     while True:
-        if isinstance(stage, PolyStage):
+        if isinstance(stage, RigidStage) and (stage.keeps_vertical or downwash_ratio == 1.0):
+            # A rigid motion keeps every distance: the start's, less the cubics' deviation.
+            i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
+            d = d - 2 * stage.deviation_m * downwash_ratio
+            t, examined = np.zeros(len(i)), len(i)
+        elif isinstance(stage, PolyStage):
             vxy, vz, _, _ = poly_maxima(stage)
             speeds = np.hypot(vxy, vz)  # an upper bound of each drone's speed
             i, j, d, t, examined = poly_closest(stage, radius, downwash_ratio, speeds)

@@ -17,6 +17,7 @@ from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
 from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
+from planner.motion import turning_hold
 from planner.profiling import Stopwatch, timer
 from planner.separation import SeparationReport, certify_stages, merge
 from planner.spec import ShowSpec
@@ -78,8 +79,11 @@ class Show:
         return float(np.median(self.trajectory.evaluate(takeoff.end_s)[:, 2] - self.slots_m[:, 2]))
 
 
-def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: str) -> None:
+def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: str, motion=None) -> None:
     low = float(f.points_m[:, 2].min())
+    if motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
+        centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
+        low = float(centre[2] - np.linalg.norm((f.points_m - centre)[:, [0, 2]], axis=1).max())
     if low - staging_alt < 2 * sep:
         raise InputError(
             f"{name}: its lowest drone is at {low:.1f} m, too close to the staging layer at {staging_alt:g} m; "
@@ -117,8 +121,8 @@ def plan_show(
     slots = ground_grid(n, spec.fleet.grid_spacing_m, spec.fleet.grid_columns, spec.fleet.grid_center_m)
     lift = np.array([0.0, 0.0, spec.fleet.takeoff_altitude_m])
     staging = slots + lift
-    for f in formations:
-        _check_clear_of_staging(f, spec.fleet.takeoff_altitude_m, sep, f"{spec.path}: {f.name}")
+    for step, f in zip(spec.steps, formations):
+        _check_clear_of_staging(f, spec.fleet.takeoff_altitude_m, sep, f"{spec.path}: {f.name}", step.motion)
 
     stages, phases, repaired, reports = [], [], [], []
     lights = LightBuilder(n)
@@ -153,8 +157,13 @@ def plan_show(
         colors[flying] = f.colors_rgb[plan.assignment.goal_of_drone[flying]]
         lights.key(start, lights.current)
         lights.key(end, colors)
-        add([HoldStage(f.name, plan.end_m, step.hold_s)], f.name, "hold")
-        pos, members = plan.end_m, flying
+        if step.motion is None:
+            hold = HoldStage(f.name, plan.end_m, step.hold_s)
+        else:
+            with clock("trajectories"):
+                hold = turning_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
+        add([hold], f.name, "hold")
+        pos, members = hold.end_m, flying
     # With one formation the way back is the way there transposed: start from its duals.
     warm = plan.assignment.reversed() if len(formations) == 1 else None
     back = plan_transition(

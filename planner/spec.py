@@ -18,6 +18,7 @@ from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
 from planner.limits import RANGES as LIMIT_RANGES
 from planner.limits import Limits
+from planner.motion import AXES, Motion
 from planner.placement import Placement
 
 #: Formations in one show; more is a generated file gone wrong (each costs a transition to plan).
@@ -38,6 +39,7 @@ class Fleet:
 class Step:
     formation: FormationSpec
     hold_s: float = 2.0
+    motion: Motion | None = None  # how the formation moves during its hold (planner.motion)
 
 
 @dataclass(frozen=True)
@@ -116,8 +118,16 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
         seed=t.integer("seed", seed + index, minimum=0),
     )
     hold = t.number("hold_s", 2.0, minimum=0.0, maximum=budget.MAX_SHOW_S, unit="seconds")
+    motion = None
+    if t.get("motion") is not None:
+        m = t.table("motion")
+        motion = Motion(
+            rotate_deg_per_s=m.number("rotate_deg_per_s", required=True, minimum=-360.0, maximum=360.0),
+            axis=m.text("axis", "z", choices=tuple(AXES)),
+        )
+        m.done()
     t.done()
-    return Step(spec, hold)
+    return Step(spec, hold, motion)
 
 
 def parse_spec(text: str, path: Path) -> ShowSpec:

@@ -116,6 +116,16 @@ class PolyStage:
         return self.at(np.arange(n), np.full(n, float(t_s)), derivative)
 
 
+@dataclass(frozen=True)
+class RigidStage(PolyStage):
+    """Per-drone cubics that follow a rigid motion of the whole formation (a turn) to within
+    ``deviation_m``: every pairwise distance stays what it was, give or take twice that."""
+
+    deviation_m: float = 0.0
+    #: Whether the motion keeps the downwash metric too (a turn about the vertical does).
+    keeps_vertical: bool = True
+
+
 Stage = LineStage | HoldStage | PolyStage
 
 

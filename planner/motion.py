@@ -1,0 +1,120 @@
+"""Formations that move while they are shown: a formation turning about its own centre.
+
+The turn starts and ends at rest within the hold (its angle follows a time-optimal rest-to-rest
+profile), so the transitions into and out of it stay rest-to-rest lines. Each drone's path is a
+rigid rotation of its goal point, written as cubic Hermite pieces through the exact position and
+velocity every ``PIECE_S`` (off the arc by under a millimetre), so what is certified and
+checked for limits is exactly what is flown and exported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.errors import InputError
+from planner.kinematics import limits_report
+from planner.limits import HEADROOM, Limits
+from planner.timing import unit_profile
+from planner.trajectory import PolyStage, RigidStage, Trajectory
+
+#: Axes a formation may turn about, through its centre: z (a turntable), y (a wheel facing the audience).
+AXES = {"z": np.array([0.0, 0.0, 1.0]), "y": np.array([0.0, 1.0, 0.0])}
+#: Pieces match position and velocity at their joins, acceleration to within about 0.01 m/s^2.
+PIECE_S = 0.2
+#: Angular limits are derived this far under what the outermost drone may do, then checked exactly.
+MARGIN = 0.9
+
+
+@dataclass(frozen=True)
+class Motion:
+    """How a formation moves during its hold."""
+
+    rotate_deg_per_s: float = 0.0
+    axis: str = "z"
+
+
+def _angle_limits(motion: Motion, radius: float, limits: Limits) -> tuple[float, float, float]:
+    """Largest angular speed, acceleration and jerk that keep the outermost drone (``radius``)
+    within the limits: speed r w, acceleration r sqrt(a^2 + w^4), jerk r (j + w^3 + 3 w a)."""
+    v = min(limits.v_xy_mps, limits.v_z_mps) if motion.axis == "y" else limits.v_xy_mps
+    scale = MARGIN * (1 - HEADROOM)
+    v, a, j = scale * v / radius, scale * limits.a_mps2 / radius, scale * limits.j_mps3 / radius
+    w = min(np.radians(abs(motion.rotate_deg_per_s)), v, np.sqrt(0.5 * a), np.cbrt(0.3 * j))
+    alpha = min(np.sqrt(a * a - w**4), (0.6 * j - w**3) / (3 * w))
+    return w, alpha, j - w**3 - 3 * w * alpha
+
+
+def _largest_turn(w: float, alpha: float, zeta: float, hold_s: float) -> float:
+    """The largest angle a rest-to-rest turn with these limits covers in ``hold_s`` (bisection on
+    the time-optimal profile's duration, which grows with the angle)."""
+    lo, hi = 0.0, w * hold_s
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if mid > 0 and unit_profile(w / mid, alpha / mid, zeta / mid).duration_s > hold_s:
+            hi = mid
+        else:
+            lo = mid
+    return lo
+
+
+def turning_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits) -> PolyStage:
+    """The hold of a formation turning about its centre: every drone on its own cubics, starting
+    at ``points_m`` and ending where the turn leaves it, at rest at both ends."""
+    if motion.axis not in AXES:
+        raise InputError(f"{name}: motion axis {motion.axis!r} is not known; use one of {', '.join(AXES)}")
+    axis = AXES[motion.axis]
+    centre = 0.5 * (points_m.min(axis=0) + points_m.max(axis=0))
+    arm = points_m - centre
+    radial = arm - np.outer(arm @ axis, axis)
+    radius = float(np.linalg.norm(radial, axis=1).max())
+    n = len(points_m)
+    if radius <= 1e-9 or hold_s <= 0 or motion.rotate_deg_per_s == 0:
+        return _pieces(name, np.array([0.0, max(hold_s, 0.0)]), np.repeat(points_m[None], 2, 0), np.zeros((2, n, 3)))
+    w, alpha, zeta = _angle_limits(motion, radius, limits)
+    for _ in range(8):  # the exact check has the last word; slow down until it agrees
+        turn = _largest_turn(w, alpha, zeta, hold_s)
+        stage = _turn(name, centre, arm, axis, turn, (w, alpha, zeta), hold_s, np.sign(motion.rotate_deg_per_s))
+        if not limits_report(Trajectory((stage,))).violations(limits):
+            return stage
+        w, alpha, zeta = 0.8 * w, 0.8 * alpha, 0.8 * zeta
+    raise InputError(f"{name}: cannot turn within the show's limits; lower motion.rotate_deg_per_s")
+
+
+def _turn(name, centre, arm, axis, turn, angle_limits, hold_s, sign) -> RigidStage:
+    w, alpha, zeta = angle_limits
+    profile = unit_profile(w / turn, alpha / turn, zeta / turn) if turn > 0 else None
+    steps = max(1, int(np.ceil(hold_s / PIECE_S)))
+    # Piece breaks on the angle profile's own breaks too: inside a piece the angle is one cubic.
+    t = np.linspace(0.0, hold_s, steps + 1)
+    if profile is not None:
+        t = np.unique(np.concatenate([t, np.clip(profile.breaks_s, 0.0, hold_s)]))
+        t = t[np.r_[True, np.diff(t) > 1e-9]]
+    s = profile.evaluate(t) if profile else np.zeros_like(t)
+    theta, omega = sign * turn * s, sign * turn * (profile.evaluate(t, 1) if profile else np.zeros_like(t))
+    c, sn = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
+    along = (arm @ axis)[None, :, None] * axis
+    cross = np.cross(axis, arm)[None]
+    # Rodrigues: R(theta) v = v cos + (k x v) sin + k (k . v)(1 - cos)
+    rotated = arm[None] * c + cross * sn + along * (1 - c)
+    velocity = omega[:, None, None] * np.cross(axis, rotated)
+    stage = _pieces(name, t, centre + rotated, velocity)
+    # Hermite's remainder: |e| <= sqrt(3) h^4 / 384 max|p(4)|, and for p = R(theta(t)) a with theta
+    # one cubic in the piece, |p(4)| <= r (4 w z + 3 a^2 + 6 w^2 a + w^4).
+    radius = float(np.linalg.norm(arm - np.outer(arm @ axis, axis), axis=1).max())
+    if profile is not None:
+        w, alpha, zeta = (turn * profile.max_abs(k) for k in (1, 2, 3))
+    fourth = radius * (4 * w * zeta + 3 * alpha**2 + 6 * w**2 * alpha + w**4)
+    deviation = np.sqrt(3) * float(np.diff(t).max()) ** 4 / 384 * fourth
+    return RigidStage(stage.name, stage.breaks_s, stage.coeffs, deviation, keeps_vertical=bool(axis[2] == 1.0))
+
+
+def _pieces(name: str, t: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> PolyStage:
+    """Cubic Hermite pieces through positions and velocities (T, N, 3) at times (T,)."""
+    dt = np.diff(t)[:, None, None]
+    p0, p1, v0, v1 = pos[:-1], pos[1:], vel[:-1], vel[1:]
+    c2 = (3 * (p1 - p0) / dt - 2 * v0 - v1) / dt
+    c3 = (2 * (p0 - p1) / dt + v0 + v1) / dt**2
+    coeffs = np.stack([p0, v0, c2, c3], axis=2).transpose(1, 0, 2, 3)  # (N, K, 4, 3)
+    return PolyStage(name, np.tile(t, (pos.shape[1], 1)), coeffs)

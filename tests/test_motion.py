@@ -1,0 +1,99 @@
+"""Formations that turn while they are shown: rigid, within the limits, certified, exportable."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner import skybrush
+from planner.errors import InputError
+from planner.formation import FormationSpec, make_formation
+from planner.kinematics import limits_report
+from planner.limits import Limits
+from planner.motion import Motion, turning_hold
+from planner.placement import Placement
+from planner.separation import certify
+from planner.show import plan_show
+from planner.spec import parse_spec
+from planner.trajectory import Trajectory
+
+LIMITS = Limits(min_separation_m=1.5)
+
+
+@pytest.fixture(scope="module")
+def ring():
+    spec = FormationSpec("shape", "ring", count=60, placement=Placement(size_m=30.0, center_m=(0, 0, 25)))
+    return make_formation(spec).points_m
+
+
+@pytest.mark.parametrize("axis", ["z", "y"])
+def test_a_turning_formation_keeps_its_spacing_and_the_limits(ring, axis):
+    stage = turning_hold("ring", ring, 12.0, Motion(20.0, axis), LIMITS)
+    traj = Trajectory((stage,))
+    assert limits_report(traj).violations(LIMITS) == []
+    ts = np.linspace(0.0, stage.duration_s, 12001)  # 1 kHz
+    start = np.linalg.norm(ring[:, None] - ring[None], axis=2)
+    worst = 0.0
+    for t in ts[::37]:
+        p = stage.evaluate(t)
+        worst = max(worst, float(np.abs(np.linalg.norm(p[:, None] - p[None], axis=2) - start).max()))
+    assert worst <= 2 * stage.deviation_m + 1e-9
+    # It turns, and starts and ends at rest (the transitions around it are rest-to-rest lines);
+    # Hermite pieces match position and velocity at their joins, acceleration to within 0.01 m/s^2.
+    assert np.linalg.norm(stage.end_m - ring, axis=1).max() > 1.0
+    for t in (0.0, stage.duration_s):
+        assert np.abs(stage.evaluate(t, 1)).max() < 1e-9 and np.abs(stage.evaluate(t, 2)).max() < 0.01
+    for t in stage.breaks_s[0, 1:-1]:
+        jump = np.abs(stage.evaluate(t - 1e-9, 2) - stage.evaluate(t + 1e-9, 2)).max()
+        assert jump < 0.01
+    # The certificate agrees with brute force at 1 kHz: below it, and close.
+    report = certify(traj, LIMITS.min_separation_m)
+    sampled = min(
+        np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(len(ring), 1)].min()
+        for p in (stage.evaluate(t) for t in ts[::50])
+    )
+    assert report.min_distance_m <= sampled + 1e-9 and sampled - report.min_distance_m < 0.005
+
+
+def test_the_turn_is_bounded_by_the_outermost_drones_speed(ring):
+    fast = turning_hold("ring", ring, 12.0, Motion(360.0, "z"), LIMITS)  # asked far too fast
+    assert limits_report(Trajectory((fast,))).violations(LIMITS) == []
+    assert limits_report(Trajectory((fast,))).maxima()["max_speed_xy_mps"] > 0.8 * LIMITS.v_xy_mps
+
+
+SPEC = """
+[show]
+name = "turning"
+[fleet]
+drones = 30
+grid_spacing_m = 2.5
+[[formation]]
+name = "ring"
+kind = "shape"
+shape = "ring"
+size_m = 24
+center_m = [0, 0, 22]
+hold_s = 8
+[formation.motion]
+rotate_deg_per_s = 15
+axis = "y"
+"""
+
+
+def test_a_show_with_a_turning_formation_plans_certifies_and_exports(tmp_path):
+    show = plan_show(parse_spec(SPEC, tmp_path / "turning.toml"))
+    hold = next(p for p in show.phases if p.kind == "hold")
+    assert show.kinematics.violations(show.limits) == [] and show.separation.ok
+    a, b = show.trajectory.evaluate(hold.start_s + 0.01), show.trajectory.evaluate(hold.end_s - 0.01)
+    assert np.linalg.norm(a - b, axis=1).max() > 1.0  # the ring turned during its hold
+    back = skybrush.read_skyc(skybrush.write_skyc(show), "turning.skyc")
+    assert back.kinematics.violations(show.limits) == []
+    ts = np.linspace(0.0, show.duration_s, 500)
+    assert np.abs(back.trajectory.sample(ts) - show.trajectory.sample(ts)).max() <= skybrush.SKYC_TOLERANCE_M
+
+
+def test_a_motion_with_an_unknown_axis_is_refused_naming_the_field(tmp_path):
+    with pytest.raises(InputError, match=r"motion.*axis"):
+        parse_spec(SPEC.replace('axis = "y"', 'axis = "q"'), tmp_path / "turning.toml")
+    with pytest.raises(InputError, match="rotate_deg_per_s"):
+        parse_spec(SPEC.replace("rotate_deg_per_s = 15", "rotate_deg_per_s = 9000"), tmp_path / "turning.toml")
