@@ -107,32 +107,42 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
     """The formation's drones, spanning ``size_m`` themselves: drones sampled inside an outline stop
     short of its edge (40 on a 20 m circle spanned 17.6 m), so the source is placed once more,
     larger by what the first placement fell short."""
-    formation = _make(spec, base_dir)
-    size = spec.placement.size_m
-    if size is None or len(formation) < 2 or spec.kind == "points":
-        return formation
-    span = _span(formation, spec, base_dir)
-    if span <= 0 or abs(span / size - 1) <= SIZE_TOLERANCE:
-        return formation
-    grown = replace(spec, placement=replace(spec.placement, size_m=size * size / span))
-    try:
-        return _make(grown, base_dir)
-    except InputError:
-        return formation  # the larger placement does not fit: keep the first
-
-
-def _span(formation: Formation, spec: FormationSpec, base_dir: Path | None) -> float:
-    """The drones' largest extent along the source's own axes, in metres."""
-    transform = formation.placement.fit(*build_domain(spec, base_dir).bounds())
-    return float(np.ptp(transform.inverse(formation.points_m), axis=0).max()) * transform.scale
-
-
-def _make(spec: FormationSpec, base_dir: Path | None = None) -> Formation:
     if spec.count is not None and spec.count < 1:
         raise InputError(f"{spec.label}: count = {spec.count}; give at least 1 drone")
     if spec.count is not None:
         budget.check_drones(spec.count, spec.label, f"use count = {budget.MAX_DRONES} or fewer")
     domain = build_domain(spec, base_dir)
+    size = spec.placement.size_m
+    first = spec
+    if size is not None and isinstance(domain, Raster) and spec.count:
+        # A picture's drones stop about two spacings short of its extent: place it that much larger
+        # at once (a second placement costs half a second on 1,588 drones).
+        lo, hi = domain.bounds()
+        scale = size / float(np.max(hi - lo))
+        spacing = np.sqrt(domain.area() * scale**2 / (HEX_AREA_PER_POINT * spec.count))
+        if 2 * spacing < 0.2 * size:
+            first = replace(spec, placement=replace(spec.placement, size_m=size * size / (size - 2 * spacing)))
+    formation = _make(first, domain)
+    if size is None or len(formation) < 2 or spec.kind == "points":
+        return formation
+    span = _span(formation, domain)
+    if span <= 0 or abs(span / size - 1) <= SIZE_TOLERANCE:
+        return formation
+    placed = formation.placement.size_m
+    grown = replace(spec, placement=replace(spec.placement, size_m=placed * size / span))
+    try:
+        return _make(grown, domain)
+    except InputError:
+        return formation  # the larger placement does not fit: keep the first
+
+
+def _span(formation: Formation, domain: Domain) -> float:
+    """The drones' largest extent along the source's own axes, in metres."""
+    transform = formation.placement.fit(*domain.bounds())
+    return float(np.ptp(transform.inverse(formation.points_m), axis=0).max()) * transform.scale
+
+
+def _make(spec: FormationSpec, domain: Domain) -> Formation:
     transform = spec.placement.fit(*domain.bounds())
     rng = np.random.default_rng(spec.seed)
     if spec.count is None and spec.spacing_m is None and not isinstance(domain, PointSet):
