@@ -577,15 +577,40 @@ def _fence_json(fence: Geofence) -> dict:
     }
 
 
+def _kept(show: Show) -> dict:
+    """What a Skybrush file held that dls keeps, if it still fits this show (a show file's
+    ``source`` is read from disk: anything else is ignored, never written half)."""
+    kept = (show.source or {}).get("skybrush")
+    if not isinstance(kept, dict):
+        return {}
+    drones = kept.get("drones")
+    usable = (
+        isinstance(drones, list)
+        and len(drones) == show.drones
+        and all(
+            isinstance(d, dict)
+            and isinstance(d.get("settings"), dict)
+            and isinstance(d["settings"].get("trajectory"), dict)
+            and isinstance(d["settings"].get("lights", {}), dict)
+            for d in drones
+        )
+    )
+    out = {"fence": kept.get("fence", "given"), "drones": drones if usable else None}
+    if usable and isinstance(kept.get("show"), dict) and isinstance(kept["show"].get("settings", {}), dict):
+        out["show"] = kept["show"]
+    return out
+
+
 def write_skyc(show: Show) -> bytes:
     """The show as a compiled Skybrush show. A show read from a .skyc gets back what dls did not
     use (ids, cues, names, takeoff and landing times, unknown keys); keypoints are refitted on
     whole milliseconds and rounded within the show's limits (planner.keypoints)."""
     keys = fit(show.trajectory, show.limits)
     landing = firmware_landing_s(keys)
-    kept = (show.source or {}).get("skybrush") or {}
-    kept_drones = kept.get("drones") if len(kept.get("drones") or []) == show.drones else None
+    kept = _kept(show)
+    kept_drones = kept.get("drones")
     doc = copy.deepcopy(kept["show"]) if "show" in kept else _our_document(show)
+    doc["version"] = 1  # what dls writes, whatever the source said
     if show.geofence is not None and kept.get("fence", "given") != "default":
         doc.setdefault("settings", {})["geofence"] = _fence_json(show.geofence)
     end = show.trajectory.evaluate(show.duration_s)
@@ -606,11 +631,14 @@ def write_skyc(show: Show) -> bytes:
             }
         settings = entry["settings"]
         trajectory = settings["trajectory"]
-        trajectory["points"] = _points(keys, i, float(trajectory.get("takeoffTime", 0.0)))
+        takeoff = trajectory.get("takeoffTime", 0.0)
+        if not (is_number(takeoff) and 0 <= takeoff < show.duration_s):
+            takeoff = trajectory["takeoffTime"] = 0.0
+        trajectory["points"] = _points(keys, i, float(takeoff))
         program = encode(show.lights.times_s, show.lights.colors_rgb[:, i])
         settings["lights"] = dict(settings.get("lights") or {"version": 1}, data=base64.b64encode(program).decode())
         drones.append(entry)
-    doc["swarm"] = dict(doc.get("swarm") or {}, drones=drones)
+    doc["swarm"] = dict(doc["swarm"] if isinstance(doc.get("swarm"), dict) else {}, drones=drones)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("show.json", json.dumps(doc))

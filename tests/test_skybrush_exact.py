@@ -288,3 +288,16 @@ def test_long_holds_are_cut_to_what_the_binary_format_holds():
     drones = np.repeat([0, 1], len(ts))
     exact = as_poly(traj).at(drones, np.tile(ts, 2))
     assert np.abs(keys.stage().at(drones, np.tile(ts, 2)) - exact).max() <= 0.001
+
+
+@pytest.mark.parametrize(
+    "kept",
+    [5, {"drones": [1] * 16, "show": []}, {"drones": [{"settings": {"trajectory": {"takeoffTime": "x"}}}] * 16}],
+)
+def test_a_damaged_kept_source_is_ignored_not_written_half(kept):
+    """A show file's ``source`` comes from disk: what does not fit is left out of the export."""
+    from dataclasses import replace
+
+    show = plan_show(load_spec(SHOWS / "numbers.toml"))
+    back = skybrush.read_skyc(skybrush.write_skyc(replace(show, source={"skybrush": kept})), "b.skyc")
+    assert back.drones == show.drones and back.kinematics.violations(show.limits) == []
