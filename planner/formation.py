@@ -122,7 +122,12 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         spacing = np.sqrt(domain.area() * scale**2 / (HEX_AREA_PER_POINT * spec.count))
         if 2 * spacing < 0.2 * size:
             first = replace(spec, placement=replace(spec.placement, size_m=size * size / (size - 2 * spacing)))
-    formation = _make(first, domain)
+    try:
+        formation = _make(first, domain)
+    except InputError:
+        if first is spec:
+            raise
+        formation = _make(spec, domain)  # refused (or not) in the size the operator gave
     if size is None or len(formation) < 2 or spec.kind == "points":
         return formation
     span = _span(formation, domain)

@@ -7,7 +7,8 @@ control points to the millimetre moves a short segment's acceleration and jerk b
 are floored by Skybrush's encoder. So the keypoints are refitted on whole milliseconds (a cubic
 Hermite piece through the exact position and velocity at each end, which reproduces a piece
 that already starts and ends on whole milliseconds), rounded to the millimetre, and checked with
-the same exact extrema as the show; a piece that the rounding takes over a limit gets finer
+the same exact extrema as the show; a piece that the rounding takes over a limit, or whose
+velocity or acceleration jumps where it meets its neighbour by more than ``JOIN_*``, gets finer
 digits (0.1 mm, 0.01 mm, 1 µm, then full precision), so the file meets the limits the plan met.
 """
 
@@ -64,8 +65,8 @@ def _ms_breaks(stage: PolyStage) -> tuple[np.ndarray, np.ndarray]:
     ms = np.rint(stage.breaks_s * MS)
     gaps = np.diff(ms, axis=1)
     if (gaps > MAX_SEGMENT_MS).any():
-        parts = np.maximum(1, np.ceil(gaps / MAX_SEGMENT_MS)).astype(int)  # same count for every drone
-        width = parts.max(axis=0)
+        parts = np.maximum(1, np.ceil(gaps / MAX_SEGMENT_MS)).astype(int)
+        width = parts.max(axis=0)  # every drone's piece k cut in as many parts: the array stays rectangular
         steps = np.concatenate(
             [np.floor(np.arange(w)[None] * gaps[:, [k]] / w) + ms[:, [k]] for k, w in enumerate(width)], axis=1
         )
