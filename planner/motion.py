@@ -70,8 +70,10 @@ def turning_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion,
     radial = arm - np.outer(arm @ axis, axis)
     radius = float(np.linalg.norm(radial, axis=1).max())
     n = len(points_m)
-    if radius <= 1e-9 or hold_s <= 0 or motion.rotate_deg_per_s == 0:
-        return _pieces(name, np.array([0.0, max(hold_s, 0.0)]), np.repeat(points_m[None], 2, 0), np.zeros((2, n, 3)))
+    if radius <= 1e-9 or hold_s <= 0 or motion.rotate_deg_per_s == 0:  # nothing turns: a hold
+        coeffs = np.zeros((n, 1, 4, 3))
+        coeffs[:, 0, 0] = points_m
+        return RigidStage(name, np.tile([0.0, max(hold_s, 0.0)], (n, 1)), coeffs)
     w, alpha, zeta = _angle_limits(motion, radius, limits)
     for _ in range(8):  # the exact check has the last word; slow down until it agrees
         turn = _largest_turn(w, alpha, zeta, hold_s)
@@ -91,6 +93,7 @@ def _turn(name, centre, arm, axis, turn, angle_limits, hold_s, sign) -> RigidSta
     if profile is not None:
         t = np.unique(np.concatenate([t, np.clip(profile.breaks_s, 0.0, hold_s)]))
         t = t[np.r_[True, np.diff(t) > 1e-9]]
+        t[-1] = hold_s  # exactly: the stage lasts the hold
     s = profile.evaluate(t) if profile else np.zeros_like(t)
     theta, omega = sign * turn * s, sign * turn * (profile.evaluate(t, 1) if profile else np.zeros_like(t))
     c, sn = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]

@@ -97,3 +97,10 @@ def test_a_motion_with_an_unknown_axis_is_refused_naming_the_field(tmp_path):
         parse_spec(SPEC.replace('axis = "y"', 'axis = "q"'), tmp_path / "turning.toml")
     with pytest.raises(InputError, match="rotate_deg_per_s"):
         parse_spec(SPEC.replace("rotate_deg_per_s = 15", "rotate_deg_per_s = 9000"), tmp_path / "turning.toml")
+
+
+@pytest.mark.parametrize("hold_s,rate", [(0.0, 10.0), (5.0, 0.0)])
+def test_a_turn_with_no_time_or_no_rate_is_a_plain_hold(ring, hold_s, rate):
+    stage = turning_hold("ring", ring, hold_s, Motion(rate, "z"), LIMITS)
+    assert stage.duration_s == hold_s and np.isfinite(stage.coeffs).all()
+    assert np.allclose(stage.end_m, ring) and certify(Trajectory((stage,)), 1.5).min_distance_m > 1.5
