@@ -231,7 +231,7 @@ def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transfor
     elif isinstance(domain, meshes.Model) and domain.fill == "volume":
         estimate, dims = abs(domain.mesh.volume) * scale**3 / (spacing**3 / np.sqrt(2)), 3  # close packing
     elif isinstance(domain, meshes.Model):
-        estimate, dims = domain.mesh.area * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
+        estimate, dims = domain.area * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
     elif isinstance(domain, Raster):
         estimate, dims = domain.area() * scale**2 / (HEX_AREA_PER_POINT * spacing**2), 2
     else:  # a region: its area by Monte Carlo over the bounding box

@@ -7,6 +7,8 @@ union first, so the drones show only the outer skin.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -23,23 +25,49 @@ VOLUME_VOXELS = 80
 
 @dataclass(frozen=True)
 class Model:
-    mesh: trimesh.Trimesh
+    """A triangle mesh as arrays (``vertices`` (V, 3), ``faces`` (F, 3)); trimesh is loaded only
+    for what needs it (volumes, files), not for sampling a surface."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
     fill: str = "surface"
+    loaded: trimesh.Trimesh | None = None  # the mesh as read from a file, if it was
 
     @property
     def dim(self) -> int:
         return 3 if self.fill == "volume" else 2
 
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        import trimesh  # lazily: 0.5 s of imports
+
+        return self.loaded if self.loaded is not None else trimesh.Trimesh(self.vertices, self.faces, process=False)
+
+    @cached_property
+    def _triangle_areas(self) -> np.ndarray:
+        a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
+        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+    @property
+    def area(self) -> float:
+        return float(self._triangle_areas.sum())
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.mesh.bounds[0], self.mesh.bounds[1]
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, None]:
-        import trimesh  # lazily: 0.5 s of imports that only 3D models need
-
         if self.fill == "surface":
-            pts, _ = trimesh.sample.sample_surface(self.mesh, n, seed=rng)
-            return pts, None
+            return self._sample_surface(n, rng), None
         return self._sample_volume(n, rng), None
+
+    def _sample_surface(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Uniform points on the surface: a triangle in proportion to its area, then a uniform
+        point in it (the square root keeps barycentric samples uniform)."""
+        cum = np.cumsum(self._triangle_areas)
+        face = np.minimum(np.searchsorted(cum, rng.random(n) * cum[-1]), len(cum) - 1)
+        a, b, c = (self.vertices[self.faces[face, k]] for k in range(3))
+        r1, r2 = np.sqrt(rng.random((n, 1))), rng.random((n, 1))
+        return (1 - r1) * a + r1 * (1 - r2) * b + r1 * r2 * c
 
     def _sample_volume(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """Jittered points in voxels strictly inside the mesh (the voxel shell touching the surface,
@@ -67,7 +95,7 @@ def model_from_mesh(mesh: trimesh.Trimesh, fill: str, name: str) -> Model:
         raise InputError(
             f'{name}: the mesh is not watertight, so it has no inside; use fill = "surface" or repair the mesh'
         )
-    return Model(mesh, fill)
+    return Model(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces), fill, mesh)
 
 
 # --- procedural built-ins -------------------------------------------------------------------
@@ -154,18 +182,48 @@ def car() -> tuple[trimesh.Trimesh, ...]:
 BUILTIN_MODELS = {"sphere": sphere, "torus": torus, "cup": cup, "trophy": cup, "car": car}
 
 
-def builtin_model(name: str, fill: str) -> Model:
+#: The built-ins' joined meshes as arrays, so that a built-in's surface needs no trimesh (its import
+#: and the boolean union took a second for the car); ``python -m planner.meshes`` writes them again.
+BUILTIN_ARRAYS = Path(__file__).resolve().parent / "models"
+
+
+def build_builtin(name: str) -> trimesh.Trimesh:
+    """A built-in model made from its parts with trimesh (and joined by a boolean union)."""
     import trimesh
 
-    try:
-        parts = BUILTIN_MODELS[name]()
-    except KeyError:
+    parts = BUILTIN_MODELS[name]()
+    return parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
+
+
+def builtin_model(name: str, fill: str) -> Model:
+    if name not in BUILTIN_MODELS:
         raise InputError(
             f"unknown built-in model {name!r}; use one of {', '.join(sorted(BUILTIN_MODELS))} or a mesh file"
-        ) from None
+        )
     if fill not in MESH_FILLS:
         raise InputError(
             f"model {name}: fill = {fill!r} is not known for a 3D model; use one of {', '.join(MESH_FILLS)}"
         )
-    mesh = parts[0] if len(parts) == 1 else trimesh.boolean.union(list(parts), engine="manifold")
-    return Model(mesh, fill)
+    stored = BUILTIN_ARRAYS / f"{BUILTIN_MODELS[name].__name__}.npz"
+    if stored.is_file():
+        with np.load(stored) as arrays:
+            return Model(arrays["vertices"], arrays["faces"], fill)
+    mesh = build_builtin(name)
+    return Model(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces), fill, mesh)
+
+
+def write_builtins() -> list[Path]:
+    """Make every built-in with trimesh and store its arrays (run after changing a built-in)."""
+    BUILTIN_ARRAYS.mkdir(exist_ok=True)
+    out = []
+    for make in dict.fromkeys(BUILTIN_MODELS.values()):
+        mesh = build_builtin(next(k for k, v in BUILTIN_MODELS.items() if v is make))
+        path = BUILTIN_ARRAYS / f"{make.__name__}.npz"
+        np.savez_compressed(path, vertices=np.asarray(mesh.vertices, dtype=float), faces=np.asarray(mesh.faces))
+        out.append(path)
+    return out
+
+
+if __name__ == "__main__":
+    for path in write_builtins():
+        print(path)

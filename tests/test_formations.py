@@ -277,3 +277,16 @@ def test_small_svg_shapes_get_drones_or_are_named(run_cli, tmp_path):
         tmp_path / "p.csv",
     )
     assert code == 0 and "warning: svg" in out and "shape 4" in out
+
+
+def test_stored_builtin_meshes_are_what_their_code_makes():
+    """The built-ins ship as arrays (no trimesh for their surfaces); after changing a built-in,
+    ``python -m planner.meshes`` writes them again, and this test says when that was forgotten."""
+    from planner import meshes
+
+    for name in ("car", "sphere", "torus", "cup"):
+        stored = meshes.builtin_model(name, "surface")
+        made = meshes.build_builtin(name)
+        assert stored.faces.shape == made.faces.shape, name
+        assert np.allclose(stored.vertices, made.vertices, atol=1e-9), name
+        assert stored.area == pytest.approx(made.area, rel=1e-9)
