@@ -50,13 +50,18 @@ class FileKeypoints:
         lin = self.linear[..., None]
         p1 = np.where(lin, p0 + (p3 - p0) / 3, p1)
         p2 = np.where(lin, p0 + 2 * (p3 - p0) / 3, p2)
-        dur = np.diff(self.t_s, axis=1)[..., None]
-        safe = np.where(dur > 0, dur, 1.0)
-        coeffs = np.stack(
-            [p0, 3 * (p1 - p0) / safe, 3 * (p2 - 2 * p1 + p0) / safe**2, (p3 - 3 * p2 + 3 * p1 - p0) / safe**3], 2
-        )
-        coeffs[:, :, 1:] *= (dur > 0)[..., None]
-        return PolyStage("file", self.t_s, coeffs)
+        return PolyStage("file", self.t_s, bezier_coeffs(p0, p1, p2, p3, np.diff(self.t_s, axis=1)[..., None]))
+
+
+def bezier_coeffs(p0, p1, p2, p3, duration_s: np.ndarray) -> np.ndarray:
+    """Power-basis cubics (..., 4, 3) in local time of Bézier segments P0..P3 lasting
+    ``duration_s`` (broadcast against the points); empty segments hold P0."""
+    dur = np.where(duration_s > 0, duration_s, 1.0)
+    coeffs = np.stack(
+        [p0, 3 * (p1 - p0) / dur, 3 * (p2 - 2 * p1 + p0) / dur**2, (p3 - 3 * p2 + 3 * p1 - p0) / dur**3], -2
+    )
+    coeffs[..., 1:, :] *= (duration_s > 0)[..., None]
+    return coeffs
 
 
 def _ms_breaks(stage: PolyStage) -> tuple[np.ndarray, np.ndarray]:
@@ -138,10 +143,11 @@ def fit(trajectory: Trajectory, limits: Limits) -> FileKeypoints:
         out = FileKeypoints(
             t, np.stack([k[:, :-1], inner[:, :, 0], inner[:, :, 1], k[:, 1:]], axis=2), linear, segments
         )
+        written = out.stage()
         over = np.zeros(linear.shape, dtype=bool)
-        for values, limit in zip(piece_maxima(out.stage()), bound):
+        for values, limit in zip(piece_maxima(written), bound):
             over |= values > limit
-        dv, da = _joins(out)
+        dv, da = _joins(written, segments)
         jumpy = (dv > JOIN_DV_MPS) | (da > JOIN_DA_MPS2)
         over[:, :-1] |= jumpy
         over[:, 1:] |= jumpy
@@ -159,13 +165,12 @@ def _bounds(unrounded: PolyStage, limits: Limits) -> list[np.ndarray]:
     return [np.maximum(cap, value) * (1 + TOLERANCE) for cap, value in zip(caps, own)]
 
 
-def _joins(keys: FileKeypoints) -> tuple[np.ndarray, np.ndarray]:
+def _joins(stage: PolyStage, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The jumps in velocity and in acceleration (N, K-1) where each segment meets the next."""
-    stage = keys.stage()
-    c, dur = stage.coeffs, np.diff(keys.t_s, axis=1)[..., None]
+    c, dur = stage.coeffs, np.diff(stage.breaks_s, axis=1)[..., None]
     v_end = c[:, :, 1] + dur * (2 * c[:, :, 2] + 3 * dur * c[:, :, 3])
     a_end = 2 * c[:, :, 2] + 6 * dur * c[:, :, 3]
-    joins = np.arange(c.shape[1] - 1)[None] < keys.segments[:, None] - 1
+    joins = np.arange(c.shape[1] - 1)[None] < segments[:, None] - 1
     dv = np.linalg.norm(v_end[:, :-1] - c[:, 1:, 1], axis=-1)
     da = np.linalg.norm(a_end[:, :-1] - 2 * c[:, 1:, 2], axis=-1)
     return np.where(joins, dv, 0.0), np.where(joins, da, 0.0)
@@ -173,5 +178,5 @@ def _joins(keys: FileKeypoints) -> tuple[np.ndarray, np.ndarray]:
 
 def join_breaks(keys: FileKeypoints) -> tuple[np.ndarray, np.ndarray]:
     """Per drone: the largest jump in velocity and in acceleration where two segments meet."""
-    dv, da = _joins(keys)
+    dv, da = _joins(keys.stage(), keys.segments)
     return dv.max(axis=1, initial=0.0), da.max(axis=1, initial=0.0)

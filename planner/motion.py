@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import InputError
+from planner.keypoints import bezier_coeffs
 from planner.kinematics import limits_report
 from planner.limits import HEADROOM, Limits
 from planner.timing import unit_profile
@@ -77,14 +78,14 @@ def turning_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion,
     w, alpha, zeta = _angle_limits(motion, radius, limits)
     for _ in range(8):  # the exact check has the last word; slow down until it agrees
         turn = _largest_turn(w, alpha, zeta, hold_s)
-        stage = _turn(name, centre, arm, axis, turn, (w, alpha, zeta), hold_s, np.sign(motion.rotate_deg_per_s))
+        stage = _turn(name, centre, arm, axis, radius, turn, (w, alpha, zeta), hold_s, np.sign(motion.rotate_deg_per_s))
         if not limits_report(Trajectory((stage,))).violations(limits):
             return stage
         w, alpha, zeta = 0.8 * w, 0.8 * alpha, 0.8 * zeta
     raise InputError(f"{name}: cannot turn within the show's limits; lower motion.rotate_deg_per_s")
 
 
-def _turn(name, centre, arm, axis, turn, angle_limits, hold_s, sign) -> RigidStage:
+def _turn(name, centre, arm, axis, radius, turn, angle_limits, hold_s, sign) -> RigidStage:
     w, alpha, zeta = angle_limits
     profile = unit_profile(w / turn, alpha / turn, zeta / turn) if turn > 0 else None
     steps = max(1, int(np.ceil(hold_s / PIECE_S)))
@@ -105,7 +106,6 @@ def _turn(name, centre, arm, axis, turn, angle_limits, hold_s, sign) -> RigidSta
     stage = _pieces(name, t, centre + rotated, velocity)
     # Hermite's remainder: |e| <= sqrt(3) h^4 / 384 max|p(4)|, and for p = R(theta(t)) a with theta
     # one cubic in the piece, |p(4)| <= r (4 w z + 3 a^2 + 6 w^2 a + w^4).
-    radius = float(np.linalg.norm(arm - np.outer(arm @ axis, axis), axis=1).max())
     if profile is not None:
         w, alpha, zeta = (turn * profile.max_abs(k) for k in (1, 2, 3))
     fourth = radius * (4 * w * zeta + 3 * alpha**2 + 6 * w**2 * alpha + w**4)
@@ -116,8 +116,6 @@ def _turn(name, centre, arm, axis, turn, angle_limits, hold_s, sign) -> RigidSta
 def _pieces(name: str, t: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> PolyStage:
     """Cubic Hermite pieces through positions and velocities (T, N, 3) at times (T,)."""
     dt = np.diff(t)[:, None, None]
-    p0, p1, v0, v1 = pos[:-1], pos[1:], vel[:-1], vel[1:]
-    c2 = (3 * (p1 - p0) / dt - 2 * v0 - v1) / dt
-    c3 = (2 * (p0 - p1) / dt + v0 + v1) / dt**2
-    coeffs = np.stack([p0, v0, c2, c3], axis=2).transpose(1, 0, 2, 3)  # (N, K, 4, 3)
-    return PolyStage(name, np.tile(t, (pos.shape[1], 1)), coeffs)
+    p0, p1 = pos[:-1], pos[1:]
+    coeffs = bezier_coeffs(p0, p0 + vel[:-1] * dt / 3, p1 - vel[1:] * dt / 3, p1, dt)  # (K, N, 4, 3)
+    return PolyStage(name, np.tile(t, (pos.shape[1], 1)), coeffs.transpose(1, 0, 2, 3))

@@ -26,7 +26,7 @@ from planner.errors import InputError
 from planner.fields import Fields, is_number
 from planner.frame import Frame
 from planner.geofence import FENCE_ACTIONS, Geofence, default_fence
-from planner.keypoints import FileKeypoints, fit
+from planner.keypoints import FileKeypoints, bezier_coeffs, fit
 from planner.kinematics import cubic_roots_in, limits_report
 from planner.lightcode import decode, encode
 from planner.lights import LightProgram
@@ -109,9 +109,7 @@ class Keypoints:
         n, q = self.n_controls[1:, None], self.controls_m[1:]
         c1 = np.where(n == 0, p0 + (p3 - p0) / 3, np.where(n == 1, p0 + 2 * (q[:, 0] - p0) / 3, q[:, 0]))
         c2 = np.where(n == 0, p0 + 2 * (p3 - p0) / 3, np.where(n == 1, p3 + 2 * (q[:, 0] - p3) / 3, q[:, 1]))
-        T = np.diff(self.t_s)[:, None]
-        coeffs = np.stack([p0, 3 * (c1 - p0) / T, 3 * (c2 - 2 * c1 + p0) / T**2, (p3 - 3 * c2 + 3 * c1 - p0) / T**3], 1)
-        return self.takeoff_s + self.t_s, from_nwu(coeffs)
+        return self.takeoff_s + self.t_s, from_nwu(bezier_coeffs(p0, c1, c2, p3, np.diff(self.t_s)[:, None]))
 
 
 def _first(ok: np.ndarray) -> int:
