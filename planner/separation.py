@@ -262,18 +262,19 @@ def certify_stage(
         raise ValueError(f"separation threshold must be positive, got {threshold_m}")
     radius = 1.5 * threshold_m
     while True:
-        if isinstance(stage, RigidStage) and (stage.keeps_vertical or downwash_ratio == 1.0):
-            # A rigid motion keeps every distance: the start's, less the cubics' deviation.
-            i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
-            d = d - 2 * stage.deviation_m * downwash_ratio
-            t, examined = np.zeros(len(i)), len(i)
-        elif isinstance(stage, PolyStage):
+        turn = isinstance(stage, RigidStage) and (stage.keeps_vertical or downwash_ratio == 1.0)
+        if isinstance(stage, PolyStage) and not turn:
             vxy, vz, _, _ = poly_maxima(stage)
             speeds = np.hypot(vxy, vz)  # an upper bound of each drone's speed
             i, j, d, t, examined = poly_closest(stage, radius, downwash_ratio, speeds)
-        elif isinstance(stage, HoldStage) or stage.duration_s == 0 or (stage.delta_m == stage.delta_m[:1]).all():
-            # Held, or moved as one rigid body (takeoff, landing): every distance stays constant.
+        elif (
+            turn or isinstance(stage, HoldStage) or stage.duration_s == 0 or (stage.delta_m == stage.delta_m[:1]).all()
+        ):
+            # Held, or moved as one rigid body (takeoff, landing, a turning formation): every
+            # distance stays what it was at the start (a turn's cubics less their deviation).
             i, j, d = _hold_closest(_metric(stage.start_m, downwash_ratio), radius)
+            if turn:
+                d = d - 2 * stage.deviation_m * downwash_ratio
             t, examined = np.zeros(len(i)), len(i)
         else:
             i, j, d, s, examined = line_closest(
