@@ -515,19 +515,16 @@ def firmware_landing_s(keys: FileKeypoints) -> np.ndarray:
 # --- writing ---------------------------------------------------------------------------------
 
 
-def _number(v: float) -> float:
-    return float(v) + 0.0  # no "-0.0" in the file
-
-
 def _points(keys: FileKeypoints, drone: int, takeoff_s: float) -> list:
     """One drone's keypoints as written: [t, [x, y, z], controls], times after ``takeoff_s``."""
-    t = keys.t_s[drone, : keys.segments[drone] + 1]
-    ctrl = to_nwu(keys.controls_m[drone, : keys.segments[drone]])
-    first = min(int(np.searchsorted(t, takeoff_s - 1e-9)), len(ctrl) - 1)
-    out = [[round(float(t[first]) - takeoff_s, 3) + 0.0, [_number(v) for v in ctrl[first, 0]], []]]
-    for k in range(first, len(t) - 1):
-        controls = [] if keys.linear[drone, k] else [[_number(v) for v in ctrl[k, 1]], [_number(v) for v in ctrl[k, 2]]]
-        out.append([round(float(t[k + 1]) - takeoff_s, 3) + 0.0, [_number(v) for v in ctrl[k, 3]], controls])
+    n = int(keys.segments[drone])
+    times = [round(x - takeoff_s, 3) + 0.0 for x in keys.t_s[drone, : n + 1].tolist()]
+    ctrl = (to_nwu(keys.controls_m[drone, :n]) + 0.0).tolist()  # + 0.0: no "-0.0" in the file
+    linear = keys.linear[drone].tolist()
+    first = min(int(np.searchsorted(keys.t_s[drone, : n + 1], takeoff_s - 1e-9)), n - 1)
+    out = [[times[first], ctrl[first][0], []]]
+    for k in range(first, n):
+        out.append([times[k + 1], ctrl[k][3], [] if linear[k] else [ctrl[k][1], ctrl[k][2]]])
     return out
 
 
