@@ -119,7 +119,7 @@ def make_formation(spec: FormationSpec, base_dir: Path | None = None) -> Formati
         # at once (a second placement costs half a second on 1,588 drones).
         lo, hi = domain.bounds()
         scale = size / float(np.max(hi - lo))
-        spacing = np.sqrt(domain.area() * scale**2 / (HEX_AREA_PER_POINT * spec.count))
+        spacing = scale * _hex_spacing(domain.area(), spec.count)
         if 2 * spacing < 0.2 * size:
             first = replace(spec, placement=replace(spec.placement, size_m=size * size / (size - 2 * spacing)))
     try:
@@ -246,13 +246,18 @@ def _check_spacing_cost(spec: FormationSpec, domain: Domain, transform: Transfor
         )
 
 
+def _hex_spacing(area: float, count: int) -> float:
+    """The spacing ``count`` points have when they fill ``area`` in a hexagonal packing."""
+    return float(np.sqrt(area / (HEX_AREA_PER_POINT * count)))
+
+
 def _banded(domain: Region | Raster, spec: FormationSpec, transform: Transform) -> Raster:
     """A filled planar domain as a raster restricted to its medial band at the expected spacing."""
     raster = domain if isinstance(domain, Raster) else rasterize(domain)
     if spec.spacing_m is not None:
         spacing = max(spec.spacing_m, spec.min_spacing_m) / transform.scale
     else:
-        spacing = np.sqrt(raster.area() / (HEX_AREA_PER_POINT * spec.count))
+        spacing = _hex_spacing(raster.area(), spec.count)
     if isinstance(domain, Region):
         raster = rasterize(domain, spacing)
     return raster.medial_band(spacing)

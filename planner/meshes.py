@@ -216,11 +216,12 @@ def write_builtins() -> list[Path]:
     """Make every built-in with trimesh and store its arrays (run after changing a built-in)."""
     BUILTIN_ARRAYS.mkdir(exist_ok=True)
     out = []
-    for make in dict.fromkeys(BUILTIN_MODELS.values()):
-        mesh = build_builtin(next(k for k, v in BUILTIN_MODELS.items() if v is make))
+    for name, make in BUILTIN_MODELS.items():
         path = BUILTIN_ARRAYS / f"{make.__name__}.npz"
-        np.savez_compressed(path, vertices=np.asarray(mesh.vertices, dtype=float), faces=np.asarray(mesh.faces))
-        out.append(path)
+        if path not in out:  # "trophy" is the cup
+            mesh = build_builtin(name)
+            np.savez_compressed(path, vertices=np.asarray(mesh.vertices, dtype=float), faces=np.asarray(mesh.faces))
+            out.append(path)
     return out
 
 
