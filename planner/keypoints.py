@@ -105,10 +105,12 @@ def _states(stage: PolyStage, t_s: np.ndarray, toward: float) -> tuple[np.ndarra
 
 
 def _round(values: np.ndarray, level: np.ndarray) -> np.ndarray:
-    """Round each coordinate to the decimals of its level (the last level keeps full precision).
+    """Round each coordinate to the decimals of its level (``level`` broadcast against ``values``;
+    the last level keeps full precision).
     A coordinate that already has at most 6 decimals (a show read from a file) is kept as it is,
     so that writing a show read from a file again changes nothing."""
     out = values.copy()
+    level = np.broadcast_to(level, values.shape)
     for k, digits in enumerate(DIGITS):
         if digits is not None:
             here = level == k
@@ -138,8 +140,8 @@ def fit(trajectory: Trajectory, limits: Limits) -> FileKeypoints:
     live = np.arange(linear.shape[1])[None] < segments[:, None]
     while True:
         key_level = np.maximum(np.pad(level, ((0, 0), (1, 0))), np.pad(level, ((0, 0), (0, 1))))
-        k = _round(keys, np.repeat(key_level[..., None], 3, axis=-1))
-        inner = _round(ctrl[:, :, 1:3], np.repeat(np.repeat(level[..., None, None], 2, axis=2), 3, axis=3))
+        k = _round(keys, key_level[..., None])
+        inner = _round(ctrl[:, :, 1:3], level[..., None, None])
         out = FileKeypoints(
             t, np.stack([k[:, :-1], inner[:, :, 0], inner[:, :, 1], k[:, 1:]], axis=2), linear, segments
         )

@@ -17,7 +17,7 @@ from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
 from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
-from planner.motion import turning_hold
+from planner.motion import Motion, turning_hold
 from planner.profiling import Stopwatch, timer
 from planner.separation import SeparationReport, certify_stages, merge
 from planner.spec import ShowSpec
@@ -79,7 +79,9 @@ class Show:
         return float(np.median(self.trajectory.evaluate(takeoff.end_s)[:, 2] - self.slots_m[:, 2]))
 
 
-def _check_clear_of_staging(f: Formation, staging_alt: float, sep: float, name: str, motion=None) -> None:
+def _check_clear_of_staging(
+    f: Formation, staging_alt: float, sep: float, name: str, motion: Motion | None = None
+) -> None:
     low = float(f.points_m[:, 2].min())
     if motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
         centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
