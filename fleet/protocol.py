@@ -42,7 +42,11 @@ COMMANDS: dict[str, dict[str, type]] = {
     "land": {"sysid": int},
     "swap": {"sysid": int},
     "kill": {"sysid": int, "confirm": bool},
+    "light_test": {"sysids": list},
 }
+#: Arguments that may be left out: a kill without ``confirm`` is refused by the fleet with its
+#: reason; a light test without ``sysids`` tests every drone.
+OPTIONAL = {"confirm", "sysids"}
 
 #: The phases of a flight, in order; ``failed`` and ``ended`` are terminal.
 PHASES = (
@@ -117,13 +121,17 @@ def parse_request(line: bytes) -> tuple[object, str, dict]:
             rid=rid, message=f"{cmd}: unknown argument {unknown[0]!r}; it takes {', '.join(spec) or 'none'}"
         )
     for name, kind in spec.items():
-        if name == "confirm" and name not in args:
-            continue  # optional: a kill without it is refused by the fleet, with its reason
+        if name in OPTIONAL and name not in args:
+            continue
         if name not in args:
             raise ProtocolError(rid=rid, message=f"{cmd}: missing argument {name!r} ({kind.__name__})")
         value = args[name]
         if type(value) is not kind:  # no bool for int, no 3.0 for a system id
             raise ProtocolError(rid=rid, message=f"{cmd}: {name} must be {kind.__name__}, got {json.dumps(value)[:40]}")
+        if kind is list and not all(type(v) is int for v in value):
+            raise ProtocolError(
+                rid=rid, message=f"{cmd}: {name} must be a list of system ids, got {json.dumps(value)[:40]}"
+            )
     return rid, cmd, args
 
 

@@ -284,6 +284,10 @@ class FleetService:
             return {"done": (await fleet.land_one(args["sysid"])) is not False}
         if cmd == "swap":
             return {"done": await fleet.swap(args["sysid"])}
+        if cmd == "light_test":
+            if self.phase not in ("ready",):
+                raise ProtocolError(f"light_test: after preflight, before the start (the flight is {self.phase})")
+            return {"problems": await fleet.light_test(args.get("sysids") or None)}
         if cmd == "kill":
             await fleet.kill_one(args["sysid"], confirm=args.get("confirm", False))
             return {"done": True}

@@ -8,8 +8,10 @@ from __future__ import annotations
 import asyncio
 import json
 import time
+from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, GeofenceError, Point, Polygon
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
@@ -17,9 +19,15 @@ from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, Posi
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
+from fleet.lights import PREARM_ALWAYS, PWM_RANGE_US, LightChannel, function_name
 from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
+MAV_CMD_DO_SET_ACTUATOR = 187
+#: How often PX4 is asked for ACTUATOR_OUTPUT_STATUS while the lights are checked against the plan.
+OUTPUTS_HZ = 10.0
+#: Output samples kept per drone: an hour at OUTPUTS_HZ.
+OUTPUT_SAMPLES = int(OUTPUTS_HZ * 3600)
 #: PX4's GF_ACTION for each fence action a show may name (planner.geofence.FENCE_ACTIONS).
 GF_ACTIONS = {"none": 0, "warn": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5}
 
@@ -91,6 +99,11 @@ class Session:
         self.telemetry = Telemetry()
         self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
+        self._outputs_handle = None
+        #: (arrival time, outputs) as PX4 reported them in ACTUATOR_OUTPUT_STATUS.
+        self.outputs: deque[tuple[float, list[float]]] = deque(maxlen=OUTPUT_SAMPLES)
+        #: The light's outputs' PWM range (µs), read at preflight: R, G, B minima and maxima.
+        self.light_range_us = (np.full(3, PWM_RANGE_US[0]), np.full(3, PWM_RANGE_US[1]))
 
     async def hold_if_needed(self) -> str | None:
         """Put a disarmed drone in Hold unless it is there: after "Disarmed by landing" PX4 goes
@@ -231,6 +244,78 @@ class Session:
         if self._position_handle is not None:
             self._tel_now.unsubscribe_position_velocity_ned(self._position_handle)
             self._position_handle = None
+        if self._outputs_handle is not None:
+            self._tel_now.unsubscribe_actuator_output_status(self._outputs_handle)
+            self._outputs_handle = None
+
+    async def prepare_lights(self, channel: LightChannel) -> list[str]:
+        """An ``actuator`` light needs its three outputs on the actuator-set functions (assigned
+        here where an output is Disabled and ``channel.assign``; one in use is never taken),
+        COM_PREARM_MODE "Always" so it shows on the ground too, and PX4 reporting its outputs.
+        Problems as sentences, each with its fix."""
+        if channel.kind != "actuator":
+            return []
+        problems = []
+        for colour, (name, wanted) in zip(("red", "green", "blue"), channel.function_params()):
+            try:
+                got = await self.param.get_param_int(name)
+                if got == 0 and channel.assign:
+                    await self.param.set_param_int(name, wanted)
+                    got = await self.param.get_param_int(name)
+            except ParamError as e:
+                problems.append(
+                    f"{name} could not be read or set ({e.result.name}); name the light's output driver "
+                    "(lights.driver) and outputs (lights.outputs) as this drone has them"
+                )
+                continue
+            if got != wanted:
+                fix = (
+                    "free that output or choose others with lights.outputs"
+                    if got
+                    else f"set it to {wanted}, or let dls assign Disabled outputs (lights.assign = true)"
+                )
+                problems.append(
+                    f"{name} is {got} ({function_name(got)}), the light's {colour} needs {wanted} "
+                    f"({function_name(wanted)}); {fix}"
+                )
+        self.light_range_us = await self._output_range(channel)
+        try:
+            await self.param.set_param_int("COM_PREARM_MODE", PREARM_ALWAYS)
+            if (got := await self.param.get_param_int("COM_PREARM_MODE")) != PREARM_ALWAYS:
+                problems.append(f"COM_PREARM_MODE reads back {got} after setting {PREARM_ALWAYS}")
+        except ParamError as e:
+            problems.append(
+                f"setting COM_PREARM_MODE failed ({e.result.name}); the light would stay dark on the ground"
+            )
+        try:
+            await self.tel.set_rate_actuator_output_status(OUTPUTS_HZ)
+        except TelemetryError:
+            pass  # the report then has no flown colours for this drone; the show is not affected
+        self.follow_outputs()
+        return problems
+
+    async def _output_range(self, channel: LightChannel) -> tuple[np.ndarray, np.ndarray]:
+        """The light outputs' MIN and MAX (µs). A driver without them (SITL's simulated outputs,
+        fixed at PWM_RANGE_US) is found out by its first output alone: each missing parameter
+        costs MAVSDK's retries."""
+        lo, hi = [], []
+        for o in channel.outputs:
+            try:
+                lo.append(float(await self.param.get_param_int(f"{channel.driver}_MIN{o}")))
+                hi.append(float(await self.param.get_param_int(f"{channel.driver}_MAX{o}")))
+            except ParamError:
+                return np.full(3, PWM_RANGE_US[0]), np.full(3, PWM_RANGE_US[1])
+        return np.array(lo), np.array(hi)
+
+    def follow_outputs(self) -> None:
+        """Keep what PX4 reports of its outputs, on MAVSDK's thread (as ``start_telemetry``)."""
+        if self._outputs_handle is not None:
+            return
+
+        def store(status, _user_data) -> None:
+            self.outputs.append((time.monotonic(), list(status.actuator)))
+
+        self._outputs_handle = self._tel_now.subscribe_actuator_output_status(store)
 
     def refresh_status(self) -> None:
         """Armed, mode, battery and GPS: MAVSDK's latest values, read from its cache in place (no
@@ -261,6 +346,21 @@ class Session:
         this for every drone without a thread hop each (the asyncio wrapper's executor round
         trip cost about 1.5 % of a core per drone at 20 Hz)."""
         self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+
+    def light_now(self, channel: LightChannel, rgb) -> None:
+        """The colour on the drone's light, called in place: one DO_SET_ACTUATOR for all three
+        outputs, or LED_CONTROL. Neither waits for an acknowledgement (a lost one is mended by
+        the next send)."""
+        if channel.kind == "actuator":
+            self._direct_now.send_message(self._actuator_message(channel.command(rgb)))
+        elif channel.kind == "led-control":
+            self.led_now(rgb)
+
+    def _actuator_message(self, params: list[float | None]) -> MavlinkMessage:
+        # JSON null is NaN in MAVSDK's MavlinkDirect (JSON has no NaN): that set stays as it is.
+        fields = {"target_system": self.sysid, "target_component": 1, "command": MAV_CMD_DO_SET_ACTUATOR}
+        fields |= {"confirmation": 0, **{f"param{n}": p for n, p in enumerate(params, start=1)}}
+        return MavlinkMessage("COMMAND_LONG", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields))
 
     def _led_message(self, rgb) -> MavlinkMessage:
         fields = {

@@ -18,6 +18,7 @@ import numpy as np
 
 from fleet import ways_out
 from fleet.clock import Leg, ShowClock
+from fleet.lights import Lights
 from fleet.show_runner import DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
 from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
@@ -48,10 +49,11 @@ class _Worker:
     """This side of one worker: requests answered in order, state pushed while streaming."""
 
     def __init__(
-        self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None, bubble_m=None
+        self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None, bubble_m=None, lights=None
     ) -> None:
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, show, urls, rate_hz, envelope, bubble_m), daemon=True)
+        args = (child, show, urls, rate_hz, envelope, bubble_m, lights)
+        self.proc = ctx.Process(target=_serve, args=args, daemon=True)
         self.proc.start()
         child.close()
         self.urls, self.on_state = urls, on_state
@@ -102,9 +104,10 @@ class ShardedFleet:
         workers: int | None = None,
         envelope: Envelope | None = None,
         bubble_m: float | None = None,
+        lights: Lights | None = None,
     ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
-        self.bubble_m = bubble_m
+        self.bubble_m, self.lights = bubble_m, lights
         self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
@@ -138,7 +141,7 @@ class ShardedFleet:
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
-            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m)
+            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m, self.lights)
             for part in shard(self.urls, self.count)
         ]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
@@ -237,6 +240,21 @@ class ShardedFleet:
                 return w
         raise InputError(f"no connected drone has system id {sysid}")
 
+    async def light_test(self, sysids: list[int] | None = None) -> list[str]:
+        """As ``Fleet.light_test``, every worker's chosen drones at once."""
+        everyone = {i for ids in self.sysids for i in ids}
+        if missing := sorted(set(sysids or ()) - everyone):
+            raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
+        per_worker = [([i for i in ids if i in sysids] if sysids else None,) for ids in self.sysids]
+        chosen = [(w, a) for w, a in zip(self.workers, per_worker) if a[0] is None or a[0]]
+        found = await asyncio.gather(*(w.request("light_test", *a) for w, a in chosen))
+        problems = [p for part in found for p in part]
+        self.record.events.append(
+            f"light test: {len(sysids) if sysids else len(everyone)} drones, red green blue white off"
+            + (f"; {len(problems)} did not follow" if problems else "; every light checked followed")
+        )
+        return problems
+
     async def land_one(self, sysid: int) -> None:
         await self._worker_of(sysid).request("land_one", sysid)
 
@@ -272,15 +290,17 @@ class ShardedFleet:
         self.workers = []
 
 
-def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m) -> None:  # pragma: no cover
-    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m).run())
+def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m, lights) -> None:  # pragma: no cover
+    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m, lights).run())
 
 
 class _Serve:
     """The worker's side: one Fleet, driven by the coordinator's commands."""
 
-    def __init__(self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None) -> None:
-        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope, bubble_m)
+    def __init__(
+        self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None, lights=None
+    ) -> None:
+        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope, bubble_m, lights)
         # Spares join only within one Fleet for now: the coordinator's way down plans from the
         # show's slots, and would not know where a spare on its way in stands.
         self.fleet.auto_swap = False
@@ -358,6 +378,9 @@ class _Serve:
 
     async def do_return_all(self) -> None:
         await self.fleet.return_all()
+
+    async def do_light_test(self, sysids: list[int] | None) -> list[str]:
+        return await self.fleet.light_test(sysids)
 
     async def do_land_one(self, sysid: int) -> None:
         await self.fleet.land_one(sysid)

@@ -3,8 +3,9 @@
 Ground setup matches each drone's home (from its GPS) to the show's ground slots with an optimal
 assignment; setpoints (position, velocity and acceleration feed-forward) are sampled from the
 show's trajectories on the show clock, converted to each drone's own local NED frame (PX4's
-origin is its home), and streamed at ``rate_hz``. LED_CONTROL goes out when a drone's colour
-changes, not every tick. Every end, normal or aborted, lands every drone.
+origin is its home), and streamed at ``rate_hz``. Colours go out on each drone's light channel
+(fleet/lights.py) at changes and along fades, within its budget, after the setpoints. Every end,
+normal or aborted, lands every drone.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from fleet.alerts import Alert
 from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
+from fleet.lights import TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.vehicle_params import Envelope, requirements
@@ -48,9 +50,10 @@ DEVIATION_ALERT_M = 2.0
 #: that bounds how long its column must stay clear.
 HOLD_STOP_S = 1.5
 LAND_SPEED_MPS = 0.7
-LED_MIN_CHANGE = 6  # colour levels
-NEVER_LIT = np.full(3, -100)  # the last colour sent to a drone before any: every colour differs
 START_LEAD_S = 2.0
+#: The light test's colours and how long each shows.
+LIGHT_TEST_COLOURS = ((255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255), (0, 0, 0))
+LIGHT_TEST_STEP_S = 1.0
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
 SPARE_LEAD_S = 4.0
 ABORT_RETRY_S = 1.0
@@ -147,6 +150,12 @@ class FlightRecord:
     send_times: dict[int, list[float]] = field(default_factory=dict)
     start_skew_s: dict[int, float] = field(default_factory=dict)
     leds_sent: int = 0
+    #: Light commands sent to each drone (system id -> CLOCK_MONOTONIC times), and the ticks whose
+    #: lights waited for the next because the setpoints took the first half of the tick.
+    light_times: dict[int, list[float]] = field(default_factory=dict)
+    lights_deferred: int = 0
+    #: Each drone's flown colours against the plan (actuator lights, from PX4's own outputs).
+    colours: dict[int, ColourTrace] = field(default_factory=dict)
     alerts: list[Alert] = field(default_factory=list)
     slot_of_drone: dict[int, int] = field(default_factory=dict)
     #: Commands and what they did (pause, resume, abort), in the order they happened.
@@ -174,6 +183,9 @@ class FlightRecord:
             out.start_skew_s.update(r.start_skew_s)
             out.slot_of_drone.update(r.slot_of_drone)
             out.leds_sent += r.leds_sent
+            out.lights_deferred += r.lights_deferred
+            out.light_times.update(r.light_times)
+            out.colours.update(r.colours)
             out.alerts += r.alerts
             out.lost.update(r.lost)
         out.events = list(base.events)
@@ -203,8 +215,11 @@ class Fleet:
         rate_hz: float = 20.0,
         envelope: Envelope | None = None,
         bubble_m: float | None = None,
+        lights: Lights | None = None,
     ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
+        self.lights = lights or Lights()
+        self.colour_log = ColourLog()
         self.sessions: list[Session] = []
         self.slot: dict[int, int] = {}  # session index -> show slot
         #: session index -> where its local NED origin (PX4's EKF origin, at the ground) lies in the
@@ -306,6 +321,9 @@ class Fleet:
             fenced = await asyncio.gather(*(s.upload_fence(*args) for s in self.sessions))
             for s, issues in zip(self.sessions, fenced):
                 problems += [f"drone {s.sysid}: {p}" for p in issues]
+        lit = await asyncio.gather(*(s.prepare_lights(self.lights.channel(s.sysid)) for s in self.sessions))
+        for s, issues in zip(self.sessions, lit):
+            problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         self.refresh_status()
         for s in self.sessions:
@@ -401,7 +419,9 @@ class Fleet:
 
     async def _ticks(self) -> None:
         period = 1.0 / self.rate_hz
-        last_led = {}
+        channels = [self.lights.channel(s.sysid) for s in self.sessions]
+        lights = LightStream(len(self.sessions), [c.budget_hz for c in channels])
+        step_s = 1.0 / self.lights.default.budget_hz
         started = set()
         status_every = max(1, round(self.rate_hz))  # ticks: status once a second (PX4's HEARTBEAT is 1 Hz)
         tick = 0
@@ -427,17 +447,21 @@ class Fleet:
                 if now >= self.t0 and k not in started and k not in self.spares:  # (a spare starts later)
                     started.add(k)
                     self.record.start_skew_s[s.sysid] = now - self.t0
-            colors = self.leg.colors_at(t, self.show.lights)
-            if self.ways:
-                colors = colors.copy()
-                colors[[self.slot[k] for k in self.ways]] = 0  # a drone leaving the show goes dark
-            for k in flying:
-                c, last = colors[self.slot[k]].astype(int), last_led.get(k, NEVER_LIT)
-                if np.abs(c - last).max() >= LED_MIN_CHANGE or (c != last).any() and tick % 10 == 0:
-                    last_led[k] = c
-                    self.sessions[k].led_now(c)
-                    self.leds[self.sessions[k].sysid] = tuple(int(x) for x in c)
-                    self.record.leds_sent += 1
+            ahead = [self._slot_colours(t + dt) for dt in (0.0, step_s / 2, step_s)]
+            if now >= self.t0:
+                self._log_colours(flying, t, ahead[0])
+            lit = np.array([k for k in flying if channels[k].kind != "none"], dtype=int)
+            if self.clock.now() - now > period / 2:  # setpoints first: the lights wait a tick
+                self.record.lights_deferred += 1
+            elif len(lit):
+                slots = [self.slot[k] for k in lit]
+                send, rgb = lights.due(now, lit, *(c[slots] for c in ahead))
+                for k, c in zip(lit[send].tolist(), rgb):
+                    s = self.sessions[k]
+                    s.light_now(channels[k], c)
+                    self.leds[s.sysid] = tuple(c.tolist())
+                    self.record.light_times.setdefault(s.sysid, []).append(now)
+                self.record.leds_sent += len(send)
             if tick % status_every == 0:  # keeps the snapshot's status fresh, and checks it in the show
                 self.refresh_status()
                 if now >= self.t0:
@@ -451,6 +475,40 @@ class Fleet:
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
             deadline = max(deadline + period, self.clock.now() - period)
             await asyncio.sleep(max(0.0, deadline - self.clock.now()))
+
+    def _slot_colours(self, t: float) -> np.ndarray:
+        """Every show slot's planned colour at clock time ``t`` (float, (slots, 3)); a drone leaving
+        the show goes dark."""
+        colors = self.leg.colors_at(t, self.show.lights).astype(float)
+        if self.ways:
+            colors[[self.slot[k] for k in self.ways]] = 0.0
+        return colors
+
+    def _log_colours(self, flying: list[int], t: float, colours: np.ndarray) -> None:
+        """The colour log's tick: each flying drone's planned colour, and the slot whose light
+        program it follows while it flies the show's leg."""
+        rows = self.show.drones + len(self.spares)
+        rgb, slots = np.full((rows, 3), np.nan), np.full(rows, -1)
+        program = self.leg.colors is None
+        for k in flying:
+            rgb[self.row[k]] = colours[self.slot[k]]
+            if program and k not in self.ways:
+                slots[self.row[k]] = self.slot[k]
+        self.colour_log.add(t, self.leg.state(t)[0] if program else np.nan, rgb, slots)
+
+    def colour_traces(self) -> dict[int, ColourTrace]:
+        """What each actuator light showed (PX4's reported outputs) against the plan, per system id."""
+        traces = {}
+        for k, s in enumerate(self.sessions):
+            channel = self.lights.channel(s.sysid)
+            if channel.kind != "actuator" or not s.outputs or k not in self.row or self.t0 is None:
+                continue
+            samples = list(s.outputs)
+            t = np.array([at for at, _ in samples]) - self.t0
+            outputs = np.array([values[:16] + [np.nan] * (16 - len(values[:16])) for _, values in samples])
+            flown = channel.levels(outputs[:, [o - 1 for o in channel.outputs]], *s.light_range_us)
+            traces[s.sysid] = self.colour_log.trace(self.row[k], t, flown, self.show.lights)
+        return traces
 
     def _all_down(self) -> bool:
         """Every flying drone still heard from stands within DOWN_M of its home's height."""
@@ -889,6 +947,43 @@ class Fleet:
                 return s
         raise InputError(f"no connected drone has system id {sysid}")
 
+    async def light_test(self, sysids: list[int] | None = None, step_s: float = LIGHT_TEST_STEP_S) -> list[str]:
+        """Before the show: red, green, blue, white, then off on the chosen drones' lights (every
+        drone without ``sysids``), ``step_s`` each. An actuator light is read back from the
+        outputs PX4 reports; the problems name each drone whose light did not follow."""
+        if self.t0 is not None:
+            raise InputError("light test: only on the ground before the show starts")
+        known = {s.sysid: s for s in self.sessions}
+        if missing := sorted(set(sysids or ()) - set(known)):
+            raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
+        chosen = [known[i] for i in sysids] if sysids else self.sessions
+        wrong: dict[int, str] = {}
+        for rgb in LIGHT_TEST_COLOURS:
+            sent = time.monotonic()
+            for s in chosen:
+                s.light_now(self.lights.channel(s.sysid), rgb)
+            await asyncio.sleep(step_s)
+            for s in chosen:
+                channel = self.lights.channel(s.sysid)
+                if channel.kind != "actuator" or s.sysid in wrong:
+                    continue
+                seen = [values for at, values in list(s.outputs) if at > sent + step_s / 2]
+                if not seen:
+                    wrong[s.sysid] = "PX4 reported no outputs (ACTUATOR_OUTPUT_STATUS) to check it by"
+                    continue
+                got = channel.levels(np.array(seen[-1])[[o - 1 for o in channel.outputs]], *s.light_range_us)
+                if np.abs(got - rgb).max() > TOLERANCE_LEVELS:
+                    wrong[s.sysid] = (
+                        f"showed {tuple(int(x) for x in np.rint(got))} for {rgb}; check the outputs' wiring "
+                        "and functions, and that COM_PREARM_MODE is 2 (lights live on the ground)"
+                    )
+        problems = [f"drone {sysid}: light test: {why}" for sysid, why in sorted(wrong.items())]
+        self.record.events.append(
+            f"light test: {len(chosen)} drones, red green blue white off"
+            + (f"; {len(problems)} did not follow" if problems else "; every light checked followed")
+        )
+        return problems
+
     async def land_one(self, sysid: int) -> bool:
         """Take one drone out of the show on a certified way out (``planner.leaving``): it
         finishes its move, goes dark, leaves the formation away from the audience and lands
@@ -1091,6 +1186,7 @@ class Fleet:
         """Land everyone and wait until all are disarmed: every end of a show comes here."""
         await self.land_all()
         await self._wait_disarmed(timeout_s)
+        self.record.colours = self.colour_traces()
         return self.record
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:

@@ -473,6 +473,19 @@ def sim_offline(show) -> int:
     return 0
 
 
+def fleet_lights(args: argparse.Namespace):
+    """The fleet's light channels: ``--lights-config`` (default: the built-in wiring, as
+    configs/lights.toml gives it), every drone switched to ``--lights`` when given."""
+    from fleet.lights import Lights, load_lights
+    from planner.readers import read_bytes
+
+    lights = Lights()
+    if args.lights_config:
+        raw = read_bytes(args.lights_config, "a TOML file with a [lights] table", limit=2**20)
+        lights = load_lights(raw.decode("utf-8", errors="replace"), str(args.lights_config))
+    return lights.with_kind(args.lights) if args.lights else lights
+
+
 def cmd_fly(args: argparse.Namespace) -> int:
     from gcs.files import check_folder
     from gcs.fly import ScriptedEvent, fly_show
@@ -492,6 +505,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
         raw = read_bytes(args.envelope, "a TOML file with an [envelope] table", limit=2**20)
         envelope = load_envelope(raw.decode("utf-8", errors="replace"), str(args.envelope))
+    lights = fleet_lights(args)
     show = placed(load_show(args.show), args, args.show, "flying")
     for e in events:
         e.check(show)
@@ -524,6 +538,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         spares=args.spares,
         auto_swap=not args.no_auto_swap,
         sim_argv=placing_argv(args),
+        lights=lights,
+        light_test=args.light_test,
     )
 
 
@@ -745,6 +761,24 @@ def build_parser() -> argparse.ArgumentParser:
         "--wait",
         action="store_true",
         help="connect, preflight and start only when a client of the control socket says so (headless scripts)",
+    )
+    fl.add_argument(
+        "--lights",
+        choices=("actuator", "led-control", "none"),
+        help="every drone's light channel: PX4's actuator-set outputs (stock PX4; the default), LED_CONTROL "
+        "for an onboard consumer, or none",
+    )
+    fl.add_argument(
+        "--lights-config",
+        type=Path,
+        metavar="FILE",
+        help="TOML [lights] table: the actuator sets, output driver and outputs, value mapping, gamma, budget, and "
+        "[lights.drone.SYSID] per drone (default: configs/lights.toml's values)",
+    )
+    fl.add_argument(
+        "--light-test",
+        action="store_true",
+        help="after preflight, cycle red, green, blue, white and off on every light and read it back before the start",
     )
     add_placing(fl)
     fl.set_defaults(run=cmd_fly)

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fleet.lights import FRAME_S, TOLERANCE_LEVELS, colour_summary, max_per_second  # noqa: E402
 from fleet.show_runner import FlightRecord  # noqa: E402
 from gcs.files import atomic_path  # noqa: E402
 from gcs.preview import GROUND, SKY, _style  # noqa: E402
@@ -28,6 +29,9 @@ def summary(record: FlightRecord, show) -> dict:
         "setpoint_rate_hz": float(1.0 / np.median(gaps)) if len(gaps) else 0.0,
         "setpoint_interval_p99_s": float(np.percentile(gaps, 99)),
         "led_messages": record.leds_sent,
+        "light_commands_max_per_s": max((max_per_second(t) for t in record.light_times.values()), default=0),
+        "lights_deferred_ticks": record.lights_deferred,
+        "colours": colour_summary(record.colours),
         "alerts": [a.as_dict() for a in record.alerts[:50]],
         "alert_count": len(record.alerts),
         "events": record.events,
@@ -89,6 +93,65 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
         f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
         f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)"
         + (f"; links lost: drones {', '.join(s['lost_drones'])} (red)" if s["lost_drones"] else ""),
+        color="white",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
+    plt.close(fig)
+    return Path(target)
+
+
+#: Drones drawn on the colour timeline (the worst first).
+TIMELINE_DRONES = 12
+
+
+def render_colours(record: FlightRecord, show, target: Path) -> Path | None:
+    """The colour timeline: per drone (worst agreement first) the planned colour above the flown
+    one, as PX4's outputs showed it, and where they disagree."""
+    traces = {k: c for k, c in record.colours.items() if np.isfinite(c.error_levels).any()}
+    if not traces:
+        return None
+    order = sorted(traces, key=lambda k: (traces[k].share_within(), k))[:TIMELINE_DRONES]
+    fig, ax = plt.subplots(figsize=(13, 1.0 + 0.55 * len(order)), facecolor=SKY)
+    ax.set_facecolor(SKY)
+    for n, sysid in enumerate(order):
+        c = traces[sysid]
+        judged = np.isfinite(c.error_levels)
+        t = c.t_s[judged]
+        edges = np.concatenate([t, [t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.1)]])
+        y = len(order) - 1 - n
+        for row, rgb in ((y + 0.52, c.planned_rgb[judged]), (y + 0.1, c.flown_rgb[judged])):
+            ax.imshow(
+                (np.clip(rgb, 0, 255) / 255.0)[None],
+                extent=(edges[0], edges[-1], row, row + 0.38),
+                aspect="auto",
+                interpolation="nearest",
+            )
+        bad = t[c.error_levels[judged] > TOLERANCE_LEVELS]
+        ax.plot(bad, np.full(len(bad), y + 0.5), "|", color="#ff5050", markersize=14)
+        ax.text(
+            edges[0] - 0.5,
+            y + 0.5,
+            f"drone {sysid}  {100 * c.share_within():.1f} %",
+            color=GROUND,
+            ha="right",
+            va="center",
+            fontsize=8,
+        )
+    first = min(traces[k].t_s[np.isfinite(traces[k].error_levels)][0] for k in order)
+    last = max(traces[k].t_s[np.isfinite(traces[k].error_levels)][-1] for k in order)
+    ax.set_xlim(first - 12, last + 1)
+    ax.set_ylim(0, len(order))
+    ax.set_yticks([])
+    ax.set_xlabel("show time [s]", color=GROUND)
+    ax.tick_params(colors=GROUND, labelsize=8)
+    s = colour_summary(record.colours)
+    ax.set_title(
+        f"{show.name}: planned (upper) and flown (lower) colours; {100 * s['share_within']:.2f} % of "
+        f"{s['samples']} samples within {TOLERANCE_LEVELS}/255 of the plan after one frame "
+        f"({FRAME_S * 1000:.0f} ms); red ticks: samples outside",
         color="white",
         fontsize=9,
     )

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fleet.alerts import Alert
+from fleet.lights import Lights
 from fleet.ports import free_port_block, listen_urls
 from fleet.protocol import PhaseChange
 from fleet.service import FleetService
@@ -24,7 +25,7 @@ from fleet.shards import SESSIONS_PER_WORKER, ShardedFleet
 from fleet.show_runner import Fleet
 from fleet.vehicle_params import Envelope
 from gcs.files import atomic_path
-from gcs.flight_report import render_report, summary
+from gcs.flight_report import render_colours, render_report, summary
 from planner.errors import InputError
 
 #: Vehicles per simulator process: past about this many one Python process falls behind PX4's
@@ -184,6 +185,8 @@ def fly_show(
     spares: int = 0,
     auto_swap: bool = True,
     sim_argv: list[str] = (),
+    lights: Lights | None = None,
+    light_test: bool = False,
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
     socket (default ``out_dir/control.sock``) while it flies. Drones past the show's count are
@@ -193,7 +196,9 @@ def fly_show(
     try:
         urls = proc.urls if proc else urls
         with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
-            plan = Flight(show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m, auto_swap)
+            plan = Flight(
+                show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m, auto_swap, lights, light_test
+            )
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
         if proc:
@@ -229,6 +234,7 @@ def mavsdk_log_to(path: Path) -> Iterator[None]:
 def write_report(record, show, out_dir: Path) -> None:
     report = summary(record, show)
     picture = render_report(record, show, out_dir / "flight.png")
+    timeline = render_colours(record, show, out_dir / "lights.png")
     with atomic_path(out_dir / "flight.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2))
     print(
@@ -236,7 +242,14 @@ def write_report(record, show, out_dir: Path) -> None:
         f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
         f"setpoints {report['setpoint_rate_hz']:.1f} Hz"
     )
-    print(f"flight report: {picture} {out_dir / 'flight.json'}")
+    colours = report["colours"]
+    if colours["samples"]:
+        print(
+            f"lights: {100 * colours['share_within']:.2f} % of {colours['samples']} colour samples within "
+            f"{colours['tolerance_levels']}/255 of the plan after one frame; at most "
+            f"{report['light_commands_max_per_s']} light commands a second to a drone"
+        )
+    print(f"flight report: {picture} {out_dir / 'flight.json'}" + (f" {timeline}" if timeline else ""))
 
 
 def open_fleet(
@@ -246,11 +259,12 @@ def open_fleet(
     workers: int | None = None,
     envelope: Envelope | None = None,
     bubble_m: float | None = None,
+    lights: Lights | None = None,
 ) -> Fleet | ShardedFleet:
     """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
     if workers is None and len(urls) <= SESSIONS_PER_WORKER:
-        return Fleet(show, urls, rate_hz, envelope, bubble_m)
-    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m)
+        return Fleet(show, urls, rate_hz, envelope, bubble_m, lights)
+    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m, lights)
 
 
 @dataclass
@@ -266,6 +280,8 @@ class Flight:
     envelope: Envelope | None = None
     bubble_m: float | None = None
     auto_swap: bool = True
+    lights: Lights | None = None
+    light_test: bool = False
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -275,9 +291,9 @@ class Flight:
         show, urls = self.show, self.urls
         # A recovery is short and once: one process takes every link (Fleet.recover).
         if self.recover:
-            fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m)
+            fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m, self.lights)
         else:
-            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m)
+            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m, self.lights)
         if not self.auto_swap:
             fleet.auto_swap = False
         if flown is not None:
@@ -312,6 +328,9 @@ class Flight:
                 service.set_phase("flying", "bringing the drones in the air down")
             else:
                 await service.step("preflight", fleet.preflight, "preflight", "ready", lambda: "every drone passed")
+                if self.light_test:
+                    for problem in await fleet.light_test():
+                        print(f"  {problem}", flush=True)
                 await service.step(
                     "start", fleet.start, "arming", "flying", lambda: f"{show.name}, {show.duration_s:.0f} s show"
                 )

@@ -10,6 +10,7 @@ import pytest
 from conftest import SHOWS
 
 from fleet.bubbles import HARD_CLEARANCE_M
+from fleet.lights import colour_summary, max_per_second
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
@@ -82,7 +83,15 @@ def test_sixteen_drones_fly_the_digits_show(digits):
             seen = min(v.log, key=lambda row: abs(row.t_s - (clock["sim_t0"] + mid))).led_rgb
             assert np.abs(np.array(seen, int) - program[slot].astype(int)).max() <= 8, (phase.name, v.sysid)
     assert max(record.start_skew_s.values()) < 0.1
-    assert record.leds_sent < 16 * digits.duration_s * 5  # at change points, not 20 Hz
+    # The lights went out on PX4's actuator outputs (preflight assigned the Disabled ones), and the
+    # colours PX4 reported its outputs showing follow the plan: within 4/255 after one frame at
+    # 99 % of the samples or more, every drone seen, none sent more than its 10 commands a second.
+    assert all(v.params["PWM_MAIN_FUNC5"] == 301 and v.params["PWM_MAIN_FUNC7"] == 303 for v in sim.vehicles)
+    lights = colour_summary(record.colours)
+    assert lights["share_within"] >= 0.99 and len(lights["per_drone"]) == 16, lights
+    assert all(d["samples"] > 5 * digits.duration_s for d in lights["per_drone"].values())  # ~10 Hz reports
+    assert max(max_per_second(t) for t in record.light_times.values()) <= 10
+    assert record.leds_sent < 16 * digits.duration_s * 10
     # Preflight slowed the streams a show does not use on every drone, not the tracking stream.
     for v in sim.vehicles:
         slowed = {
@@ -178,11 +187,18 @@ def test_preflight_failure_names_the_drone(digits):
         sim.vehicles[3].gps_ok = False
         sim.vehicles[8].battery_override = 0.3
         sim.vehicles[5].fence_capacity = 2  # the show's fence does not fit drone 6
+        sim.vehicles[10].params["PWM_MAIN_FUNC6"] = 104  # drone 11's green output drives a motor
         with pytest.raises(PreflightError) as info:
             await fleet.preflight()
         message = str(info.value)
         assert "drone 4: " in message and "drone 9: battery 30 %" in message
         assert "drone 6: the geofence upload failed" in message
+        assert (
+            "drone 11: PWM_MAIN_FUNC6 is 104 (Motor 4), the light's green needs 302 (Peripheral via Actuator Set 2); "
+            "free that output or choose others with lights.outputs" in message
+        )
+        assert sim.vehicles[10].params["PWM_MAIN_FUNC6"] == 104  # an output in use is never taken
+        assert sim.vehicles[0].params["PWM_MAIN_FUNC6"] == 302 and sim.vehicles[0].params["COM_PREARM_MODE"] == 2
         assert all(len(v.fence) == 4 for k, v in enumerate(sim.vehicles) if k != 5)  # the others hold it
         assert sim.vehicles[0].params["GF_ACTION"] == 5 and sim.vehicles[0].params["GF_MAX_VER_DIST"] > 0
         assert "\n" not in message

@@ -21,6 +21,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from fleet.ports import free_port_block
+from fleet.session import native_plugin
 from fleet.sim.px4 import AUTO, LAND, LOITER, OFFBOARD, RTL, SimFleet
 
 pytestmark = pytest.mark.timeout(120)
@@ -164,6 +165,47 @@ def test_offboard_position_velocity_acceleration_and_led():
         await until(lambda: fleet.vehicles[0].log[-1].led_rgb == (255, 0, 128), 1)  # and the flight log has it
         await d.off.stop()
         await d.action.land()
+
+    fly(scenario)
+
+
+def test_actuator_set_outputs_follow_px4s_rules_and_are_reported_when_asked():
+    """PX4's mixer: an output with an actuator-set function follows MAV_CMD_DO_SET_ACTUATOR only
+    while armed or prearmed (else its disarmed value), linearly from MIN at -1 to MAX at +1; NaN
+    leaves a set unchanged; ACTUATOR_OUTPUT_STATUS comes only once asked for."""
+
+    async def scenario(fleet, d):
+        v = fleet.vehicles[0]
+        seen = []
+        handle = native_plugin(d.tel).subscribe_actuator_output_status(lambda s, _: seen.append(list(s.actuator)))
+        await asyncio.sleep(1.0)
+        assert not seen  # PX4 does not stream it on its own
+        await d.tel.set_rate_actuator_output_status(20.0)
+
+        async def command(*params):
+            fields = {"target_system": 1, "target_component": 1, "command": 187, "confirmation": 0}
+            fields |= {f"param{n}": p for n, p in enumerate(params, start=1)}
+            await d.direct.send_message(MavlinkMessage("COMMAND_LONG", 245, 190, 1, 1, json.dumps(fields)))
+
+        async def outputs():
+            seen.clear()
+            await until(lambda: len(seen) >= 2, 3)
+            return seen[-1][:8]
+
+        await command(0.5, -1.0, 1.0, None, None, None, 0)
+        assert await outputs() == [900] * 8  # no output carries a set yet, motors disarmed
+        for n, function in ((5, 301), (6, 302), (7, 303)):
+            await d.param.set_param_int(f"PWM_MAIN_FUNC{n}", function)
+        assert await outputs() == [900] * 8  # disarmed and not prearmed: the disarmed value
+        assert v.led == (0, 0, 0)
+        await d.param.set_param_int("COM_PREARM_MODE", 2)
+        assert await outputs() == [900] * 4 + [1750, 1000, 2000, 900]
+        assert v.led == (191, 0, 255)
+        await command(None, 0.0, None, None, None, None, 0)  # green alone; red and blue stay
+        assert await outputs() == [900] * 4 + [1750, 1500, 2000, 900]
+        await command(-1.0, -1.0, -1.0, None, None, None, 1)  # index 1: sets 7-12, which PX4 has not
+        assert await outputs() == [900] * 4 + [1750, 1500, 2000, 900]
+        native_plugin(d.tel).unsubscribe_actuator_output_status(handle)
 
     fly(scenario)
 

@@ -4,8 +4,14 @@ Vehicle i has system id i+1, component 1. It answers the GCS at whatever address
 it (PX4 SITL's API link writes to 14540+i first; ``remote_ports`` does that here too). Behaviour
 follows the recorded PX4 session in ../shared/data/px4/: custom modes in HEARTBEAT at 1 Hz only,
 COMMAND_ACK for every command, parameters packed bytewise, offboard needing a recent setpoint,
-the offboard-loss failsafe after COM_OF_LOSS_T, STATUSTEXT at once. LED_CONTROL (ardupilotmega
-dialect, pattern 255) sets the light, echoed as NAMED_VALUE_INT "LED_RGB" (0xRRGGBB).
+the offboard-loss failsafe after COM_OF_LOSS_T, STATUSTEXT at once.
+
+Lights as PX4 drives them: 16 PWM outputs with PX4's functions (PWM_MAIN_FUNCn; motors on 1-4),
+MAV_CMD_DO_SET_ACTUATOR for the actuator sets, outputs live while armed or prearmed
+(COM_PREARM_MODE 2) and at their disarmed value otherwise, reported in ACTUATOR_OUTPUT_STATUS
+when asked for. Each vehicle's RGB LED driver is wired to outputs 5, 6, 7 (MIN..MAX is off..full).
+LED_CONTROL (ardupilotmega dialect, pattern 255), as an onboard consumer would take it, sets the
+light too; the light is echoed as NAMED_VALUE_INT "LED_RGB" (0xRRGGBB).
 """
 
 from __future__ import annotations
@@ -47,6 +53,13 @@ ACCEPTED, DENIED, UNSUPPORTED, FAILED = (
     mav.MAV_RESULT_FAILED,
 )
 
+#: PWM outputs (pwm_out_sim's 16), their range and disarmed value (PWMSim's fixed ones, no parameters).
+OUTPUTS = 16
+PWM_MIN_US, PWM_MAX_US, PWM_DISARMED_US = 1000, 2000, 900
+#: PX4's ramp of outputs from disarmed to commanded after arming (unless prearmed), and the outputs
+#: the simulated LED driver's R, G, B inputs are wired to.
+OUTPUT_RAMP_S = 0.5
+LED_OUTPUTS = (5, 6, 7)
 #: Parameters PX4 has and shows care about: name -> (default, is_integer).
 PARAMS = {
     "MIS_TAKEOFF_ALT": (2.5, False),
@@ -73,6 +86,9 @@ PARAMS = {
     "COM_FAIL_ACT_T": (5.0, False),
     "BAT_LOW_THR": (0.15, False),
     "BAT_CRIT_THR": (0.07, False),
+    "COM_PREARM_MODE": (0, True),
+    # SIH's airframe puts the four motors on the first outputs; the rest are Disabled.
+    **{f"PWM_MAIN_FUNC{n}": (100 + n if n <= 4 else 0, True) for n in range(1, OUTPUTS + 1)},
 }
 #: PX4's takeoff handling (mc_pos_control's TakeoffHandling), in order.
 DISARMED, SPOOLUP, READY_FOR_TAKEOFF, RAMPUP, FLIGHT = range(5)
@@ -93,6 +109,7 @@ STREAMS = {
     "ALTITUDE": 10.0,
     "VFR_HUD": 10.0,
     "NAMED_VALUE_INT": 1.0,
+    "ACTUATOR_OUTPUT_STATUS": 0.0,  # only when asked for (SET_MESSAGE_INTERVAL)
 }
 MSG_IDS = {
     "HEARTBEAT": 0,
@@ -107,6 +124,7 @@ MSG_IDS = {
     "HOME_POSITION": 242,
     "EXTENDED_SYS_STATE": 245,
     "NAMED_VALUE_INT": 252,
+    "ACTUATOR_OUTPUT_STATUS": 375,
 }
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
@@ -170,6 +188,11 @@ class Vehicle:
     ramp_progress: float = 0.0
     ground_since: float | None = None
     led: tuple[int, int, int] = (0, 0, 0)
+    #: What LED_CONTROL last set (an onboard consumer's colour, shown while no output drives the light).
+    led_control: tuple[int, int, int] = (0, 0, 0)
+    #: PX4's actuator sets 1-6 (DO_SET_ACTUATOR), NaN until set.
+    actuator_set: list = field(default_factory=lambda: [math.nan] * 6)
+    lights_armed: bool | None = None  # once an actuator set is given: armed when the light was last worked out
     last_setpoint: float = -1e9
     offboard_sp: tuple | None = None
     offboard_since: float = 0.0
@@ -446,7 +469,8 @@ class SimFleet:
             self._setpoint(v, m)
         elif kind == "LED_CONTROL":
             if m.pattern == 255 and m.custom_len >= 3:
-                v.led = tuple(int(b) for b in m.custom_bytes[:3])
+                v.led_control = tuple(int(b) for b in m.custom_bytes[:3])
+                self._light(v)
                 self._send(v, self._led_msg(v))
         elif kind == "PARAM_REQUEST_READ":
             name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
@@ -463,6 +487,7 @@ class SimFleet:
             if name in PARAMS:
                 v.params[name] = float(_unpack_param(m.param_value, PARAMS[name][1]))
                 self._param_value(v, name)
+                self._light(v)
         elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
             v.fence_upload = [None] * m.count
             if m.count > v.fence_capacity:  # PX4 answers a fence it cannot store with NO_SPACE
@@ -561,6 +586,12 @@ class SimFleet:
         if c == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(v, c, ACCEPTED)
             return self._send(v, self._autopilot_version(v))
+        if c == mav.MAV_CMD_DO_SET_ACTUATOR:
+            if round(p[6]) == 0:  # sets 1-6; PX4 has no more
+                v.actuator_set = [x if math.isfinite(x) else old for x, old in zip(p[:6], v.actuator_set)]
+                v.lights_armed = bool(d.armed[i])
+                self._light(v)
+            return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_INJECT_FAILURE:
             if int(v.params["SYS_FAILURE_EN"]) != 1:
                 self.statustext(v, "Failure injection disabled (SYS_FAILURE_EN)", mav.MAV_SEVERITY_WARNING)
@@ -587,6 +618,39 @@ class SimFleet:
         else:
             return UNSUPPORTED
         return ACCEPTED
+
+    def outputs_us(self, v: Vehicle, channels=range(1, OUTPUTS + 1)) -> list[int]:
+        """PX4's output values (µs) on these output numbers: an actuator-set function follows its
+        set while armed or prearmed (ramping up over OUTPUT_RAMP_S after arming unless prearmed);
+        motors follow thrust while armed; anything else, or a set never given, is disarmed."""
+        d, i = self.dyn, v.index
+        armed, prearmed = bool(d.armed[i]), int(v.params["COM_PREARM_MODE"]) == 2
+        ramp = 1.0 if prearmed else min(1.0, (d.t - v.armed_at) / OUTPUT_RAMP_S)
+        out = []
+        for n in channels:
+            f = int(v.params[f"PWM_MAIN_FUNC{n}"])
+            value = math.nan
+            if 301 <= f <= 306 and (armed or prearmed):
+                value = v.actuator_set[f - 301]
+            elif 101 <= f <= 104 and armed:
+                value = 2.0 * float(d.rotor[i, f - 101] / d.af.max_rotor_rad_s) - 1.0
+            if not math.isfinite(value):
+                out.append(PWM_DISARMED_US)
+                continue
+            us = PWM_MIN_US + (min(max(value, -1.0), 1.0) + 1.0) / 2.0 * (PWM_MAX_US - PWM_MIN_US)
+            out.append(round(PWM_DISARMED_US + (ramp if armed else 1.0) * (us - PWM_DISARMED_US)))
+        return out
+
+    def _light(self, v: Vehicle) -> None:
+        """The colour the LED driver shows: its outputs' when one carries an actuator set, else
+        what LED_CONTROL set."""
+        if not any(301 <= int(v.params[f"PWM_MAIN_FUNC{n}"]) <= 306 for n in LED_OUTPUTS):
+            v.led = v.led_control
+            return
+        span = PWM_MAX_US - PWM_MIN_US
+        v.led = tuple(
+            round(255 * min(max((us - PWM_MIN_US) / span, 0.0), 1.0)) for us in self.outputs_us(v, LED_OUTPUTS)
+        )
 
     def _has_setpoints(self, v: Vehicle) -> bool:
         """Offboard can be entered (or armed in) only on a recent setpoint."""
@@ -789,6 +853,11 @@ class SimFleet:
         pos, vel, sp, armed = d.pos.tolist(), d.vel.tolist(), np.nan_to_num(d.sp_pos).tolist(), d.armed.tolist()
         for v in self.vehicles:
             i = v.index
+            if v.lights_armed is not None and (
+                armed[i] != v.lights_armed or armed[i] and d.t - v.armed_at < OUTPUT_RAMP_S + 0.05
+            ):
+                self._light(v)  # arming (and its ramp) and disarming move the outputs
+                v.lights_armed = armed[i]
             v.log.append(LogRow(d.t, tuple(pos[i]), tuple(vel[i]), tuple(sp[i]), v.mode_name, armed[i], v.led))
 
     # --- telemetry ---------------------------------------------------------------------------
@@ -955,6 +1024,10 @@ class SimFleet:
             )
         if name == "NAMED_VALUE_INT":
             return self._led_msg(v)
+        if name == "ACTUATOR_OUTPUT_STATUS":
+            return mav.MAVLink_actuator_output_status_message(
+                int(d.t * 1e6), OUTPUTS, [float(x) for x in self.outputs_us(v)] + [0.0] * (32 - OUTPUTS)
+            )
         raise KeyError(name)
 
     def _param_value(self, v: Vehicle, name: str) -> None:
