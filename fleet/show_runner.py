@@ -1186,8 +1186,17 @@ class Fleet:
         """Land everyone and wait until all are disarmed: every end of a show comes here."""
         await self.land_all()
         await self._wait_disarmed(timeout_s)
+        await self.lights_off()
         self.record.colours = self.colour_traces()
         return self.record
+
+    async def lights_off(self) -> None:
+        """Dark on the ground: PX4 holds an actuator light's last colour while prearmed. Sent
+        twice, as nothing acknowledges it."""
+        for _ in range(2):
+            for s in self._heard():
+                s.light_now(self.lights.channel(s.sysid), (0, 0, 0))
+            await asyncio.sleep(0.2)
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
         """Until every drone still heard from is disarmed (a silent one's "armed" is only the last

@@ -57,8 +57,7 @@ def test_sixteen_drones_fly_the_digits_show(digits):
         try:
             await fleet.stream()
         finally:
-            await fleet.land_all()
-            await fleet._wait_disarmed()
+            await fleet.finish()
         return fleet.record
 
     clock = {}
@@ -92,6 +91,7 @@ def test_sixteen_drones_fly_the_digits_show(digits):
     assert all(d["samples"] > 5 * digits.duration_s for d in lights["per_drone"].values())  # ~10 Hz reports
     assert max(max_per_second(t) for t in record.light_times.values()) <= 10
     assert record.leds_sent < 16 * digits.duration_s * 10
+    assert all(v.led == (0, 0, 0) for v in sim.vehicles)  # dark on the ground, though PX4 keeps them prearmed
     # Preflight slowed the streams a show does not use on every drone, not the tracking stream.
     for v in sim.vehicles:
         slowed = {
