@@ -1,11 +1,15 @@
 """GCS cost of streaming a show: N simulated drones (simulator in another process) through MAVSDK.
 
     .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20] [--client]
+        [--lights actuator|led-control|none ...]
 
 Per N: GCS CPU per drone (this process and its GCS workers; not the simulator), achieved setpoint rate,
 p50/p99 setpoint interval. Target: 200 drones at 20 Hz, p99 <= 60 ms, <= 0.5 % of a core per drone.
 With ``--client`` the fleet serves its control socket and a client in another process (as the
-console would) reads the events and asks for the whole snapshot 10 times a second.
+console would) reads the events and asks for the whole snapshot 10 times a second. The show fades
+red to blue between its two rings; ``--lights`` names the channels to compare (interleaved, per
+size), with the most light commands a drone got in a second and the share of flown colours
+(PX4's reported outputs, actuator lights) within 4/255 of the plan after one frame.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fleet.lights import KINDS, Lights, colour_summary, max_per_second
 from fleet.service import FleetService
 from gcs.fly import SimProcess, open_fleet
 from planner import showfile
@@ -44,6 +49,14 @@ shape = "ring"
 size_m = {size}
 center_m = [0, 0, {z}]
 hold_s = {hold}
+color = "#ff2040"
+[[formation]]
+kind = "shape"
+shape = "ring"
+size_m = {size2}
+center_m = [0, 0, {z}]
+hold_s = {hold}
+color = "#2040ff"
 """
 
 
@@ -79,8 +92,8 @@ def cpu_s(pids: list[int]) -> float:
     return total
 
 
-async def stream(show, urls, seconds: float, workers: int | None, control: Path | None):
-    fleet = open_fleet(show, urls, 20.0, workers, bubble_m=BUBBLE_M)
+async def stream(show, urls, seconds: float, workers: int | None, control: Path | None, lights: str):
+    fleet = open_fleet(show, urls, 20.0, workers, bubble_m=BUBBLE_M, lights=Lights().with_kind(lights))
     service, client = FleetService(fleet, show, control), None
     try:
         await service.open()
@@ -107,9 +120,17 @@ async def stream(show, urls, seconds: float, workers: int | None, control: Path 
         await fleet.close()
 
 
-def run(n: int, seconds: float, workers: int | None = None, stream_scale: float = 0.5, client: bool = False) -> dict:
+def run(
+    n: int,
+    seconds: float,
+    workers: int | None = None,
+    stream_scale: float = 0.5,
+    client: bool = False,
+    lights: str = "actuator",
+) -> dict:
     size = max(20.0, 2.6 * np.sqrt(n) * 3)
-    spec = parse_spec(SPEC.format(n=n, size=size, z=size / 2 + 12, hold=seconds), Path("bench.toml"))
+    text = SPEC.format(n=n, size=size, size2=size * 1.15, z=size * 0.6 + 12, hold=seconds / 4)
+    spec = parse_spec(text, Path("bench.toml"))
     show = plan_show(spec)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.dls"
@@ -117,13 +138,19 @@ def run(n: int, seconds: float, workers: int | None = None, stream_scale: float 
         sim = SimProcess(path, n, stream_scale=stream_scale)
         try:
             control = Path(tmp) / "control.sock" if client else None
-            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers, control))
+            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers, control, lights))
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
     rates = [len(v) / (v[-1] - v[0]) for v in record.send_times.values() if len(v) > 2]
+    colours = colour_summary(record.colours)
     return {
         "drones": n,
+        "lights": lights,
+        "light_cmds_per_s_max": max((max_per_second(t) for t in record.light_times.values()), default=0),
+        "light_cmds_per_s_mean": round(record.leds_sent / n / seconds, 2),
+        "colour_share": None if colours["share_within"] is None else round(100 * colours["share_within"], 2),
+        "lights_deferred_ticks": record.lights_deferred,
         "client": client,
         "gcs_processes": processes,
         "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3),
@@ -147,19 +174,29 @@ def main() -> None:
     )
     parser.add_argument("--client", action="store_true", help="a control client attached, reading at 10 Hz")
     parser.add_argument("--both", action="store_true", help="each size without and with a client, interleaved")
+    parser.add_argument("--lights", nargs="+", choices=KINDS, default=["actuator"], help="light channels to compare")
     args = parser.parse_args()
     variants = [False, True] if args.both else [args.client]
-    rows = [run(n, args.seconds, args.workers, args.stream_scale, c) for n in args.drones for c in variants]
+    rows = [
+        run(n, args.seconds, args.workers, args.stream_scale, c, kind)
+        for n in args.drones
+        for c in variants
+        for kind in args.lights
+    ]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
     print(
-        f"{'drones':>6} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} {'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6}"
+        f"{'drones':>6} {'lights':>11} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} "
+        f"{'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6} {'light/s max':>11} {'light/s mean':>12} "
+        f"{'colours %':>9}"
     )
     for r in rows:
         print(
-            f"{r['drones']:>6} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} {r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
-            f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6}"
+            f"{r['drones']:>6} {r['lights']:>11} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} "
+            f"{r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
+            f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6} {r['light_cmds_per_s_max']:>11} "
+            f"{r['light_cmds_per_s_mean']:>12} {'-' if r['colour_share'] is None else r['colour_share']:>9}"
         )
 
 

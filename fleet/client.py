@@ -144,3 +144,9 @@ class FleetClient:
 
     async def kill(self, sysid: int, confirm: bool = False) -> bool:
         return (await self.request("kill", sysid=sysid, confirm=confirm))["done"]
+
+    async def light_test(self, sysids: list[int] | None = None) -> list[str]:
+        """Before the start (after preflight): cycle the lights of these drones (every drone without
+        ``sysids``); the problems name each drone whose light did not follow."""
+        args = {"sysids": list(sysids)} if sysids else {}
+        return (await self.request("light_test", timeout_s=60.0, **args))["problems"]

@@ -60,6 +60,8 @@ class LightChannel:
     assign: bool = True
     #: At most this many light commands a second to one drone.
     budget_hz: float = 10.0
+    #: How often PX4 is asked for ACTUATOR_OUTPUT_STATUS to check the flown colours (0: never).
+    feedback_hz: float = 4.0
 
     def function_params(self) -> list[tuple[str, int]]:
         """(parameter, function it must hold) for R, G, B."""
@@ -126,6 +128,7 @@ def _channel(table: Fields, base: LightChannel) -> LightChannel:
         gamma=table.number("gamma", base.gamma, minimum=0.2, maximum=5.0),
         assign=table.get("assign", base.assign),
         budget_hz=table.number("budget_hz", base.budget_hz, minimum=1.0, maximum=50.0, unit="commands a second"),
+        feedback_hz=table.number("feedback_hz", base.feedback_hz, minimum=0.0, maximum=50.0, unit="Hz"),
     )
     if not isinstance(channel.assign, bool):
         raise table.fail("assign", f"must be true or false, got {channel.assign!r}", "write assign = true")
@@ -204,36 +207,49 @@ class ColourTrace:
         return float((self.error_levels[judged] <= TOLERANCE_LEVELS).mean()) if judged.any() else math.nan
 
 
+#: A colour log's slot for a record row that follows no program (leaving the show dark, or on a
+#: way out with colours of its own), and for one not flying at that tick.
+OFF_PROGRAM, NOT_FLYING = -1, -2
+
+
 class ColourLog:
     """Per streaming tick, each record row's planned colour, the show slot whose light program
-    it follows (-1: none, e.g. leaving the show dark) and the program's show time: enough to say
-    what a drone should have shown at any instant, steps included."""
+    it follows (or OFF_PROGRAM, NOT_FLYING) and the program's show time: enough to say what a
+    drone should have shown at any instant, steps included. A kilobyte a tick for 200 rows."""
 
     def __init__(self) -> None:
         self.t_s: list[float] = []
         self.show_time_s: list[float] = []
-        self.rgb: list[np.ndarray] = []
-        self.slots: list[np.ndarray] = []
+        self.rgb: list[np.ndarray] = []  # (rows, 3) uint8
+        self.slots: list[np.ndarray] = []  # (rows,) int16
+        self._stacked: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The ticks' colours and slots as (T, rows, 3) and (T, rows), stacked once after the last tick."""
+        if self._stacked is None or len(self._stacked[1]) != len(self.slots):
+            self._stacked = np.stack(self.rgb), np.stack(self.slots)
+        return self._stacked
 
     def add(self, t_s: float, show_time_s: float, rgb: np.ndarray, slots: np.ndarray) -> None:
         self.t_s.append(t_s), self.show_time_s.append(show_time_s)
-        self.rgb.append(rgb), self.slots.append(slots)
+        self.rgb.append(np.asarray(rgb, dtype=np.uint8)), self.slots.append(np.asarray(slots, dtype=np.int16))
 
     def planned(self, row: int, t_s: np.ndarray, program: LightProgram) -> np.ndarray:
-        """Row ``row``'s planned colours (T, 3) at clock times ``t_s``; NaN before the first tick."""
+        """Row ``row``'s planned colours (T, 3) at clock times ``t_s``; NaN where it was not
+        flying, and outside the ticks."""
         ticks = np.asarray(self.t_s)
         k = np.searchsorted(ticks, t_s, side="right") - 1
-        before = k < 0
+        outside = (k < 0) | (t_s > ticks[-1])
         k = np.clip(k, 0, len(ticks) - 1)
-        out = np.stack(self.rgb)[k, row].astype(float)
+        rgb, all_slots = self._arrays()
+        out, slots = rgb[k, row].astype(float), all_slots[k, row].astype(int)
         tau = np.asarray(self.show_time_s)
         nxt = np.minimum(k + 1, len(ticks) - 1)
-        slots = np.stack(self.slots)[k, row]
         on = (slots >= 0) & np.isfinite(tau[k]) & np.isfinite(tau[nxt])
         if on.any():
             w = np.clip((t_s - ticks[k]) / np.maximum(ticks[nxt] - ticks[k], 1e-9), 0.0, 1.0)
             out[on] = program_colours(program, (tau[k] + w * (tau[nxt] - tau[k]))[on], slots[on])
-        out[before | (t_s > ticks[-1])] = np.nan
+        out[outside | (slots == NOT_FLYING)] = np.nan
         return out
 
     def trace(self, row: int, t_s, flown_rgb, program: LightProgram) -> ColourTrace:

@@ -24,10 +24,8 @@ from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
 MAV_CMD_DO_SET_ACTUATOR = 187
-#: How often PX4 is asked for ACTUATOR_OUTPUT_STATUS while the lights are checked against the plan.
-OUTPUTS_HZ = 10.0
-#: Output samples kept per drone: an hour at OUTPUTS_HZ.
-OUTPUT_SAMPLES = int(OUTPUTS_HZ * 3600)
+#: Output samples kept per drone (ACTUATOR_OUTPUT_STATUS): an hour at 10 Hz.
+OUTPUT_SAMPLES = 36_000
 #: PX4's GF_ACTION for each fence action a show may name (planner.geofence.FENCE_ACTIONS).
 GF_ACTIONS = {"none": 0, "warn": 1, "hold": 2, "rtl": 3, "terminate": 4, "land": 5}
 
@@ -287,11 +285,12 @@ class Session:
             problems.append(
                 f"setting COM_PREARM_MODE failed ({e.result.name}); the light would stay dark on the ground"
             )
-        try:
-            await self.tel.set_rate_actuator_output_status(OUTPUTS_HZ)
-        except TelemetryError:
-            pass  # the report then has no flown colours for this drone; the show is not affected
-        self.follow_outputs()
+        if channel.feedback_hz > 0:
+            try:
+                await self.tel.set_rate_actuator_output_status(channel.feedback_hz)
+            except TelemetryError:
+                pass  # the report then has no flown colours for this drone; the show is not affected
+            self.follow_outputs()
         return problems
 
     async def _output_range(self, channel: LightChannel) -> tuple[np.ndarray, np.ndarray]:

@@ -27,7 +27,7 @@ from fleet.alerts import Alert
 from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
-from fleet.lights import TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
+from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.vehicle_params import Envelope, requirements
@@ -220,6 +220,7 @@ class Fleet:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
         self.lights = lights or Lights()
         self.colour_log = ColourLog()
+        self._step_timers: set[asyncio.TimerHandle] = set()  # light steps sent at their instant
         self.sessions: list[Session] = []
         self.slot: dict[int, int] = {}  # session index -> show slot
         #: session index -> where its local NED origin (PX4's EKF origin, at the ground) lies in the
@@ -416,6 +417,9 @@ class Fleet:
             await self._ticks()
         finally:
             gc.unfreeze()
+            for handle in self._step_timers:
+                handle.cancel()
+            self._step_timers.clear()
 
     async def _ticks(self) -> None:
         period = 1.0 / self.rate_hz
@@ -454,14 +458,9 @@ class Fleet:
             if self.clock.now() - now > period / 2:  # setpoints first: the lights wait a tick
                 self.record.lights_deferred += 1
             elif len(lit):
-                slots = [self.slot[k] for k in lit]
-                send, rgb = lights.due(now, lit, *(c[slots] for c in ahead))
-                for k, c in zip(lit[send].tolist(), rgb):
-                    s = self.sessions[k]
-                    s.light_now(channels[k], c)
-                    self.leds[s.sysid] = tuple(c.tolist())
-                    self.record.light_times.setdefault(s.sysid, []).append(now)
-                self.record.leds_sent += len(send)
+                self._send_lights(lights, channels, lit, now, ahead)
+                if now >= self.t0:
+                    self._time_steps(lights, channels, t, period)
             if tick % status_every == 0:  # keeps the snapshot's status fresh, and checks it in the show
                 self.refresh_status()
                 if now >= self.t0:
@@ -476,6 +475,42 @@ class Fleet:
             deadline = max(deadline + period, self.clock.now() - period)
             await asyncio.sleep(max(0.0, deadline - self.clock.now()))
 
+    def _send_lights(self, stream: LightStream, channels, lit: np.ndarray, now: float, ahead) -> None:
+        """The light commands due now (``stream`` decides) to drones ``lit`` (session indices),
+        from the slots' colours now, half a budget interval and a whole one ahead."""
+        slots = [self.slot[k] for k in lit]
+        send, rgb = stream.due(now, lit, *(c[slots] for c in ahead))
+        for k, c in zip(lit[send].tolist(), rgb):
+            s = self.sessions[k]
+            s.light_now(channels[k], c)
+            self.leds[s.sysid] = tuple(c.tolist())
+            self.record.light_times.setdefault(s.sysid, []).append(now)
+        self.record.leds_sent += len(send)
+
+    def _time_steps(self, stream: LightStream, channels, t: float, period: float) -> None:
+        """A step in the light program before the next tick is sent at its instant, not at the
+        tick after it (up to a tick late, more than a Skybrush frame)."""
+        if self.leg.colors is not None:
+            return
+        tau, rate, _ = self.leg.state(t)
+        if rate < 0.5:  # pausing or paused: the ticks are close enough in show time
+            return
+        loop = asyncio.get_running_loop()
+        for step in self.show.lights.steps_in(tau, tau + period * rate).tolist():
+            handle = loop.call_later((step - tau) / rate, self._step_now, stream, channels)
+            self._step_timers.add(handle)
+
+    def _step_now(self, stream: LightStream, channels) -> None:
+        if self._abort.is_set():
+            return
+        now = self.clock.now()
+        lit = np.array(
+            [k for k in self.slot if self.sessions[k].sysid not in self.lost and channels[k].kind != "none"], dtype=int
+        )
+        if len(lit):
+            colours = self._slot_colours(max(0.0, now - self.t0))
+            self._send_lights(stream, channels, lit, now, (colours, colours, colours))
+
     def _slot_colours(self, t: float) -> np.ndarray:
         """Every show slot's planned colour at clock time ``t`` (float, (slots, 3)); a drone leaving
         the show goes dark."""
@@ -488,12 +523,11 @@ class Fleet:
         """The colour log's tick: each flying drone's planned colour, and the slot whose light
         program it follows while it flies the show's leg."""
         rows = self.show.drones + len(self.spares)
-        rgb, slots = np.full((rows, 3), np.nan), np.full(rows, -1)
+        rgb, slots = np.zeros((rows, 3), dtype=np.uint8), np.full(rows, NOT_FLYING, dtype=np.int16)
         program = self.leg.colors is None
         for k in flying:
             rgb[self.row[k]] = colours[self.slot[k]]
-            if program and k not in self.ways:
-                slots[self.row[k]] = self.slot[k]
+            slots[self.row[k]] = self.slot[k] if program and k not in self.ways else OFF_PROGRAM
         self.colour_log.add(t, self.leg.state(t)[0] if program else np.nan, rgb, slots)
 
     def colour_traces(self) -> dict[int, ColourTrace]:
@@ -965,7 +999,7 @@ class Fleet:
             await asyncio.sleep(step_s)
             for s in chosen:
                 channel = self.lights.channel(s.sysid)
-                if channel.kind != "actuator" or s.sysid in wrong:
+                if channel.kind != "actuator" or channel.feedback_hz <= 0 or s.sysid in wrong:
                     continue
                 seen = [values for at, values in list(s.outputs) if at > sent + step_s / 2]
                 if not seen:

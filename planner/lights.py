@@ -15,6 +15,12 @@ class LightProgram:
     times_s: np.ndarray  # (K,) non-decreasing; equal neighbours make a step
     colors_rgb: np.ndarray  # (K, N, 3) uint8
 
+    def steps_in(self, after_s: float, until_s: float) -> np.ndarray:
+        """Show times of the steps (instant changes) in (after_s, until_s]."""
+        times = self.times_s
+        steps = times[1:][np.diff(times) == 0]
+        return np.unique(steps[(steps > after_s) & (steps <= until_s)])
+
     def evaluate(self, t_s: float) -> np.ndarray:
         """Every drone's colour at ``t_s`` (N, 3) uint8; at a step, the colour after it."""
         times = self.times_s

@@ -549,6 +549,15 @@ def cases(good) -> dict[str, Case]:
             ("fly", "show.dls", "--sim", "--envelope", "e.toml"), "e.toml", {"e.toml": text}
         )
     c["cmd-fly-envelope-missing"] = Case(("fly", "show.dls", "--sim", "--envelope", "nope.toml"), "nope.toml")
+    for name, text in {
+        "sets": b"[lights]\nsets = [1, 2]\n",
+        "channel": b'[lights]\nchannel = "dmx"\n',
+        "drone": b"[lights.drone.0]\n",
+        "not-toml": b"[lights\n",
+    }.items():
+        c[f"cmd-fly-lights-{name}"] = Case(
+            ("fly", "show.dls", "--sim", "--lights-config", "l.toml"), "l.toml", {"l.toml": text}
+        )
     c["cmd-artwork-folder"] = Case(("artwork", "-o", "d"), "-o d", {"d": folder("d")})
     return c
 

@@ -101,6 +101,8 @@ def test_the_console_attaches_shows_refusals_asks_before_danger_and_re_attaches(
             await _until(lambda: any("abort: cancelled" in n.message for n in app._notifications))
             await pilot.press("slash", "3", "-", "5", "enter")
             assert app.model.selection == {3, 4, 5}
+            await pilot.press("t")  # the light test of the selection needs a fleet ready to fly: refused, said why
+            await _until(lambda: any("light test refused" in n.message for n in app._notifications))
             app.save_screenshot(str(tmp_path / "console_80x24.svg"))
             # The service goes away and comes back: the console attaches again by itself.
             await service.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
+from planner.lights import LightProgram
 from planner.sampling import min_spacing
 from planner.show import plan_show
 from planner.spec import load_spec
@@ -48,8 +50,24 @@ def run(show, body, workers=None, bubble_m=None, **sim_options):
         sim.stop()
 
 
+def blinking(show, period_s: float = 0.6):
+    """The show with its lights blinking white in every hold: a step on, a step off, each period."""
+    program = show.lights
+    keys = [(t, program.colors_rgb[k]) for k, t in enumerate(program.times_s)]
+    white = np.full_like(program.colors_rgb[0], 255)
+    for phase in (p for p in show.phases if p.kind == "hold"):
+        for a in np.arange(phase.start_s + 0.2, phase.end_s - period_s, period_s):
+            b = a + period_s / 2
+            keys += [(a, program.evaluate(a)), (a, white), (b, white), (b, program.evaluate(b))]
+    keys.sort(key=lambda key: key[0])  # stable: each step's before comes first
+    return replace(show, lights=LightProgram(np.array([t for t, _ in keys]), np.stack([c for _, c in keys])))
+
+
 @pytest.mark.slow
 def test_sixteen_drones_fly_the_digits_show(digits):
+    """With its lights blinking in the holds: steps are sent at their instant, not at a tick."""
+    digits = blinking(digits)
+
     async def body(fleet, sim):
         await fleet.preflight()
         await fleet.start()
@@ -73,13 +91,13 @@ def test_sixteen_drones_fly_the_digits_show(digits):
     landing = show_to_ned(digits.landing_slots_m, digits.frame.heading_deg)
     for v in sim.vehicles:
         assert np.linalg.norm(sim.dyn.pos[v.index, :2] - landing[record.slot_of_drone[v.sysid], :2]) < 0.5
-    # The colours the vehicles showed in each hold are the program's.
+    # The colours the vehicles showed in each hold are the program's (before its first blink).
     for phase in (p for p in digits.phases if p.kind == "hold"):
-        mid = 0.5 * (phase.start_s + phase.end_s)
-        program = digits.lights.evaluate(mid)
+        when = phase.start_s + 0.1
+        program = digits.lights.evaluate(when)
         for v in sim.vehicles:
             slot = record.slot_of_drone[v.sysid]
-            seen = min(v.log, key=lambda row: abs(row.t_s - (clock["sim_t0"] + mid))).led_rgb
+            seen = min(v.log, key=lambda row: abs(row.t_s - (clock["sim_t0"] + when))).led_rgb
             assert np.abs(np.array(seen, int) - program[slot].astype(int)).max() <= 8, (phase.name, v.sysid)
     assert max(record.start_skew_s.values()) < 0.1
     # The lights went out on PX4's actuator outputs (preflight assigned the Disabled ones), and the
@@ -88,7 +106,7 @@ def test_sixteen_drones_fly_the_digits_show(digits):
     assert all(v.params["PWM_MAIN_FUNC5"] == 301 and v.params["PWM_MAIN_FUNC7"] == 303 for v in sim.vehicles)
     lights = colour_summary(record.colours)
     assert lights["share_within"] >= 0.99 and len(lights["per_drone"]) == 16, lights
-    assert all(d["samples"] > 5 * digits.duration_s for d in lights["per_drone"].values())  # ~10 Hz reports
+    assert all(d["samples"] > 2 * digits.duration_s for d in lights["per_drone"].values())  # 4 Hz reports
     assert max(max_per_second(t) for t in record.light_times.values()) <= 10
     assert record.leds_sent < 16 * digits.duration_s * 10
     assert all(v.led == (0, 0, 0) for v in sim.vehicles)  # dark on the ground, though PX4 keeps them prearmed

@@ -135,11 +135,11 @@ def test_the_light_test_cycles_the_colours_and_names_a_drone_whose_light_did_not
         try:
             await fleet.connect()
             await fleet.preflight()
-            assert await fleet.light_test(step_s=0.5) == []
+            assert await fleet.light_test(step_s=0.6) == []
             lit = {row.led_rgb for row in sim.vehicles[0].log}
             assert {(255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255)} <= lit
             sim.vehicles[1].params["COM_PREARM_MODE"] = 0  # drone 2's outputs go dark on the ground
-            problems = await fleet.light_test([2, 3], step_s=0.5)
+            problems = await fleet.light_test([2, 3], step_s=0.6)
             assert len(problems) == 1 and problems[0].startswith(
                 "drone 2: light test: showed (0, 0, 0) for (255, 0, 0)"
             )

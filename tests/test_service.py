@@ -103,6 +103,10 @@ def test_a_waiting_service_takes_its_phases_in_order_only(digits, tmp_path):
                     await client.start()
                 with pytest.raises(CommandError, match="next is connect"):
                     await client.preflight()
+                with pytest.raises(
+                    CommandError, match=r"light_test: after preflight, before the start \(the flight is waiting\)"
+                ):
+                    await client.light_test([1, 2])
                 assert (await client.status()).phase == "waiting"
         finally:
             await service.close()

@@ -41,6 +41,7 @@ class ConsoleApp(App):
         Binding("l", "land", "land one"),
         Binding("w", "swap", "swap for a spare"),
         Binding("h", "hold", "hold all"),
+        Binding("t", "light_test", "light test"),
         Binding("k", "kill", "kill one"),
         Binding("slash", "filter", "ids"),
         Binding("x", "acknowledge", "ack"),
@@ -165,6 +166,29 @@ class ConsoleApp(App):
             self._confirmed(
                 self.model.question("kill", sysid), f"kill {sysid}", ("kill", {"sysid": sysid, "confirm": True})
             )
+
+    def action_light_test(self) -> None:
+        """Before the start: preflight if not yet done, then cycle the lights of the drones the id
+        filter selects (every drone without one)."""
+        self.run_worker(self._light_test(), group="command")
+
+    async def _light_test(self) -> None:
+        if self.client is None:
+            self.notify("light test: not attached to a fleet service", severity="error")
+            return
+        phase = self.model.status.phase if self.model.status else ""
+        try:
+            for cmd in {"waiting": ("connect", "preflight"), "connected": ("preflight",)}.get(phase, ()):
+                await self.client.request(cmd)
+            problems = await self.client.light_test(sorted(self.model.selection or ()))
+        except CommandError as exc:
+            self.notify(f"light test refused: {exc}", severity="error", timeout=8)
+            return
+        if problems:
+            self.notify("; ".join(problems), title="light test", severity="warning", timeout=15)
+        else:
+            self.notify("light test: every light checked followed")
+        await self.refresh_now()
 
     def action_acknowledge(self) -> None:
         self.notify(f"{self.model.acknowledge_all()} alerts acknowledged")
