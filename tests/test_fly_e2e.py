@@ -50,13 +50,14 @@ def run(show, body, workers=None, bubble_m=None, **sim_options):
         sim.stop()
 
 
-def blinking(show, period_s: float = 0.6):
-    """The show with its lights blinking white in every hold: a step on, a step off, each period."""
+def blinking(show, period_s: float = 0.68):
+    """The show with its lights blinking white in every hold: a step on, a step off, each period.
+    The steps fall on every phase of the 50 fps frame grid against the 20 Hz ticks (0.34 s apart)."""
     program = show.lights
     keys = [(t, program.colors_rgb[k]) for k, t in enumerate(program.times_s)]
     white = np.full_like(program.colors_rgb[0], 255)
     for phase in (p for p in show.phases if p.kind == "hold"):
-        for a in np.arange(phase.start_s + 0.2, phase.end_s - period_s, period_s):
+        for a in np.arange(phase.start_s + 0.22, phase.end_s - period_s, period_s):
             b = a + period_s / 2
             keys += [(a, program.evaluate(a)), (a, white), (b, white), (b, program.evaluate(b))]
     keys.sort(key=lambda key: key[0])  # stable: each step's before comes first
