@@ -20,6 +20,7 @@ from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
 from fleet.lights import PREARM_ALWAYS, PWM_RANGE_US, LightChannel, function_name
+from fleet.networks import DroneId
 from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
@@ -87,8 +88,11 @@ class Telemetry:
 
 
 class Session:
-    def __init__(self, system, sysid: int) -> None:
-        self.system, self.sysid = system, sysid
+    def __init__(self, system, mav_sysid: int, network: int = 0) -> None:
+        """``mav_sysid``: the drone's MAVLink system id on its ``network``; ``sysid`` is its number
+        in the show (fleet/networks.py), which names it everywhere above the wire."""
+        self.system, self.mav_sysid, self.network = system, mav_sysid, network
+        self.sysid = DroneId(network, mav_sysid).number
         self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
         self.offboard, self.param, self.direct = OffboardAsync(system), ParamAsync(system), MavlinkDirectAsync(system)
         # Called in place from the streaming loop and MAVSDK's thread (see native_plugin).
@@ -357,20 +361,20 @@ class Session:
 
     def _actuator_message(self, params: list[float | None]) -> MavlinkMessage:
         # JSON null is NaN in MAVSDK's MavlinkDirect (JSON has no NaN): that set stays as it is.
-        fields = {"target_system": self.sysid, "target_component": 1, "command": MAV_CMD_DO_SET_ACTUATOR}
+        fields = {"target_system": self.mav_sysid, "target_component": 1, "command": MAV_CMD_DO_SET_ACTUATOR}
         fields |= {"confirmation": 0, **{f"param{n}": p for n, p in enumerate(params, start=1)}}
-        return MavlinkMessage("COMMAND_LONG", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields))
+        return MavlinkMessage("COMMAND_LONG", GCS_SYSID, GCS_COMPID, self.mav_sysid, 1, json.dumps(fields))
 
     def _led_message(self, rgb) -> MavlinkMessage:
         fields = {
-            "target_system": self.sysid,
+            "target_system": self.mav_sysid,
             "target_component": 1,
             "instance": 0,
             "pattern": 255,
             "custom_len": 3,
             "custom_bytes": [int(rgb[0]), int(rgb[1]), int(rgb[2])] + [0] * 21,
         }
-        return MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.sysid, 1, json.dumps(fields))
+        return MavlinkMessage("LED_CONTROL", GCS_SYSID, GCS_COMPID, self.mav_sysid, 1, json.dumps(fields))
 
     def led_now(self, rgb) -> None:
         """LED_CONTROL (ardupilotmega #186, pattern 255 = custom RGB) through MavlinkDirect, called in

@@ -45,14 +45,37 @@ def shard(items: list, count: int) -> list[list]:
     return [items[a:b] for a, b in zip(edges[:-1], edges[1:])]
 
 
+def shard_links(urls: list[str], networks: list[int], workers: int | None = None) -> list[tuple[list[str], int]]:
+    """The links as (URLs, network) parts for worker processes, each within one network (a
+    worker's one MAVSDK instance holds one id space): SESSIONS_PER_WORKER links a part, or
+    ``workers`` parts shared out by the networks' sizes (at least one each)."""
+    groups: dict[int, list[str]] = {}
+    for url, network in zip(urls, networks):
+        groups.setdefault(network, []).append(url)
+    parts = []
+    for network, links in groups.items():
+        count = round(workers * len(links) / len(urls)) if workers else -(-len(links) // SESSIONS_PER_WORKER)
+        parts += [(part, network) for part in shard(links, max(1, min(count, len(links))))]
+    return parts
+
+
 class _Worker:
     """This side of one worker: requests answered in order, state pushed while streaming."""
 
     def __init__(
-        self, ctx, show: Show, urls: list[str], rate_hz: float, on_state, envelope=None, bubble_m=None, lights=None
+        self,
+        ctx,
+        show: Show,
+        urls: list[str],
+        rate_hz: float,
+        on_state,
+        envelope=None,
+        bubble_m=None,
+        lights=None,
+        network: int = 0,
     ) -> None:
         self.conn, child = ctx.Pipe()
-        args = (child, show, urls, rate_hz, envelope, bubble_m, lights)
+        args = (child, show, urls, rate_hz, envelope, bubble_m, lights, network)
         self.proc = ctx.Process(target=_serve, args=args, daemon=True)
         self.proc.start()
         child.close()
@@ -105,10 +128,12 @@ class ShardedFleet:
         envelope: Envelope | None = None,
         bubble_m: float | None = None,
         lights: Lights | None = None,
+        networks: list[int] | None = None,
     ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
         self.bubble_m, self.lights = bubble_m, lights
-        self.count = max(1, min(len(urls), workers or -(-len(urls) // SESSIONS_PER_WORKER)))
+        self.parts = shard_links(urls, list(networks) if networks is not None else [0] * len(urls), workers)
+        self.count = len(self.parts)
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
         self.clock = ShowClock()
@@ -141,8 +166,10 @@ class ShardedFleet:
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
-            _Worker(ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m, self.lights)
-            for part in shard(self.urls, self.count)
+            _Worker(
+                ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m, self.lights, network
+            )
+            for part, network in self.parts
         ]
         self.sysids = await self._all("connect", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 60)
 
@@ -290,17 +317,20 @@ class ShardedFleet:
         self.workers = []
 
 
-def _serve(conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m, lights) -> None:  # pragma: no cover
-    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m, lights).run())
+def _serve(
+    conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m, lights, network
+) -> None:  # pragma: no cover
+    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m, lights, network).run())
 
 
 class _Serve:
     """The worker's side: one Fleet, driven by the coordinator's commands."""
 
     def __init__(
-        self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None, lights=None
+        self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None, lights=None, network=0
     ) -> None:
-        self.conn, self.fleet = conn, Fleet(show, urls, rate_hz, envelope, bubble_m, lights)
+        self.conn = conn
+        self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls))
         # Spares join only within one Fleet for now: the coordinator's way down plans from the
         # show's slots, and would not know where a spare on its way in stands.
         self.fleet.auto_swap = False

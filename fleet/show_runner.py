@@ -28,6 +28,7 @@ from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
+from fleet.networks import why_missing
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.vehicle_params import Envelope, requirements
@@ -216,8 +217,12 @@ class Fleet:
         envelope: Envelope | None = None,
         bubble_m: float | None = None,
         lights: Lights | None = None,
+        networks: list[int] | None = None,
     ) -> None:
+        """``urls``: one MAVSDK URL per drone (or per radio); ``networks``: the network of each
+        (default: all on network 0)."""
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
+        self.networks = list(networks) if networks is not None else [0] * len(urls)
         self.lights = lights or Lights()
         self.colour_log = ColourLog()
         self._step_timers: set[asyncio.TimerHandle] = set()  # light steps sent at their instant
@@ -243,7 +248,7 @@ class Fleet:
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
-        self.mavsdk: Mavsdk | None = None
+        self.mavsdks: dict[int, Mavsdk] = {}  # network -> its MAVSDK instance
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
         self.deviating: set[int] = set()
         self.low_battery: set[int] = set()
@@ -269,24 +274,34 @@ class Fleet:
     # --- connection and preflight -------------------------------------------------------------
 
     async def connect(self, timeout_s: float = 20.0) -> None:
+        """One MAVSDK instance per network (MAVSDK takes two systems with one id for one drone),
+        every link added; then a session per drone, in the order of their show numbers."""
         loop = asyncio.get_running_loop()
         loop.set_default_executor(ThreadPoolExecutor(max_workers=max(32, 4 * len(self.urls))))
-        self.mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        for url in self.urls:
-            await self.mavsdk.add_any_connection(url)
+        groups: dict[int, list[str]] = {}
+        for url, network in zip(self.urls, self.networks):
+            groups.setdefault(network, []).append(url)
+        for network, urls in groups.items():
+            self.mavsdks[network] = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            for url in urls:
+                await self.mavsdks[network].add_any_connection(url)
         end = time.monotonic() + timeout_s
-        systems = []
+        found = {}
         while time.monotonic() < end:
-            systems = await self.mavsdk.get_systems()
-            if len(systems) >= len(self.urls):
+            found = {network: await m.get_systems() for network, m in self.mavsdks.items()}
+            if all(len(found[n]) >= len(urls) for n, urls in groups.items()):
                 break
             await asyncio.sleep(0.2)
-        if len(systems) < len(self.urls):
-            raise PreflightError(
-                f"only {len(systems)} of {len(self.urls)} drones answered within {timeout_s:g} s; check links and ports"
-            )
-        ids = [await s.get_system_id() for s in systems]
-        self.sessions = [Session(s, i) for i, s in sorted(zip(ids, systems), key=lambda p: p[0])]
+        short = [n for n, urls in groups.items() if len(found.get(n, ())) < len(urls)]
+        if short:
+            await self.close()  # frees the ports, so that what arrives on them can be heard
+            n = short[0]
+            why = await loop.run_in_executor(None, why_missing, n, groups[n], len(found.get(n, ())), timeout_s)
+            raise PreflightError(why)
+        sessions = []
+        for network, systems in found.items():
+            sessions += [Session(s, await s.get_system_id(), network) for s in systems]
+        self.sessions = sorted(sessions, key=lambda s: s.sysid)
         for s in self.sessions:
             s.start_telemetry()
 
@@ -1254,8 +1269,8 @@ class Fleet:
             task.cancel()
         for s in self.sessions:
             s.stop_telemetry()
-        if self.mavsdk is not None:
-            done = self.mavsdk.destroy()
+        for mavsdk in self.mavsdks.values():
+            done = mavsdk.destroy()
             if asyncio.iscoroutine(done):
                 await done
-            self.mavsdk = None
+        self.mavsdks = {}

@@ -24,7 +24,6 @@ if TYPE_CHECKING:
 # cost seconds together, and `dls --help` or a text-only show should not wait for all of them.
 
 #: MAVLink system ids of one simulated fleet (1-255).
-MAX_MAVLINK_IDS = 255
 EXIT_UNSAFE = 1
 EXIT_BAD_INPUT = 2
 
@@ -396,6 +395,7 @@ def shard_range(shard: str | None, n: int) -> tuple[int, int]:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from fleet.networks import sim_ids
     from fleet.sim.px4 import SimFleet
 
     if args.offline:
@@ -409,8 +409,6 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
         show = placed(load_show(args.show), args, args.show, "the simulator")
         n, placement = show.drones + args.spares, placement_for_show(show, args.spares)
-    if n > MAX_MAVLINK_IDS:
-        raise InputError(f"{args.show}: has {n} drones; a simulated fleet has at most {MAX_MAVLINK_IDS} (MAVLink ids)")
     for flag, port in (("--base-port", args.base_port), ("--bind-port", args.bind_port)):
         if port and port + n - 1 > 65535:
             raise InputError(f"{flag} {port}: {n} vehicles need ports up to {port + n - 1}; give at most {65536 - n}")
@@ -427,7 +425,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             remote_ports=remotes,
             speed=args.speed,
             stream_scale=args.stream_scale,
-            first_sysid=first + 1,
+            sysids=[d.sysid for d in sim_ids(first + n)[first:]],
             **placement,
         )
     except OSError as exc:
@@ -486,7 +484,32 @@ def fleet_lights(args: argparse.Namespace):
     return lights.with_kind(args.lights) if args.lights else lights
 
 
+def connect_links(groups: list[list[str]] | None) -> tuple[list[str], list[int]]:
+    """``--connect`` groups, one per MAVLink network, as (URLs, network of each), port ranges
+    written out; a network past its id space, or a link given twice, is refused."""
+    from fleet.networks import MAX_IDS_PER_NETWORK, expand_urls
+
+    urls, networks = [], []
+    for network, group in enumerate(groups or []):
+        try:
+            links = expand_urls(group)
+        except ValueError as exc:
+            raise InputError(f"--connect {exc}") from None
+        if len(links) > MAX_IDS_PER_NETWORK:
+            raise InputError(
+                f"--connect: network {network} has {len(links)} links, more than its {MAX_IDS_PER_NETWORK} system ids; "
+                "put the rest on another network with a further --connect"
+            )
+        urls += links
+        networks += [network] * len(links)
+    if len(set(urls)) < len(urls):
+        twice = next(u for u in urls if urls.count(u) > 1)
+        raise InputError(f"--connect: {twice} is given twice; give each link once")
+    return urls, networks
+
+
 def cmd_fly(args: argparse.Namespace) -> int:
+    from fleet.networks import sim_ids
     from gcs.files import check_folder
     from gcs.fly import ScriptedEvent, fly_show
 
@@ -507,25 +530,23 @@ def cmd_fly(args: argparse.Namespace) -> int:
         envelope = load_envelope(raw.decode("utf-8", errors="replace"), str(args.envelope))
     lights = fleet_lights(args)
     show = placed(load_show(args.show), args, args.show, "flying")
+    urls, networks = connect_links(args.connect)
+    simulated = [d.number for d in sim_ids(show.drones + args.spares)] if args.sim else None
     for e in events:
-        e.check(show)
-    if args.sim and show.drones + args.spares > MAX_MAVLINK_IDS:
-        raise InputError(
-            f"{args.show}: has {show.drones} drones and --spares {args.spares}; --sim flies at most "
-            f"{MAX_MAVLINK_IDS} (one MAVLink id each)"
-        )
+        e.check(show, simulated)
     if args.spares and not args.sim:
         raise InputError("--spares stands simulated spares: give it with --sim (with --connect, add their URLs)")
-    if args.connect and len(args.connect) < show.drones:
+    if urls and len(urls) < show.drones:
         raise InputError(
-            f"--connect: {len(args.connect)} URL{'s' * (len(args.connect) != 1)} for a {show.drones}-drone show; "
+            f"--connect: {len(urls)} URL{'s' * (len(urls) != 1)} for a {show.drones}-drone show; "
             f"give one MAVSDK URL per drone (more are spares)"
         )
     return fly_show(
         show,
         args.show,
         args.out,
-        urls=args.connect,
+        urls=urls,
+        networks=networks,
         sim=args.sim,
         rate_hz=args.rate,
         workers=args.workers,
@@ -563,7 +584,7 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     socket_path = args.out / CONTROL_SOCKET
     argv = [sys.executable, "-m", "gcs.cli", "fly", str(args.show), "--wait", "-o", str(args.out), *placing_argv(args)]
-    argv += ["--sim"] if args.sim else ["--connect", *args.connect]
+    argv += ["--sim"] if args.sim else [a for group in args.connect for a in ("--connect", *group)]
     with open(args.out / "fly.log", "ab") as log:
         subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
     print(
@@ -665,7 +686,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(run=cmd_preview)
 
     s = sub.add_parser("sim", help="run a fleet of simulated PX4-like vehicles until interrupted")
-    s.add_argument("--drones", type=number(1, MAX_MAVLINK_IDS, whole=True), default=4)
+    s.add_argument("--drones", type=number(1, MAX_DRONES, whole=True), default=4)
     s.add_argument(
         "--base-port",
         type=number(0, 65535, whole=True),
@@ -682,7 +703,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--show", type=Path, help="stand the vehicles on this show's ground slots")
     s.add_argument(
         "--spares",
-        type=number(0, MAX_MAVLINK_IDS, whole=True),
+        type=number(0, MAX_DRONES, whole=True),
         default=0,
         help="with --show: this many more vehicles on the spare spots beside the grid",
     )
@@ -703,11 +724,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     fl = sub.add_parser("fly", help="fly a show file over MAVSDK: real drones or PX4 SITL (--connect), or --sim N")
     fl.add_argument("show", type=Path)
-    fl.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540")
+    fl.add_argument(
+        "--connect",
+        nargs="+",
+        action="append",
+        metavar="URL",
+        help="one MAVSDK URL per drone, e.g. udpin://0.0.0.0:14540, or a port range (udpin://0.0.0.0:14540-14739); "
+        "repeat --connect for each further MAVLink network (an id space of its own)",
+    )
     fl.add_argument("--sim", action="store_true", help="start simulated drones on the show's slots in another process")
     fl.add_argument(
         "--spares",
-        type=number(0, MAX_MAVLINK_IDS, whole=True),
+        type=number(0, MAX_DRONES, whole=True),
         default=0,
         help="with --sim: this many simulated spares beside the grid (with --connect, URLs past the show's "
         "drone count are spares)",
@@ -787,7 +815,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("show", type=Path, nargs="?", help="a show file to fly (with --sim or --connect)")
     g.add_argument("--attach", type=Path, metavar="SOCKET", help="the control socket of a running dls fly")
     g.add_argument("--sim", action="store_true", help="fly simulated drones standing on the show's slots")
-    g.add_argument("--connect", nargs="+", default=[], help="one MAVSDK URL per drone")
+    g.add_argument(
+        "--connect", nargs="+", action="append", metavar="URL", help="as dls fly: URLs per drone, --connect per network"
+    )
     g.add_argument("-o", "--out", type=Path, default=Path("out/gcs"), help="the flight's folder")
     add_placing(g)
     g.set_defaults(run=cmd_gcs)

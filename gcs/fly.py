@@ -18,6 +18,7 @@ from pathlib import Path
 
 from fleet.alerts import Alert
 from fleet.lights import Lights
+from fleet.networks import MAX_IDS_PER_NETWORK, DroneId, number_ranges, sim_ids
 from fleet.ports import free_port_block, listen_urls
 from fleet.protocol import PhaseChange
 from fleet.service import FleetService
@@ -107,6 +108,11 @@ class SimProcess:
     def urls(self) -> list[str]:
         return listen_urls(self.base_port, self.drones)
 
+    @property
+    def networks(self) -> list[int]:
+        """Each vehicle's network (SIM_IDS_PER_NETWORK vehicles a network)."""
+        return [d.network for d in sim_ids(self.drones)]
+
     def stop(self) -> None:
         for proc in self.procs:
             if proc.poll() is None:
@@ -146,15 +152,23 @@ class ScriptedEvent:
             raise InputError(f"--event {text}: {when!r} is not a time in seconds after the start") from None
         return cls(kind, t, int(sysid) if sysid else None)
 
-    def check(self, show) -> None:
-        """The event must fall within the show and name one of its drones."""
+    def check(self, show, drones: list[int] | None = None) -> None:
+        """The event must fall within the show and name a drone: one of ``drones`` (the numbers
+        a simulated fleet has) when known, else any drone number (fleet/networks.py)."""
         if not 0 <= self.t_s <= show.duration_s:
             raise InputError(
                 f"--event {self.kind}@{self.t_s:g}: the show lasts {show.duration_s:.1f} s; give a time within it"
             )
-        if self.sysid is not None and not 1 <= self.sysid <= show.drones:
+        if self.sysid is None:
+            return
+        if drones is not None and self.sysid not in drones:
             raise InputError(
-                f"--event {self.kind}:{self.sysid}: the show's drones are 1 to {show.drones}; give one of them"
+                f"--event {self.kind}:{self.sysid}: the simulated drones are {number_ranges(drones)}; give one of them"
+            )
+        if not 1 <= DroneId.of(self.sysid).sysid <= MAX_IDS_PER_NETWORK:
+            raise InputError(
+                f"--event {self.kind}:{self.sysid}: not a drone number; give its system id (network 0) or "
+                f"1000 x network + system id"
             )
 
     async def apply(self, fleet) -> None:
@@ -187,6 +201,7 @@ def fly_show(
     sim_argv: list[str] = (),
     lights: Lights | None = None,
     light_test: bool = False,
+    networks: list[int] | None = None,
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
     socket (default ``out_dir/control.sock``) while it flies. Drones past the show's count are
@@ -194,10 +209,21 @@ def fly_show(
     proc = SimProcess(show_path, show.drones, spares=spares, argv=list(sim_argv)) if sim else None
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
-        urls = proc.urls if proc else urls
+        urls, networks = (proc.urls, proc.networks) if proc else (urls, networks)
         with mavsdk_log_to(Path(out_dir) / "mavsdk.log"):
             plan = Flight(
-                show, urls, rate_hz, workers, list(events), recover, envelope, bubble_m, auto_swap, lights, light_test
+                show,
+                urls,
+                rate_hz,
+                workers,
+                list(events),
+                recover,
+                envelope,
+                bubble_m,
+                auto_swap,
+                lights,
+                light_test,
+                networks,
             )
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
@@ -260,11 +286,12 @@ def open_fleet(
     envelope: Envelope | None = None,
     bubble_m: float | None = None,
     lights: Lights | None = None,
+    networks: list[int] | None = None,
 ) -> Fleet | ShardedFleet:
     """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
     if workers is None and len(urls) <= SESSIONS_PER_WORKER:
-        return Fleet(show, urls, rate_hz, envelope, bubble_m, lights)
-    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m, lights)
+        return Fleet(show, urls, rate_hz, envelope, bubble_m, lights, networks)
+    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m, lights, networks)
 
 
 @dataclass
@@ -282,6 +309,7 @@ class Flight:
     auto_swap: bool = True
     lights: Lights | None = None
     light_test: bool = False
+    networks: list[int] | None = None
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -291,9 +319,11 @@ class Flight:
         show, urls = self.show, self.urls
         # A recovery is short and once: one process takes every link (Fleet.recover).
         if self.recover:
-            fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m, self.lights)
+            fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m, self.lights, self.networks)
         else:
-            fleet = open_fleet(show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m, self.lights)
+            fleet = open_fleet(
+                show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m, self.lights, self.networks
+            )
         if not self.auto_swap:
             fleet.auto_swap = False
         if flown is not None:

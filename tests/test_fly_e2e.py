@@ -12,6 +12,7 @@ from conftest import SHOWS
 
 from fleet.bubbles import HARD_CLEARANCE_M
 from fleet.lights import colour_summary, max_per_second
+from fleet.networks import DroneId
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
@@ -29,15 +30,17 @@ def digits():
     return plan_show(load_spec(SHOWS / "numbers.toml"))
 
 
-def run(show, body, workers=None, bubble_m=None, **sim_options):
-    sim, urls = fleet_for_show(show, **sim_options)
+def run(show, body, workers=None, bubble_m=None, networks=None, **sim_options):
+    """``networks``: each vehicle's network (system ids count from 1 on each)."""
+    ids = None if networks is None else [DroneId(n, networks[:k].count(n) + 1) for k, n in enumerate(networks)]
+    sim, urls = fleet_for_show(show, ids=ids, **sim_options)
     sim.start()
 
     async def main():
         if workers is None:
-            fleet = Fleet(show, urls, bubble_m=bubble_m)
+            fleet = Fleet(show, urls, bubble_m=bubble_m, networks=networks)
         else:
-            fleet = ShardedFleet(show, urls, workers=workers, bubble_m=bubble_m)
+            fleet = ShardedFleet(show, urls, workers=workers, bubble_m=bubble_m, networks=networks)
         try:
             await fleet.connect()
             return await body(fleet, sim)
@@ -130,7 +133,8 @@ def test_sixteen_drones_fly_the_digits_show(digits):
 
 @pytest.mark.slow
 def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
-    """Two GCS processes share the sessions; one ground setup, one show clock, one snapshot."""
+    """Two MAVLink networks with the same system ids (1-8 on each), one GCS process each: one
+    ground setup, one show clock, one snapshot; drones named by show-wide numbers."""
     seen = {}
 
     async def body(fleet, sim):
@@ -145,8 +149,9 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
 
     # On the shared 2-core CI machine a starved simulator lags its plan by up to 1 m in fast moves
     # (the snapshot below allows that): bubbles of 1 m, as an operator would set on such a machine.
-    record, sim = run(digits, body, workers=2, bubble_m=1.0)
-    assert sorted(s.sysid for s in seen["snapshot"]) == sorted(v.sysid for v in sim.vehicles)
+    record, sim = run(digits, body, workers=2, bubble_m=1.0, networks=[0] * 8 + [1] * 8)
+    assert [v.sysid for v in sim.vehicles] == [*range(1, 9), *range(1, 9)]
+    assert sorted(s.sysid for s in seen["snapshot"]) == [*range(1, 9), *range(1001, 1009)]
     assert all(s.armed and s.link_age_s < 1.0 and s.tracking_error_m < 1.0 for s in seen["snapshot"]), (
         seen["snapshot"],
         record.alerts,

@@ -198,7 +198,7 @@ class Vehicle:
     offboard_since: float = 0.0
     failsafe: bool = False
     landed_since: float | None = None
-    first_sysid: int = 1  # system id of vehicle 0 of its SimFleet (shards of one fleet count on)
+    sysid: int = 1  # on its network (a fleet of more vehicles than ids runs several networks)
     hold_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     home_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rtl_phase: int = 0
@@ -220,10 +220,6 @@ class Vehicle:
     delayed: list = field(default_factory=list)
     log: deque = field(default_factory=lambda: deque(maxlen=LOG_ROWS))
     texts: list = field(default_factory=list)
-
-    @property
-    def sysid(self) -> int:
-        return self.first_sysid + self.index
 
     @property
     def mode_name(self) -> str:
@@ -256,13 +252,14 @@ class SimFleet:
         host: str = "127.0.0.1",
         seed: int = 0,
         homes_ned_m: np.ndarray | None = None,
-        first_sysid: int = 1,
+        sysids: list[int] | None = None,
     ) -> None:
         """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
         (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
-        setpoints relative to its own home. Vehicle i has system id ``first_sysid + i``, so one
+        setpoints relative to its own home. Vehicle i has system id ``sysids[i]`` (default i + 1), so one
         large fleet can run as several SimFleets in several processes."""
         self.n, self.speed, self.origin, self.host = n, speed, origin, host
+        self.sysids = list(sysids) if sysids is not None else list(range(1, n + 1))
         self.dyn = Quadrotors(n)
         if homes_ned_m is None:
             cols = math.ceil(math.sqrt(n))
@@ -280,17 +277,17 @@ class SimFleet:
             s.bind((host, bind_ports[i] if bind_ports else 0))
             s.setblocking(False)
             remote = (host, remote_ports[i]) if remote_ports else None
-            v = Vehicle(i, s, remote, first_sysid=first_sysid)
+            v = Vehicle(i, s, remote, sysid=self.sysids[i])
             for name, hz in STREAMS.items():
                 v.interval[name] = hz * (stream_scale if name != "HEARTBEAT" else 1.0)
             v.hold_ned = self.local_origin[i].copy()
             v.home_ned = self.local_origin[i].copy()
             self.vehicles.append(v)
             self.sel.register(s, selectors.EVENT_READ, v)
-        self.mavs = [mav.MAVLink(None, srcSystem=first_sysid + i, srcComponent=1) for i in range(n)]
+        self.mavs = [mav.MAVLink(None, srcSystem=i, srcComponent=1) for i in self.sysids]
         for m in self.mavs:
             m.robust_parsing = True
-        self.parsers = [mav.MAVLink(None, srcSystem=first_sysid + i, srcComponent=1) for i in range(n)]
+        self.parsers = [mav.MAVLink(None, srcSystem=i, srcComponent=1) for i in self.sysids]
         for p in self.parsers:
             p.robust_parsing = True
         self.t0 = time.monotonic()

@@ -1,0 +1,99 @@
+"""MAVLink networks: drone numbers, port ranges, and what connect says when drones are missing."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+from conftest import SHOWS
+
+from fleet.networks import DroneId, expand_urls, number_ranges, sim_ids
+from fleet.ports import free_port_block, listen_urls
+from fleet.shards import shard_links
+from fleet.show_runner import Fleet, PreflightError
+from fleet.sim.px4 import SimFleet
+from planner.show import plan_show
+from planner.spec import load_spec
+
+
+def test_a_drone_is_named_by_one_number_that_keeps_its_network_and_id():
+    assert DroneId(0, 7).number == 7 and str(DroneId(0, 7)) == "drone 7"
+    assert DroneId(2, 5).number == 2005 and str(DroneId(2, 5)) == "drone 2005 (network 2, id 5)"
+    assert DroneId.of(2005) == DroneId(2, 5)
+    ids = sim_ids(450)
+    assert ids[0] == DroneId(0, 1) and ids[199] == DroneId(0, 200) and ids[200] == DroneId(1, 1)
+    assert number_ranges([d.number for d in ids]) == "1 to 200, 1001 to 1200, 2001 to 2050"
+
+
+def test_port_ranges_are_written_out_and_bad_ones_refused():
+    assert expand_urls(["udpin://0.0.0.0:14540-14542", "serial:///dev/ttyUSB0:57600"]) == [
+        "udpin://0.0.0.0:14540",
+        "udpin://0.0.0.0:14541",
+        "udpin://0.0.0.0:14542",
+        "serial:///dev/ttyUSB0:57600",
+    ]
+    for bad in ("udpin://0.0.0.0:14542-14540", "udpin://0.0.0.0:0-3", "udpin://0.0.0.0:60000-70000"):
+        with pytest.raises(ValueError, match="the port range must go up"):
+            expand_urls([bad])
+
+
+def test_worker_processes_line_up_with_networks():
+    urls = [f"u{k}" for k in range(300)]
+    parts = shard_links(urls, [0] * 200 + [1] * 100)
+    assert [(len(p), n) for p, n in parts] == [(50, 0)] * 4 + [(50, 1)] * 2
+    assert [(len(p), n) for p, n in shard_links(urls[:16], [0] * 8 + [1] * 8, workers=2)] == [(8, 0), (8, 1)]
+    assert [n for _, n in shard_links(urls[:12], [0] * 10 + [1] * 2, workers=2)] == [
+        0,
+        0,
+        1,
+    ]  # each network one at least
+
+
+def test_two_drones_with_one_id_on_a_network_are_refused_naming_both():
+    show = plan_show(load_spec(SHOWS / "numbers.toml"))
+    base = free_port_block(3)
+    sim = SimFleet(3, remote_ports=[base, base + 1, base + 2], sysids=[1, 2, 2]).start()
+    urls = listen_urls(base, 3)
+
+    async def main():
+        fleet = Fleet(show, urls)
+        try:
+            with pytest.raises(PreflightError) as info:
+                await fleet.connect(timeout_s=3.0)
+            return str(info.value)
+        finally:
+            await fleet.close()
+
+    try:
+        message = asyncio.run(main())
+    finally:
+        sim.stop()
+    assert message == (
+        f"{urls[1]} and {urls[2]} both carry system id 2; give each drone of a network its own MAV_SYS_ID, "
+        "or put them on different networks"
+    )
+
+
+def test_a_silent_link_is_named():
+    show = plan_show(load_spec(SHOWS / "numbers.toml"))
+    base = free_port_block(2)
+    sim = SimFleet(1, remote_ports=[base]).start()
+    urls = listen_urls(base, 2)
+
+    async def main():
+        fleet = Fleet(show, urls, networks=[3, 3])
+        try:
+            with pytest.raises(PreflightError) as info:
+                await fleet.connect(timeout_s=2.0)
+            return str(info.value)
+        finally:
+            await fleet.close()
+
+    try:
+        message = asyncio.run(main())
+    finally:
+        sim.stop()
+    assert message == (
+        f"network 3: only 1 of 2 drones answered within 2 s; nothing arrives on {urls[1]}; check that drone's "
+        "power, link and port"
+    )
