@@ -2,11 +2,14 @@
 
 One start instant ``t0`` on CLOCK_MONOTONIC (which every process on the machine reads alike, so
 GCS worker shards share it); the clock's seconds since then drive a ``Leg``: the show itself,
-possibly warped by pauses, or the certified way down after an abort.
+possibly warped by pauses, or the certified way down after an abort. A clock with a ``scale``
+below 1 runs slower than real time, with a simulator at the same speed: big shows on small
+machines (``dls fly --sim --time-scale``); its seconds, instants and sleeps are all show seconds.
 """
 
 from __future__ import annotations
 
+import asyncio
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -21,10 +24,24 @@ from planner.warp import Warp
 
 @dataclass
 class ShowClock:
-    """Seconds since the start instant; ``now`` is the time source (tests may drive it)."""
+    """Seconds since the start instant; ``now`` is the time source (tests may drive it), read in
+    show seconds: CLOCK_MONOTONIC times ``scale``."""
 
     t0: float | None = None
     now: Callable[[], float] = time.monotonic
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.scale != 1.0:
+            source, scale = self.now, self.scale
+            self.now = lambda: source() * scale
+
+    def at(self, monotonic_s: float) -> float:
+        """A CLOCK_MONOTONIC instant (a message's arrival) on this clock."""
+        return monotonic_s * self.scale
+
+    async def sleep(self, show_s: float) -> None:
+        await asyncio.sleep(max(0.0, show_s) / self.scale)
 
     def elapsed(self, now: float | None = None) -> float:
         return (self.now() if now is None else now) - self.t0

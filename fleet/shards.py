@@ -73,9 +73,10 @@ class _Worker:
         bubble_m=None,
         lights=None,
         network: int = 0,
+        time_scale: float = 1.0,
     ) -> None:
         self.conn, child = ctx.Pipe()
-        args = (child, show, urls, rate_hz, envelope, bubble_m, lights, network)
+        args = (child, show, urls, rate_hz, envelope, bubble_m, lights, network, time_scale)
         self.proc = ctx.Process(target=_serve, args=args, daemon=True)
         self.proc.start()
         child.close()
@@ -129,14 +130,16 @@ class ShardedFleet:
         bubble_m: float | None = None,
         lights: Lights | None = None,
         networks: list[int] | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
+        self.time_scale = time_scale
         self.bubble_m, self.lights = bubble_m, lights
         self.parts = shard_links(urls, list(networks) if networks is not None else [0] * len(urls), workers)
         self.count = len(self.parts)
         self.workers: list[_Worker] = []
         self.sysids: list[list[int]] = []  # per worker, in its session order
-        self.clock = ShowClock()
+        self.clock = ShowClock(scale=time_scale)
         self.leg = Leg(show.trajectory)  # the coordinator plans every change of leg; workers fly it
         self.record = FlightRecord()
         self._states: dict[int, list[DroneState]] = {}
@@ -167,7 +170,16 @@ class ShardedFleet:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
             _Worker(
-                ctx, self.show, part, self.rate_hz, self._on_state, self.envelope, self.bubble_m, self.lights, network
+                ctx,
+                self.show,
+                part,
+                self.rate_hz,
+                self._on_state,
+                self.envelope,
+                self.bubble_m,
+                self.lights,
+                network,
+                self.time_scale,
             )
             for part, network in self.parts
         ]
@@ -317,20 +329,27 @@ class ShardedFleet:
         self.workers = []
 
 
-def _serve(
-    conn, show: Show, urls: list[str], rate_hz: float, envelope, bubble_m, lights, network
-) -> None:  # pragma: no cover
-    asyncio.run(_Serve(conn, show, urls, rate_hz, envelope, bubble_m, lights, network).run())
+def _serve(conn, show: Show, urls: list[str], rate_hz: float, *options) -> None:  # pragma: no cover
+    asyncio.run(_Serve(conn, show, urls, rate_hz, *options).run())
 
 
 class _Serve:
     """The worker's side: one Fleet, driven by the coordinator's commands."""
 
     def __init__(
-        self, conn, show: Show, urls: list[str], rate_hz: float, envelope=None, bubble_m=None, lights=None, network=0
+        self,
+        conn,
+        show: Show,
+        urls: list[str],
+        rate_hz: float,
+        envelope=None,
+        bubble_m=None,
+        lights=None,
+        network=0,
+        time_scale=1.0,
     ) -> None:
         self.conn = conn
-        self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls))
+        self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls), time_scale)
         # Spares join only within one Fleet for now: the coordinator's way down plans from the
         # show's slots, and would not know where a spare on its way in stands.
         self.fleet.auto_swap = False

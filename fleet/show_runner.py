@@ -218,9 +218,11 @@ class Fleet:
         bubble_m: float | None = None,
         lights: Lights | None = None,
         networks: list[int] | None = None,
+        time_scale: float = 1.0,
     ) -> None:
         """``urls``: one MAVSDK URL per drone (or per radio); ``networks``: the network of each
-        (default: all on network 0)."""
+        (default: all on network 0); ``time_scale``: show seconds per real second (simulators
+        running at that speed only)."""
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope or Envelope()
         self.networks = list(networks) if networks is not None else [0] * len(urls)
         self.lights = lights or Lights()
@@ -232,7 +234,7 @@ class Fleet:
         #: show frame: not its home, which PX4 moves at every arming while the origin stays put.
         self.origin_show_m: dict[int, np.ndarray] = {}
         self.record = FlightRecord()
-        self.clock = ShowClock()
+        self.clock = ShowClock(scale=time_scale)
         self.leg = Leg(show.trajectory)  # what the drones fly on the clock: the show, or a way out
         #: session index -> its own certified way, off the shared leg: out of the show, or a spare's in
         self.ways: dict[int, Leg] = {}
@@ -488,7 +490,7 @@ class Fleet:
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
             deadline = max(deadline + period, self.clock.now() - period)
-            await asyncio.sleep(max(0.0, deadline - self.clock.now()))
+            await self.clock.sleep(deadline - self.clock.now())
 
     def _send_lights(self, stream: LightStream, channels, lit: np.ndarray, now: float, ahead) -> None:
         """The light commands due now (``stream`` decides) to drones ``lit`` (session indices),
@@ -553,7 +555,7 @@ class Fleet:
             if channel.kind != "actuator" or not s.outputs or k not in self.row or self.t0 is None:
                 continue
             samples = list(s.outputs)
-            t = np.array([at for at, _ in samples]) - self.t0
+            t = self.clock.at(np.array([at for at, _ in samples])) - self.t0
             outputs = np.array([values[:16] + [np.nan] * (16 - len(values[:16])) for _, values in samples])
             flown = channel.levels(outputs[:, [o - 1 for o in channel.outputs]], *s.light_range_us)
             traces[s.sysid] = self.colour_log.trace(self.row[k], t, flown, self.show.lights)
@@ -602,7 +604,7 @@ class Fleet:
             low = np.minimum(flown[rows, 2], planned[rows, 2]) < AIRBORNE_M
             # The bubble compares where a drone said it was with where its plan was then: telemetry
             # is up to a few tens of ms old, 0.1-0.3 m at show speeds.
-            ages = np.array([self.sessions[k].link_age_s() for k in heard])
+            ages = np.array([self.sessions[k].link_age_s() for k in heard]) * self.clock.scale  # show seconds
             then = pos[at] - vel[at] * ages[:, None]
             off = np.linalg.norm(flown[rows] - then, axis=1).tolist()
             for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[rows] - planned[rows], axis=1).tolist())):
@@ -673,7 +675,7 @@ class Fleet:
         if clear >= self.show.limits.min_separation_m:
             self._landing.add(k)
             self._event(t, f"drone {sysid}: held off its plan; its column is clear ({clear:.2f} m): straight down")
-            await asyncio.sleep(HOLD_STOP_S)
+            await self.clock.sleep(HOLD_STOP_S)
             await self.sessions[k].action.land()
             return True
         if abort:
@@ -761,7 +763,7 @@ class Fleet:
 
     async def _report_return(self, s: Session, t: float, gone_s: float) -> None:
         """A drone heard from again: PX4's own failsafe has acted meanwhile, so say what it is doing."""
-        await asyncio.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
+        await self.clock.sleep(1.2)  # its mode comes with the next HEARTBEAT (1 Hz)
         s.refresh_status()
         detail = f"link back after {gone_s:.1f} s, mode {s.telemetry.mode}"
         self.record.alerts.append(Alert("link_back", detail, t, s.sysid))
@@ -844,7 +846,7 @@ class Fleet:
 
     async def _refill_at_full_speed(self) -> None:
         ramp = self.leg.warp.ramps[-1]  # the resume's, ending at full speed
-        await asyncio.sleep(max(0.0, self.leg.start_s + ramp.t1_s - self.clock.elapsed()) + 0.1)
+        await self.clock.sleep(self.leg.start_s + ramp.t1_s - self.clock.elapsed() + 0.1)
         await self.refill()
 
     def _apply(self, change: tuple[Leg, str] | None) -> bool:
@@ -904,7 +906,7 @@ class Fleet:
         plan: a held drone landing (its column is checked again against the stopped plan), or a
         lost one heard again, may clear the way."""
         while self._refused and self.leg.kind == "show" and not self._abort.is_set():
-            await asyncio.sleep(ABORT_RETRY_S)
+            await self.clock.sleep(ABORT_RETRY_S)
             for k in [k for k in self.held if k not in self._landing]:
                 await self._bring_down_held(k, self.clock.elapsed(), abort=False)
             await self.abort_to_ground()
@@ -1250,7 +1252,7 @@ class Fleet:
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
         """Until every drone still heard from is disarmed (a silent one's "armed" is only the last
         thing it said; it is named in an alert instead of holding the end up)."""
-        end = time.monotonic() + timeout_s
+        end = time.monotonic() + timeout_s / self.clock.scale  # show seconds: the landing is on sim time
         while time.monotonic() < end:
             self.refresh_status()
             heard = self._heard()

@@ -534,6 +534,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     simulated = [d.number for d in sim_ids(show.drones + args.spares)] if args.sim else None
     for e in events:
         e.check(show, simulated)
+    if args.time_scale != 1.0 and not args.sim:
+        raise InputError("--time-scale slows the simulator with the show: give it with --sim (PX4 runs in real time)")
     if args.spares and not args.sim:
         raise InputError("--spares stands simulated spares: give it with --sim (with --connect, add their URLs)")
     if urls and len(urls) < show.drones:
@@ -561,6 +563,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         sim_argv=placing_argv(args),
         lights=lights,
         light_test=args.light_test,
+        time_scale=args.time_scale,
     )
 
 
@@ -802,6 +805,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="TOML [lights] table: the actuator sets, output driver and outputs, value mapping, gamma, budget, and "
         "[lights.drone.SYSID] per drone (default: configs/lights.toml's values)",
+    )
+    fl.add_argument(
+        "--time-scale",
+        type=number(above=0, hi=1),
+        default=1.0,
+        metavar="S",
+        help="with --sim: show seconds per real second, the simulator at the same speed (e.g. 0.25 for the 1,008- and "
+        "1,588-drone shows on 2 cores); setpoints stay at --rate per show second",
     )
     fl.add_argument(
         "--light-test",

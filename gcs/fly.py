@@ -202,11 +202,13 @@ def fly_show(
     lights: Lights | None = None,
     light_test: bool = False,
     networks: list[int] | None = None,
+    time_scale: float = 1.0,
 ) -> int:
     """Fly ``show`` and write its report in ``out_dir``; clients command it through the control
     socket (default ``out_dir/control.sock``) while it flies. Drones past the show's count are
     spares (``spares`` more simulated ones with ``sim``, started with ``sim_argv`` more arguments)."""
-    proc = SimProcess(show_path, show.drones, spares=spares, argv=list(sim_argv)) if sim else None
+    sim_argv = [*sim_argv, "--speed", str(time_scale)] if time_scale != 1.0 else list(sim_argv)
+    proc = SimProcess(show_path, show.drones, spares=spares, argv=sim_argv) if sim else None
     flown: dict = {}  # the fleet, as soon as there is one: an interrupted flight is reported too
     try:
         urls, networks = (proc.urls, proc.networks) if proc else (urls, networks)
@@ -224,6 +226,7 @@ def fly_show(
                 lights,
                 light_test,
                 networks,
+                time_scale,
             )
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
@@ -287,11 +290,12 @@ def open_fleet(
     bubble_m: float | None = None,
     lights: Lights | None = None,
     networks: list[int] | None = None,
+    time_scale: float = 1.0,
 ) -> Fleet | ShardedFleet:
     """One process for up to SESSIONS_PER_WORKER drones, else (or with ``workers``) worker processes."""
     if workers is None and len(urls) <= SESSIONS_PER_WORKER:
-        return Fleet(show, urls, rate_hz, envelope, bubble_m, lights, networks)
-    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m, lights, networks)
+        return Fleet(show, urls, rate_hz, envelope, bubble_m, lights, networks, time_scale)
+    return ShardedFleet(show, urls, rate_hz, workers, envelope, bubble_m, lights, networks, time_scale)
 
 
 @dataclass
@@ -310,6 +314,7 @@ class Flight:
     lights: Lights | None = None
     light_test: bool = False
     networks: list[int] | None = None
+    time_scale: float = 1.0
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -322,7 +327,15 @@ class Flight:
             fleet = Fleet(show, urls, self.rate_hz, self.envelope, self.bubble_m, self.lights, self.networks)
         else:
             fleet = open_fleet(
-                show, urls, self.rate_hz, self.workers, self.envelope, self.bubble_m, self.lights, self.networks
+                show,
+                urls,
+                self.rate_hz,
+                self.workers,
+                self.envelope,
+                self.bubble_m,
+                self.lights,
+                self.networks,
+                self.time_scale,
             )
         if not self.auto_swap:
             fleet.auto_swap = False
@@ -392,5 +405,5 @@ def render_event(event) -> None:
 
 async def _scripted(fleet, events: list[ScriptedEvent]) -> None:
     for event in sorted(events, key=lambda e: e.t_s):
-        await asyncio.sleep(max(0.0, fleet.t0 + event.t_s - time.monotonic()))
+        await fleet.clock.sleep(fleet.t0 + event.t_s - fleet.clock.now())
         await event.apply(fleet)

@@ -509,7 +509,7 @@ def cases(good) -> dict[str, Case]:
         c[f"cmd-export-rate={v}"] = Case((*export, "--rate", v), "--rate")
     c["cmd-export-format"] = Case(("export", "show.dls", "--format", "kml", "-o", "o.kml"), "--format")
     for flag, v in [
-        ("--drones", "300"),
+        ("--drones", "30000"),
         ("--drones", "0"),
         ("--drones", "abc"),
         ("--base-port", "70000"),
@@ -540,6 +540,16 @@ def cases(good) -> dict[str, Case]:
     ]:
         c[f"cmd-fly{flag}={v}"] = Case(("fly", "show.dls", "--sim", flag, v), flag)
     c["cmd-fly-recover-sim"] = Case(("fly", "show.dls", "--sim", "--recover"), "--recover")
+    c["cmd-fly-time-scale-real"] = Case(
+        ("fly", "show.dls", "--connect", "udpin://0.0.0.0:14540", "--time-scale", "0.5"), "--time-scale"
+    )
+    c["cmd-fly-time-scale=2"] = Case(("fly", "show.dls", "--sim", "--time-scale", "2"), "--time-scale")
+    c["cmd-fly-connect-range"] = Case(("fly", "show.dls", "--connect", "udpin://0.0.0.0:14549-14540"), "--connect")
+    c["cmd-fly-connect-twice"] = Case(
+        ("fly", "show.dls", "--connect", "udpin://0.0.0.0:14540-14560", "--connect", "udpin://0.0.0.0:14545"),
+        "--connect",
+    )
+    c["cmd-fly-connect-full"] = Case(("fly", "show.dls", "--connect", "udpin://0.0.0.0:14540-14800"), "--connect")
     for name, text in {
         "negative": b"[envelope]\nz_vel_down_mps = -1\n",
         "unknown-key": b"[envelope]\nmax_speed = 3\n",
