@@ -92,8 +92,17 @@ def cpu_s(pids: list[int]) -> float:
     return total
 
 
-async def stream(show, urls, seconds: float, workers: int | None, control: Path | None, lights: str):
-    fleet = open_fleet(show, urls, 20.0, workers, bubble_m=BUBBLE_M, lights=Lights().with_kind(lights))
+async def stream(show, sim, seconds: float, workers: int | None, control: Path | None, lights: str, scale: float):
+    fleet = open_fleet(
+        show,
+        sim.urls,
+        20.0,
+        workers,
+        bubble_m=BUBBLE_M,
+        lights=Lights().with_kind(lights),
+        networks=sim.networks,
+        time_scale=scale,
+    )
     service, client = FleetService(fleet, show, control), None
     try:
         await service.open()
@@ -127,6 +136,7 @@ def run(
     stream_scale: float = 0.5,
     client: bool = False,
     lights: str = "actuator",
+    scale: float = 1.0,
 ) -> dict:
     size = max(20.0, 2.6 * np.sqrt(n) * 3)
     text = SPEC.format(n=n, size=size, size2=size * 1.15, z=size * 0.6 + 12, hold=seconds / 4)
@@ -135,10 +145,10 @@ def run(
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.dls"
         path.write_bytes(showfile.dumps(show))
-        sim = SimProcess(path, n, stream_scale=stream_scale)
+        sim = SimProcess(path, n, stream_scale=stream_scale, argv=["--speed", str(scale)])
         try:
             control = Path(tmp) / "control.sock" if client else None
-            record, cpu, wall, processes = asyncio.run(stream(show, sim.urls, seconds, workers, control, lights))
+            record, cpu, wall, processes = asyncio.run(stream(show, sim, seconds, workers, control, lights, scale))
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
@@ -146,9 +156,11 @@ def run(
     colours = colour_summary(record.colours)
     return {
         "drones": n,
+        "networks": len(set(sim.networks)),
+        "time_scale": scale,
         "lights": lights,
         "light_cmds_per_s_max": max((max_per_second(t) for t in record.light_times.values()), default=0),
-        "light_cmds_per_s_mean": round(record.leds_sent / n / seconds, 2),
+        "light_cmds_per_s_mean": round(record.leds_sent / n / (seconds * scale), 2),  # per show second
         "colour_share": None if colours["share_within"] is None else round(100 * colours["share_within"], 2),
         "lights_deferred_ticks": record.lights_deferred,
         "client": client,
@@ -175,11 +187,15 @@ def main() -> None:
     parser.add_argument("--client", action="store_true", help="a control client attached, reading at 10 Hz")
     parser.add_argument("--both", action="store_true", help="each size without and with a client, interleaved")
     parser.add_argument("--lights", nargs="+", choices=KINDS, default=["actuator"], help="light channels to compare")
+    parser.add_argument(
+        "--time-scale", type=float, nargs="+", default=[1.0], help="show seconds per real second (simulator too)"
+    )
     args = parser.parse_args()
     variants = [False, True] if args.both else [args.client]
     rows = [
-        run(n, args.seconds, args.workers, args.stream_scale, c, kind)
+        run(n, args.seconds, args.workers, args.stream_scale, c, kind, scale)
         for n in args.drones
+        for scale in args.time_scale
         for c in variants
         for kind in args.lights
     ]
@@ -187,13 +203,13 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     print(
-        f"{'drones':>6} {'lights':>11} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} "
+        f"{'drones':>6} {'nets':>4} {'scale':>5} {'lights':>11} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} "
         f"{'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6} {'light/s max':>11} {'light/s mean':>12} "
         f"{'colours %':>9}"
     )
     for r in rows:
         print(
-            f"{r['drones']:>6} {r['lights']:>11} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} "
+            f"{r['drones']:>6} {r['networks']:>4} {r['time_scale']:>5} {r['lights']:>11} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} "
             f"{r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
             f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6} {r['light_cmds_per_s_max']:>11} "
             f"{r['light_cmds_per_s_mean']:>12} {'-' if r['colour_share'] is None else r['colour_share']:>9}"

@@ -151,7 +151,7 @@ class FlightRecord:
     send_times: dict[int, list[float]] = field(default_factory=dict)
     start_skew_s: dict[int, float] = field(default_factory=dict)
     leds_sent: int = 0
-    #: Light commands sent to each drone (system id -> CLOCK_MONOTONIC times), and the ticks whose
+    #: Light commands sent to each drone (system id -> show clock times), and the ticks whose
     #: lights waited for the next because the setpoints took the first half of the tick.
     light_times: dict[int, list[float]] = field(default_factory=dict)
     lights_deferred: int = 0
@@ -514,8 +514,9 @@ class Fleet:
             return
         loop = asyncio.get_running_loop()
         for step in self.show.lights.steps_in(tau, tau + period * rate).tolist():
-            handle = loop.call_later((step - tau) / rate, self._step_now, stream, channels)
-            self._step_timers.add(handle)
+            self._step_timers = {h for h in self._step_timers if h.when() > loop.time()}
+            delay_s = (step - tau) / rate / self.clock.scale
+            self._step_timers.add(loop.call_later(delay_s, self._step_now, stream, channels))
 
     def _step_now(self, stream: LightStream, channels) -> None:
         if self._abort.is_set():
@@ -934,6 +935,12 @@ class Fleet:
         """Fly ``leg`` from now on: ways out on show time take its warp (a pause or resume), and
         on a way down those its slots include come down from where their way out stopped."""
         self.leg = leg
+        if leg.slot_rows is not None:
+            # A drone left out of a way down (its link was lost when it was planned) is an obstacle
+            # its column was kept clear for: taken out, held, brought straight down when heard.
+            on_leg = set(leg.slot_rows.tolist())
+            for k in [k for k, j in self.slot.items() if k not in self.ways and j not in on_leg]:
+                self._take_out(k, hold=True)
         for k, leaving in list(self.ways.items()):
             if leaving.tau_offset_s > 0 and leg.kind == "show":
                 previous = leg if leaving.kind == "leave" else leaving.previous
