@@ -100,6 +100,7 @@ class Session:
         self._direct_now = native_plugin(self.direct)
         self.telemetry = Telemetry()
         self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
+        self.time_scale = 1.0  # the drone's seconds per real second (a slowed simulator's speed)
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
         self._outputs_handle = None
         #: (arrival time, outputs) as PX4 reported them in ACTUATOR_OUTPUT_STATUS.
@@ -331,7 +332,9 @@ class Session:
         t.gps_ok = bool(tel.health().is_global_position_ok)
 
     def link_age_s(self) -> float:
-        return time.monotonic() - self.telemetry.t if self.telemetry.t else float("inf")
+        """Seconds, on the drone's own clock (``time_scale`` x real time for a slowed simulator),
+        since its last position message."""
+        return (time.monotonic() - self.telemetry.t) * self.time_scale if self.telemetry.t else float("inf")
 
     @staticmethod
     def _setpoint_args(pos, vel, acc, yaw_deg: float):

@@ -305,6 +305,7 @@ class Fleet:
             sessions += [Session(s, await s.get_system_id(), network) for s in systems]
         self.sessions = sorted(sessions, key=lambda s: s.sysid)
         for s in self.sessions:
+            s.time_scale = self.clock.scale
             s.start_telemetry()
 
     async def preflight(self) -> None:
@@ -605,7 +606,7 @@ class Fleet:
             low = np.minimum(flown[rows, 2], planned[rows, 2]) < AIRBORNE_M
             # The bubble compares where a drone said it was with where its plan was then: telemetry
             # is up to a few tens of ms old, 0.1-0.3 m at show speeds.
-            ages = np.array([self.sessions[k].link_age_s() for k in heard]) * self.clock.scale  # show seconds
+            ages = np.array([self.sessions[k].link_age_s() for k in heard])
             then = pos[at] - vel[at] * ages[:, None]
             off = np.linalg.norm(flown[rows] - then, axis=1).tolist()
             for n, (k, error) in enumerate(zip(heard, np.linalg.norm(flown[rows] - planned[rows], axis=1).tolist())):

@@ -65,6 +65,11 @@ def _ground_spacing(pos: np.ndarray) -> float:
     return float(pdist(down[:, :2]).min()) if len(down) > 1 else float("nan")
 
 
+def _named(sysids: list[str], most: int = 8) -> str:
+    """Drones for a title: their numbers, or how many when they would not fit."""
+    return f"drones {', '.join(sysids)}" if len(sysids) <= most else f"{len(sysids)} drones"
+
+
 def render_report(record: FlightRecord, show, target: Path) -> Path:
     planned, flown = np.stack(record.planned_m), np.stack(record.flown_m)
     err = record.tracking_error()
@@ -92,7 +97,7 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
         f"RMS tracking error (max {s['tracking_rms_m']['max']:.2f} m); min flown separation "
         f"{s['min_flown_separation_m']:.2f} m; start skew {s['start_skew_s'] * 1000:.0f} ms; "
         f"setpoints {s['setpoint_rate_hz']:.1f} Hz (p99 interval {s['setpoint_interval_p99_s'] * 1000:.0f} ms)"
-        + (f"; links lost: drones {', '.join(s['lost_drones'])} (red)" if s["lost_drones"] else ""),
+        + (f"; links lost: {_named(list(s['lost_drones']))} (red)" if s["lost_drones"] else ""),
         color="white",
         fontsize=9,
     )
