@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from fleet.networks import MAX_IDS_PER_NETWORK, DroneId
 from planner.errors import InputError
 from planner.fields import Fields
 from planner.lights import FRAMES_PER_S, LightProgram
@@ -140,7 +141,7 @@ def _channel(table: Fields, base: LightChannel) -> LightChannel:
 
 
 def load_lights(text: str, source: str) -> Lights:
-    """A ``[lights]`` table (configs/lights.toml) and its ``[lights.drone.SYSID]`` overrides."""
+    """A ``[lights]`` table (configs/lights.toml) and its ``[lights.drone.NUMBER]`` overrides."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -151,9 +152,13 @@ def load_lights(text: str, source: str) -> Lights:
     table.done()
     by_sysid = {}
     for key in list(drones.data):
-        if not key.isdigit() or not 1 <= int(key) <= 255:
-            raise drones.fail(key, "is not a system id", "name drones by system id, e.g. [lights.drone.7]")
-        by_sysid[int(key)] = _channel(drones.table(key), default)
+        if not key.isdigit() or not 1 <= DroneId.of(int(key)).sysid <= MAX_IDS_PER_NETWORK:
+            raise drones.fail(
+                key, "is not a drone number", "name drones by system id (or 1000 x network + id), e.g. [lights.drone.7]"
+            )
+        own = drones.table(key)
+        by_sysid[int(key)] = _channel(own, default)
+        own.done()
     return Lights(default, by_sysid)
 
 

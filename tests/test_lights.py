@@ -84,7 +84,7 @@ def test_no_drone_gets_more_than_its_budget_in_any_second_and_every_change_arriv
 def test_a_lights_file_gives_the_wiring_and_per_drone_overrides(tmp_path):
     lights = load_lights(
         '[lights]\nchannel = "actuator"\ndriver = "PWM_AUX"\noutputs = [1, 2, 3]\ngamma = 2.2\n'
-        '[lights.drone.7]\noutputs = [4, 5, 6]\n[lights.drone.9]\nchannel = "led-control"\n',
+        '[lights.drone.7]\noutputs = [4, 5, 6]\n[lights.drone.1009]\nchannel = "led-control"\n',
         "lights.toml",
     )
     assert lights.channel(1).function_params() == [
@@ -93,8 +93,8 @@ def test_a_lights_file_gives_the_wiring_and_per_drone_overrides(tmp_path):
         ("PWM_AUX_FUNC3", 303),
     ]
     assert lights.channel(7).outputs == (4, 5, 6) and lights.channel(7).gamma == 2.2  # the rest from [lights]
-    assert lights.channel(9).kind == "led-control"
-    assert {lights.with_kind("none").channel(k).kind for k in (1, 7, 9)} == {"none"}
+    assert lights.channel(1009).kind == "led-control"
+    assert {lights.with_kind("none").channel(k).kind for k in (1, 7, 1009)} == {"none"}
     # configs/lights.toml documents exactly the built-in defaults.
     assert load_lights((SHOWS.parent / "lights.toml").read_text(), "configs/lights.toml") == Lights()
 
@@ -107,7 +107,9 @@ def test_a_lights_file_gives_the_wiring_and_per_drone_overrides(tmp_path):
         ('[lights]\nchannel = "dmx"\n', "lights.toml: lights.channel: 'dmx' is not known; use one of actuator"),
         ("[lights]\ngamma = 0\n", "lights.toml: lights.gamma: must be at least 0.2"),
         ("[lights]\nbrightness = 1\n", "lights.toml: lights.brightness: is not a known key"),
-        ("[lights.drone.x]\n", "lights.toml: lights.drone.x: is not a system id"),
+        ("[lights.drone.x]\n", "lights.toml: lights.drone.x: is not a drone number"),
+        ("[lights.drone.1000]\n", "lights.toml: lights.drone.1000: is not a drone number"),
+        ("[lights.drone.7]\ngama = 2\n", "lights.toml: lights.drone.7.gama: is not a known key"),
         ("[lights]\nvalue_off = 1.0\n", "lights.toml: lights.value_full: equals value_off"),
         ("[lights\n", "lights.toml: not valid TOML"),
     ],
