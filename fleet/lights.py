@@ -13,14 +13,12 @@ ACTUATOR_OUTPUT_STATUS, so the flown colour can be read back and compared with t
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from fleet.networks import MAX_IDS_PER_NETWORK, DroneId
-from planner.errors import InputError
-from planner.fields import Fields
+from planner.fields import Fields, read_toml
 from planner.lights import FRAMES_PER_S, LightProgram
 
 KINDS = ("actuator", "led-control", "none")
@@ -142,11 +140,7 @@ def _channel(table: Fields, base: LightChannel) -> LightChannel:
 
 def load_lights(text: str, source: str) -> Lights:
     """A ``[lights]`` table (configs/lights.toml) and its ``[lights.drone.NUMBER]`` overrides."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
-    table = Fields(source, "lights", data.get("lights", {}))
+    table = Fields(source, "lights", read_toml(text, source).get("lights", {}))
     drones = table.table("drone")
     default = _channel(table, LightChannel())
     table.done()

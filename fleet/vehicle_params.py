@@ -37,17 +37,11 @@ class Envelope:
 
 def load_envelope(text: str, source: str) -> Envelope:
     """An ``[envelope]`` table (configs/envelope.toml), every bound positive and finite."""
-    import tomllib
     from dataclasses import fields
 
-    from planner.errors import InputError
-    from planner.fields import Fields
+    from planner.fields import Fields, read_toml
 
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
-    table = Fields(source, "envelope", data.get("envelope", {}))
+    table = Fields(source, "envelope", read_toml(text, source).get("envelope", {}))
     base = Envelope()
     values = {
         f.name: table.number(f.name, getattr(base, f.name), positive=True, maximum=100.0) for f in fields(Envelope)

@@ -65,6 +65,15 @@ def _ground_spacing(pos: np.ndarray) -> float:
     return float(pdist(down[:, :2]).min()) if len(down) > 1 else float("nan")
 
 
+def _saved(fig, target: Path) -> Path:
+    """The figure as a PNG at ``target``, written whole or not at all."""
+    fig.tight_layout()
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
+    plt.close(fig)
+    return Path(target)
+
+
 def _named(sysids: list[str], most: int = 8) -> str:
     """Drones for a title: their numbers, or how many when they would not fit."""
     return f"drones {', '.join(sysids)}" if len(sysids) <= most else f"{len(sysids)} drones"
@@ -101,11 +110,7 @@ def render_report(record: FlightRecord, show, target: Path) -> Path:
         color="white",
         fontsize=9,
     )
-    fig.tight_layout()
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
-    plt.close(fig)
-    return Path(target)
+    return _saved(fig, target)
 
 
 #: Drones drawn on the colour timeline (the worst first).
@@ -160,8 +165,4 @@ def render_colours(record: FlightRecord, show, target: Path) -> Path | None:
         color="white",
         fontsize=9,
     )
-    fig.tight_layout()
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
-    plt.close(fig)
-    return Path(target)
+    return _saved(fig, target)

@@ -11,6 +11,16 @@ from planner.colors import parse_rgb
 from planner.errors import InputError
 
 
+def read_toml(text: str, source: Any) -> dict:
+    """A TOML document, or the one-line error naming the file and where its syntax breaks."""
+    import tomllib
+
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
+
+
 def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 

@@ -5,14 +5,13 @@ Every problem is reported as one line naming the file, the key and the fix.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from planner import budget
 from planner.choices import DEFAULT_FILL, KINDS, PIXEL_SELECTIONS, PLANES
 from planner.errors import InputError
-from planner.fields import Fields
+from planner.fields import Fields, read_toml
 from planner.formation import FormationSpec
 from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
@@ -131,10 +130,7 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
 
 
 def parse_spec(text: str, path: Path) -> ShowSpec:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{path}: not valid TOML ({exc}); fix the syntax at that line") from None
+    data = read_toml(text, path)
     top = Fields(path, "spec", data)
     show = Fields(path, "show", top.get("show", {}))
     name = show.text("name", path.stem)

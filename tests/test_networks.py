@@ -49,25 +49,30 @@ def test_worker_processes_line_up_with_networks():
     ]  # each network one at least
 
 
-def test_two_drones_with_one_id_on_a_network_are_refused_naming_both():
+def _refusal(sim: SimFleet, urls: list[str], timeout_s: float, networks=None) -> str:
+    """What connect refuses with, the simulated vehicles answering meanwhile."""
     show = plan_show(load_spec(SHOWS / "numbers.toml"))
-    base = free_port_block(3)
-    sim = SimFleet(3, remote_ports=[base, base + 1, base + 2], sysids=[1, 2, 2]).start()
-    urls = listen_urls(base, 3)
+    sim.start()
 
     async def main():
-        fleet = Fleet(show, urls)
+        fleet = Fleet(show, urls, networks=networks)
         try:
             with pytest.raises(PreflightError) as info:
-                await fleet.connect(timeout_s=3.0)
+                await fleet.connect(timeout_s=timeout_s)
             return str(info.value)
         finally:
             await fleet.close()
 
     try:
-        message = asyncio.run(main())
+        return asyncio.run(main())
     finally:
         sim.stop()
+
+
+def test_two_drones_with_one_id_on_a_network_are_refused_naming_both():
+    base = free_port_block(3)
+    urls = listen_urls(base, 3)
+    message = _refusal(SimFleet(3, remote_ports=[base, base + 1, base + 2], sysids=[1, 2, 2]), urls, 3.0)
     assert message == (
         f"{urls[1]} and {urls[2]} both carry system id 2; give each drone of a network its own MAV_SYS_ID, "
         "or put them on different networks"
@@ -75,24 +80,9 @@ def test_two_drones_with_one_id_on_a_network_are_refused_naming_both():
 
 
 def test_a_silent_link_is_named():
-    show = plan_show(load_spec(SHOWS / "numbers.toml"))
     base = free_port_block(2)
-    sim = SimFleet(1, remote_ports=[base]).start()
     urls = listen_urls(base, 2)
-
-    async def main():
-        fleet = Fleet(show, urls, networks=[3, 3])
-        try:
-            with pytest.raises(PreflightError) as info:
-                await fleet.connect(timeout_s=2.0)
-            return str(info.value)
-        finally:
-            await fleet.close()
-
-    try:
-        message = asyncio.run(main())
-    finally:
-        sim.stop()
+    message = _refusal(SimFleet(1, remote_ports=[base]), urls, 2.0, networks=[3, 3])
     assert message == (
         f"network 3: only 1 of 2 drones answered within 2 s; nothing arrives on {urls[1]}; check that drone's "
         "power, link and port"
