@@ -19,7 +19,16 @@ import numpy as np
 from fleet import ways_out
 from fleet.clock import Leg, ShowClock
 from fleet.lights import Lights
-from fleet.show_runner import DroneState, Fleet, FlightRecord, PreflightError, check_show, match_slots
+from fleet.show_runner import (
+    DroneState,
+    Fleet,
+    FlightRecord,
+    PreflightError,
+    check_light_test,
+    check_show,
+    light_test_note,
+    match_slots,
+)
 from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
 from planner.show import Show
@@ -282,16 +291,12 @@ class ShardedFleet:
     async def light_test(self, sysids: list[int] | None = None) -> list[str]:
         """As ``Fleet.light_test``, every worker's chosen drones at once."""
         everyone = {i for ids in self.sysids for i in ids}
-        if missing := sorted(set(sysids or ()) - everyone):
-            raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
+        check_light_test(sysids, everyone)
         per_worker = [([i for i in ids if i in sysids] if sysids else None,) for ids in self.sysids]
         chosen = [(w, a) for w, a in zip(self.workers, per_worker) if a[0] is None or a[0]]
         found = await asyncio.gather(*(w.request("light_test", *a) for w, a in chosen))
         problems = [p for part in found for p in part]
-        self.record.events.append(
-            f"light test: {len(sysids) if sysids else len(everyone)} drones, red green blue white off"
-            + (f"; {len(problems)} did not follow" if problems else "; every light checked followed")
-        )
+        self.record.events.append(light_test_note(len(sysids) if sysids else len(everyone), problems))
         return problems
 
     async def land_one(self, sysid: int) -> None:

@@ -83,6 +83,18 @@ def check_show(show: Show, connected: int) -> None:
         raise PreflightError(f"the show needs {show.drones} drones, {connected} are connected")
 
 
+def check_light_test(sysids: list[int] | None, known: set[int]) -> None:
+    """A light test's drones must be connected ones (none named: every drone)."""
+    if missing := sorted(set(sysids or ()) - known):
+        raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
+
+
+def light_test_note(tested: int, problems: list[str]) -> str:
+    """The flight record's line for a light test."""
+    outcome = f"{len(problems)} did not follow" if problems else "every light checked followed"
+    return f"light test: {tested} drones, red green blue white off; {outcome}"
+
+
 def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> tuple[dict[int, int], list[str]]:
     """Ground setup: drones are interchangeable, so each show slot gets the drone standing nearest
     in the optimal assignment; returns (slot of each drone index, problems naming drones too far
@@ -1013,8 +1025,7 @@ class Fleet:
         if self.t0 is not None:
             raise InputError("light test: only on the ground before the show starts")
         known = {s.sysid: s for s in self.sessions}
-        if missing := sorted(set(sysids or ()) - set(known)):
-            raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
+        check_light_test(sysids, set(known))
         chosen = [known[i] for i in sysids] if sysids else self.sessions
         wrong: dict[int, str] = {}
         for rgb in LIGHT_TEST_COLOURS:
@@ -1037,10 +1048,7 @@ class Fleet:
                         "and functions, and that COM_PREARM_MODE is 2 (lights live on the ground)"
                     )
         problems = [f"drone {sysid}: light test: {why}" for sysid, why in sorted(wrong.items())]
-        self.record.events.append(
-            f"light test: {len(chosen)} drones, red green blue white off"
-            + (f"; {len(problems)} did not follow" if problems else "; every light checked followed")
-        )
+        self.record.events.append(light_test_note(len(chosen), problems))
         return problems
 
     async def land_one(self, sysid: int) -> bool:

@@ -475,13 +475,17 @@ def fleet_lights(args: argparse.Namespace):
     """The fleet's light channels: ``--lights-config`` (default: the built-in wiring, as
     configs/lights.toml gives it), every drone switched to ``--lights`` when given."""
     from fleet.lights import Lights, load_lights
+
+    lights = read_config(args.lights_config, "a [lights] table", load_lights) if args.lights_config else Lights()
+    return lights.with_kind(args.lights) if args.lights else lights
+
+
+def read_config(path: Path, table: str, load):
+    """A fleet configuration file (TOML, at most 1 MiB) read by ``load(text, source)``."""
     from planner.readers import read_bytes
 
-    lights = Lights()
-    if args.lights_config:
-        raw = read_bytes(args.lights_config, "a TOML file with a [lights] table", limit=2**20)
-        lights = load_lights(raw.decode("utf-8", errors="replace"), str(args.lights_config))
-    return lights.with_kind(args.lights) if args.lights else lights
+    raw = read_bytes(path, f"a TOML file with {table}", limit=2**20)
+    return load(raw.decode("utf-8", errors="replace"), str(path))
 
 
 def connect_links(groups: list[list[str]] | None) -> tuple[list[str], list[int]]:
@@ -521,13 +525,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
     if args.wait and (args.recover or events):
         raise InputError("--wait lets a client start the show: give it without --recover and --event")
-    envelope = None
-    if args.envelope:
-        from fleet.vehicle_params import load_envelope
-        from planner.readers import read_bytes
+    from fleet.vehicle_params import load_envelope
 
-        raw = read_bytes(args.envelope, "a TOML file with an [envelope] table", limit=2**20)
-        envelope = load_envelope(raw.decode("utf-8", errors="replace"), str(args.envelope))
+    envelope = read_config(args.envelope, "an [envelope] table", load_envelope) if args.envelope else None
     lights = fleet_lights(args)
     show = placed(load_show(args.show), args, args.show, "flying")
     urls, networks = connect_links(args.connect)

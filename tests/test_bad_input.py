@@ -550,24 +550,23 @@ def cases(good) -> dict[str, Case]:
         "--connect",
     )
     c["cmd-fly-connect-full"] = Case(("fly", "show.dls", "--connect", "udpin://0.0.0.0:14540-14800"), "--connect")
-    for name, text in {
-        "negative": b"[envelope]\nz_vel_down_mps = -1\n",
-        "unknown-key": b"[envelope]\nmax_speed = 3\n",
-        "not-toml": b"[envelope\n",
-    }.items():
-        c[f"cmd-fly-envelope-{name}"] = Case(
-            ("fly", "show.dls", "--sim", "--envelope", "e.toml"), "e.toml", {"e.toml": text}
-        )
+    configs = {
+        ("envelope", "--envelope", "e.toml"): {
+            "negative": b"[envelope]\nz_vel_down_mps = -1\n",
+            "unknown-key": b"[envelope]\nmax_speed = 3\n",
+            "not-toml": b"[envelope\n",
+        },
+        ("lights", "--lights-config", "l.toml"): {
+            "sets": b"[lights]\nsets = [1, 2]\n",
+            "channel": b'[lights]\nchannel = "dmx"\n',
+            "drone": b"[lights.drone.0]\n",
+            "not-toml": b"[lights\n",
+        },
+    }
+    for (kind, flag, file), texts in configs.items():
+        for name, text in texts.items():
+            c[f"cmd-fly-{kind}-{name}"] = Case(("fly", "show.dls", "--sim", flag, file), file, {file: text})
     c["cmd-fly-envelope-missing"] = Case(("fly", "show.dls", "--sim", "--envelope", "nope.toml"), "nope.toml")
-    for name, text in {
-        "sets": b"[lights]\nsets = [1, 2]\n",
-        "channel": b'[lights]\nchannel = "dmx"\n',
-        "drone": b"[lights.drone.0]\n",
-        "not-toml": b"[lights\n",
-    }.items():
-        c[f"cmd-fly-lights-{name}"] = Case(
-            ("fly", "show.dls", "--sim", "--lights-config", "l.toml"), "l.toml", {"l.toml": text}
-        )
     c["cmd-artwork-folder"] = Case(("artwork", "-o", "d"), "-o d", {"d": folder("d")})
     return c
 
