@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import math
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -25,6 +26,17 @@ from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
 MAV_CMD_DO_SET_ACTUATOR = 187
+MAV_CMD_DO_SET_MODE = 176
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+PX4_CUSTOM_MAIN_MODE_OFFBOARD = 6
+MAV_RESULTS = ("accepted", "temporarily rejected", "denied", "unsupported", "failed", "in progress", "cancelled")
+#: SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED, type_mask: yaw rate ignored) with position,
+#: velocity, acceleration and yaw, as MAVSDK's Offboard plugin sends it; a template, as json.dumps
+#: costs three times as much and runs for every drone on every tick.
+SETPOINT_JSON = (
+    '{{"time_boot_ms":0,"target_system":{},"target_component":1,"coordinate_frame":1,"type_mask":2048,'
+    '"x":{},"y":{},"z":{},"vx":{},"vy":{},"vz":{},"afx":{},"afy":{},"afz":{},"yaw":{},"yaw_rate":0}}'
+)
 #: Output samples kept per drone (ACTUATOR_OUTPUT_STATUS): an hour at 10 Hz.
 OUTPUT_SAMPLES = 36_000
 #: PX4's GF_ACTION for each fence action a show may name (planner.geofence.FENCE_ACTIONS).
@@ -73,6 +85,10 @@ def native_plugin(async_plugin):
         ) from None
 
 
+class OffboardRefused(RuntimeError):
+    """PX4 did not take OFFBOARD when asked directly (MAVSDK's plugin raises its OffboardError)."""
+
+
 @dataclass
 class Telemetry:
     """Latest position and velocity (local NED); ``t`` is the monotonic time the message arrived.
@@ -101,6 +117,11 @@ class Session:
         self.telemetry = Telemetry()
         self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
         self.time_scale = 1.0  # the drone's seconds per real second (a slowed simulator's speed)
+        #: Setpoints through MavlinkDirect instead of MAVSDK's Offboard plugin, which re-sends the
+        #: last one every 50 ms of real time: at time scale 0.25 four times the show's own stream,
+        #: all of it for the simulator to parse. A direct send costs about 4x the plugin's call
+        #: (bench: 40 against 10 us), so real-time fleets keep the plugin.
+        self.direct_setpoints = False
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
         self._outputs_handle = None
         #: (arrival time, outputs) as PX4 reported them in ACTUATOR_OUTPUT_STATUS.
@@ -344,28 +365,45 @@ class Session:
             AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])),
         )
 
-    async def setpoint(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
-        await self.offboard.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
-
     def setpoint_now(self, pos, vel, acc, yaw_deg: float = 0.0) -> None:
-        """The same, called in place: MAVSDK only queues the message, so the streaming loop can do
-        this for every drone without a thread hop each (the asyncio wrapper's executor round
-        trip cost about 1.5 % of a core per drone at 20 Hz)."""
-        self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+        """A position, velocity and acceleration setpoint (local NED), called in place: MAVSDK only
+        queues the message, so the streaming loop can do this for every drone without a thread hop
+        each (the asyncio wrapper's executor round trip cost about 1.5 % of a core per drone at 20 Hz)."""
+        if self.direct_setpoints:
+            fields = SETPOINT_JSON.format(self.mav_sysid, *map(float, (*pos, *vel, *acc)), math.radians(yaw_deg))
+            self._direct_now.send_message(
+                MavlinkMessage("SET_POSITION_TARGET_LOCAL_NED", GCS_SYSID, GCS_COMPID, self.mav_sysid, 1, fields)
+            )
+        else:
+            self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+
+    async def start_offboard(self) -> None:
+        """OFFBOARD, on setpoints already sent (PX4 refuses it without recent ones). With direct
+        setpoints the Offboard plugin knows none, so the mode is asked for as it would (DO_SET_MODE,
+        MAVSDK retrying until PX4 acknowledges)."""
+        if not self.direct_setpoints:
+            await self.offboard.start()
+            return
+        params = (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, PX4_CUSTOM_MAIN_MODE_OFFBOARD, 0, 0, 0, 0, 0)
+        ack = await self.direct.send_command(self._command_message(MAV_CMD_DO_SET_MODE, params))
+        result = json.loads(ack.fields_json).get("result", 4)
+        if result != 0:
+            why = MAV_RESULTS[result] if 0 <= result < len(MAV_RESULTS) else f"result {result}"
+            raise OffboardRefused(f"drone {self.sysid}: OFFBOARD {why}")
 
     def light_now(self, channel: LightChannel, rgb) -> None:
         """The colour on the drone's light, called in place: one DO_SET_ACTUATOR for all three
         outputs, or LED_CONTROL. Neither waits for an acknowledgement (a lost one is mended by
         the next send)."""
         if channel.kind == "actuator":
-            self._direct_now.send_message(self._actuator_message(channel.command(rgb)))
+            # JSON null is NaN in MAVSDK's MavlinkDirect (JSON has no NaN): that set stays as it is.
+            self._direct_now.send_message(self._command_message(MAV_CMD_DO_SET_ACTUATOR, channel.command(rgb)))
         elif channel.kind == "led-control":
             self.led_now(rgb)
 
-    def _actuator_message(self, params: list[float | None]) -> MavlinkMessage:
-        # JSON null is NaN in MAVSDK's MavlinkDirect (JSON has no NaN): that set stays as it is.
-        fields = {"target_system": self.mav_sysid, "target_component": 1, "command": MAV_CMD_DO_SET_ACTUATOR}
-        fields |= {"confirmation": 0, **{f"param{n}": p for n, p in enumerate(params, start=1)}}
+    def _command_message(self, command: int, params) -> MavlinkMessage:
+        fields = {"target_system": self.mav_sysid, "target_component": 1, "command": command, "confirmation": 0}
+        fields |= {f"param{n}": p for n, p in enumerate(params, start=1)}
         return MavlinkMessage("COMMAND_LONG", GCS_SYSID, GCS_COMPID, self.mav_sysid, 1, json.dumps(fields))
 
     def _led_message(self, rgb) -> MavlinkMessage:

@@ -52,6 +52,8 @@ DEVIATION_ALERT_M = 2.0
 HOLD_STOP_S = 1.5
 LAND_SPEED_MPS = 0.7
 START_LEAD_S = 2.0
+#: Seconds between repeats of the first setpoints while a fleet arms (PX4 wants them within 0.5 s).
+KEEP_FIRST_S = 0.1
 #: The light test's colours and how long each shows.
 LIGHT_TEST_COLOURS = ((255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255), (0, 0, 0))
 LIGHT_TEST_STEP_S = 1.0
@@ -275,6 +277,7 @@ class Fleet:
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
+        self._keeping: asyncio.Task | None = None  # the first setpoints, until the stream starts
 
     @property
     def t0(self) -> float | None:
@@ -318,6 +321,7 @@ class Fleet:
         self.sessions = sorted(sessions, key=lambda s: s.sysid)
         for s in self.sessions:
             s.time_scale = self.clock.scale
+            s.direct_setpoints = self.clock.scale != 1.0
             s.start_telemetry()
 
     async def preflight(self) -> None:
@@ -432,10 +436,29 @@ class Fleet:
         """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
         follow at once (PX4 leaves offboard after COM_OF_LOSS_T without setpoints)."""
         flying = list(self.slot)
-        pos, vel, acc = self._local_setpoints(flying, 0.0)
-        await asyncio.gather(*(self.sessions[k].setpoint(pos[n], vel[n], acc[n]) for n, k in enumerate(flying)))
+        self._keep_first(flying)
         await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))
-        await asyncio.gather(*(self.sessions[k].offboard.start() for k in flying))
+        await asyncio.gather(*(self.sessions[k].start_offboard() for k in flying))
+
+    def _keep_first(self, drones: list[int]) -> None:
+        """Send ``drones`` their first setpoints now and every KEEP_FIRST_S until the stream
+        starts: PX4 takes OFFBOARD only on recent setpoints and leaves it after COM_OF_LOSS_T
+        without them, and direct setpoints have no MAVSDK plugin repeating them."""
+        first = self._local_setpoints(drones, 0.0)
+
+        async def keep() -> None:
+            while True:
+                for n, k in enumerate(drones):
+                    self.sessions[k].setpoint_now(*(x[n] for x in first))
+                await self.clock.sleep(KEEP_FIRST_S)
+
+        self._stop_keeping()
+        self._keeping = asyncio.get_running_loop().create_task(keep())
+
+    def _stop_keeping(self) -> None:
+        if self._keeping is not None:
+            self._keeping.cancel()
+            self._keeping = None
 
     async def stream(self) -> None:
         """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""
@@ -452,6 +475,7 @@ class Fleet:
             self._step_timers.clear()
 
     async def _ticks(self) -> None:
+        self._stop_keeping()
         period = 1.0 / self.rate_hz
         channels = [self.lights.channel(s.sysid) for s in self.sessions]
         lights = LightStream(len(self.sessions), [c.budget_hz for c in channels])
@@ -829,6 +853,7 @@ class Fleet:
     async def land_all(self) -> None:
         """Land every drone heard from where it is (the show's own end is already on the ground
         slots); a silent one would only time the command out."""
+        self._stop_keeping()
         await asyncio.gather(*(s.action.land() for s in self._heard()), return_exceptions=True)
 
     def _heard(self) -> list[Session]:
@@ -991,9 +1016,8 @@ class Fleet:
         dark = np.zeros((self.show.drones, 3), dtype=np.uint8)
         slots = np.array([slot_of[k] for k in airborne])
         self.leg = Leg(descent.trajectory, 0.0, slot_rows=slots, colors=dark, kind="abort")
-        first = self._local_setpoints(airborne, 0.0)
-        await asyncio.gather(*(self.sessions[k].setpoint(*(x[n] for x in first)) for n, k in enumerate(airborne)))
-        await asyncio.gather(*(self.sessions[k].offboard.start() for k in airborne))
+        self._keep_first(airborne)
+        await asyncio.gather(*(self.sessions[k].start_offboard() for k in airborne))
         self.clock.start_in(START_LEAD_S)
         self._event(
             0.0,
@@ -1205,9 +1229,9 @@ class Fleet:
         self.record.alerts.append(Alert("spare_sent", detail, t, s.sysid))
         try:
             pos, vel, acc = self._local_setpoints([k], self.clock.elapsed())
-            await s.setpoint(pos[0], vel[0], acc[0])
+            s.setpoint_now(pos[0], vel[0], acc[0])
             await s.action.arm()
-            await s.offboard.start()
+            await s.start_offboard()
         except Exception as exc:  # MAVSDK's ActionError, OffboardError: the spare stays down
             self.ways.pop(k, None)
             self.slot.pop(k, None)
@@ -1283,6 +1307,7 @@ class Fleet:
         self.record.alerts.append(Alert("armed_at_end", "some drones were still armed when the flight ended"))
 
     async def close(self) -> None:
+        self._stop_keeping()
         for task in list(self._tasks):
             task.cancel()
         for s in self.sessions:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from pathlib import Path
 
 import pytest
 from conftest import SHOWS
@@ -12,8 +13,9 @@ from fleet.ports import free_port_block, listen_urls
 from fleet.shards import shard_links
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import SimFleet
+from fleet.simulated import fleet_for_show
 from planner.show import plan_show
-from planner.spec import load_spec
+from planner.spec import load_spec, parse_spec
 
 
 def test_a_drone_is_named_by_one_number_that_keeps_its_network_and_id():
@@ -87,3 +89,49 @@ def test_a_silent_link_is_named():
         f"network 3: only 1 of 2 drones answered within 2 s; nothing arrives on {urls[1]}; check that drone's "
         "power, link and port"
     )
+
+
+#: Four drones up to a ring and down again: a short show for a slowed fleet.
+RING = """
+[show]
+name = "slow ring"
+[fleet]
+drones = 4
+grid_spacing_m = 3.0
+[[formation]]
+kind = "shape"
+shape = "ring"
+drones = 4
+size_m = 8
+center_m = [0.0, 0.0, 14.0]
+hold_s = 1
+"""
+
+
+@pytest.mark.slow
+def test_a_slowed_fleet_flies_its_show_on_setpoints_at_the_rate_of_show_time():
+    """At time scale 0.5 each drone gets 20 setpoints a second of its own time: the stream, and
+    nothing on top (MAVSDK's Offboard plugin would re-send every 50 ms of real time, doubling it)."""
+    show = plan_show(parse_spec(RING, Path("ring.toml")))
+    sim, urls = fleet_for_show(show, speed=0.5)
+    sim.start()
+
+    async def main():
+        fleet = Fleet(show, urls, time_scale=0.5)
+        try:
+            await fleet.connect()
+            return await fleet.fly()
+        finally:
+            await fleet.close()
+
+    try:
+        record = asyncio.run(main())
+    finally:
+        sim.stop()
+    assert not record.alerts, record.alerts
+    assert record.tracking_error().max() < 0.3
+    assert record.min_flown_separation() >= 1.5
+    for v in sim.vehicles:
+        first, last = v.setpoints_span_s
+        assert v.setpoints / (last - first) == pytest.approx(20.0, rel=0.15), v.sysid
+    assert not sim.dyn.armed.any()

@@ -194,6 +194,9 @@ class Vehicle:
     actuator_set: list = field(default_factory=lambda: [math.nan] * 6)
     lights_armed: bool | None = None  # once an actuator set is given: armed when the light was last worked out
     last_setpoint: float = -1e9
+    #: Offboard setpoints received, and the sim times of the first and the last.
+    setpoints: int = 0
+    setpoints_span_s: tuple[float, float] = (float("nan"), float("nan"))
     offboard_sp: tuple | None = None
     offboard_since: float = 0.0
     failsafe: bool = False
@@ -682,6 +685,8 @@ class SimFleet:
         if not np.isfinite(vals[[k for k in range(10) if not mask & (1 << (k if k < 9 else 10))]]).all():
             return  # PX4 ignores setpoints with NaN in the fields it is told to use
         v.last_setpoint = self.dyn.t
+        v.setpoints += 1
+        v.setpoints_span_s = (v.setpoints_span_s[0] if v.setpoints > 1 else self.dyn.t, self.dyn.t)
         pos = vals[:3] + self.local_origin[v.index] if not mask & 0b111 else np.full(3, np.nan)
         vel = vals[3:6] if not mask & 0b111000 else np.zeros(3)
         acc = vals[6:9] if not mask & 0b111000000 else np.zeros(3)
