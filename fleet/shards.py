@@ -20,6 +20,7 @@ from fleet import ways_out
 from fleet.clock import Leg, ShowClock
 from fleet.lights import Lights
 from fleet.show_runner import (
+    GO_LEAD_S,
     DroneState,
     Fleet,
     FlightRecord,
@@ -29,6 +30,7 @@ from fleet.show_runner import (
     light_test_note,
     match_slots,
 )
+from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
 from planner.show import Show
@@ -45,7 +47,6 @@ STATE_PERIOD_S = 0.5
 
 
 #: A worker's show clock starts this far ahead until the coordinator names the one start instant.
-UNTIL_NAMED_S = 3600.0
 
 
 def shard(items: list, count: int) -> list[list]:
@@ -215,11 +216,21 @@ class ShardedFleet:
             raise PreflightError("preflight failed: " + "; ".join(problems + more))
 
     async def start(self) -> None:
-        """Every worker arms its drones and holds them on the first setpoint; then one T for all."""
+        """Every worker arms its drones and holds them on the first setpoint while they spool up,
+        measuring its stream's rate; then one T for all, or, where a worker's stream fell short,
+        none (every drone landed where it stands)."""
         self._streaming = set(range(len(self.workers)))
         self._ended.clear()
         leads = await self._all("arm")
-        self.clock.start_in(max(leads))
+        await self.clock.sleep(max(max(leads), RATE_WINDOW_S))
+        try:
+            rates = [r for r in await self._all("rate") if r == r]  # (NaN: a stream too young to say)
+            check_rate(min(rates, default=float("nan")), self.rate_hz, len(self.show.slots_m))
+        except StreamTooSlow:
+            self.abort()
+            await self.finish()
+            raise
+        self.clock.start_in(GO_LEAD_S)
         await self._all("go", *[(self.t0,)] * len(self.workers))
 
     async def stream(self) -> None:
@@ -409,11 +420,12 @@ class _Serve:
         self.fleet.take_slots(slot_of, origins)
 
     async def do_arm(self) -> float:
-        await self.fleet.arm()
-        # Stream from now on, holding the first setpoint until the coordinator names T (do_go).
-        self.fleet.clock.start_in(UNTIL_NAMED_S)
+        lead = await self.fleet.hold_first()  # streaming from now on, until the coordinator names T (do_go)
         self.streaming = asyncio.get_running_loop().create_task(self.fleet.stream())
-        return self.fleet.start_lead_s()
+        return lead
+
+    async def do_rate(self) -> float:
+        return self.fleet.ticks.rate_hz(self.fleet.clock.now())
 
     async def do_go(self, t0: float) -> None:
         self.fleet.t0 = t0

@@ -31,6 +31,7 @@ from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, C
 from fleet.networks import why_missing
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
+from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
 from planner.descent import plan_descent
@@ -52,6 +53,10 @@ DEVIATION_ALERT_M = 2.0
 HOLD_STOP_S = 1.5
 LAND_SPEED_MPS = 0.7
 START_LEAD_S = 2.0
+#: A stream started before T holds the first setpoints until T is named, at most this long.
+UNTIL_NAMED_S = 3600.0
+#: From naming T to T: time for every worker process to hear it.
+GO_LEAD_S = 0.5
 #: Seconds between repeats of the first setpoints while a fleet arms (PX4 wants them within 0.5 s).
 KEEP_FIRST_S = 0.1
 #: The light test's colours and how long each shows.
@@ -278,6 +283,8 @@ class Fleet:
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
         self._keeping: asyncio.Task | None = None  # the first setpoints, until the stream starts
+        self.ticks = TickRate(rate_hz)
+        self._streaming: asyncio.Task | None = None  # the stream ``start`` began
 
     @property
     def t0(self) -> float | None:
@@ -422,10 +429,33 @@ class Fleet:
         return pos, vel, acc
 
     async def start(self) -> None:
-        """Arm, hold the first setpoint in offboard, then start the show clock for everyone once
-        their motors have spooled up (PX4 gives no thrust for COM_SPOOLUP_TIME after arming)."""
-        await self.arm()
-        self.clock.start_in(self.start_lead_s())
+        """Arm and hold the first setpoint in offboard while the motors spool up (PX4 gives no
+        thrust for COM_SPOOLUP_TIME after arming) and the stream's rate is measured on its real
+        load; then T for everyone, or, where the machine cannot keep the rate, no show: every drone
+        is landed where it stands and StreamTooSlow says why (fleet/stream_rate.py)."""
+        lead = await self.hold_first()
+        await self.clock.sleep(max(lead, RATE_WINDOW_S))
+        try:
+            check_rate(self.ticks.rate_hz(self.clock.now()), self.rate_hz, len(self.slot))
+        except StreamTooSlow:
+            self.abort()
+            await self.stream()
+            await self.finish()
+            raise
+        self.clock.start_in(GO_LEAD_S)
+
+    async def hold_first(self) -> float:
+        """Arm, enter offboard and stream the first setpoints until T is named (``t0``); returns
+        the lead the drones need from now to T. A drone that fails to arm fails the start, and
+        nobody is left armed on the ground."""
+        try:
+            await self.arm()
+        except BaseException:
+            await self.land_all()
+            raise
+        self.clock.start_in(UNTIL_NAMED_S)
+        self._streaming = asyncio.get_running_loop().create_task(self._stream())
+        return self.start_lead_s()
 
     def start_lead_s(self) -> float:
         """From arming to T: at least every drone's spool-up and half a second."""
@@ -461,7 +491,12 @@ class Fleet:
             self._keeping = None
 
     async def stream(self) -> None:
-        """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points."""
+        """The show: setpoints at ``rate_hz`` on the show clock, LEDs at change points; until it
+        ends (the stream ``start`` began, or one of its own after ``recover``)."""
+        task, self._streaming = self._streaming, None
+        await (task if task is not None else self._stream())
+
+    async def _stream(self) -> None:
         # What exists now (modules, show, sessions) lives through the show: a full collection
         # walking it stalled a 50-drone loop by 0.2 s on a busy machine. While streaming, only
         # newer objects are collected.
@@ -487,6 +522,7 @@ class Fleet:
         settle_until = None
         while not self._abort.is_set():
             now = self.clock.now()
+            self.ticks.tick(now)
             t = max(0.0, now - self.t0)
             if self.leg.ended(t):
                 # The plan is on the ground: hold its last setpoint until every drone heard from

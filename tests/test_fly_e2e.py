@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import SHOWS
 
+from fleet import stream_rate
 from fleet.bubbles import HARD_CLEARANCE_M
 from fleet.lights import colour_summary, max_per_second
 from fleet.networks import DroneId
@@ -17,6 +18,7 @@ from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
+from fleet.stream_rate import StreamTooSlow
 from planner.lights import LightProgram
 from planner.sampling import min_spacing
 from planner.show import plan_show
@@ -653,3 +655,25 @@ def test_a_battery_that_will_not_last_the_show_is_seen_from_its_own_use(digits):
     assert fleet._battery_short(frugal, 12.0) == ""
     assert fleet._battery_short(thirsty, 8.0) == ""  # too soon to judge
     assert "needs" in fleet._battery_short(thirsty, 12.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [None, 2])
+def test_a_machine_too_slow_for_its_fleet_is_found_before_takeoff_and_nothing_flies(digits, monkeypatch, workers):
+    """The stream's rate is measured while the drones spool up on their first setpoint; short of
+    the floor (here made unreachable: ten times the asked rate), nothing takes off, everyone is
+    disarmed where it stands, and the refusal says what was measured and what to change."""
+    monkeypatch.setattr(stream_rate, "RATE_FLOOR", 10.0)
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        with pytest.raises(StreamTooSlow) as info:
+            await fleet.start()
+        await asyncio.sleep(1.0)
+        return str(info.value)
+
+    message, sim = run(digits, body, workers=workers)
+    assert "setpoints a second to each of its 16 drones before takeoff, of the 20 asked" in message
+    assert "--workers" in message and "--rate" in message and "--time-scale" in message
+    assert not sim.dyn.armed.any()
+    assert max(-row.pos_ned_m[2] for v in sim.vehicles for row in v.log) < 0.1  # nothing left the ground
