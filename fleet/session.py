@@ -37,6 +37,9 @@ SETPOINT_JSON = (
     '{{"time_boot_ms":0,"target_system":{},"target_component":1,"coordinate_frame":1,"type_mask":2048,'
     '"x":{},"y":{},"z":{},"vx":{},"vy":{},"vz":{},"afx":{},"afy":{},"afz":{},"yaw":{},"yaw_rate":0}}'
 )
+#: Parameter and fence exchanges: tries, and the pause before the first retry (doubling after).
+EXCHANGE_TRIES = 4
+EXCHANGE_BACKOFF_S = 0.5
 #: Output samples kept per drone (ACTUATOR_OUTPUT_STATUS): an hour at 10 Hz.
 OUTPUT_SAMPLES = 36_000
 #: PX4's GF_ACTION for each fence action a show may name (planner.geofence.FENCE_ACTIONS).
@@ -63,6 +66,30 @@ SHOW_RATES_HZ = {
     "in_air": 1.0,
     "battery": 1.0,
 }
+
+
+class Patient:
+    """A MAVSDK plugin whose calls are tried again when they time out: a parameter or fence
+    exchange is a few request-reply rounds over a link that a fleet's preflight loads all at once
+    (1,008 simulated drones on 2 cores: one exchange in ten timed out once). Other errors, and a
+    last timeout, are raised as MAVSDK raised them."""
+
+    def __init__(self, plugin, error: type[Exception], tries: int = EXCHANGE_TRIES) -> None:
+        self.plugin, self._error, self._tries = plugin, error, tries
+
+    def __getattr__(self, name: str):
+        call = getattr(self.plugin, name)
+
+        async def patiently(*args):
+            for attempt in range(self._tries):
+                try:
+                    return await call(*args)
+                except self._error as e:
+                    if e.result.name != "TIMEOUT" or attempt == self._tries - 1:
+                        raise
+                await asyncio.sleep(EXCHANGE_BACKOFF_S * 2**attempt)
+
+        return patiently
 
 
 def native_plugin(async_plugin):
@@ -110,7 +137,8 @@ class Session:
         self.system, self.mav_sysid, self.network = system, mav_sysid, network
         self.sysid = DroneId(network, mav_sysid).number
         self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
-        self.offboard, self.param, self.direct = OffboardAsync(system), ParamAsync(system), MavlinkDirectAsync(system)
+        self.offboard, self.direct = OffboardAsync(system), MavlinkDirectAsync(system)
+        self.param = Patient(ParamAsync(system), ParamError)
         # Called in place from the streaming loop and MAVSDK's thread (see native_plugin).
         self._tel_now, self._offboard_now = native_plugin(self.tel), native_plugin(self.offboard)
         self._direct_now = native_plugin(self.direct)
@@ -226,7 +254,7 @@ class Session:
             [],
         )
         try:
-            await GeofenceAsync(self.system).upload_geofence(fence)
+            await Patient(GeofenceAsync(self.system), GeofenceError).upload_geofence(fence)
         except GeofenceError as e:
             return [f"the geofence upload failed ({e.result.name})"]
         problems = []
@@ -322,12 +350,12 @@ class Session:
     async def _output_range(self, channel: LightChannel) -> tuple[np.ndarray, np.ndarray]:
         """The light outputs' MIN and MAX (µs). A driver without them (SITL's simulated outputs,
         fixed at PWM_RANGE_US) is found out by its first output alone: each missing parameter
-        costs MAVSDK's retries."""
+        costs MAVSDK's retries (and only MAVSDK's: a missing parameter is a timeout too)."""
         lo, hi = [], []
         for o in channel.outputs:
             try:
-                lo.append(float(await self.param.get_param_int(f"{channel.driver}_MIN{o}")))
-                hi.append(float(await self.param.get_param_int(f"{channel.driver}_MAX{o}")))
+                lo.append(float(await self.param.plugin.get_param_int(f"{channel.driver}_MIN{o}")))
+                hi.append(float(await self.param.plugin.get_param_int(f"{channel.driver}_MAX{o}")))
             except ParamError:
                 return np.full(3, PWM_RANGE_US[0]), np.full(3, PWM_RANGE_US[1])
         return np.array(lo), np.array(hi)

@@ -29,6 +29,7 @@ from fleet.show_runner import (
     check_show,
     light_test_note,
     match_slots,
+    refusal,
 )
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
@@ -213,7 +214,7 @@ class ShardedFleet:
         )
         self.record.slot_of_drone = {sysids[g]: j for g, j in slot_of.items()}
         if problems + more:
-            raise PreflightError("preflight failed: " + "; ".join(problems + more))
+            raise refusal(problems + more)
 
     async def start(self) -> None:
         """Every worker arms its drones and holds them on the first setpoint while they spool up,

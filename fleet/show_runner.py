@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import re
 import time
 import traceback
 import warnings
@@ -28,7 +29,7 @@ from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
-from fleet.networks import why_missing
+from fleet.networks import number_ranges, why_missing
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
@@ -88,6 +89,20 @@ def check_show(show: Show, connected: int) -> None:
         raise PreflightError(f"show {show.name!r} does not pass its certificate; run dls check on it")
     if connected < show.drones:
         raise PreflightError(f"the show needs {show.drones} drones, {connected} are connected")
+
+
+def refusal(problems: list[str]) -> PreflightError:
+    """Preflight's one line for any number of problems: one shared by several drones is said
+    once, with the drones as runs ("... (TIMEOUT): drones 49 to 58, 1009 to 1020")."""
+    drones: dict[str, list[int]] = {}
+    for p in problems:
+        m = re.fullmatch(r"drone (\d+): (.*)", p, flags=re.S)
+        drones.setdefault(m[2] if m else p, []).extend([int(m[1])] if m else [])
+    parts = [
+        what if not ids else f"drone {ids[0]}: {what}" if len(ids) == 1 else f"{what}: drones {number_ranges(ids)}"
+        for what, ids in drones.items()
+    ]
+    return PreflightError("preflight failed: " + "; ".join(parts))
 
 
 def check_light_test(sysids: list[int] | None, known: set[int]) -> None:
@@ -338,7 +353,7 @@ class Fleet:
         slots, more = match_slots(here, self.show.slots_m, [s.sysid for s in self.sessions])
         self.take_slots(slots, origins)
         if problems + more:
-            raise PreflightError("preflight failed: " + "; ".join(problems + more))
+            raise refusal(problems + more)
 
     async def check_drones(self) -> tuple[list[str], np.ndarray, np.ndarray]:
         """Each drone armable with GPS and home, show parameters set, battery enough: the problems

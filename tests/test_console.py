@@ -18,7 +18,7 @@ from fleet.protocol import PhaseChange, Status
 from fleet.service import FleetService
 from fleet.show_runner import DroneState, Fleet
 from gcs.console.app import ConsoleApp
-from gcs.console.inventory import InventoryTable
+from gcs.console.inventory import InventoryTable, cells
 from gcs.console.model import ConsoleModel, parse_ids
 from planner import showfile
 from planner.show import plan_show
@@ -71,6 +71,12 @@ def test_problems_come_first_and_name_what_is_wrong():
     model.status = Status("flying", "Show", 6, 30.0, 60.0, 0, 1, motion="abort")
     assert model.clock_line().startswith("Show · ABORT · T+30.0/60 s")
     assert "drone 4" in model.question("kill", 4) and "falls" in model.question("kill", 4)
+
+
+def test_the_inventory_shows_each_drones_network_and_system_id_beside_its_number():
+    model = ConsoleModel()
+    model.update(Status("flying", "Show", 2, 1.0, 60.0, 0, 1), [_state(7, 0), _state(1005, 1)])
+    assert [cells(r)[:2] for r in model.rows] == [("7", "0:7"), ("1005", "1:5")]
 
 
 def test_alerts_replayed_on_re_attach_are_not_doubled_and_can_be_acknowledged():

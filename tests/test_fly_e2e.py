@@ -365,6 +365,18 @@ def test_ground_setup_names_a_drone_without_a_home_and_matches_the_rest():
     assert match_slots(far, slots, [11, 12, 13, 14])[1][-1].startswith("drone 14: 4.0 m from the nearest free slot 1")
 
 
+def test_a_preflight_refusal_says_a_problem_shared_by_many_drones_once_with_the_drones_as_runs():
+    from fleet.show_runner import refusal
+
+    timeout = "MPC_XY_VEL_MAX could not be read or set (TIMEOUT)"
+    problems = [f"drone {n}: {timeout}" for n in [*range(49, 59), 1009, 1010]]
+    problems += ["drone 3: battery 20 % is below 60 %", "the show needs 16 drones, 12 are connected"]
+    assert str(refusal(problems)) == (
+        f"preflight failed: {timeout}: drones 49 to 58, 1009 to 1010; drone 3: battery 20 % is below 60 %; "
+        "the show needs 16 drones, 12 are connected"
+    )
+
+
 def _ground_spacing(sim) -> float:
     from scipy.spatial.distance import pdist
 

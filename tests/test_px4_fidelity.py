@@ -135,8 +135,8 @@ def test_preflight_refuses_a_show_faster_than_the_fleet_allows_naming_drone_and_
     with pytest.raises(PreflightError) as info:
         fly(ring, envelope=Envelope(z_vel_down_mps=2.0))
     message = str(info.value)
-    assert "drone 1: MPC_Z_VEL_MAX_DN must be at least 3 for limits.v_z_mps 2.5" in message
-    assert "drone 4:" in message and "lower limits.v_z_mps" in message
+    assert "MPC_Z_VEL_MAX_DN must be at least 3 for limits.v_z_mps 2.5" in message  # said once for all four
+    assert ": drones 1 to 4" in message and "lower limits.v_z_mps" in message
 
 
 def test_homes_are_rounded_as_px4_sitls_float32_home_parameters():

@@ -7,9 +7,10 @@ import math
 from rich.text import Text
 from textual.widgets import DataTable
 
+from fleet.networks import DroneId
 from gcs.console.model import Row
 
-COLUMNS = ("id", "role", "mode", "armed", "batt %", "GPS", "link s", "err m", "LED", "problem")
+COLUMNS = ("id", "net:id", "role", "mode", "armed", "batt %", "GPS", "link s", "err m", "LED", "problem")
 
 
 def _number(value: float, digits: int) -> str:
@@ -17,9 +18,12 @@ def _number(value: float, digits: int) -> str:
 
 
 def cells(row: Row) -> tuple:
+    """The row's cells; ``net:id`` is the drone's MAVLink network and system id (fleet/networks.py)."""
     r, g, b = row.led_rgb
+    wire = DroneId.of(row.sysid)
     return (
         str(row.sysid),
+        f"{wire.network}:{wire.sysid}",
         row.role,
         row.mode,
         "yes" if row.armed else "no",
