@@ -17,6 +17,7 @@ import multiprocessing
 import numpy as np
 
 from fleet import ways_out
+from fleet.alerts import Alert
 from fleet.clock import Leg, ShowClock
 from fleet.lights import Lights
 from fleet.show_runner import (
@@ -30,10 +31,12 @@ from fleet.show_runner import (
     light_test_note,
     match_slots,
     refusal,
+    spare_ready,
 )
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
+from planner.insertion import choose_spares
 from planner.show import Show
 
 #: Sessions per worker process. MAVSDK 4 broadcasts each system's PING on every connection of
@@ -154,9 +157,16 @@ class ShardedFleet:
         self.leg = Leg(show.trajectory)  # the coordinator plans every change of leg; workers fly it
         self.record = FlightRecord()
         self._states: dict[int, list[DroneState]] = {}
-        self._alerts: dict[int, list[str]] = {}
+        self._alerts: dict[int, list[Alert]] = {}
+        self._own_alerts: list[Alert] = []  # this process's (the spares it chose), beside the workers'
         self._streaming: set[int] = set()
         self._ended = asyncio.Event()
+        self.auto_swap = True  # a hole in any worker's slots gets a spare from any worker
+        self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
+        self._swapping = asyncio.Lock()
+        self._pending: dict[int, int] = {}  # slot -> the spare sent to it, until a snapshot shows it there
+        self._told: set[int] = set()  # holes the operator has been told stay empty
+        self._refilling: asyncio.Task | None = None
 
     @property
     def t0(self) -> float | None:
@@ -167,7 +177,11 @@ class ShardedFleet:
         states, alerts, streaming = payload
         self._states[k] = states
         self._alerts[k] = alerts
-        self.record.alerts = [a for w in sorted(self._alerts) for a in self._alerts[w]]  # live, as in Fleet
+        # Live, as in Fleet: every worker's and this process's, in the order they were raised.
+        everyone = [a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts
+        self.record.alerts = sorted(everyone, key=lambda a: -1.0 if a.t_s is None else a.t_s)
+        if streaming and self._holes() and (self._refilling is None or self._refilling.done()):
+            self._refilling = asyncio.get_running_loop().create_task(self.refill())
         if not streaming:
             self._streaming.discard(k)
             if not self._streaming:
@@ -205,12 +219,11 @@ class ShardedFleet:
         origins = np.vstack([o for _, _, o in checks])
         slot_of, more = match_slots(here, self.show.slots_m, sysids)
         offset = np.cumsum([0] + [len(ids) for ids in self.sysids])
+        parts = [{g - a: j for g, j in slot_of.items() if a <= g < b} for a, b in zip(offset[:-1], offset[1:])]
+        spares_before = np.cumsum([0] + [len(ids) - len(part) for ids, part in zip(self.sysids, parts)])
         await self._all(
             "slots",
-            *[
-                ({g - a: j for g, j in slot_of.items() if a <= g < b}, origins[a:b])
-                for a, b in zip(offset[:-1], offset[1:])
-            ],
+            *[(part, origins[a:b], int(n)) for part, a, b, n in zip(parts, offset[:-1], offset[1:], spares_before)],
         )
         self.record.slot_of_drone = {sysids[g]: j for g, j in slot_of.items()}
         if problems + more:
@@ -275,10 +288,13 @@ class ShardedFleet:
                 self.record.events.append(
                     f"t={t:.1f} s land {sysid}: called off by the abort; it comes down with everyone"
                 )
-        slots = sorted(s.slot for s in self.snapshot() if s.slot is not None and s.slot not in on_clock)
+        # As Fleet's: drones whose link is lost, and those held off their plan, are obstacles.
+        states = self.snapshot()
+        slots = sorted(s.slot for s in states if s.slot is not None and s.slot not in on_clock and s.role != "lost")
+        lost_m = np.array([s.pos_show_m for s in states if s.role in ("lost", "held")]).reshape(-1, 3)
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, None, exiting_m
+                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m
             )
         except SeparationError as exc:
             self.record.events.append(f"t={t:.1f} s abort: no certified way down ({exc}); holding on the plan")
@@ -315,8 +331,64 @@ class ShardedFleet:
         await self._worker_of(sysid).request("land_one", sysid)
 
     async def swap(self, sysid: int) -> bool:
-        """The drone leaves on its way out; spares do not take over in a sharded fleet yet."""
+        """As ``Fleet.swap``: the drone leaves on its way out (a lost one's slot is taken over at
+        once) and a spare from any worker takes its slot. False if it cannot leave."""
+        state = next((s for s in self.snapshot() if s.sysid == sysid), None)
+        if state is not None and state.slot is not None:
+            self._wanted.add(state.slot)
+        if state is not None and state.role == "lost":
+            await self.refill()
+            return True
         return await self._worker_of(sysid).request("land_one", sysid) is not False
+
+    def _holes(self) -> list[int]:
+        """Show slots nobody flies in good standing (as ``Fleet._holes``, from the merged
+        snapshot), that a spare should take and none is on its way to."""
+        if len(self._states) < len(self.workers):
+            return []  # until every worker has said where its drones are, no slot looks empty
+        states = self.snapshot()
+        for j, sysid in list(self._pending.items()):  # a spare sent is on its way until its worker says so
+            if any(s.sysid == sysid and (s.slot == j or s.role == "out") for s in states):
+                del self._pending[j]
+        flown = {s.slot for s in states if s.slot is not None and s.role != "lost"} | set(self._pending)
+        return [j for j in range(self.show.drones) if j not in flown and (self.auto_swap or j in self._wanted)]
+
+    async def refill(self) -> int:
+        """As ``Fleet.refill``, over every worker: the holes and the idle spares from the merged
+        snapshot, the optimal choice of spares here, and each way in planned and flown by the
+        spare's own worker, certified against everyone's plan and every worker's ways out and in
+        and columns of drones out of control. Returns how many spares were sent."""
+        async with self._swapping:
+            if self.t0 is None or self.leg.kind != "show":
+                return 0
+            t = self.clock.elapsed()
+            tau, rate, _ = self.leg.state(t)
+            holes = self._holes()
+            if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
+                return 0
+            sent = set(self._pending.values())
+            idle = [s for s in self.snapshot() if s.sysid not in sent and spare_ready(s)]
+            spots = np.array([s.pos_show_m for s in idle]).reshape(-1, 3)
+            choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
+            for j in holes:
+                if j not in choice:
+                    self._tell_hole(t, j, "no spare left")
+            count = 0
+            for j, r in sorted(choice.items()):
+                keepouts = await self._all("keepouts")  # asked again for each: the last spare's way is one
+                ways = tuple(w for found, _ in keepouts for w in found)
+                columns = np.vstack([c for _, c in keepouts]).reshape(-1, 3)
+                if await self._worker_of(idle[r].sysid).request("send_spare", idle[r].sysid, j, t, (ways, columns)):
+                    self._pending[j] = idle[r].sysid
+                    self._told.discard(j)
+                    await self._all("give_up_slot", *[(j,)] * len(self.workers))  # the hole's lost drone, if any
+                    count += 1
+            return count
+
+    def _tell_hole(self, t: float, slot: int, why: str) -> None:
+        if slot not in self._told:
+            self._told.add(slot)
+            self._own_alerts.append(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
 
     async def kill_one(self, sysid: int, confirm: bool = False) -> None:
         if not confirm:
@@ -367,8 +439,7 @@ class _Serve:
     ) -> None:
         self.conn = conn
         self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls), time_scale)
-        # Spares join only within one Fleet for now: the coordinator's way down plans from the
-        # show's slots, and would not know where a spare on its way in stands.
+        # The coordinator chooses the spares, from every worker's (ShardedFleet.refill).
         self.fleet.auto_swap = False
         self.streaming: asyncio.Task | None = None
 
@@ -417,8 +488,17 @@ class _Serve:
     async def do_check(self):
         return await self.fleet.check_drones()
 
-    async def do_slots(self, slot_of: dict[int, int], origins: np.ndarray) -> None:
-        self.fleet.take_slots(slot_of, origins)
+    async def do_slots(self, slot_of: dict[int, int], origins: np.ndarray, spare_row0: int) -> None:
+        self.fleet.take_slots(slot_of, origins, spare_row0)
+
+    async def do_keepouts(self):
+        return self.fleet.keepouts()
+
+    async def do_send_spare(self, sysid: int, slot: int, t: float, elsewhere) -> bool:
+        return await self.fleet.send_spare(self.fleet._index(sysid), slot, t, elsewhere)
+
+    async def do_give_up_slot(self, slot: int) -> None:
+        self.fleet.give_up_slot(slot)
 
     async def do_arm(self) -> float:
         lead = await self.fleet.hold_first()  # streaming from now on, until the coordinator names T (do_go)

@@ -58,6 +58,10 @@ START_LEAD_S = 2.0
 UNTIL_NAMED_S = 3600.0
 #: From naming T to T: time for every worker process to hear it.
 GO_LEAD_S = 0.5
+#: Links per MAVSDK instance. MAVSDK 4 sends each of its systems' PINGs "to all" on every link
+#: of its instance, so n links cost n^2/5 messages a second whatever the time scale (500 for a
+#: worker's 50, and as many replies): instances of 10 links cut that fivefold.
+LINKS_PER_MAVSDK = 10
 #: Seconds between repeats of the first setpoints while a fleet arms (PX4 wants them within 0.5 s).
 KEEP_FIRST_S = 0.1
 #: The light test's colours and how long each shows.
@@ -103,6 +107,16 @@ def refusal(problems: list[str]) -> PreflightError:
         for what, ids in drones.items()
     ]
     return PreflightError("preflight failed: " + "; ".join(parts))
+
+
+def spare_ready(state: DroneState) -> bool:
+    """A spare standing by (not spent or out), heard from, on the ground, with a battery for a show."""
+    return (
+        state.role == "spare"
+        and state.link_age_s <= LINK_ALERT_S
+        and state.pos_show_m[2] < AIRBORNE_M
+        and state.battery_pct >= MIN_BATTERY_PCT
+    )
 
 
 def check_light_test(sysids: list[int] | None, known: set[int]) -> None:
@@ -284,7 +298,7 @@ class Fleet:
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
-        self.mavsdks: dict[int, Mavsdk] = {}  # network -> its MAVSDK instance
+        self.mavsdks: list[Mavsdk] = []  # one per LINKS_PER_MAVSDK links of a network
         self.lost: dict[int, float] = {}  # sysid -> show time its link was lost
         self.deviating: set[int] = set()
         self.low_battery: set[int] = set()
@@ -313,33 +327,48 @@ class Fleet:
     # --- connection and preflight -------------------------------------------------------------
 
     async def connect(self, timeout_s: float = 20.0) -> None:
-        """One MAVSDK instance per network (MAVSDK takes two systems with one id for one drone),
-        every link added; then a session per drone, in the order of their show numbers."""
+        """A MAVSDK instance for each LINKS_PER_MAVSDK links of a network, every link added; then
+        a session per drone, in the order of their show numbers. Two drones answering with one
+        system id on a network are refused, naming their links."""
         loop = asyncio.get_running_loop()
         loop.set_default_executor(ThreadPoolExecutor(max_workers=max(32, 4 * len(self.urls))))
         groups: dict[int, list[str]] = {}
         for url, network in zip(self.urls, self.networks):
             groups.setdefault(network, []).append(url)
-        for network, urls in groups.items():
-            self.mavsdks[network] = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        chunks = [
+            (n, urls[i : i + LINKS_PER_MAVSDK])
+            for n, urls in groups.items()
+            for i in range(0, len(urls), LINKS_PER_MAVSDK)
+        ]
+        for _, urls in chunks:
+            mavsdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+            self.mavsdks.append(mavsdk)
             for url in urls:
-                await self.mavsdks[network].add_any_connection(url)
+                await mavsdk.add_any_connection(url)
         end = time.monotonic() + timeout_s
-        found = {}
+        found = []
         while time.monotonic() < end:
-            found = {network: await m.get_systems() for network, m in self.mavsdks.items()}
-            if all(len(found[n]) >= len(urls) for n, urls in groups.items()):
+            found = [await m.get_systems() for m in self.mavsdks]
+            if all(len(systems) >= len(urls) for systems, (_, urls) in zip(found, chunks)):
                 break
             await asyncio.sleep(0.2)
-        short = [n for n, urls in groups.items() if len(found.get(n, ())) < len(urls)]
+        found = found or [[] for _ in chunks]
+        ids = [[await s.get_system_id() for s in systems] for systems in found]
+        heard: dict[int, set[int]] = {n: set() for n in groups}  # distinct ids per network
+        for sysids, (n, _) in zip(ids, chunks):
+            heard[n] |= set(sysids)
+        # Fewer than links: MAVSDK took two drones with one id for one within an instance, or
+        # two instances each heard one of them, or a link is silent.
+        short = [n for n, urls in groups.items() if len(heard[n]) < len(urls)]
         if short:
             await self.close()  # frees the ports, so that what arrives on them can be heard
             n = short[0]
-            why = await loop.run_in_executor(None, why_missing, n, groups[n], len(found.get(n, ())), timeout_s)
+            answered = len(heard[n])
+            why = await loop.run_in_executor(None, why_missing, n, groups[n], answered, timeout_s)
             raise PreflightError(why)
-        sessions = []
-        for network, systems in found.items():
-            sessions += [Session(s, await s.get_system_id(), network) for s in systems]
+        sessions = [
+            Session(s, i, n) for systems, sysids, (n, _) in zip(found, ids, chunks) for s, i in zip(systems, sysids)
+        ]
         self.sessions = sorted(sessions, key=lambda s: s.sysid)
         for s in self.sessions:
             s.time_scale = self.clock.scale
@@ -411,13 +440,15 @@ class Fleet:
         local = latlon_to_local(latlon, f.origin_lat_deg, f.origin_lon_deg, f.heading_deg)
         return np.column_stack([local.reshape(-1, 2), np.zeros(len(latlon))])
 
-    def take_slots(self, slot_of: dict[int, int], origins: np.ndarray) -> None:
+    def take_slots(self, slot_of: dict[int, int], origins: np.ndarray, spare_row0: int = 0) -> None:
         """Fly session k from show slot ``slot_of[k]``; ``origins[k]``: its local frame's origin.
-        The others are spares: each gets a row in the record after the show's slots."""
+        The others are spares: each gets a row in the record after the show's slots (from row
+        ``show.drones + spare_row0``: a worker's spares after those of the workers before it)."""
         self.slot = dict(slot_of)
         self.origin_show_m = {k: origins[k] for k in range(len(origins))}
         self.spares = [k for k in range(len(origins)) if k not in slot_of]
-        self.row = {**self.slot, **{k: self.show.drones + n for n, k in enumerate(self.spares)}}
+        first = self.show.drones + spare_row0
+        self.row = {**self.slot, **{k: first + n for n, k in enumerate(self.spares)}}
         self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.row.items()}
 
     # --- flying ---------------------------------------------------------------------------------
@@ -1191,16 +1222,7 @@ class Fleet:
 
     def _idle_spares(self) -> list[int]:
         """Spares standing by, heard from, on the ground, with a battery for a show."""
-        return [
-            k
-            for k in self.spares
-            if k not in self.slot
-            and k not in self.held
-            and k not in self._spent
-            and self.sessions[k].link_age_s() <= LINK_ALERT_S
-            and -self.sessions[k].telemetry.pos_ned_m[2] < AIRBORNE_M
-            and self.sessions[k].telemetry.battery_pct >= MIN_BATTERY_PCT
-        ]
+        return [k for k, state in enumerate(self.snapshot()) if k in self.spares and spare_ready(state)]
 
     async def swap(self, sysid: int) -> bool:
         """The operator's swap (also with ``--no-auto-swap``): the drone leaves on its certified
@@ -1236,24 +1258,39 @@ class Fleet:
                     self._tell_hole(t, j, "no spare left")
             sent = 0
             for j, r in sorted(choice.items()):
-                sent += await self._send_spare(idle[r], spots[r], j, t)
+                sent += await self.send_spare(idle[r], j, t)
             return sent
 
-    async def _send_spare(self, k: int, spot_m: np.ndarray, slot: int, t: float) -> bool:
-        s, limits = self.sessions[k], self.show.limits
+    def keepouts(self) -> tuple[tuple[Way, ...], np.ndarray]:
+        """What a spare's way in must keep clear of besides the show's plan: the ways out and in
+        on show time, and the columns of drones out of control (held off their plan, or lost)."""
+        lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
+        columns = np.array([*self.held.values(), *self._last_seen_m(lost)]).reshape(-1, 3)
+        return tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0), columns
+
+    def give_up_slot(self, slot: int) -> None:
+        """A spare takes ``slot`` over: its lost drone is out of the show, its column kept clear."""
+        for q in [q for q, j in self.slot.items() if j == slot and self.sessions[q].sysid in self.lost]:
+            self.held[q] = self._last_seen_m([q])[0]
+            self.slot.pop(q)
+
+    async def send_spare(self, k: int, slot: int, t: float, elsewhere: tuple | None = None) -> bool:
+        """Plan spare ``k``'s way in to ``slot`` from where it stands and fly it; ``elsewhere``:
+        the keepouts of other GCS workers' drones (``keepouts``). False if it is not sent (the
+        hole's alert says why)."""
+        s, limits, spot_m = self.sessions[k], self.show.limits, self._last_seen_m([k])[0]
         tau = self.leg.state(t)[0]
         lead = max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
-        lost_here = [q for q, j in self.slot.items() if j == slot]  # the hole's lost drone, if any
-        lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
-        columns = [*self.held.values(), *self._last_seen_m(lost)]
-        ways = tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0)
+        ways, columns = self.keepouts()
+        if elsewhere is not None:
+            ways, columns = ways + tuple(elsewhere[0]), np.vstack([columns, elsewhere[1]])
         others = np.array([j for j in range(self.show.drones) if j != slot])
         speed = limits.top_speed_mps
         args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
         started = time.perf_counter()
         try:
             ins = await asyncio.get_running_loop().run_in_executor(
-                None, partial(plan_insertion, *args, ways=ways, columns_m=np.array(columns).reshape(-1, 3))
+                None, partial(plan_insertion, *args, ways=ways, columns_m=columns)
             )
         except SeparationError as exc:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
@@ -1262,9 +1299,7 @@ class Fleet:
         if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - s.spoolup_s - 0.5:
             self._tell_hole(t, slot, f"spare {s.sysid}: the show moved on while its way in was planned")
             return False
-        for q in lost_here:  # the lost drone is out of the show: its column is kept clear from now on
-            self.held[q] = self._last_seen_m([q])[0]
-            self.slot.pop(q)
+        self.give_up_slot(slot)
         waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
         leg = self.leg
         self.ways[k] = Leg(
@@ -1363,8 +1398,8 @@ class Fleet:
             task.cancel()
         for s in self.sessions:
             s.stop_telemetry()
-        for mavsdk in self.mavsdks.values():
+        for mavsdk in self.mavsdks:
             done = mavsdk.destroy()
             if asyncio.iscoroutine(done):
                 await done
-        self.mavsdks = {}
+        self.mavsdks = []

@@ -610,11 +610,13 @@ def test_an_abort_with_nobody_left_on_the_plan_says_so_and_a_failed_safety_task_
 
 
 @pytest.mark.slow
-def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_whole_again(digits):
+@pytest.mark.parametrize("workers", [None, 2])
+def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_whole_again(digits, workers):
     """Two spares stand beside the grid. A motor fails in the first hold; the drone falls out of
     its bubble and is held (its column is clear: it comes down), the nearest spare is sent on a
     certified way in, joins the hole's path and takes its lights, and at the next hold every
-    slot is flown again."""
+    slot is flown again. With two GCS workers the failing drone is the first's (drones 1-9) and
+    the spares the second's (10-18): chosen, planned and flown across them."""
 
     async def body(fleet, sim):
         await fleet.preflight()
@@ -626,7 +628,7 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
         await fleet.finish()
         return fleet.record
 
-    record, sim = run(digits, body, spares=2)
+    record, sim = run(digits, body, workers=workers, spares=2)
     sent = [a for a in record.alerts if a.kind == "spare_sent"]
     joined = [a for a in record.alerts if a.kind == "spare_joined"]
     assert ("bubble_left", 1) in [(a.kind, a.sysid) for a in record.alerts], record.alerts

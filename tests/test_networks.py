@@ -11,7 +11,7 @@ from conftest import SHOWS
 from fleet.networks import DroneId, expand_urls, number_ranges, sim_ids
 from fleet.ports import free_port_block, listen_urls
 from fleet.shards import shard_links
-from fleet.show_runner import Fleet, PreflightError
+from fleet.show_runner import LINKS_PER_MAVSDK, Fleet, PreflightError
 from fleet.sim.px4 import SimFleet
 from fleet.simulated import fleet_for_show
 from planner.show import plan_show
@@ -71,13 +71,16 @@ def _refusal(sim: SimFleet, urls: list[str], timeout_s: float, networks=None) ->
         sim.stop()
 
 
-def test_two_drones_with_one_id_on_a_network_are_refused_naming_both():
-    base = free_port_block(3)
-    urls = listen_urls(base, 3)
-    message = _refusal(SimFleet(3, remote_ports=[base, base + 1, base + 2], sysids=[1, 2, 2]), urls, 3.0)
+@pytest.mark.parametrize("links", [3, LINKS_PER_MAVSDK + 1])
+def test_two_drones_with_one_id_on_a_network_are_refused_naming_both(links):
+    """Within one MAVSDK instance (it takes them for one drone) and across two (each hears one)."""
+    base = free_port_block(links)
+    urls = listen_urls(base, links)
+    sysids = [*range(1, links), links - 1]  # the last two share an id
+    message = _refusal(SimFleet(links, remote_ports=[base + i for i in range(links)], sysids=sysids), urls, 3.0)
     assert message == (
-        f"{urls[1]} and {urls[2]} both carry system id 2; give each drone of a network its own MAV_SYS_ID, "
-        "or put them on different networks"
+        f"{urls[-2]} and {urls[-1]} both carry system id {links - 1}; give each drone of a network its own "
+        "MAV_SYS_ID, or put them on different networks"
     )
 
 
