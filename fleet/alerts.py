@@ -21,6 +21,7 @@ SEVERITY = {
     "spare_joined": "warning",
     "hole_open": "critical",
     "abort_blocked": "critical",
+    "worker_lost": "critical",
 }
 
 

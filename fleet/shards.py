@@ -1,18 +1,20 @@
 """A fleet too big for one process: its MAVSDK sessions sharded over worker processes.
 
-Each worker runs an ordinary ``Fleet`` over its share of the links (its own MAVSDK instance,
+Each worker runs an ordinary ``Fleet`` over its share of the links (its own MAVSDK instances,
 asyncio loop and streaming loop); this process keeps what must be global: the ground setup (one
 optimal assignment of every drone to the show's slots), the synchronised start (one instant T on
 CLOCK_MONOTONIC, which every process on the machine reads alike), the fleet snapshot and alerts,
-and the emergency commands, which it forwards. ``ShardedFleet`` has the ``Fleet`` interface, so
-the GCS and scripts use either.
+the choice of spares for holes in any worker's slots, and the emergency commands, which it
+forwards. ``ShardedFleet`` has the ``Fleet`` interface, so the GCS and scripts use either.
 """
 
 from __future__ import annotations
 
 import asyncio
+import faulthandler
 import logging
 import multiprocessing
+from dataclasses import replace
 
 import numpy as np
 
@@ -20,6 +22,7 @@ from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.clock import Leg, ShowClock
 from fleet.lights import Lights
+from fleet.networks import number_ranges
 from fleet.show_runner import (
     GO_LEAD_S,
     DroneState,
@@ -50,7 +53,9 @@ SESSIONS_PER_WORKER = 50
 STATE_PERIOD_S = 0.5
 
 
-#: A worker's show clock starts this far ahead until the coordinator names the one start instant.
+def in_order(alerts: list[Alert]) -> list[Alert]:
+    """Alerts from several processes in the order they were raised (those without a show time first)."""
+    return sorted(alerts, key=lambda a: -1.0 if a.t_s is None else a.t_s)
 
 
 def shard(items: list, count: int) -> list[list]:
@@ -105,6 +110,7 @@ class _Worker:
                 kind, payload = await loop.run_in_executor(None, self.conn.recv)
             except (EOFError, OSError):
                 await self.replies.put(("error", "the worker process ended"))
+                self.on_state(self, None)
                 return
             if kind == "state":
                 self.on_state(self, payload)
@@ -167,19 +173,30 @@ class ShardedFleet:
         self._pending: dict[int, int] = {}  # slot -> the spare sent to it, until a snapshot shows it there
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._refilling: asyncio.Task | None = None
+        self._dead: set[int] = set()  # workers whose process ended
 
     @property
     def t0(self) -> float | None:
         return self.clock.t0
 
     def _on_state(self, worker: _Worker, payload) -> None:
+        """A worker's state pushed while it streams; None when its process ended."""
         k = self.workers.index(worker)
+        if payload is None:
+            # Its drones get no more setpoints (PX4's offboard-loss failsafe holds them where they
+            # are): lost to this process, obstacles to an abort, and no spare is sent while one
+            # cannot be certified against their ways.
+            self._dead.add(k)
+            payload = ([replace(s, role="lost") for s in self._states.get(k, [])], self._alerts.get(k, []), False)
+            if k in self._streaming:
+                t = self.clock.elapsed() if self.t0 is not None else None
+                detail = f"the GCS worker for drones {number_ranges(self.sysids[k])} ended; they hold on PX4's failsafe"
+                self._own_alerts.append(Alert("worker_lost", detail, t))
         states, alerts, streaming = payload
         self._states[k] = states
         self._alerts[k] = alerts
         # Live, as in Fleet: every worker's and this process's, in the order they were raised.
-        everyone = [a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts
-        self.record.alerts = sorted(everyone, key=lambda a: -1.0 if a.t_s is None else a.t_s)
+        self.record.alerts = in_order([a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts)
         if streaming and self._holes() and (self._refilling is None or self._refilling.done()):
             self._refilling = asyncio.get_running_loop().create_task(self.refill())
         if not streaming:
@@ -188,8 +205,13 @@ class ShardedFleet:
                 self._ended.set()
 
     async def _all(self, command: str, *per_worker_args, timeout_s: float = 120.0):
+        """``command`` to every worker still running, in order; their replies."""
         args = per_worker_args or [()] * len(self.workers)
-        return await asyncio.gather(*(w.request(command, *a, timeout_s=timeout_s) for w, a in zip(self.workers, args)))
+        live = [(w, a) for k, (w, a) in enumerate(zip(self.workers, args)) if k not in self._dead]
+        return await asyncio.gather(*(w.request(command, *a, timeout_s=timeout_s) for w, a in live))
+
+    def _live(self) -> list[_Worker]:
+        return [w for k, w in enumerate(self.workers) if k not in self._dead]
 
     async def connect(self, timeout_s: float = 20.0) -> None:
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
@@ -344,7 +366,7 @@ class ShardedFleet:
     def _holes(self) -> list[int]:
         """Show slots nobody flies in good standing (as ``Fleet._holes``, from the merged
         snapshot), that a spare should take and none is on its way to."""
-        if len(self._states) < len(self.workers):
+        if len(self._states) < len(self.workers) or self._dead:
             return []  # until every worker has said where its drones are, no slot looks empty
         states = self.snapshot()
         for j, sysid in list(self._pending.items()):  # a spare sent is on its way until its worker says so
@@ -375,10 +397,13 @@ class ShardedFleet:
                     self._tell_hole(t, j, "no spare left")
             count = 0
             for j, r in sorted(choice.items()):
-                keepouts = await self._all("keepouts")  # asked again for each: the last spare's way is one
-                ways = tuple(w for found, _ in keepouts for w in found)
-                columns = np.vstack([c for _, c in keepouts]).reshape(-1, 3)
-                if await self._worker_of(idle[r].sysid).request("send_spare", idle[r].sysid, j, t, (ways, columns)):
+                flier = self._worker_of(idle[r].sysid)
+                # Asked again for each spare (the last one's way in is one), from the workers but
+                # the spare's own, which adds its own keepouts.
+                keepouts = [k for w, k in zip(self._live(), await self._all("keepouts")) if w is not flier]
+                ways = tuple(way for found, _ in keepouts for way in found)
+                columns = np.vstack([np.empty((0, 3)), *(c for _, c in keepouts)])
+                if await flier.request("send_spare", idle[r].sysid, j, t, (ways, columns)):
                     self._pending[j] = idle[r].sysid
                     self._told.discard(j)
                     await self._all("give_up_slot", *[(j,)] * len(self.workers))  # the hole's lost drone, if any
@@ -401,6 +426,9 @@ class ShardedFleet:
         events = self.record.events
         self.record = FlightRecord.merge(records)  # each worker's record holds its share of the slots
         self.record.events = events
+        # And what the lost workers had raised, and this process itself.
+        gone = [a for k in sorted(self._dead) for a in self._alerts.get(k, [])]
+        self.record.alerts = in_order(self.record.alerts + gone + self._own_alerts)
         return self.record
 
     async def fly(self) -> FlightRecord:
@@ -419,6 +447,7 @@ class ShardedFleet:
 
 
 def _serve(conn, show: Show, urls: list[str], rate_hz: float, *options) -> None:  # pragma: no cover
+    faulthandler.enable()  # a crash in MAVSDK's native code says where, on the worker's stderr
     asyncio.run(_Serve(conn, show, urls, rate_hz, *options).run())
 
 

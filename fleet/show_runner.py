@@ -352,7 +352,6 @@ class Fleet:
             if all(len(systems) >= len(urls) for systems, (_, urls) in zip(found, chunks)):
                 break
             await asyncio.sleep(0.2)
-        found = found or [[] for _ in chunks]
         ids = [[await s.get_system_id() for s in systems] for systems in found]
         heard: dict[int, set[int]] = {n: set() for n in groups}  # distinct ids per network
         for sysids, (n, _) in zip(ids, chunks):
@@ -363,8 +362,7 @@ class Fleet:
         if short:
             await self.close()  # frees the ports, so that what arrives on them can be heard
             n = short[0]
-            answered = len(heard[n])
-            why = await loop.run_in_executor(None, why_missing, n, groups[n], answered, timeout_s)
+            why = await loop.run_in_executor(None, why_missing, n, groups[n], len(heard[n]), timeout_s)
             raise PreflightError(why)
         sessions = [
             Session(s, i, n) for systems, sysids, (n, _) in zip(found, ids, chunks) for s, i in zip(systems, sysids)

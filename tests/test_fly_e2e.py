@@ -691,3 +691,26 @@ def test_a_machine_too_slow_for_its_fleet_is_found_before_takeoff_and_nothing_fl
     assert "--workers" in message and "--rate" in message and "--time-scale" in message
     assert not sim.dyn.armed.any()
     assert max(-row.pos_ned_m[2] for v in sim.vehicles for row in v.log) < 0.1  # nothing left the ground
+
+
+@pytest.mark.slow
+def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_rest_fly_on(digits):
+    """One of two GCS worker processes is killed 8 s into the show: the coordinator says which
+    drones it held (PX4's offboard-loss failsafe holds them), the other worker's drones fly their
+    show to the ground, and the flight ends instead of waiting for the dead worker forever."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 8.0)
+        fleet.workers[0].proc.kill()
+        await asyncio.wait_for(task, 120.0)
+        return await fleet.finish()
+
+    record, sim = run(digits, body, workers=2)
+    lost = [a for a in record.alerts if a.kind == "worker_lost"]
+    assert len(lost) == 1 and "drones 1 to 8" in lost[0].detail and lost[0].severity == "critical", record.alerts
+    held = [v.mode_name for v in sim.vehicles[:8]]
+    assert held == ["HOLD"] * 8, held  # PX4's offboard-loss failsafe
+    assert not sim.dyn.armed[8:].any() and np.allclose(sim.dyn.pos[8:, 2], 0.0, atol=0.05)  # landed

@@ -275,6 +275,9 @@ class SimFleet:
         self.rng = random.Random(seed)
         self.sel = selectors.DefaultSelector()
         self.vehicles: list[Vehicle] = []
+        # The HEARTBEAT keeps 1 Hz of real time in a slowed simulator: MAVSDK, on real time, takes
+        # a system whose heartbeats stop for 3 s for gone (at speed 0.1 every one of them was).
+        heartbeat_hz = STREAMS["HEARTBEAT"] / min(speed, 1.0)
         for i in range(n):
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             s.bind((host, bind_ports[i] if bind_ports else 0))
@@ -282,7 +285,7 @@ class SimFleet:
             remote = (host, remote_ports[i]) if remote_ports else None
             v = Vehicle(i, s, remote, sysid=self.sysids[i])
             for name, hz in STREAMS.items():
-                v.interval[name] = hz * (stream_scale if name != "HEARTBEAT" else 1.0)
+                v.interval[name] = hz * stream_scale if name != "HEARTBEAT" else heartbeat_hz
             v.hold_ned = self.local_origin[i].copy()
             v.home_ned = self.local_origin[i].copy()
             self.vehicles.append(v)
