@@ -14,6 +14,7 @@ import asyncio
 import faulthandler
 import logging
 import multiprocessing
+import threading
 from dataclasses import replace
 
 import numpy as np
@@ -101,21 +102,34 @@ class _Worker:
         child.close()
         self.urls, self.on_state = urls, on_state
         self.replies: asyncio.Queue = asyncio.Queue()
-        self.reader = asyncio.get_running_loop().create_task(self._read())
-
-    async def _read(self) -> None:
+        # A thread of its own that waits on the pipe: on the loop's shared executor (6 threads on
+        # 2 cores) the reads of workers whose shows had ended held every thread, and the last
+        # workers' states and replies were never read (a 21-worker show never ended).
         loop = asyncio.get_running_loop()
+        self.reader = threading.Thread(target=self._read, args=(loop,), daemon=True)
+        self.reader.start()
+
+    def _read(self, loop: asyncio.AbstractEventLoop) -> None:
         while True:
             try:
-                kind, payload = await loop.run_in_executor(None, self.conn.recv)
+                message = self.conn.recv()
             except (EOFError, OSError):
-                await self.replies.put(("error", "the worker process ended"))
-                self.on_state(self, None)
+                message = None
+            try:
+                loop.call_soon_threadsafe(self._deliver, message)
+            except RuntimeError:  # the loop is closed: nobody listens any more
                 return
-            if kind == "state":
-                self.on_state(self, payload)
-            else:
-                await self.replies.put((kind, payload))
+            if message is None:
+                return
+
+    def _deliver(self, message) -> None:
+        if message is None:
+            self.replies.put_nowait(("error", "the worker process ended"))
+            self.on_state(self, None)
+        elif message[0] == "state":
+            self.on_state(self, message[1])
+        else:
+            self.replies.put_nowait(message)
 
     async def request(self, command: str, *args, timeout_s: float = 120.0):
         self.conn.send((command, args))
@@ -126,7 +140,6 @@ class _Worker:
         return payload
 
     def stop(self) -> None:
-        self.reader.cancel()
         try:
             self.conn.send(("close", ()))
         except (BrokenPipeError, OSError):
@@ -181,6 +194,8 @@ class ShardedFleet:
 
     def _on_state(self, worker: _Worker, payload) -> None:
         """A worker's state pushed while it streams; None when its process ended."""
+        if worker not in self.workers:
+            return  # (closed: the fleet is done with it)
         k = self.workers.index(worker)
         if payload is None:
             # Its drones get no more setpoints (PX4's offboard-loss failsafe holds them where they
