@@ -172,6 +172,30 @@ def test_a_fleet_sharded_over_worker_processes_flies_as_one(digits):
     assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
 
 
+def test_every_worker_is_heard_however_many_are_silent(digits):
+    """Replies from workers beyond the loop's executor threads arrive while the others say
+    nothing (as workers whose show has ended): their pipes are read on threads of their own."""
+    import multiprocessing
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fleet.shards import _Worker
+
+    async def main():
+        asyncio.get_running_loop().set_default_executor(ThreadPoolExecutor(max_workers=2))
+        fleet = ShardedFleet(digits, [])
+        ctx = multiprocessing.get_context("spawn")
+        fleet.workers = [_Worker(ctx, digits, [], 20.0, fleet._on_state) for _ in range(4)]
+        try:
+            asked = fleet.workers[2:]  # the first two stay silent
+            return await asyncio.wait_for(asyncio.gather(*(w.request("rate") for w in asked)), 60.0)
+        finally:
+            for w in fleet.workers:
+                w.stop()
+
+    rates = asyncio.run(main())
+    assert len(rates) == 2 and all(r != r for r in rates)  # NaN: no stream yet
+
+
 def test_shards_are_contiguous_and_near_equal():
     parts = shard(list(range(250)), 3)
     assert [len(p) for p in parts] == [83, 84, 83] and sum(parts, []) == list(range(250))
