@@ -148,7 +148,7 @@ class Session:
         #: Setpoints through MavlinkDirect instead of MAVSDK's Offboard plugin, which re-sends the
         #: last one every 50 ms of real time: at time scale 0.25 four times the show's own stream,
         #: all of it for the simulator to parse. A direct send costs about 4x the plugin's call
-        #: (bench: 40 against 10 us), so real-time fleets keep the plugin.
+        #: (49 against 10 us, 20,000 calls each), so real-time fleets keep the plugin.
         self.direct_setpoints = False
         self._position_handle = None  # MAVSDK's subscription while telemetry is followed
         self._outputs_handle = None
