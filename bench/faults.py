@@ -1,6 +1,7 @@
 """A fault campaign: drones fail mid-show and spares take over, flown in the simulator through MAVSDK.
 
     .venv/bin/python bench/faults.py [--json] [--show numbers] [--spares 2] [--seeds 3] [--share 0.05]
+        [--workers K]
 
 Each seed flies the show with spares standing beside the grid; at random moments in the
 formations a share of the drones (at least one) fail: a motor (the drone falls), the battery
@@ -9,7 +10,8 @@ it), each through the simulator's MAV_CMD_INJECT_FAILURE handler (the link as th
 Printed per seed: holes opened (drones taken out of a slot), refilled, time from the take-out to
 the spare joining (median, max), the closest pair of airborne drones that did not fail, drones lost
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
-flew in, and whether the show aborted.
+flew in, and whether the show aborted. With ``--workers K`` the fleet is sharded over K GCS worker
+processes (spares then come from whichever worker holds them).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mav
 
+from fleet.shards import ShardedFleet
 from fleet.show_runner import Fleet
 from fleet.simulated import fleet_for_show
 from planner.sampling import min_spacing
@@ -40,7 +43,7 @@ FAULTS = {
 TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
 
 
-def campaign(show, spares: int, seed: int, share: float) -> dict:
+def campaign(show, spares: int, seed: int, share: float, workers: int | None = None) -> dict:
     rng = random.Random(seed)
     count = max(1, round(share * show.drones))
     victims = rng.sample(range(show.drones), count)
@@ -51,7 +54,7 @@ def campaign(show, spares: int, seed: int, share: float) -> dict:
     sim.start()
 
     async def main():
-        fleet = Fleet(show, urls)
+        fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
         await fleet.connect()
         try:
             await fleet.preflight()
@@ -133,18 +136,20 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--share", type=float, default=0.05, help="share of the show's drones that fail (at least one)")
+    ap.add_argument("--workers", type=int, help="GCS worker processes (default: the fleet in this process)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     show = plan_show(load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml"))
     runs = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         started = time.perf_counter()
-        runs.append(campaign(show, args.spares, seed, args.share))
+        runs.append(campaign(show, args.spares, seed, args.share, args.workers))
         print(f"seed {seed}: flown in {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(runs, indent=2))
         return
-    print(f"{show.name}: {show.drones} drones + {args.spares} spares, {args.seeds} seeds")
+    where = f", {args.workers} GCS workers" if args.workers else ""
+    print(f"{show.name}: {show.drones} drones + {args.spares} spares, {args.seeds} seeds{where}")
     print("seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort")
     for r in runs:
         faults = ", ".join(f"{f['kind']}:{f['drone']}@{f['t_s']:g}" for f in r["faults"])
