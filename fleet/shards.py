@@ -212,7 +212,10 @@ class ShardedFleet:
         self._alerts[k] = alerts
         # Live, as in Fleet: every worker's and this process's, in the order they were raised.
         self.record.alerts = in_order([a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts)
-        if streaming and self._holes() and (self._refilling is None or self._refilling.done()):
+        # A refill for a hole a spare could take, or one not yet told to stay empty (not one
+        # every push for a hole no spare can fill).
+        holes = self._holes() if streaming else []
+        if holes and (set(holes) - self._told or self._idle()) and (self._refilling is None or self._refilling.done()):
             self._refilling = asyncio.get_running_loop().create_task(self.refill())
         if not streaming:
             self._streaming.discard(k)
@@ -390,6 +393,11 @@ class ShardedFleet:
         flown = {s.slot for s in states if s.slot is not None and s.role != "lost"} | set(self._pending)
         return [j for j in range(self.show.drones) if j not in flown and (self.auto_swap or j in self._wanted)]
 
+    def _idle(self) -> list[DroneState]:
+        """Spares ready to go (``spare_ready``) that none has been sent yet."""
+        sent = set(self._pending.values())
+        return [s for s in self.snapshot() if s.sysid not in sent and spare_ready(s)]
+
     async def refill(self) -> int:
         """As ``Fleet.refill``, over every worker: the holes and the idle spares from the merged
         snapshot, the optimal choice of spares here, and each way in planned and flown by the
@@ -403,8 +411,7 @@ class ShardedFleet:
             holes = self._holes()
             if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
                 return 0
-            sent = set(self._pending.values())
-            idle = [s for s in self.snapshot() if s.sysid not in sent and spare_ready(s)]
+            idle = self._idle()
             spots = np.array([s.pos_show_m for s in idle]).reshape(-1, 3)
             choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
             for j in holes:
