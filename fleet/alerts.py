@@ -46,4 +46,12 @@ class Alert:
         return f"{when}{who}{self.detail}"
 
     def as_dict(self) -> dict:
-        return {"kind": self.kind, "severity": self.severity, "t_s": self.t_s, "sysid": self.sysid, "text": str(self)}
+        """Its fields, its severity and its sentence (JSON: the report, the control socket)."""
+        return {
+            "kind": self.kind,
+            "severity": self.severity,
+            "t_s": self.t_s,
+            "sysid": self.sysid,
+            "detail": self.detail,
+            "text": str(self),
+        }

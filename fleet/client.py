@@ -17,7 +17,7 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 from fleet.alerts import Alert
-from fleet.protocol import MAX_REPLY_BYTES, PROTOCOL_VERSION, Note, PhaseChange, Status, encode, event_of
+from fleet.protocol import MAX_REPLY_BYTES, PROTOCOL_VERSION, Note, PhaseChange, RecordSoFar, Status, encode, event_of
 from fleet.show_runner import DroneState
 
 
@@ -112,6 +112,10 @@ class FleetClient:
             )
             for r in await self.request("snapshot")
         ]
+
+    async def record(self) -> RecordSoFar:
+        """Every alert and command outcome so far, the drones out of contact, the worst tracking."""
+        return RecordSoFar.of(await self.request("record"))
 
     async def connect(self) -> str:
         return (await self.request("connect"))["phase"]

@@ -24,21 +24,29 @@ from planner.warp import Warp
 
 @dataclass
 class ShowClock:
-    """Seconds since the start instant; ``now`` is the time source (tests may drive it), read in
-    show seconds: CLOCK_MONOTONIC times ``scale``."""
+    """The fleet's one source of time. ``real`` is CLOCK_MONOTONIC (tests may drive it): link
+    ages, message arrivals and network timeouts are real seconds. Show seconds are ``real`` times
+    ``scale``; ``t0`` is the start instant on them."""
 
     t0: float | None = None
-    now: Callable[[], float] = time.monotonic
+    real: Callable[[], float] = time.monotonic
     scale: float = 1.0
 
-    def __post_init__(self) -> None:
-        if self.scale != 1.0:
-            source, scale = self.now, self.scale
-            self.now = lambda: source() * scale
+    def now(self) -> float:
+        """Now in show seconds (the axis ``t0`` lies on)."""
+        return self.real() * self.scale
 
     def at(self, monotonic_s: float) -> float:
         """A CLOCK_MONOTONIC instant (a message's arrival) on this clock."""
         return monotonic_s * self.scale
+
+    def age_s(self, stamp_s: float) -> float:
+        """Show seconds since a CLOCK_MONOTONIC instant ``stamp_s``."""
+        return (self.real() - stamp_s) * self.scale
+
+    def deadline(self, real_s: float) -> Deadline:
+        """``real_s`` real seconds from now (an exchange with a drone or a network wait)."""
+        return Deadline(self.real() + real_s, self.real)
 
     async def sleep(self, show_s: float) -> None:
         await asyncio.sleep(max(0.0, show_s) / self.scale)
@@ -49,6 +57,20 @@ class ShowClock:
     def start_in(self, lead_s: float) -> float:
         self.t0 = self.now() + lead_s
         return self.t0
+
+
+@dataclass(frozen=True)
+class Deadline:
+    """An instant on a clock's ``real`` time, for waits that give up."""
+
+    end_s: float
+    real: Callable[[], float] = time.monotonic
+
+    def left_s(self) -> float:
+        return self.end_s - self.real()
+
+    def passed(self) -> bool:
+        return self.left_s() <= 0.0
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import re
 import select
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from urllib.parse import urlsplit
 
@@ -68,7 +69,9 @@ def expand_urls(urls: list[str]) -> list[str]:
     return out
 
 
-def heard_ids(urls: list[str], listen_s: float = 2.5) -> dict[str, set[int]]:
+def heard_ids(
+    urls: list[str], listen_s: float = 2.5, real: Callable[[], float] = time.monotonic
+) -> dict[str, set[int]]:
     """The system ids heard on each ``udpin://`` URL within ``listen_s`` (MAVLink 1 and 2 headers
     read raw): what tells two drones on one network with the same id from a silent one. Other
     URLs are not listened to; a port that cannot be bound is left out."""
@@ -86,9 +89,9 @@ def heard_ids(urls: list[str], listen_s: float = 2.5) -> dict[str, set[int]]:
         s.setblocking(False)
         socks[s] = url
     heard = {url: set() for url in socks.values()}
-    end = time.monotonic() + listen_s
+    end = real() + listen_s
     try:
-        while socks and (left := end - time.monotonic()) > 0:
+        while socks and (left := end - real()) > 0:
             ready, _, _ = select.select(list(socks), [], [], left)
             for s in ready:
                 data = s.recv(2048)
@@ -102,10 +105,18 @@ def heard_ids(urls: list[str], listen_s: float = 2.5) -> dict[str, set[int]]:
     return heard
 
 
-def why_missing(network: int, urls: list[str], answered: int, timeout_s: float, listen_s: float = 2.5) -> str:
+def why_missing(
+    network: int,
+    urls: list[str],
+    answered: int,
+    timeout_s: float,
+    listen_s: float = 2.5,
+    real: Callable[[], float] = time.monotonic,
+) -> str:
     """One line on why fewer drones than links answered on a network: two links carrying the same
-    system id (MAVSDK takes them for one drone), links nobody writes to, or neither seen."""
-    heard = heard_ids(urls, listen_s)
+    system id (MAVSDK takes them for one drone), links nobody writes to, or neither seen. ``real``:
+    the fleet clock's real time."""
+    heard = heard_ids(urls, listen_s, real)
     where = f"network {network}: " if network else ""
     by_id: dict[int, list[str]] = {}
     for url, ids in heard.items():

@@ -9,7 +9,8 @@ Every line is one JSON object, UTF-8, at most ``MAX_LINE_BYTES`` long.
 - Events, once subscribed (``subscribe``): ``{"event": "alert" | "phase" | "note", "data": {...}}``.
 
 Commands and their arguments are ``COMMANDS``; a reply's ``result`` for ``snapshot`` is a list of
-``DroneState`` objects as dicts, for ``status`` a ``Status``. Frames: positions in the show frame,
+``DroneState`` objects as dicts, for ``status`` a ``Status``, for ``record`` a ``RecordSoFar``
+(its alerts as events' data). Frames: positions in the show frame,
 metres; times in show seconds (``t_s``), None before the start.
 """
 
@@ -31,6 +32,7 @@ MAX_REPLY_BYTES = 16 * 1024 * 1024
 COMMANDS: dict[str, dict[str, type]] = {
     "status": {},
     "snapshot": {},
+    "record": {},
     "subscribe": {},
     "connect": {},
     "preflight": {},
@@ -98,6 +100,34 @@ class Status:
     motion: str = "show"  # what the drones fly: "show", "paused", "abort" (the way down)
 
 
+@dataclass(frozen=True)
+class RecordSoFar:
+    """The flight record as it stands (the ``record`` query): every alert and command outcome so
+    far, the drones out of contact now and the worst tracking error now. The tracks themselves come
+    with the flight report at the end."""
+
+    t_s: float | None
+    alerts: tuple[Alert, ...]
+    events: tuple[str, ...]
+    lost: tuple[int, ...]
+    flying: int  # drones in the show or joining it
+    tracking_error_max_m: float | None
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "alerts": [a.as_dict() for a in self.alerts]}
+
+    @staticmethod
+    def of(data: dict) -> RecordSoFar:
+        return RecordSoFar(
+            data["t_s"],
+            tuple(alert_of(a) for a in data["alerts"]),
+            tuple(data["events"]),
+            tuple(data["lost"]),
+            data["flying"],
+            data["tracking_error_max_m"],
+        )
+
+
 def parse_request(line: bytes) -> tuple[object, str, dict]:
     """(id, command, arguments) of one request line, or ProtocolError naming what is wrong."""
     try:
@@ -161,12 +191,16 @@ def event_of(message: dict) -> Alert | PhaseChange | Note:
     """The typed event of an event line's object."""
     kind, data = message["event"], message["data"]
     if kind == "alert":
-        return Alert(data["kind"], data["detail"], data["t_s"], data["sysid"])
+        return alert_of(data)
     if kind == "phase":
         return PhaseChange(data["phase"], data["t_s"], data.get("detail", ""))
     if kind == "note":
         return Note(data["text"])
     raise ProtocolError(f"unknown event {kind!r}")
+
+
+def alert_of(data: dict) -> Alert:
+    return Alert(data["kind"], data["detail"], data["t_s"], data["sysid"])
 
 
 def event_message(event: Alert | PhaseChange | Note) -> dict:

@@ -25,6 +25,7 @@ from fleet.protocol import (
     Note,
     PhaseChange,
     ProtocolError,
+    RecordSoFar,
     Status,
     encode,
     event_message,
@@ -262,7 +263,10 @@ class FleetService:
             return asdict(self.status())
         if cmd == "snapshot":
             return [finite(asdict(s)) for s in fleet.snapshot()]
+        if cmd == "record":
+            return finite(self.record().as_dict())
         if cmd == "subscribe":
+            self._publish_new()  # to those already subscribed: the replay below has them all once
             self._subscribers.add(writer)
             for alert in fleet.record.alerts:  # what a console attaching mid-show has missed
                 self._send(writer, encode(event_message(alert)))
@@ -303,6 +307,21 @@ class FleetService:
             len(self.fleet.record.alerts),
             len(self._clients),
             self._motion(),
+        )
+
+    def record(self) -> RecordSoFar:
+        """The flight so far, from the fleet's record and its snapshot (a sharded fleet's tracks are
+        in its workers until the end; their alerts and states are here)."""
+        states = self.fleet.snapshot()
+        flying = [s for s in states if s.role in ("show", "joining")]
+        errors = [s.tracking_error_m for s in flying if s.tracking_error_m == s.tracking_error_m]
+        return RecordSoFar(
+            self._show_time(),
+            tuple(self.fleet.record.alerts),
+            tuple(self.fleet.record.events),
+            tuple(s.sysid for s in states if s.role == "lost"),
+            len(flying),
+            max(errors, default=None),
         )
 
     def _motion(self) -> str:

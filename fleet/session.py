@@ -8,7 +8,6 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import time
 from collections import deque
 from dataclasses import dataclass
 
@@ -20,6 +19,7 @@ from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, Posi
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 
+from fleet.clock import ShowClock
 from fleet.lights import PREARM_ALWAYS, PWM_RANGE_US, LightChannel, function_name
 from fleet.networks import DroneId
 from fleet.vehicle_params import Requirement
@@ -131,9 +131,10 @@ class Telemetry:
 
 
 class Session:
-    def __init__(self, system, mav_sysid: int, network: int = 0) -> None:
+    def __init__(self, system, mav_sysid: int, network: int = 0, clock: ShowClock | None = None) -> None:
         """``mav_sysid``: the drone's MAVLink system id on its ``network``; ``sysid`` is its number
-        in the show (fleet/networks.py), which names it everywhere above the wire."""
+        in the show (fleet/networks.py), which names it everywhere above the wire. ``clock``: the
+        fleet's (a slowed simulator's drones live on its show seconds)."""
         self.system, self.mav_sysid, self.network = system, mav_sysid, network
         self.sysid = DroneId(network, mav_sysid).number
         self.action, self.tel = ActionAsync(system), TelemetryAsync(system)
@@ -144,7 +145,7 @@ class Session:
         self._direct_now = native_plugin(self.direct)
         self.telemetry = Telemetry()
         self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
-        self.time_scale = 1.0  # the drone's seconds per real second (a slowed simulator's speed)
+        self.clock = clock or ShowClock()
         #: Setpoints through MavlinkDirect instead of MAVSDK's Offboard plugin, which re-sends the
         #: last one every 50 ms of real time: at time scale 0.25 four times the show's own stream,
         #: all of it for the simulator to parse. A direct send costs about 4x the plugin's call
@@ -160,9 +161,9 @@ class Session:
     async def hold_if_needed(self) -> str | None:
         """Put a disarmed drone in Hold unless it is there: after "Disarmed by landing" PX4 goes
         back to OFFBOARD, where without setpoints it cannot arm. Returns the mode it was in."""
-        end = time.monotonic() + 3.0  # the mode comes with PX4's 1 Hz HEARTBEAT
+        deadline = self.clock.deadline(3.0)  # the mode comes with PX4's 1 Hz HEARTBEAT
         self.refresh_status()
-        while self.telemetry.mode in ("UNKNOWN", "") and time.monotonic() < end:
+        while self.telemetry.mode in ("UNKNOWN", "") and not deadline.passed():
             await asyncio.sleep(0.2)
             self.refresh_status()
         if self.telemetry.armed or self.telemetry.mode in ("HOLD", "UNKNOWN", ""):
@@ -176,9 +177,9 @@ class Session:
 
     async def wait_ready(self, timeout_s: float = 20.0) -> str | None:
         """None when armable with GPS and home; otherwise the reason, after ``timeout_s``."""
-        end = time.monotonic() + timeout_s
+        deadline = self.clock.deadline(timeout_s)
         reason = "no health report"
-        while time.monotonic() < end:
+        while not deadline.passed():
             h = await self.tel.health()
             if h.is_armable and h.is_global_position_ok and h.is_home_position_ok:
                 return None
@@ -284,11 +285,13 @@ class Session:
         The asyncio wrapper woke the event loop for every message instead: 750 wake-ups a second
         for 50 drones, in the loop that must tick the setpoints on time."""
 
+        real = self.clock.real
+
         def store(pv, _user_data) -> None:
             t = self.telemetry
             t.pos_ned_m = (pv.position.north_m, pv.position.east_m, pv.position.down_m)
             t.vel_ned_mps = (pv.velocity.north_m_s, pv.velocity.east_m_s, pv.velocity.down_m_s)
-            t.t = time.monotonic()
+            t.t = real()
 
         self._position_handle = self._tel_now.subscribe_position_velocity_ned(store)
 
@@ -365,8 +368,10 @@ class Session:
         if self._outputs_handle is not None:
             return
 
+        real = self.clock.real
+
         def store(status, _user_data) -> None:
-            self.outputs.append((time.monotonic(), list(status.actuator)))
+            self.outputs.append((real(), list(status.actuator)))
 
         self._outputs_handle = self._tel_now.subscribe_actuator_output_status(store)
 
@@ -381,9 +386,8 @@ class Session:
         t.gps_ok = bool(tel.health().is_global_position_ok)
 
     def link_age_s(self) -> float:
-        """Seconds, on the drone's own clock (``time_scale`` x real time for a slowed simulator),
-        since its last position message."""
-        return (time.monotonic() - self.telemetry.t) * self.time_scale if self.telemetry.t else float("inf")
+        """Show seconds (the drone's own, for a slowed simulator) since its last position message."""
+        return self.clock.age_s(self.telemetry.t) if self.telemetry.t else float("inf")
 
     @staticmethod
     def _setpoint_args(pos, vel, acc, yaw_deg: float):

@@ -22,6 +22,7 @@ import numpy as np
 from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.clock import Leg, ShowClock
+from fleet.commands import FleetCommands
 from fleet.lights import Lights
 from fleet.networks import number_ranges
 from fleet.show_runner import (
@@ -150,7 +151,7 @@ class _Worker:
         self.conn.close()
 
 
-class ShardedFleet:
+class ShardedFleet(FleetCommands):
     """``Fleet`` over ``workers`` processes (default: one per SESSIONS_PER_WORKER links)."""
 
     def __init__(
@@ -437,9 +438,7 @@ class ShardedFleet:
             self._told.add(slot)
             self._own_alerts.append(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
 
-    async def kill_one(self, sysid: int, confirm: bool = False) -> None:
-        if not confirm:
-            raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
+    async def _kill(self, sysid: int) -> None:
         await self._worker_of(sysid).request("kill_one", sysid)
 
     async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
@@ -452,15 +451,6 @@ class ShardedFleet:
         gone = [a for k in sorted(self._dead) for a in self._alerts.get(k, [])]
         self.record.alerts = in_order(self.record.alerts + gone + self._own_alerts)
         return self.record
-
-    async def fly(self) -> FlightRecord:
-        await self.preflight()
-        await self.start()
-        try:
-            await self.stream()
-        finally:
-            record = await self.finish()
-        return record
 
     async def close(self) -> None:
         for w in self.workers:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import logging
 import re
 import time
 import traceback
@@ -27,6 +28,7 @@ from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.bubbles import Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
+from fleet.commands import FleetCommands
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
 from fleet.networks import number_ranges, why_missing
@@ -43,6 +45,8 @@ from planner.leaving import column_clearance_m, plan_exit
 from planner.sampling import min_spacing
 from planner.show import Show
 from planner.trajectory import HoldStage, Trajectory
+
+log = logging.getLogger(__name__)
 
 SLOT_TOLERANCE_M = 1.5
 LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
@@ -256,7 +260,7 @@ class FlightRecord:
         return min((min_spacing(pos) for pos in finite), default=np.inf)
 
 
-class Fleet:
+class Fleet(FleetCommands):
     def __init__(
         self,
         show: Show,
@@ -345,9 +349,9 @@ class Fleet:
             self.mavsdks.append(mavsdk)
             for url in urls:
                 await mavsdk.add_any_connection(url)
-        end = time.monotonic() + timeout_s
+        deadline = self.clock.deadline(timeout_s)
         found = []
-        while time.monotonic() < end:
+        while not deadline.passed():
             found = [await m.get_systems() for m in self.mavsdks]
             if all(len(systems) >= len(urls) for systems, (_, urls) in zip(found, chunks)):
                 break
@@ -362,14 +366,18 @@ class Fleet:
         if short:
             await self.close()  # frees the ports, so that what arrives on them can be heard
             n = short[0]
-            why = await loop.run_in_executor(None, why_missing, n, groups[n], len(heard[n]), timeout_s)
+            why = await loop.run_in_executor(
+                None, partial(why_missing, n, groups[n], len(heard[n]), timeout_s, real=self.clock.real)
+            )
             raise PreflightError(why)
         sessions = [
-            Session(s, i, n) for systems, sysids, (n, _) in zip(found, ids, chunks) for s, i in zip(systems, sysids)
+            Session(s, i, n, self.clock)
+            for systems, sysids, (n, _) in zip(found, ids, chunks)
+            for s, i in zip(systems, sysids)
         ]
         self.sessions = sorted(sessions, key=lambda s: s.sysid)
+        log.info("connected %d drones over %d MAVSDK instances", len(self.sessions), len(self.mavsdks))
         for s in self.sessions:
-            s.time_scale = self.clock.scale
             s.direct_setpoints = self.clock.scale != 1.0
             s.start_telemetry()
 
@@ -479,8 +487,10 @@ class Fleet:
         is landed where it stands and StreamTooSlow says why (fleet/stream_rate.py)."""
         lead = await self.hold_first()
         await self.clock.sleep(max(lead, RATE_WINDOW_S))
+        rate = self.ticks.rate_hz(self.clock.now())
+        log.info("before takeoff the stream ran at %.1f setpoints a second to each of %d drones", rate, len(self.slot))
         try:
-            check_rate(self.ticks.rate_hz(self.clock.now()), self.rate_hz, len(self.slot))
+            check_rate(rate, self.rate_hz, len(self.slot))
         except StreamTooSlow:
             self.abort()
             await self.stream()
@@ -1077,11 +1087,11 @@ class Fleet:
         offboard-loss failsafe holds them): read where each is, give each its slot from its home,
         and bring the airborne ones down on a certified way (``planner.descent``) from where they
         hover. Then ``stream`` flies it and ``finish`` disarms them. False if none is airborne."""
-        end = time.monotonic() + telemetry_s
+        deadline = self.clock.deadline(telemetry_s)
         while True:  # positions stream at once; home positions come when MAVSDK has asked for them
             homes = await self.homes_show_m()
             known = np.isfinite(homes).all() and all(s.telemetry.t for s in self.sessions)
-            if known or time.monotonic() > end:
+            if known or deadline.passed():
                 break
             await asyncio.sleep(0.2)
         await asyncio.gather(*(s.apply_show_params() for s in self.sessions))
@@ -1133,7 +1143,7 @@ class Fleet:
         chosen = [known[i] for i in sysids] if sysids else self.sessions
         wrong: dict[int, str] = {}
         for rgb in LIGHT_TEST_COLOURS:
-            sent = time.monotonic()
+            sent = self.clock.real()
             for s in chosen:
                 s.light_now(self.lights.channel(s.sysid), rgb)
             await asyncio.sleep(step_s)
@@ -1340,22 +1350,10 @@ class Fleet:
                     Alert("spare_joined", f"joined slot {self.slot[k] + 1}", t, self.sessions[k].sysid)
                 )
 
-    async def kill_one(self, sysid: int, confirm: bool = False) -> None:
-        """Cut one drone's motors (it falls): only with ``confirm``, and it leaves the show."""
-        if not confirm:
-            raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
+    async def _kill(self, sysid: int) -> None:
         s = self._session(sysid)
         self.slot = {k: j for k, j in self.slot.items() if self.sessions[k] is not s}
         await s.action.kill()
-
-    async def fly(self) -> FlightRecord:
-        await self.preflight()
-        await self.start()
-        try:
-            await self.stream()
-        finally:
-            await self.finish()
-        return self.record
 
     async def finish(self, timeout_s: float = 60.0) -> FlightRecord:
         """Land everyone and wait until all are disarmed: every end of a show comes here."""
@@ -1376,8 +1374,8 @@ class Fleet:
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
         """Until every drone still heard from is disarmed (a silent one's "armed" is only the last
         thing it said; it is named in an alert instead of holding the end up)."""
-        end = time.monotonic() + timeout_s / self.clock.scale  # show seconds: the landing is on sim time
-        while time.monotonic() < end:
+        deadline = self.clock.deadline(timeout_s / self.clock.scale)  # show seconds: the landing is on sim time
+        while not deadline.passed():
             self.refresh_status()
             heard = self._heard()
             if not any(s.telemetry.armed for s in heard):

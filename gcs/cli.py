@@ -613,6 +613,14 @@ def cmd_artwork(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="dls", description="Plan and fly drone light shows.")
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="our own diagnostics on stderr: -v what the fleet decides, -vv everything (MAVSDK's log stays in the "
+        "flight's folder)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     f = sub.add_parser(
@@ -847,6 +855,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.verbose:
+        import logging
+
+        logging.basicConfig(
+            level=logging.DEBUG if args.verbose > 1 else logging.INFO,
+            format="%(asctime)s %(name)s: %(message)s",
+            stream=sys.stderr,
+        )
     try:
         return args.run(args)
     except SeparationError as exc:

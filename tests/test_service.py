@@ -11,8 +11,9 @@ import stat
 import pytest
 from conftest import SHOWS
 
+from fleet.alerts import SEVERITY, Alert
 from fleet.client import CommandError, FleetClient
-from fleet.protocol import MAX_LINE_BYTES
+from fleet.protocol import MAX_LINE_BYTES, Note, encode, event_message, event_of
 from fleet.service import FleetService
 from fleet.show_runner import Fleet
 from planner.show import plan_show
@@ -128,5 +129,41 @@ def test_a_second_service_refuses_a_live_socket_and_a_stale_one_is_replaced(digi
                 await FleetService(Fleet(digits, []), digits, path).open()
         finally:
             await first.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.parametrize("kind", sorted(SEVERITY))
+def test_every_alert_kind_crosses_the_socket_as_the_same_value(kind):
+    alert = Alert(kind, "what happened", 12.5, 7)
+    assert event_of(json.loads(encode(event_message(alert)))) == alert
+
+
+def test_a_script_reads_alerts_as_values_and_the_record_so_far(digits, tmp_path):
+    """Alerts raised in the fleet reach a subscribed script as the same values (a console attaching
+    later gets them replayed), and the record query gives every alert and command outcome so far."""
+    path = tmp_path / "control.sock"
+
+    async def main():
+        fleet = Fleet(digits, [])
+        service = FleetService(fleet, digits, path)
+        await service.open()
+        try:
+            async with await FleetClient.open(path) as early:
+                events = early.events()
+                fleet.record.alerts.append(Alert("link_lost", "no telemetry for 1.2 s", 10.0, 4))
+                seen = [await asyncio.wait_for(anext(events), 5)]  # subscribed after it: replayed
+                fleet.record.events.append("t=11.0 s pause: holding on the plan")
+                seen.append(await asyncio.wait_for(anext(events), 5))  # and what comes after, live
+                assert seen == [Alert("link_lost", "no telemetry for 1.2 s", 10.0, 4), Note(seen[1].text)]
+                assert seen[1].text == "t=11.0 s pause: holding on the plan"
+                async with await FleetClient.open(path) as late:
+                    replayed = await asyncio.wait_for(anext(late.events()), 5)
+                    assert replayed == seen[0] and replayed.severity == "critical"
+                    record = await late.record()
+                assert record.alerts == (seen[0],) and record.events == ("t=11.0 s pause: holding on the plan",)
+                assert record.t_s is None and record.lost == () and record.flying == 0
+        finally:
+            await service.close()
 
     asyncio.run(main())

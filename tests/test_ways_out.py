@@ -165,7 +165,7 @@ def _fleet_on_a_driven_clock(show):
     fleet = Fleet(show, [])
     fleet.sessions = [SimpleNamespace(sysid=k + 1) for k in range(show.drones)]
     fleet.slot = {k: k for k in range(show.drones)}
-    fleet.clock = ShowClock(t0=0.0, now=lambda: now["t"])
+    fleet.clock = ShowClock(t0=0.0, real=lambda: now["t"])
     return fleet, now
 
 

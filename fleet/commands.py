@@ -1,0 +1,84 @@
+"""What a fleet answers to: one set of commands for a fleet in this process (``Fleet``) and one
+sharded over GCS worker processes (``ShardedFleet``), so that the service, ``dls fly`` and scripts
+drive either alike. The flight as a whole (``fly``) and the checks every fleet makes before a
+dangerous command live here once; each fleet implements the steps.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from planner.errors import InputError
+
+
+class FleetCommands(ABC):
+    """The commands of a fleet (the control protocol's, ``fleet.protocol.COMMANDS``). Times are
+    on ``self.clock`` (a ``fleet.clock.ShowClock``); ``self.record`` is the flight so far."""
+
+    async def fly(self):
+        """Preflight, start, the show, and the landing whatever happens: the flight record."""
+        await self.preflight()
+        await self.start()
+        try:
+            await self.stream()
+        finally:
+            await self.finish()
+        return self.record
+
+    async def kill_one(self, sysid: int, confirm: bool = False) -> None:
+        """Cut one drone's motors (it falls): only with ``confirm``, and it leaves the show."""
+        if not confirm:
+            raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
+        await self._kill(sysid)
+
+    @abstractmethod
+    async def connect(self, timeout_s: float = 20.0) -> None: ...
+
+    @abstractmethod
+    async def preflight(self) -> None:
+        """Every drone ready and on its slot, or PreflightError naming each one that is not."""
+
+    @abstractmethod
+    async def start(self) -> None:
+        """Arm, spool up, check the stream's rate, then T for everyone."""
+
+    @abstractmethod
+    async def stream(self) -> None:
+        """Until the show (or the way down that replaced it) has ended."""
+
+    @abstractmethod
+    async def finish(self, timeout_s: float = 60.0):
+        """Land everyone, wait until all are disarmed: the flight record."""
+
+    @abstractmethod
+    def snapshot(self) -> list:
+        """Every drone's state now (``DroneState``), in show-number order."""
+
+    @abstractmethod
+    async def pause(self) -> bool: ...
+
+    @abstractmethod
+    async def resume(self) -> bool: ...
+
+    @abstractmethod
+    async def abort_to_ground(self) -> bool:
+        """Every drone down to its ground slot on a certified way."""
+
+    @abstractmethod
+    async def hold_all(self) -> None: ...
+
+    @abstractmethod
+    async def land_one(self, sysid: int): ...
+
+    @abstractmethod
+    async def swap(self, sysid: int) -> bool:
+        """``sysid`` leaves the show and a spare takes its slot."""
+
+    @abstractmethod
+    async def light_test(self, sysids: list[int] | None = None) -> list[str]: ...
+
+    @abstractmethod
+    async def _kill(self, sysid: int) -> None: ...
+
+    @abstractmethod
+    async def close(self) -> None: ...
