@@ -17,7 +17,17 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 
 from fleet.alerts import Alert
-from fleet.protocol import MAX_REPLY_BYTES, PROTOCOL_VERSION, Note, PhaseChange, RecordSoFar, Status, encode, event_of
+from fleet.protocol import (
+    MAX_REPLY_BYTES,
+    PROTOCOL_VERSION,
+    FenceLayers,
+    Note,
+    PhaseChange,
+    RecordSoFar,
+    Status,
+    encode,
+    event_of,
+)
 from fleet.show_runner import DroneState
 
 
@@ -104,6 +114,8 @@ class FleetClient:
                 **{
                     **r,
                     "pos_show_m": tuple(number(v) for v in r["pos_show_m"]),
+                    "planned_show_m": tuple(number(v) for v in r["planned_show_m"]),
+                    "vel_show_mps": tuple(number(v) for v in r["vel_show_mps"]),
                     "led_rgb": tuple(r["led_rgb"]),
                     "battery_pct": number(r["battery_pct"]),
                     "link_age_s": number(r["link_age_s"]),
@@ -116,6 +128,10 @@ class FleetClient:
     async def record(self) -> RecordSoFar:
         """Every alert and command outcome so far, the drones out of contact, the worst tracking."""
         return RecordSoFar.of(await self.request("record"))
+
+    async def fences(self) -> FenceLayers:
+        """The show's geofence layers: bubble radius, predictive margin, the hard fence."""
+        return FenceLayers.of(await self.request("fences"))
 
     async def connect(self) -> str:
         return (await self.request("connect"))["phase"]

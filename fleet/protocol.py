@@ -10,7 +10,7 @@ Every line is one JSON object, UTF-8, at most ``MAX_LINE_BYTES`` long.
 
 Commands and their arguments are ``COMMANDS``; a reply's ``result`` for ``snapshot`` is a list of
 ``DroneState`` objects as dicts, for ``status`` a ``Status``, for ``record`` a ``RecordSoFar``
-(its alerts as events' data). Frames: positions in the show frame,
+(its alerts as events' data), for ``fences`` a ``FenceLayers``. Frames: positions in the show frame,
 metres; times in show seconds (``t_s``), None before the start.
 """
 
@@ -20,7 +20,10 @@ import json
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from fleet.alerts import Alert
+from planner.geofence import LATENCY_S, PREDICTIVE_MARGIN_M, Geofence
 
 PROTOCOL_VERSION = 1
 #: Longest request or event line: a command is tens of bytes; a snapshot of 20,000 drones ~4 MB.
@@ -33,6 +36,7 @@ COMMANDS: dict[str, dict[str, type]] = {
     "status": {},
     "snapshot": {},
     "record": {},
+    "fences": {},
     "subscribe": {},
     "connect": {},
     "preflight": {},
@@ -126,6 +130,41 @@ class RecordSoFar:
             data["flying"],
             data["tracking_error_max_m"],
         )
+
+
+@dataclass(frozen=True)
+class FenceLayers:
+    """The show's geofence layers (the ``fences`` query): each drone's bubble around its plan, the
+    predictive fence's margin (stopping points: ``latency_s`` then braking at ``decel_mps2``) and
+    the hard fence uploaded to every PX4 (None when the show has none). Show frame, metres."""
+
+    bubble_m: float
+    predictive_margin_m: float
+    decel_mps2: float
+    latency_s: float
+    fence: Geofence | None
+
+    @staticmethod
+    def of_show(show, bubble_m: float) -> FenceLayers:
+        return FenceLayers(bubble_m, PREDICTIVE_MARGIN_M, show.limits.a_mps2, LATENCY_S, show.geofence)
+
+    def as_dict(self) -> dict:
+        f = self.fence
+        fence = None
+        if f is not None:
+            polygons = [np.asarray(p).tolist() for p in f.polygons]
+            fence = {"polygons": polygons, "inclusion": list(f.inclusion), "max_altitude_m": f.max_altitude_m}
+            fence["action"] = f.action
+        return {**{k: v for k, v in asdict(self).items() if k != "fence"}, "fence": fence}
+
+    @staticmethod
+    def of(data: dict) -> FenceLayers:
+        f = data["fence"]
+        fence = None
+        if f is not None:
+            polygons = tuple(np.array(p, dtype=float).reshape(-1, 2) for p in f["polygons"])
+            fence = Geofence(polygons, tuple(f["inclusion"]), f["max_altitude_m"], f["action"])
+        return FenceLayers(data["bubble_m"], data["predictive_margin_m"], data["decel_mps2"], data["latency_s"], fence)
 
 
 def parse_request(line: bytes) -> tuple[object, str, dict]:

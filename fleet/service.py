@@ -22,6 +22,7 @@ from fleet.alerts import Alert
 from fleet.protocol import (
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
+    FenceLayers,
     Note,
     PhaseChange,
     ProtocolError,
@@ -265,6 +266,8 @@ class FleetService:
             return [finite(asdict(s)) for s in fleet.snapshot()]
         if cmd == "record":
             return finite(self.record().as_dict())
+        if cmd == "fences":
+            return FenceLayers.of_show(self.show, self.fleet.bubble_radius_m).as_dict()
         if cmd == "subscribe":
             self._publish_new()  # to those already subscribed: the replay below has them all once
             self._subscribers.add(writer)

@@ -21,6 +21,7 @@ import numpy as np
 
 from fleet import ways_out
 from fleet.alerts import Alert
+from fleet.bubbles import bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
 from fleet.lights import Lights
@@ -169,6 +170,7 @@ class ShardedFleet(FleetCommands):
         self.show, self.urls, self.rate_hz, self.envelope = show, urls, rate_hz, envelope
         self.time_scale = time_scale
         self.bubble_m, self.lights = bubble_m, lights
+        self.bubble_radius_m = bubble_radius_m(show.separation.min_distance_m) if bubble_m is None else bubble_m
         self.parts = shard_links(urls, list(networks) if networks is not None else [0] * len(urls), workers)
         self.count = len(self.parts)
         self.workers: list[_Worker] = []

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import gc
 import logging
+import math
 import re
 import time
 import traceback
@@ -191,6 +192,9 @@ class DroneState:
     #: In the show ("show", at ``slot``), "spare", "joining" or "leaving" its slot, "held" off its
     #: plan (PX4 Hold), "lost" (no link) or "out" (landed, or never flew).
     role: str = "show"
+    #: Where its plan (the show, or its own way in or out) puts it now, and its flown velocity.
+    planned_show_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    vel_show_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
 @dataclass
@@ -318,6 +322,10 @@ class Fleet(FleetCommands):
         self._keeping: asyncio.Task | None = None  # the first setpoints, until the stream starts
         self.ticks = TickRate(rate_hz)
         self._streaming: asyncio.Task | None = None  # the stream ``start`` began
+
+    @property
+    def bubble_radius_m(self) -> float:
+        return self.bubbles.radius_m
 
     @property
     def t0(self) -> float | None:
@@ -906,7 +914,12 @@ class Fleet(FleetCommands):
         h = self.show.frame.heading_deg
         slot_of = {self.sessions[k].sysid: j for k, j in self.slot.items()}
         ned = np.array([s.telemetry.pos_ned_m for s in self.sessions]).reshape(-1, 3)
+        vel = ned_to_show(np.array([s.telemetry.vel_ned_mps for s in self.sessions]).reshape(-1, 3), h).tolist()
         origins = np.array([self.origin_show_m.get(k, np.zeros(3)) for k in range(len(self.sessions))]).reshape(-1, 3)
+        planned = np.full((len(self.sessions), 3), np.nan)
+        if self.t0 is not None and self.slot:
+            flying = list(self.slot)
+            planned[flying] = self.planned_kinematics(flying, self.clock.elapsed())[0]
         out = []
         for k, (s, pos) in enumerate(zip(self.sessions, (ned_to_show(ned, h) + origins).tolist())):
             t = s.telemetry
@@ -923,6 +936,8 @@ class Fleet(FleetCommands):
                     self.leds.get(s.sysid, (0, 0, 0)),
                     self.errors.get(s.sysid, float("nan")),
                     self._role(k),
+                    tuple(planned[k].tolist()),
+                    tuple(vel[k]),
                 )
             )
         return out

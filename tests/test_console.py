@@ -165,6 +165,9 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
             await pilot.press("s", "y")
             await _until(lambda: app.model.status.phase == "flying", 60)
             assert {"preflight", "ready", "arming", "flying"} <= set(phases)
+            rows, record = await script.snapshot(), await script.record()  # what a script reads
+            assert len(rows) == 16 and {r.role for r in rows} == {"show"} and record.flying == 16
+            assert record.alerts == () and record.t_s is not None and record.lost == ()
             watching.cancel()
             script._writer.transport.abort()  # the script dies mid-show
             await _until(lambda: app.model.status.t_s > 6.0, 30)

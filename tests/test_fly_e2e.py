@@ -14,11 +14,13 @@ from fleet import stream_rate
 from fleet.bubbles import HARD_CLEARANCE_M
 from fleet.lights import colour_summary, max_per_second
 from fleet.networks import DroneId
+from fleet.service import FleetService
 from fleet.shards import ShardedFleet, shard
 from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
 from fleet.stream_rate import StreamTooSlow
+from gcs.console.app import ConsoleApp
 from planner.lights import LightProgram
 from planner.sampling import min_spacing
 from planner.show import plan_show
@@ -260,8 +262,26 @@ def test_preflight_failure_names_the_drone(digits):
 
 
 @pytest.mark.slow
-def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits):
+def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits, tmp_path):
+    """And an operator's console attached to the flight shows the lost drone in its alerts and its
+    table within 2 s."""
+
+    def console_sees_it(app) -> bool:
+        lost = any((e.alert.kind, e.alert.sysid) == ("link_lost", 6) for e in app.model.alerts)
+        row = next((r for r in app.model.rows if r.sysid == 6), None)
+        return lost and row is not None and row.kind == "lost" and app.model.rows[0].sysid == 6
+
     async def body(fleet, sim):
+        service = FleetService(fleet, digits, tmp_path / "control.sock")
+        await service.open()
+        app = ConsoleApp(tmp_path / "control.sock")
+        async with app.run_test(size=(120, 40)):
+            try:
+                return await flight(fleet, sim, app)
+            finally:
+                await service.close()
+
+    async def flight(fleet, sim, app):
         await fleet.preflight()
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
@@ -273,6 +293,9 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
         ):
             await asyncio.sleep(0.05)
         alert_after = time.monotonic() - cut
+        while not console_sees_it(app) and time.monotonic() - cut < 5:
+            await asyncio.sleep(0.05)
+        console_after = time.monotonic() - cut
         ticks_before = len(fleet.record.t_s)
         await asyncio.sleep(4.0)
         sim.vehicles[5].impairment.outage_until = 0.0  # it comes back, after PX4's failsafe acted
@@ -294,12 +317,12 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
         planned = np.stack(fleet.record.planned_m[ticks_before:])
         flown = np.stack(fleet.record.flown_m[ticks_before:])
         others = [j for j in range(planned.shape[1]) if j != silent_slot]
-        return alert_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max()
+        return alert_after, console_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max()
 
     # Bubbles of 1 m, as an operator would set on a starved machine: this is about the link (on
     # CI, 0.5 m bubbles tripped on lag alone and took the show down before the drone came back).
-    (alert_after, others_error), sim = run(digits, body, bubble_m=1.0)
-    assert alert_after < 2.0
+    (alert_after, console_after, others_error), sim = run(digits, body, bubble_m=1.0)
+    assert alert_after < 2.0 and console_after < 2.0  # problems first: the lost drone tops the table
     assert others_error < 0.6  # the rest of the show went on as planned
     assert not sim.dyn.armed.any()
 

@@ -8,16 +8,20 @@ crash) leaves the show flying; started again it attaches again. A lost connectio
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Iterable
 from pathlib import Path
 
-from textual.app import App, ComposeResult
+from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
-from textual.widgets import Footer, Input
+from textual.screen import Screen
+from textual.widgets import Footer, Input, TabbedContent, TabPane
 
 from fleet.client import CommandError, FleetClient
 from gcs.console.alerts import AlertsPanel
 from gcs.console.confirm import ConfirmScreen
+from gcs.console.fences import FencePanel
 from gcs.console.inventory import InventoryTable
+from gcs.console.map import MapView
 from gcs.console.model import ConsoleModel, parse_ids
 from gcs.console.timeline import Timeline
 
@@ -26,12 +30,15 @@ REFRESH_HZ = 2.0
 
 
 class ConsoleApp(App):
-    """Fleet inventory, the show's line, alerts and notes, and the commands, on one screen."""
+    """The show's line; the fleet inventory, the map or the geofence layers; alerts and notes;
+    the commands from keys and the command palette (ctrl+p)."""
 
     TITLE = "dls"
     CSS = """
     #filter { display: none; height: 3; }
     #filter.shown { display: block; }
+    #tabs { height: 1fr; }
+    #tabs TabPane { height: 1fr; padding: 0; }
     """
     BINDINGS = [
         Binding("s", "start", "start"),
@@ -45,8 +52,28 @@ class ConsoleApp(App):
         Binding("k", "kill", "kill one"),
         Binding("slash", "filter", "ids"),
         Binding("x", "acknowledge", "ack"),
+        Binding("1", "tab('inventory')", "drones", show=False),
+        Binding("2", "tab('map')", "map", show=False),
+        Binding("3", "tab('fences')", "fences", show=False),
         Binding("q", "quit", "quit (show goes on)"),
     ]
+    #: The command palette's entries: (title, what it does, action).
+    PALETTE = (
+        ("Start the show", "connect, preflight, arm and start (asks first)", "start"),
+        ("Pause", "every drone stops on its certified path", "pause"),
+        ("Resume", "the show goes on from where it paused", "resume"),
+        ("Abort to the ground", "stop on the plan, then down on a certified way (asks first)", "abort"),
+        ("Hold all", "every drone hovers where it is in PX4 Hold (asks first)", "hold"),
+        ("Land the selected drone", "it leaves on a certified way out (asks first)", "land"),
+        ("Swap the selected drone for a spare", "it leaves, a spare takes its slot (asks first)", "swap"),
+        ("Kill the selected drone", "its motors stop: it falls (asks first)", "kill"),
+        ("Light test", "cycle the selected drones' lights before the start", "light_test"),
+        ("Select drones by id", "e.g. 5, 7-9, 100-200", "filter"),
+        ("Acknowledge alerts", "mark every alert seen", "acknowledge"),
+        ("Show the drones", "the fleet inventory", "tab('inventory')"),
+        ("Show the map", "top and audience views of planned and flown positions", "tab('map')"),
+        ("Show the geofence layers", "bubble, predictive and hard fence, nearest drones", "tab('fences')"),
+    )
 
     def __init__(self, socket_path: Path | str) -> None:
         super().__init__()
@@ -57,7 +84,13 @@ class ConsoleApp(App):
     def compose(self) -> ComposeResult:
         yield Timeline("attaching…", id="timeline")
         yield Input(placeholder="drone ids, e.g. 5, 7-9, 100-200 (empty: all)", id="filter")
-        yield InventoryTable(id="inventory")
+        with TabbedContent(initial="inventory-tab", id="tabs"):
+            with TabPane("Drones [1]", id="inventory-tab"):
+                yield InventoryTable(id="inventory")
+            with TabPane("Map [2]", id="map-tab"):
+                yield MapView(self.model, id="map")
+            with TabPane("Fences [3]", id="fences-tab"):
+                yield FencePanel(id="fences")
         yield AlertsPanel(id="alerts")
         yield Footer()
 
@@ -77,6 +110,10 @@ class ConsoleApp(App):
                 self.query_one(Timeline).update(f"no fleet service at {self.socket_path}; retrying")
                 await asyncio.sleep(1.0)
                 continue
+            try:
+                self.model.layers = await self.client.fences()
+            except CommandError:
+                self.model.layers = None  # a service older than the fences query
             events = asyncio.create_task(self._events(self.client))
             try:
                 while not events.done():
@@ -104,7 +141,13 @@ class ConsoleApp(App):
         status, states = await client.status(), await client.snapshot()
         self.model.update(status, states)
         self.query_one(Timeline).update(self.model.clock_line())
+        self.show_model()
+
+    def show_model(self) -> None:
+        """Every view from the model (the tabs not shown are cheap: a map is drawn when seen)."""
         self.query_one(InventoryTable).show(self.model.visible_rows())
+        self.query_one(MapView).refresh()
+        self.query_one(FencePanel).show(self.model)
         self.query_one(AlertsPanel).show(self.model)
 
     # --- commands -------------------------------------------------------------------------------
@@ -189,6 +232,15 @@ class ConsoleApp(App):
         else:
             self.notify("light test: every light checked followed")
         await self.refresh_now()
+
+    def action_tab(self, name: str) -> None:
+        self.query_one(TabbedContent).active = f"{name}-tab"
+        self.query_one({"inventory": InventoryTable, "map": MapView, "fences": FencePanel}[name]).focus()
+
+    def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
+        yield from super().get_system_commands(screen)
+        for title, what, action in self.PALETTE:
+            yield SystemCommand(title, what, lambda action=action: self.run_action(action))
 
     def action_acknowledge(self) -> None:
         self.notify(f"{self.model.acknowledge_all()} alerts acknowledged")

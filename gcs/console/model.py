@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass, field
 
 from fleet.alerts import Alert
-from fleet.protocol import Note, PhaseChange, Status
+from fleet.protocol import FenceLayers, Note, PhaseChange, Status
 from fleet.show_runner import DroneState
 
 #: Thresholds for flagging a row (the fleet's own alerts use the same figures).
@@ -34,6 +34,9 @@ class Row:
     led_rgb: tuple[int, int, int]
     pos_show_m: tuple[float, float, float]
     problem: str  # "" when nothing is wrong
+    planned_show_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    vel_show_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    kind: str = "show"  # the fleet's role: show, spare, joining, leaving, held, lost, out
 
 
 def _problem(s: DroneState, flying: bool) -> str:
@@ -67,6 +70,9 @@ def row_of(s: DroneState, flying: bool) -> Row:
         tuple(s.led_rgb),
         tuple(s.pos_show_m),
         _problem(s, flying),
+        tuple(s.planned_show_m),
+        tuple(s.vel_show_mps),
+        s.role,
     )
 
 
@@ -101,6 +107,7 @@ class ConsoleModel:
     status: Status | None = None
     selection: set[int] | None = None
     attached: bool = False
+    layers: FenceLayers | None = None  # the show's geofence layers, read once on attaching
 
     @property
     def flying(self) -> bool:
