@@ -1,12 +1,14 @@
 """GCS cost of streaming a show: N simulated drones (simulator in another process) through MAVSDK.
 
-    .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20] [--client]
-        [--lights actuator|led-control|none ...]
+    .venv/bin/python bench/fleet_stream.py [--json] [--drones 10 50 100 200] [--seconds 20]
+        [--client script|console] [--both] [--lights actuator|led-control|none ...]
 
 Per N: GCS CPU per drone (this process and its GCS workers; not the simulator), achieved setpoint rate,
 p50/p99 setpoint interval. Target: 200 drones at 20 Hz, p99 <= 60 ms, <= 0.5 % of a core per drone.
-With ``--client`` the fleet serves its control socket and a client in another process (as the
-console would) reads the events and asks for the whole snapshot 10 times a second. The show fades
+With ``--client script`` the fleet serves its control socket and a client in another process
+reads the events and asks for the whole snapshot 10 times a second; with ``--client console`` the
+operator's console runs there instead (Textual, headless, 160x48, its own refresh rate, moving
+between the inventory, the map and the fence view every 2 s) and reports its own CPU. The show fades
 red to blue between its two rings; ``--lights`` names the channels to compare (interleaved, per
 size), with the most light commands a drone got in a second and the share of flown colours
 (PX4's reported outputs, actuator lights) within 4/255 of the plan after one frame.
@@ -82,6 +84,28 @@ asyncio.run(main())
 """
 
 
+#: The operator's console attached, headless: its own CPU share over the seconds given.
+CONSOLE = """
+import asyncio, sys, time
+from gcs.console.app import ConsoleApp
+
+async def main(path, seconds):
+    app = ConsoleApp(path)
+    async with app.run_test(size=(160, 48)):
+        while not app.model.attached:
+            await asyncio.sleep(0.1)
+        c0, w0, k = time.process_time(), time.monotonic(), 0
+        while time.monotonic() - w0 < seconds:
+            app.action_tab(("inventory", "map", "fences")[k % 3])
+            k += 1
+            await asyncio.sleep(2.0)
+        cpu = 100 * (time.process_time() - c0) / (time.monotonic() - w0)
+        print(f"{cpu:.1f} {len(app.model.rows)}", flush=True)
+
+asyncio.run(main(sys.argv[1], float(sys.argv[2])))
+"""
+
+
 def cpu_s(pids: list[int]) -> float:
     """CPU seconds used so far by this process and the given ones (the GCS workers)."""
     r = resource.getrusage(resource.RUSAGE_SELF)
@@ -92,7 +116,9 @@ def cpu_s(pids: list[int]) -> float:
     return total
 
 
-async def stream(show, sim, seconds: float, workers: int | None, control: Path | None, lights: str, scale: float):
+async def stream(
+    show, sim, seconds: float, workers: int | None, control: Path | None, lights: str, scale: float, kind: str | None
+):
     fleet = open_fleet(
         show,
         sim.urls,
@@ -111,16 +137,22 @@ async def stream(show, sim, seconds: float, workers: int | None, control: Path |
         await fleet.start()
         service.set_phase("flying")
         if control is not None:
-            client = subprocess.Popen([sys.executable, "-c", CLIENT, str(control)])
+            code = CONSOLE if kind == "console" else CLIENT
+            argv = [sys.executable, "-c", code, str(control), str(seconds)]
+            client = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
         pids = [w.proc.pid for w in getattr(fleet, "workers", [])]
         c0, w0 = cpu_s(pids), time.monotonic()
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(seconds)
         cpu, wall = cpu_s(pids) - c0, time.monotonic() - w0
+        ui = None
+        if kind == "console":
+            out, _ = await asyncio.get_running_loop().run_in_executor(None, lambda: client.communicate(timeout=60))
+            ui = float(out.split()[0]) if out.strip() else None
         fleet.abort()
         await task
         record = await fleet.finish(120)
-        return record, cpu, wall, max(1, len(pids))
+        return record, cpu, wall, max(1, len(pids)), ui
     finally:
         if client is not None:
             client.kill()
@@ -134,7 +166,7 @@ def run(
     seconds: float,
     workers: int | None = None,
     stream_scale: float = 0.5,
-    client: bool = False,
+    client: str | None = None,
     lights: str = "actuator",
     scale: float = 1.0,
 ) -> dict:
@@ -148,7 +180,9 @@ def run(
         sim = SimProcess(path, n, stream_scale=stream_scale, argv=["--speed", str(scale)])
         try:
             control = Path(tmp) / "control.sock" if client else None
-            record, cpu, wall, processes = asyncio.run(stream(show, sim, seconds, workers, control, lights, scale))
+            record, cpu, wall, processes, ui = asyncio.run(
+                stream(show, sim, seconds, workers, control, lights, scale, client)
+            )
         finally:
             sim.stop()
     gaps = np.concatenate([np.diff(v) for v in record.send_times.values() if len(v) > 2])
@@ -164,6 +198,7 @@ def run(
         "colour_share": None if colours["share_within"] is None else round(100 * colours["share_within"], 2),
         "lights_deferred_ticks": record.lights_deferred,
         "client": client,
+        "console_cpu_pct": ui,
         "gcs_processes": processes,
         "gcs_cpu_pct_per_drone": round(100 * cpu / wall / n, 3),
         "gcs_cpu_pct_total": round(100 * cpu / wall, 1),
@@ -184,14 +219,18 @@ def main() -> None:
     parser.add_argument(
         "--stream-scale", type=float, default=0.5, help="simulated telemetry rates, as a fraction of PX4's"
     )
-    parser.add_argument("--client", action="store_true", help="a control client attached, reading at 10 Hz")
-    parser.add_argument("--both", action="store_true", help="each size without and with a client, interleaved")
+    parser.add_argument(
+        "--client",
+        choices=("script", "console"),
+        help="attached to the control socket: a script reading at 10 Hz, or the operator's console",
+    )
+    parser.add_argument("--both", action="store_true", help="each size without and with the client, interleaved")
     parser.add_argument("--lights", nargs="+", choices=KINDS, default=["actuator"], help="light channels to compare")
     parser.add_argument(
         "--time-scale", type=float, nargs="+", default=[1.0], help="show seconds per real second (simulator too)"
     )
     args = parser.parse_args()
-    variants = [False, True] if args.both else [args.client]
+    variants = [None, args.client or "script"] if args.both else [args.client]
     rows = [
         run(n, args.seconds, args.workers, args.stream_scale, c, kind, scale)
         for n in args.drones
@@ -205,14 +244,15 @@ def main() -> None:
     print(
         f"{'drones':>6} {'nets':>4} {'scale':>5} {'lights':>11} {'client':>6} {'GCS procs':>9} {'CPU %/drone':>11} {'CPU % total':>11} "
         f"{'min rate Hz':>11} {'p50 ms':>7} {'p99 ms':>7} {'alerts':>6} {'light/s max':>11} {'light/s mean':>12} "
-        f"{'colours %':>9}"
+        f"{'colours %':>9} {'UI %':>5}"
     )
     for r in rows:
         print(
-            f"{r['drones']:>6} {r['networks']:>4} {r['time_scale']:>5} {r['lights']:>11} {'yes' if r['client'] else 'no':>6} {r['gcs_processes']:>9} "
+            f"{r['drones']:>6} {r['networks']:>4} {r['time_scale']:>5} {r['lights']:>11} {r['client'] or 'no':>6} {r['gcs_processes']:>9} "
             f"{r['gcs_cpu_pct_per_drone']:>11} {r['gcs_cpu_pct_total']:>11} {r['rate_hz_min']:>11} "
             f"{r['interval_p50_ms']:>7} {r['interval_p99_ms']:>7} {r['alerts']:>6} {r['light_cmds_per_s_max']:>11} "
-            f"{r['light_cmds_per_s_mean']:>12} {'-' if r['colour_share'] is None else r['colour_share']:>9}"
+            f"{r['light_cmds_per_s_mean']:>12} {'-' if r['colour_share'] is None else r['colour_share']:>9} "
+            f"{'-' if r['console_cpu_pct'] is None else r['console_cpu_pct']:>5}"
         )
 
 
