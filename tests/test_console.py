@@ -204,3 +204,15 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
     assert not [a for a in report.get("alerts", []) if a["severity"] == "critical"]
     assert report["setpoint_rate_hz"] >= 19.0 and report["setpoint_interval_p99_s"] < 0.1
     assert "slot 7" in (tmp_path / "console_160x48.svg").read_text() or "land 7" in output
+
+
+def test_the_inventory_orders_by_what_the_operator_asks_with_problems_always_first():
+    model = ConsoleModel()
+    states = [_state(1, 0, error=0.2, battery=80.0), _state(2, 1, error=0.5), _state(3, 2, battery=20.0)]
+    states += [_state(4, 3, error=0.1, battery=50.0)]
+    model.update(Status("flying", "Show", 4, 5.0, 60.0, 0, 1), states)
+    assert [r.sysid for r in model.rows] == [3, 1, 2, 4]  # the low battery first, then by id
+    assert model.next_sort() == "error" and [r.sysid for r in model.rows] == [3, 2, 1, 4]
+    assert model.next_sort() == "battery" and [r.sysid for r in model.rows] == [3, 4, 1, 2]
+    model.update(Status("flying", "Show", 4, 5.5, 60.0, 0, 1), states)  # the order stays chosen
+    assert [r.sysid for r in model.rows] == [3, 4, 1, 2]

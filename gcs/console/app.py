@@ -45,17 +45,18 @@ class ConsoleApp(App):
         Binding("p", "pause", "pause"),
         Binding("r", "resume", "resume"),
         Binding("a", "abort", "abort"),
-        Binding("l", "land", "land one"),
-        Binding("w", "swap", "swap for a spare"),
-        Binding("h", "hold", "hold all"),
-        Binding("t", "light_test", "light test"),
-        Binding("k", "kill", "kill one"),
+        Binding("l", "land", "land"),
+        Binding("w", "swap", "swap"),
+        Binding("h", "hold", "hold"),
+        Binding("t", "light_test", "lights"),
+        Binding("k", "kill", "kill"),
         Binding("slash", "filter", "ids"),
         Binding("x", "acknowledge", "ack"),
+        Binding("o", "sort", "order"),
         Binding("1", "tab('inventory')", "drones", show=False),
         Binding("2", "tab('map')", "map", show=False),
         Binding("3", "tab('fences')", "fences", show=False),
-        Binding("q", "quit", "quit (show goes on)"),
+        Binding("q", "quit", "quit (the show goes on)"),
     ]
     #: The command palette's entries: (title, what it does, action).
     PALETTE = (
@@ -70,6 +71,7 @@ class ConsoleApp(App):
         ("Light test", "cycle the selected drones' lights before the start", "light_test"),
         ("Select drones by id", "e.g. 5, 7-9, 100-200", "filter"),
         ("Acknowledge alerts", "mark every alert seen", "acknowledge"),
+        ("Order the drones", "by id, tracking error, battery or link age; problems first", "sort"),
         ("Show the drones", "the fleet inventory", "tab('inventory')"),
         ("Show the map", "top and audience views of planned and flown positions", "tab('map')"),
         ("Show the geofence layers", "bubble, predictive and hard fence, nearest drones", "tab('fences')"),
@@ -241,6 +243,10 @@ class ConsoleApp(App):
         yield from super().get_system_commands(screen)
         for title, what, action in self.PALETTE:
             yield SystemCommand(title, what, lambda action=action: self.run_action(action))
+
+    def action_sort(self) -> None:
+        self.notify(f"drones by {self.model.next_sort()} (problems first)")
+        self.query_one(InventoryTable).show(self.model.visible_rows())
 
     def action_acknowledge(self) -> None:
         self.notify(f"{self.model.acknowledge_all()} alerts acknowledged")

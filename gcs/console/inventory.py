@@ -49,6 +49,7 @@ class InventoryTable(DataTable):
         for name in COLUMNS:
             self.add_column(name, key=name)
         self._keys: list[str] = []
+        self._cells: dict[str, tuple] = {}  # what each row shows now
 
     @property
     def selected_sysid(self) -> int | None:
@@ -58,15 +59,18 @@ class InventoryTable(DataTable):
 
     def show(self, rows: list[Row]) -> None:
         keys = [str(r.sysid) for r in rows]
-        if keys == self._keys:  # same drones in the same order: change only what changed
-            for row in rows:
-                for name, value in zip(COLUMNS, cells(row)):
-                    self.update_cell(str(row.sysid), name, value)
+        shown = {str(r.sysid): cells(r) for r in rows}
+        if keys == self._keys:  # same drones in the same order: change only the cells that changed
+            for key, new in shown.items():
+                for name, value, old in zip(COLUMNS, new, self._cells[key]):
+                    if value != old:
+                        self.update_cell(key, name, value)
+            self._cells = shown
             return
         chosen = self.selected_sysid
         self.clear()
-        for row in rows:
-            self.add_row(*cells(row), key=str(row.sysid))
-        self._keys = keys
+        for key, row_cells in shown.items():
+            self.add_row(*row_cells, key=key)
+        self._keys, self._cells = keys, shown
         if chosen is not None and str(chosen) in keys:
             self.move_cursor(row=keys.index(str(chosen)))

@@ -17,6 +17,13 @@ BATTERY_LOW_PCT = 30.0
 OFF_PLAN_M = 2.0
 #: Alerts kept for the operator (the flight report keeps them all).
 MAX_ALERTS = 500
+#: The inventory's orders (key ``o`` steps through them); problems come first in each.
+SORTS = {
+    "id": lambda r: r.sysid,
+    "error": lambda r: -r.error_m if r.error_m == r.error_m else 0.0,
+    "battery": lambda r: r.battery_pct if r.battery_pct == r.battery_pct else 101.0,
+    "link": lambda r: -r.link_age_s if r.link_age_s == r.link_age_s else 0.0,
+}
 
 
 @dataclass(frozen=True)
@@ -108,6 +115,7 @@ class ConsoleModel:
     selection: set[int] | None = None
     attached: bool = False
     layers: FenceLayers | None = None  # the show's geofence layers, read once on attaching
+    sort: str = "id"  # a key of SORTS
 
     @property
     def flying(self) -> bool:
@@ -115,8 +123,18 @@ class ConsoleModel:
 
     def update(self, status: Status, states: list[DroneState]) -> None:
         self.status, self.attached = status, True
-        rows = [row_of(s, self.flying) for s in states]
-        self.rows = sorted(rows, key=lambda r: (r.problem == "", r.sysid))  # problems first
+        self.rows = self._sorted([row_of(s, self.flying) for s in states])
+
+    def _sorted(self, rows: list[Row]) -> list[Row]:
+        """Problems first, then the chosen order (the worst first), then by id."""
+        by = SORTS[self.sort]
+        return sorted(rows, key=lambda r: (r.problem == "", by(r), r.sysid))
+
+    def next_sort(self) -> str:
+        names = list(SORTS)
+        self.sort = names[(names.index(self.sort) + 1) % len(names)]
+        self.rows = self._sorted(self.rows)
+        return self.sort
 
     def add_event(self, event: Alert | PhaseChange | Note) -> None:
         if isinstance(event, Alert):
