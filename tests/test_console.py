@@ -190,8 +190,16 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
             app.save_screenshot(str(tmp_path / "console_160x48.svg"))
             return moved
 
+    async def again():
+        app = ConsoleApp(sock)
+        async with app.run_test(size=(80, 24)):
+            t0 = time.monotonic()
+            await _until(lambda: app.model.attached and len(app.model.rows) == 16, 10)
+            return time.monotonic() - t0
+
     try:
         moved = asyncio.run(operator())  # the console closes here, mid-descent
+        attached_after = asyncio.run(again())  # and a new one shows the flight again
         proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
@@ -199,6 +207,7 @@ def test_an_operator_flies_pauses_lands_one_and_aborts_from_the_console(digits, 
     output = proc.stdout.read()
     assert proc.returncode == 0, output
     assert sum(dz > 0.5 for dz in moved.values()) >= 8  # the console saw the drones climb
+    assert attached_after < 2.0
     report = json.loads((out / "flight.json").read_text())
     assert report["tracking_rms_m"]["max"] < 0.5 and report["min_flown_separation_m"] >= 1.5
     assert not [a for a in report.get("alerts", []) if a["severity"] == "critical"]
