@@ -159,6 +159,26 @@ class Fields:
             raise self.fail(key, f"{value!r} is beyond {limit:g} m", f"give values within ±{limit:g} m")
         return tuple(float(v) for v in value)
 
+    def vectors(self, key: str, length: int, *, limit: float = math.inf, most: int = 1000) -> tuple[tuple, ...]:
+        """A list of up to ``most`` lists of ``length`` finite numbers (waypoints); () if absent."""
+        value = self.get(key, [])
+        example = f"[[{', '.join(['0.0'] * length)}], [{', '.join(['1.0'] * length)}]]"
+        ok = isinstance(value, (list, tuple)) and all(
+            isinstance(v, (list, tuple)) and len(v) == length and all(is_number(x) for x in v) for v in value
+        )
+        if not ok:
+            shown = repr(value) if len(repr(value)) < 60 else repr(value)[:57] + "..."
+            raise self.fail(
+                key,
+                f"must be a list of lists of {length} finite numbers, got {shown}",
+                f"write e.g. {self.example(key, example)}",
+            )
+        if len(value) > most:
+            raise self.fail(key, f"has {len(value)} entries", f"give at most {most}")
+        if any(abs(x) > limit for v in value for x in v):
+            raise self.fail(key, f"has values beyond {limit:g} m", f"give values within ±{limit:g} m")
+        return tuple(tuple(float(x) for x in v) for v in value)
+
     def color(self, key: str, default: str = "#ffffff") -> tuple[int, int, int]:
         value = self.get(key, default)
         rgb = parse_rgb(value)

@@ -1,15 +1,17 @@
-"""Formations that move while they are shown: a formation turning about its own centre.
+"""Formations that move while they are shown: turning about their own centre, or flying a path.
 
-The turn starts and ends at rest within the hold (its angle follows a time-optimal rest-to-rest
-profile), so the transitions into and out of it stay rest-to-rest lines. Each drone's path is a
-rigid rotation of its goal point, written as cubic Hermite pieces through the exact position and
-velocity every ``PIECE_S`` (off the arc by under a millimetre), so what is certified and
-checked for limits is exactly what is flown and exported.
+A turn starts and ends at rest within the hold (its angle follows a time-optimal rest-to-rest
+profile); a path (waypoints for the formation's centre) is a minimum-snap polynomial timed with
+TOPPRA and stretched until it meets the limits exactly (``planner.waypoints``), at rest at both
+ends. So the transitions into and out of a moving formation stay rest-to-rest lines. Each drone's
+path is a rigid motion of its goal point, written as cubic Hermite pieces through the exact
+position and velocity every ``PIECE_S`` (off the exact motion by under a millimetre, a bound the
+stage carries), so what is certified and checked for limits is exactly what is flown and exported.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -19,6 +21,7 @@ from planner.kinematics import limits_report
 from planner.limits import HEADROOM, Limits
 from planner.timing import unit_profile
 from planner.trajectory import PolyStage, RigidStage, Trajectory
+from planner.waypoints import DEGREE, SnapPath, plan_path
 
 #: Axes a formation may turn about, through its centre: z (a turntable), y (a wheel facing the audience).
 AXES = {"z": np.array([0.0, 0.0, 1.0]), "y": np.array([0.0, 1.0, 0.0])}
@@ -26,6 +29,8 @@ AXES = {"z": np.array([0.0, 0.0, 1.0]), "y": np.array([0.0, 1.0, 0.0])}
 PIECE_S = 0.2
 #: Angular limits are derived this far under what the outermost drone may do, then checked exactly.
 MARGIN = 0.9
+#: Waypoints a formation's path may have.
+MAX_WAYPOINTS = 50
 
 
 @dataclass(frozen=True)
@@ -34,6 +39,93 @@ class Motion:
 
     rotate_deg_per_s: float = 0.0
     axis: str = "z"
+    #: Where the formation's centre goes during the hold, as offsets (m, show frame) from where it
+    #: stands: a smooth path through them from rest to rest; it stays at the last one.
+    path_m: tuple[tuple[float, float, float], ...] = ()
+
+    def lowest_offset_m(self) -> float:
+        """How far below its start the path's waypoints take the formation (the smooth path
+        between them may dip a little more: the certificate has the last word)."""
+        return min((p[2] for p in self.path_m), default=0.0)
+
+
+def moving_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits) -> PolyStage:
+    """The hold of a moving formation: along its path, or turning."""
+    if motion.path_m:
+        return sweeping_hold(name, points_m, hold_s, motion.path_m, limits)
+    return turning_hold(name, points_m, hold_s, motion, limits)
+
+
+def _still(name: str, points_m: np.ndarray, hold_s: float) -> RigidStage:
+    coeffs = np.zeros((len(points_m), 1, 4, 3))
+    coeffs[:, 0, 0] = points_m
+    return RigidStage(name, np.tile([0.0, max(hold_s, 0.0)], (len(points_m), 1)), coeffs)
+
+
+def sweeping_hold(name: str, points_m: np.ndarray, hold_s: float, path_m, limits: Limits) -> RigidStage:
+    """Every drone on the formation's path, translated: at rest at both ends, standing at the last
+    waypoint for what is left of the hold. A translation keeps every distance and the downwash
+    metric, so the certificate is the formation's own, less the pieces' deviation."""
+    waypoints = np.vstack([np.zeros(3), np.asarray(path_m, dtype=float)])
+    if np.abs(waypoints).max() < 1e-9 or hold_s <= 0:
+        return _still(name, points_m, hold_s)
+    path = plan_path(waypoints, _scaled(limits, MARGIN * (1 - HEADROOM)))  # so the pieces meet them too
+    for _ in range(8):
+        if path.duration_s > hold_s:
+            raise InputError(
+                f"{name}: its path takes {path.duration_s:.1f} s at the show's limits, more than its hold_s of "
+                f"{hold_s:g} s; lengthen hold_s or shorten motion.path_m"
+            )
+        stage = _sweep(name, points_m, path, hold_s)
+        if not limits_report(Trajectory((stage,))).violations(limits):
+            return stage
+        path = _stretched(path, 1.1)
+    raise InputError(f"{name}: cannot fly its path within the show's limits; shorten motion.path_m")
+
+
+def _scaled(limits: Limits, k: float) -> Limits:
+    fields = ("v_xy_mps", "v_z_mps", "a_mps2", "j_mps3")
+    return replace(limits, **{f: getattr(limits, f) * k for f in fields})
+
+
+def _stretched(path: SnapPath, k: float) -> SnapPath:
+    """The same path k times slower: velocity / k, acceleration / k^2, jerk / k^3."""
+    return SnapPath(path.breaks_s * k, path.coeffs / k ** np.arange(DEGREE + 1)[None, :, None])
+
+
+def _sweep(name: str, points_m: np.ndarray, path: SnapPath, hold_s: float) -> RigidStage:
+    steps = max(1, int(np.ceil(path.duration_s / PIECE_S)))
+    t = np.unique(np.concatenate([np.linspace(0.0, path.duration_s, steps + 1), path.breaks_s]))
+    t = t[np.r_[True, np.diff(t) > 1e-9]]
+    t[-1] = path.duration_s
+    moving = len(t)
+    if hold_s > path.duration_s + 1e-9:
+        t = np.append(t, hold_s)  # standing at the end: one piece at rest
+    offset, velocity = path.evaluate(t), path.evaluate(t, 1)
+    n = len(points_m)
+    stage = _pieces(name, t, points_m[None] + offset[:, None], np.broadcast_to(velocity[:, None], (len(t), n, 3)))
+    # Hermite's remainder: |e| <= sqrt(3) h^4 / 384 max|p(4)|, where p(4) is the path's own fourth
+    # derivative (a cubic per axis on each of its segments).
+    h = float(np.diff(t[:moving]).max())
+    deviation = np.sqrt(3) * h**4 / 384 * _max_fourth(path)
+    return RigidStage(stage.name, stage.breaks_s, stage.coeffs, deviation, keeps_vertical=True)
+
+
+def _max_fourth(path: SnapPath) -> float:
+    """A bound on the norm of the path's fourth derivative: the norm of each axis's own maximum,
+    from its values at the segments' ends and its critical points."""
+    c = path.coeffs
+    for _ in range(4):
+        c = c[:, 1:] * np.arange(1, c.shape[1])[None, :, None]
+    worst = np.zeros(3)
+    for k, seg in enumerate(c):  # seg: (4, 3), ascending powers: a cubic per axis
+        dur = path.breaks_s[k + 1] - path.breaks_s[k]
+        for d in range(3):
+            p = seg[::-1, d]
+            crit = np.roots(np.polyder(p)) if np.any(p[:-1]) else np.array([])
+            inside = crit.real[(np.abs(crit.imag) < 1e-12) & (crit.real > 0) & (crit.real < dur)]
+            worst[d] = max(worst[d], float(np.abs(np.polyval(p, np.concatenate([[0.0, dur], inside]))).max()))
+    return float(np.linalg.norm(worst))
 
 
 def _angle_limits(motion: Motion, radius: float, limits: Limits) -> tuple[float, float, float]:
@@ -70,11 +162,8 @@ def turning_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion,
     arm = points_m - centre
     radial = arm - np.outer(arm @ axis, axis)
     radius = float(np.linalg.norm(radial, axis=1).max())
-    n = len(points_m)
     if radius <= 1e-9 or hold_s <= 0 or motion.rotate_deg_per_s == 0:  # nothing turns: a hold
-        coeffs = np.zeros((n, 1, 4, 3))
-        coeffs[:, 0, 0] = points_m
-        return RigidStage(name, np.tile([0.0, max(hold_s, 0.0)], (n, 1)), coeffs)
+        return _still(name, points_m, hold_s)
     w, alpha, zeta = _angle_limits(motion, radius, limits)
     for _ in range(8):  # the exact check has the last word; slow down until it agrees
         turn = _largest_turn(w, alpha, zeta, hold_s)

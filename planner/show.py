@@ -17,7 +17,7 @@ from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
 from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
-from planner.motion import Motion, turning_hold
+from planner.motion import Motion, moving_hold
 from planner.profiling import Stopwatch, timer
 from planner.separation import SeparationReport, certify_stages, merge
 from planner.spec import ShowSpec
@@ -82,7 +82,7 @@ class Show:
 def _check_clear_of_staging(
     f: Formation, staging_alt: float, sep: float, name: str, motion: Motion | None = None
 ) -> None:
-    low = float(f.points_m[:, 2].min())
+    low = float(f.points_m[:, 2].min()) + (motion.lowest_offset_m() if motion is not None else 0.0)
     if motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
         centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
         low = float(centre[2] - np.linalg.norm((f.points_m - centre)[:, [0, 2]], axis=1).max())
@@ -163,7 +163,7 @@ def plan_show(
             hold = HoldStage(f.name, plan.end_m, step.hold_s)
         else:
             with clock("trajectories"):
-                hold = turning_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
+                hold = moving_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
         add([hold], f.name, "hold")
         pos, members = hold.end_m, flying
     # With one formation the way back is the way there transposed: start from its duals.

@@ -17,7 +17,7 @@ from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
 from planner.limits import RANGES as LIMIT_RANGES
 from planner.limits import Limits
-from planner.motion import AXES, Motion
+from planner.motion import AXES, MAX_WAYPOINTS, Motion
 from planner.placement import Placement
 
 #: Formations in one show; more is a generated file gone wrong (each costs a transition to plan).
@@ -120,10 +120,18 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
     motion = None
     if t.get("motion") is not None:
         m = t.table("motion")
+        path = m.vectors("path_m", 3, limit=budget.MAX_COORD_M, most=MAX_WAYPOINTS)
         motion = Motion(
-            rotate_deg_per_s=m.number("rotate_deg_per_s", required=True, minimum=-360.0, maximum=360.0),
+            rotate_deg_per_s=m.number(
+                "rotate_deg_per_s", 0.0 if path else None, minimum=-360.0, maximum=360.0, required=not path
+            ),
             axis=m.text("axis", "z", choices=tuple(AXES)),
+            path_m=path,
         )
+        if path and motion.rotate_deg_per_s:
+            raise m.fail(
+                "path_m", "and rotate_deg_per_s are both given", "a formation either turns or follows a path: keep one"
+            )
         m.done()
     t.done()
     return Step(spec, hold, motion)

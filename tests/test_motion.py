@@ -1,4 +1,4 @@
-"""Formations that turn while they are shown: rigid, within the limits, certified, exportable."""
+"""Formations that turn or fly a path while they are shown: rigid, within the limits, certified, exportable."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from planner.errors import InputError
 from planner.formation import FormationSpec, make_formation
 from planner.kinematics import limits_report
 from planner.limits import Limits
-from planner.motion import Motion, turning_hold
+from planner.motion import Motion, sweeping_hold, turning_hold
 from planner.placement import Placement
 from planner.separation import certify
 from planner.show import plan_show
@@ -104,3 +104,55 @@ def test_a_turn_with_no_time_or_no_rate_is_a_plain_hold(ring, hold_s, rate):
     stage = turning_hold("ring", ring, hold_s, Motion(rate, "z"), LIMITS)
     assert stage.duration_s == hold_s and np.isfinite(stage.coeffs).all()
     assert np.allclose(stage.end_m, ring) and certify(Trajectory((stage,)), 1.5).min_distance_m > 1.5
+
+
+PATH = ((12.0, 0.0, 4.0), (24.0, 6.0, 0.0))
+
+
+def test_a_formation_flying_a_path_keeps_its_shape_the_limits_and_ends_at_rest_where_asked(ring):
+    stage = sweeping_hold("ring", ring, 20.0, PATH, LIMITS)
+    traj = Trajectory((stage,))
+    assert limits_report(traj).violations(LIMITS) == []
+    assert stage.duration_s == pytest.approx(20.0) and stage.keeps_vertical
+    assert np.allclose(stage.end_m, ring + PATH[-1], atol=1e-6)  # the whole ring moved by the last waypoint
+    ts = np.linspace(0.0, 20.0, 20001)  # 1 kHz
+    start = ring[:, None] - ring[None]
+    worst = max(
+        float(np.linalg.norm((p[:, None] - p[None]) - start, axis=2).max()) for p in map(stage.evaluate, ts[::97])
+    )
+    assert worst <= 2 * stage.deviation_m + 1e-9 and stage.deviation_m < 0.001  # a translation: vectors kept
+    for t in (0.0, 20.0):
+        assert np.abs(stage.evaluate(t, 1)).max() < 1e-9
+    centre = np.array([stage.evaluate(t).mean(axis=0) - ring.mean(axis=0) for t in ts[::10]])
+    assert np.linalg.norm(centre - PATH[0], axis=1).min() < 0.05  # it passes through its waypoint
+    report = certify(traj, LIMITS.min_separation_m)
+    sampled = min(
+        np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(len(ring), 1)].min()
+        for p in (stage.evaluate(t) for t in ts[::250])
+    )
+    assert report.min_distance_m <= sampled + 1e-9 and sampled - report.min_distance_m < 0.005
+
+
+def test_a_path_longer_than_its_hold_is_refused_naming_the_fix(ring):
+    with pytest.raises(InputError, match="more than its hold_s of 3 s; lengthen hold_s or shorten motion.path_m"):
+        sweeping_hold("ring", ring, 3.0, PATH, LIMITS)
+
+
+def test_a_show_whose_formation_flies_a_path_plans_certifies_and_the_next_move_starts_where_it_ended(tmp_path):
+    text = SPEC.replace('rotate_deg_per_s = 15\naxis = "y"', "path_m = [[10, 0, 3], [20, 0, 0]]").replace(
+        "hold_s = 8", "hold_s = 14"
+    )
+    show = plan_show(parse_spec(text, tmp_path / "path.toml"))
+    hold = next(p for p in show.phases if p.kind == "hold")
+    assert show.kinematics.violations(show.limits) == [] and show.separation.ok
+    a, b = show.trajectory.evaluate(hold.start_s), show.trajectory.evaluate(hold.end_s)
+    assert np.allclose(b - a, [20.0, 0.0, 0.0], atol=1e-6)
+    after = show.trajectory.evaluate(hold.end_s + 0.05)
+    assert np.linalg.norm(after - b, axis=1).max() < 0.05  # the way back starts from the moved ring
+    for bad, match in (
+        ("path_m = [[10, 0]]", "path_m: must be a list of lists of 3"),
+        ("path_m = [[10, 0, 3]]\nrotate_deg_per_s = 10", "path_m: and rotate_deg_per_s are both given"),
+    ):
+        broken = SPEC.replace('rotate_deg_per_s = 15\naxis = "y"', bad)
+        with pytest.raises(InputError, match=match):
+            parse_spec(broken, tmp_path / "path.toml")
