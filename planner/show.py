@@ -15,6 +15,7 @@ from planner.frame import Frame
 from planner.geofence import Geofence, default_fence
 from planner.ground import ground_grid
 from planner.kinematics import LimitsReport, limits_report
+from planner.light_motion import wave_keys
 from planner.lights import LightBuilder, LightProgram
 from planner.limits import Limits
 from planner.motion import Motion, moving_hold
@@ -164,7 +165,15 @@ def plan_show(
         else:
             with clock("trajectories"):
                 hold = moving_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
-        add([hold], f.name, "hold")
+        hold_start, _ = add([hold], f.name, "hold")
+        if step.wave is not None:
+            goals = np.zeros((n, 3))
+            goals[flying] = f.points_m[plan.assignment.goal_of_drone[flying]]
+            times, keyed = wave_keys(step.wave, goals[flying], colors[flying], step.hold_s)
+            for dt, row in zip(times, keyed):
+                frame = colors.copy()
+                frame[flying] = row
+                lights.key(hold_start + dt, frame)
         pos, members = hold.end_m, flying
     # With one formation the way back is the way there transposed: start from its duals.
     warm = plan.assignment.reversed() if len(formations) == 1 else None

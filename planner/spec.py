@@ -15,6 +15,8 @@ from planner.fields import Fields, read_toml
 from planner.formation import FormationSpec
 from planner.frame import RANGES as FRAME_RANGES
 from planner.frame import Frame
+from planner.light_motion import AXES as WAVE_AXES
+from planner.light_motion import LightWave
 from planner.limits import RANGES as LIMIT_RANGES
 from planner.limits import Limits
 from planner.motion import AXES, MAX_WAYPOINTS, Motion
@@ -39,6 +41,7 @@ class Step:
     formation: FormationSpec
     hold_s: float = 2.0
     motion: Motion | None = None  # how the formation moves during its hold (planner.motion)
+    wave: LightWave | None = None  # a light wave through it during its hold (planner.light_motion)
 
 
 @dataclass(frozen=True)
@@ -133,8 +136,18 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
                 "path_m", "and rotate_deg_per_s are both given", "a formation either turns or follows a path: keep one"
             )
         m.done()
+    wave = None
+    if t.get("lights") is not None:
+        w = t.table("lights")
+        wave = LightWave(
+            color_rgb=w.color("wave_color", "#ffffff"),
+            axis=w.text("wave_axis", "x", choices=tuple(WAVE_AXES)),
+            wavelength_m=w.number("wavelength_m", 10.0, minimum=0.5, maximum=1000.0, unit="metres"),
+            period_s=w.number("period_s", 2.0, minimum=0.2, maximum=600.0, unit="seconds"),
+        )
+        w.done()
     t.done()
-    return Step(spec, hold, motion)
+    return Step(spec, hold, motion, wave)
 
 
 def parse_spec(text: str, path: Path) -> ShowSpec:

@@ -156,3 +156,25 @@ def test_a_show_whose_formation_flies_a_path_plans_certifies_and_the_next_move_s
         broken = SPEC.replace('rotate_deg_per_s = 15\naxis = "y"', bad)
         with pytest.raises(InputError, match=match):
             parse_spec(broken, tmp_path / "path.toml")
+
+
+def test_a_light_wave_travels_along_the_formation_in_its_own_time_and_fades_in_and_out(tmp_path):
+    text = SPEC.replace(
+        '[formation.motion]\nrotate_deg_per_s = 15\naxis = "y"',
+        '[formation.lights]\nwave_color = "#0000ff"\nwave_axis = "x"\nwavelength_m = 12\nperiod_s = 2',
+    ).replace("hold_s = 8", 'hold_s = 8\ncolor = "#ff0000"')
+    show = plan_show(parse_spec(text, tmp_path / "wave.toml"))
+    hold = next(p for p in show.phases if p.kind == "hold")
+    lit = show.lights.evaluate(hold.start_s).any(axis=1)
+    for t in (hold.start_s, hold.end_s):  # the formation's own colour at both ends of the hold
+        assert (show.lights.evaluate(t)[lit] == [255, 0, 0]).all()
+    x = show.trajectory.evaluate(hold.start_s)[lit, 0]
+    mid = show.lights.evaluate(hold.start_s + 4.0)[lit].astype(float)
+    blue = mid[:, 2] / 255.0
+    assert blue.max() > 0.9 and blue.min() < 0.1  # a full wave across the ring
+    expected = (1 + np.cos(2 * np.pi * ((x - x.min()) / 12.0 - 4.0 / 2.0))) / 2
+    assert np.abs(blue - expected).max() < 0.02  # along x, at the formation's own time
+    later = show.lights.evaluate(hold.start_s + 4.5)[lit, 2] / 255.0
+    assert np.abs(later - blue).max() > 0.3  # it travels
+    with pytest.raises(InputError, match="wave_axis"):
+        parse_spec(text.replace('wave_axis = "x"', 'wave_axis = "w"'), tmp_path / "wave.toml")
