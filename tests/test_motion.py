@@ -149,6 +149,10 @@ def test_a_show_whose_formation_flies_a_path_plans_certifies_and_the_next_move_s
     assert np.allclose(b - a, [20.0, 0.0, 0.0], atol=1e-6)
     after = show.trajectory.evaluate(hold.end_s + 0.05)
     assert np.linalg.norm(after - b, axis=1).max() < 0.05  # the way back starts from the moved ring
+    back = skybrush.read_skyc(skybrush.write_skyc(show), "path.skyc")  # exports keep it within the limits
+    assert back.kinematics.violations(show.limits) == []
+    ts = np.linspace(0.0, show.duration_s, 500)
+    assert np.abs(back.trajectory.sample(ts) - show.trajectory.sample(ts)).max() <= skybrush.SKYC_TOLERANCE_M
     for bad, match in (
         ("path_m = [[10, 0]]", "path_m: must be a list of lists of 3"),
         ("path_m = [[10, 0, 3]]\nrotate_deg_per_s = 10", "path_m: and rotate_deg_per_s are both given"),
