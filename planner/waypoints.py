@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import toppra as ta
 
 from planner.errors import InputError
 from planner.limits import Limits
@@ -114,6 +113,8 @@ def _min_snap_unit(waypoints_m: np.ndarray, durations_s: np.ndarray) -> SnapPath
 
 
 def _toppra_durations(wp: np.ndarray, limits: Limits) -> np.ndarray:
+    import toppra as ta  # here: it loads matplotlib and scipy.interpolate (about a second), and most shows never move
+
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(wp, axis=0), axis=1))])
     s /= s[-1]
     path = ta.SplineInterpolator(s, wp)

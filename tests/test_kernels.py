@@ -55,9 +55,9 @@ def test_compiled_kernels_answer_as_the_interpreted_ones():
     assert out.split() == ["same", "9"]
 
 
-def test_a_small_show_plans_without_loading_numba_trimesh_or_scipy_spatial():
-    """numba costs ~0.7 s per process before it runs anything, scipy.spatial ~0.5 s; a 16-drone show
-    needs neither."""
+def test_a_small_show_plans_without_loading_numba_trimesh_scipy_spatial_toppra_or_matplotlib():
+    """numba costs ~0.7 s per process before it runs anything, scipy.spatial ~0.5 s, toppra (with
+    the matplotlib and scipy.interpolate it loads) about a second; a 16-drone still show needs none."""
     out = _python(
         f"""
         import sys
@@ -66,7 +66,7 @@ def test_a_small_show_plans_without_loading_numba_trimesh_or_scipy_spatial():
 
         show = plan_show(load_spec({str(SHOWS / "letters.toml")!r}))
         assert show.separation.min_distance_m >= 1.5
-        print("numba" in sys.modules, "trimesh" in sys.modules, "scipy.spatial" in sys.modules)
+        print(*(name in sys.modules for name in ("numba", "trimesh", "scipy.spatial", "toppra", "matplotlib")))
         """
     )
-    assert out.split() == ["False", "False", "False"]
+    assert out.split() == ["False"] * 5
