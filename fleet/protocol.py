@@ -102,6 +102,11 @@ class Status:
     alerts: int
     clients: int
     motion: str = "show"  # what the drones fly: "show", "paused", "abort" (the way down)
+    #: The show's own phase now (e.g. "to car", a transition), the next one and the show seconds
+    #: until it begins; "" and None before the start, on a way down and after the last.
+    stage: str = ""
+    next_stage: str = ""
+    next_in_s: float | None = None
 
 
 @dataclass(frozen=True)

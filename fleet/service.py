@@ -310,7 +310,23 @@ class FleetService:
             len(self.fleet.record.alerts),
             len(self._clients),
             self._motion(),
+            *self._stages(),
         )
+
+    def _stages(self) -> tuple[str, str, float | None]:
+        """The show's phase at the show time the drones fly now, and what comes next."""
+        leg = self.fleet.leg
+        if self.fleet.t0 is None or leg.kind != "show":
+            return "", "", None
+        tau = leg.state(self.fleet.clock.elapsed())[0]
+        phases = self.show.phases
+        for k, p in enumerate(phases):
+            if tau < p.end_s:
+                if tau < p.start_s:  # before T
+                    return "", p.name, round(p.start_s - tau, 1)
+                after = phases[k + 1] if k + 1 < len(phases) else None
+                return p.name, after.name if after else "", round(p.end_s - tau, 1) if after else None
+        return "", "", None
 
     def record(self) -> RecordSoFar:
         """The flight so far, from the fleet's record and its snapshot (a sharded fleet's tracks are

@@ -12,6 +12,7 @@ import html
 import math
 import os
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -89,7 +90,10 @@ def _model(show) -> ConsoleModel:
         states.append(_row_state(k + 1, k, pos, tuple(p.tolist()), role, error, vel=(2.0, 0.0, 0.0)))
     states += [_row_state(17 + n, None, (-6.0 - 2 * n, -4.0, 0.0), (math.nan,) * 3, "spare") for n in range(2)]
     model = ConsoleModel(layers=FenceLayers(0.6, 2.0, 4.0, 0.3, FENCE))
-    model.update(Status("flying", show.name, 16, 12.0, float(show.duration_s), 2, 1), states)
+    now = next(k for k, p in enumerate(show.phases) if p.start_s <= 12.0 < p.end_s)
+    stage, after = show.phases[now], show.phases[now + 1]
+    status = Status("flying", show.name, 16, 12.0, float(show.duration_s), 2, 1, "show", stage.name, after.name)
+    model.update(replace(status, next_in_s=round(stage.end_s - 12.0, 1)), states)
     model.add_event(Alert("link_lost", "no telemetry for 1.6 s", 11.2, 3))
     model.add_event(Alert("bubble_left", "0.92 m off its plan, bubble 0.60 m: held", 10.4, 5))
     model.add_event(Note("t=9.0 s pause: stopping on the plan"))

@@ -167,3 +167,19 @@ def test_a_script_reads_alerts_as_values_and_the_record_so_far(digits, tmp_path)
             await service.close()
 
     asyncio.run(main())
+
+
+def test_the_status_names_the_shows_phase_now_and_what_comes_next(digits):
+    fleet = Fleet(digits, [])
+    service = FleetService(fleet, digits, None)
+    assert service.status().stage == "" and service.status().next_in_s is None  # not started
+    hold = next(p for p in digits.phases if p.kind == "hold")
+    after = digits.phases[digits.phases.index(hold) + 1]
+    fleet.clock.t0 = fleet.clock.now() - (hold.start_s + 1.0)  # one second into the first hold
+    status = service.status()
+    assert (status.stage, status.next_stage) == (hold.name, after.name)
+    assert status.next_in_s == pytest.approx(hold.end_s - hold.start_s - 1.0, abs=0.2)
+    fleet.clock.t0 = fleet.clock.now() + 2.0  # T-2 s
+    assert service.status().next_stage == digits.phases[0].name and service.status().next_in_s == pytest.approx(
+        2.0, abs=0.2
+    )

@@ -167,12 +167,12 @@ class ConsoleModel:
             return f"{s.show} · {s.drones} drones · {s.phase}"
         sign = "T-" if s.t_s < 0 else "T+"
         progress = min(max(s.t_s / s.duration_s, 0.0), 1.0) if s.duration_s > 0 else 0.0
-        bar = "█" * round(12 * progress) + "░" * (12 - round(12 * progress))
+        bar = "█" * round(8 * progress) + "░" * (8 - round(8 * progress))
         phase = s.phase if s.motion == "show" or s.phase != "flying" else s.motion.upper()
-        return (
-            f"{s.show} · {phase} · {sign}{abs(s.t_s):.1f}/{s.duration_s:.0f} s {bar} · "
-            f"{self.unacknowledged()} new alerts"
-        )
+        stage = f" · {s.stage}" if s.stage else ""
+        then = f" · next {s.next_stage} in {s.next_in_s:.0f} s" if s.next_stage and s.next_in_s is not None else ""
+        unread = f"{self.unacknowledged()} new alerts · " if self.unacknowledged() else ""  # first: it matters most
+        return f"{unread}{s.show} · {phase}{stage} · {sign}{abs(s.t_s):.1f}/{s.duration_s:.0f} s {bar}{then}"
 
     def question(self, command: str, sysid: int | None = None) -> str:
         """What a dangerous command will do, and to whom, for the operator to confirm."""
