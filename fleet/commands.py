@@ -1,13 +1,15 @@
 """What a fleet answers to: one set of commands for a fleet in this process (``Fleet``) and one
 sharded over GCS worker processes (``ShardedFleet``), so that the service, ``dls fly`` and scripts
-drive either alike. The flight as a whole (``fly``) and the checks every fleet makes before a
-dangerous command live here once; each fleet implements the steps.
+drive either alike. The flight as a whole (``fly``), the checks every fleet makes before a
+dangerous command and what it tells the operator of holes live here once; each fleet implements
+the steps.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+from fleet.alerts import Alert
 from planner.errors import InputError
 
 
@@ -30,6 +32,16 @@ class FleetCommands(ABC):
         if not confirm:
             raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
         await self._kill(sysid)
+
+    def _tell_hole(self, t: float, slot: int, why: str) -> None:
+        """A hole that stays, told once until a spare is sent to it (``self._told``)."""
+        if slot not in self._told:
+            self._told.add(slot)
+            self._raise(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
+
+    @abstractmethod
+    def _raise(self, alert: Alert) -> None:
+        """Add an alert to the flight's record."""
 
     @abstractmethod
     async def connect(self, timeout_s: float = 20.0) -> None: ...

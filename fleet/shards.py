@@ -435,10 +435,8 @@ class ShardedFleet(FleetCommands):
                     count += 1
             return count
 
-    def _tell_hole(self, t: float, slot: int, why: str) -> None:
-        if slot not in self._told:
-            self._told.add(slot)
-            self._own_alerts.append(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
+    def _raise(self, alert: Alert) -> None:
+        self._own_alerts.append(alert)  # beside the workers' own, which they push
 
     async def _kill(self, sysid: int) -> None:
         await self._worker_of(sysid).request("kill_one", sysid)

@@ -1350,11 +1350,8 @@ class Fleet(FleetCommands):
             return False
         return True
 
-    def _tell_hole(self, t: float, slot: int, why: str) -> None:
-        """A hole that stays, told once until a spare is sent to it."""
-        if slot not in self._told:
-            self._told.add(slot)
-            self.record.alerts.append(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
+    def _raise(self, alert: Alert) -> None:
+        self.record.alerts.append(alert)
 
     def _hand_over(self, t: float) -> None:
         """A spare at its join time flies the hole's own path from now on, lights and all."""
