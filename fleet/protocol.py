@@ -123,7 +123,8 @@ class RecordSoFar:
     tracking_error_max_m: float | None
 
     def as_dict(self) -> dict:
-        return {**asdict(self), "alerts": [a.as_dict() for a in self.alerts]}
+        fields = ("t_s", "events", "lost", "flying", "tracking_error_max_m")
+        return {**{k: getattr(self, k) for k in fields}, "alerts": [a.as_dict() for a in self.alerts]}
 
     @staticmethod
     def of(data: dict) -> RecordSoFar:
@@ -160,7 +161,8 @@ class FenceLayers:
             polygons = [np.asarray(p).tolist() for p in f.polygons]
             fence = {"polygons": polygons, "inclusion": list(f.inclusion), "max_altitude_m": f.max_altitude_m}
             fence["action"] = f.action
-        return {**{k: v for k, v in asdict(self).items() if k != "fence"}, "fence": fence}
+        numbers = ("bubble_m", "predictive_margin_m", "decel_mps2", "latency_s")
+        return {**{k: getattr(self, k) for k in numbers}, "fence": fence}
 
     @staticmethod
     def of(data: dict) -> FenceLayers:

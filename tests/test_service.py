@@ -8,6 +8,7 @@ import os
 import socket
 import stat
 
+import numpy as np
 import pytest
 from conftest import SHOWS
 
@@ -161,8 +162,12 @@ def test_a_script_reads_alerts_as_values_and_the_record_so_far(digits, tmp_path)
                     replayed = await asyncio.wait_for(anext(late.events()), 5)
                     assert replayed == seen[0] and replayed.severity == "critical"
                     record = await late.record()
+                    layers = await late.fences()
                 assert record.alerts == (seen[0],) and record.events == ("t=11.0 s pause: holding on the plan",)
                 assert record.t_s is None and record.lost == () and record.flying == 0
+                assert layers.bubble_m == fleet.bubble_radius_m > 0 and layers.predictive_margin_m == 2.0
+                assert layers.fence.max_altitude_m == digits.geofence.max_altitude_m
+                assert np.allclose(layers.fence.polygons[0], digits.geofence.polygons[0])
         finally:
             await service.close()
 
