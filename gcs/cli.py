@@ -618,7 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--verbose",
         action="count",
         default=0,
-        help="our own diagnostics on stderr: -v what the fleet decides, -vv everything (MAVSDK's log stays in the "
+        help="our own diagnostics on stderr: -v what the fleet decides, -vv its details (MAVSDK's log stays in the "
         "flight's folder)",
     )
     sub = parser.add_subparsers(dest="command", required=True)
@@ -858,11 +858,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.verbose:
         import logging
 
-        logging.basicConfig(
-            level=logging.DEBUG if args.verbose > 1 else logging.INFO,
-            format="%(asctime)s %(name)s: %(message)s",
-            stream=sys.stderr,
-        )
+        logging.basicConfig(format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)  # others: warnings
+        for ours in ("fleet", "gcs", "planner"):
+            logging.getLogger(ours).setLevel(logging.DEBUG if args.verbose > 1 else logging.INFO)
     try:
         return args.run(args)
     except SeparationError as exc:
