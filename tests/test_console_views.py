@@ -188,3 +188,25 @@ def test_the_main_screens_look_as_they_did(digits, tmp_path, size, tab):
         f"the {tab} screen at {size[0]}x{size[1]} changed: compare {tmp_path / name} with {SNAPSHOTS / name}"
     )
     assert digits.name in got and "Drones [1]" in got and "Map [2]" in got
+
+
+def test_the_command_palette_offers_the_consoles_commands_and_runs_them(digits, tmp_path):
+    async def main():
+        app = ConsoleApp(tmp_path / "nobody.sock")
+        async with app.run_test(size=(120, 40)) as pilot:
+            app.workers.cancel_group(app, "attach")
+            titles = [c.title for c in app.get_system_commands(app.screen)]
+            assert {"Abort to the ground", "Show the map", "Kill the selected drone"} <= set(titles)
+            await pilot.press("ctrl+p")
+            await pilot.pause()
+            await pilot.press(*"show the map")
+            await pilot.pause(0.5)
+            await pilot.press("enter")
+            for _ in range(40):
+                await pilot.pause(0.05)
+                if app.query_one("#tabs").active == "map-tab":
+                    break
+            return app.query_one("#tabs").active, app.focused
+
+    active, focused = asyncio.run(main())
+    assert active == "map-tab" and isinstance(focused, MapView)

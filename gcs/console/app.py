@@ -146,10 +146,15 @@ class ConsoleApp(App):
         self.show_model()
 
     def show_model(self) -> None:
-        """Every view from the model (the tabs not shown are cheap: a map is drawn when seen)."""
-        self.query_one(InventoryTable).show(self.model.visible_rows())
-        self.query_one(MapView).refresh()
-        self.query_one(FencePanel).show(self.model)
+        """The view shown and the alerts, from the model (a view is brought up to date when it is
+        chosen: a thousand rows cost a refresh's time)."""
+        view = self.query_one(TabbedContent).active
+        if view == "inventory-tab":
+            self.query_one(InventoryTable).show(self.model.visible_rows())
+        elif view == "map-tab":
+            self.query_one(MapView).refresh()
+        else:
+            self.query_one(FencePanel).show(self.model)
         self.query_one(AlertsPanel).show(self.model)
 
     # --- commands -------------------------------------------------------------------------------
@@ -238,6 +243,7 @@ class ConsoleApp(App):
     def action_tab(self, name: str) -> None:
         self.query_one(TabbedContent).active = f"{name}-tab"
         self.query_one({"inventory": InventoryTable, "map": MapView, "fences": FencePanel}[name]).focus()
+        self.show_model()
 
     def get_system_commands(self, screen: Screen) -> Iterable[SystemCommand]:
         yield from super().get_system_commands(screen)
@@ -246,7 +252,7 @@ class ConsoleApp(App):
 
     def action_sort(self) -> None:
         self.notify(f"drones by {self.model.next_sort()} (problems first)")
-        self.query_one(InventoryTable).show(self.model.visible_rows())
+        self.action_tab("inventory")
 
     def action_acknowledge(self) -> None:
         self.notify(f"{self.model.acknowledge_all()} alerts acknowledged")
@@ -264,8 +270,7 @@ class ConsoleApp(App):
             self.notify(str(exc), severity="error")
             return
         message.input.remove_class("shown")
-        self.query_one(InventoryTable).focus()
-        self.query_one(InventoryTable).show(self.model.visible_rows())
+        self.action_tab("inventory")
 
 
 def run_console(socket_path: Path) -> int:

@@ -3,7 +3,7 @@ bubbles about to be left, spares and drones in trouble; zoom and pan from the ke
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from rich.text import Text
@@ -116,7 +116,7 @@ class MapView(Widget, can_focus=True):
         return text
 
     def _set(self, **changes) -> None:
-        self.state = MapState(**{**self.state.__dict__, **changes})
+        self.state = replace(self.state, **changes)
         self.refresh()
 
     def action_view(self) -> None:
