@@ -158,21 +158,15 @@ def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> 
     return slot_of, problems
 
 
-def _resampled(times_s: list[float], rows: list[np.ndarray], t: np.ndarray, width: int) -> np.ndarray:
-    """Record rows taken at ``times_s``, linearly interpolated to the times ``t`` (NaN outside)."""
-    tr, fr = np.asarray(times_s), _widened(np.stack(rows), width)
+def _resampled(times_s: list[float], rows: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Record rows (T, R, 3) taken at ``times_s``, linearly interpolated to the times ``t`` (NaN outside)."""
+    tr, fr = np.asarray(times_s), rows
     k = np.clip(np.searchsorted(tr, t), 1, len(tr) - 1) if len(tr) > 1 else np.zeros(len(t), int)
     lo = np.maximum(k - 1, 0)
     w = np.clip((t - tr[lo]) / np.maximum(tr[k] - tr[lo], 1e-9), 0.0, 1.0)[:, None, None]
     out = fr[lo] + (fr[k] - fr[lo]) * w
     out[(t < tr[0]) | (t > tr[-1])] = np.nan
     return out
-
-
-def _widened(rows: np.ndarray, width: int) -> np.ndarray:
-    """(T, R, 3) record rows padded with NaN to ``width`` rows."""
-    pad = np.full((rows.shape[0], width - rows.shape[1], 3), np.nan)
-    return np.concatenate([rows, pad], axis=1)
 
 
 @dataclass(frozen=True)
@@ -204,6 +198,10 @@ class FlightRecord:
     t_s: list[float] = field(default_factory=list)
     planned_m: list[np.ndarray] = field(default_factory=list)
     flown_m: list[np.ndarray] = field(default_factory=list)
+    #: The record row (show slot, then spares) of each column of ``planned_m`` and ``flown_m``; None
+    #: for every row in order. A GCS worker keeps only its own drones' rows: a row for each of a
+    #: 1,588-drone show's slots in each of 32 workers, 20 times a second, filled the machine's memory.
+    rows: list[int] | None = None
     send_times: dict[int, list[float]] = field(default_factory=dict)
     start_skew_s: dict[int, float] = field(default_factory=dict)
     leds_sent: int = 0
@@ -228,13 +226,16 @@ class FlightRecord:
         records = [r for r in records if r.t_s] or records[:1]
         base = records[0]
         out = FlightRecord(list(base.t_s))
-        width = max((len(r.flown_m[0]) for r in records if r.flown_m), default=0)  # spares' rows differ
+        columns = [r.rows if r.rows is not None else list(range(len(r.flown_m[0]))) for r in records if r.t_s]
+        width = max((max(c) + 1 for c in columns if c), default=0)
         t = np.asarray(base.t_s)
         for name in ("planned_m", "flown_m"):
-            rows = _widened(np.stack(getattr(base, name)), width) if base.t_s else np.empty((0, 0, 3))
-            for r in records[1:]:
-                rows = np.where(np.isnan(rows), _resampled(r.t_s, getattr(r, name), t, width), rows)
-            setattr(out, name, list(rows))
+            full = np.full((len(t), width, 3), np.nan)
+            for r, cols in zip((r for r in records if r.t_s), columns):
+                data = np.stack(getattr(r, name))
+                data = data if r is base else _resampled(r.t_s, data, t)
+                full[:, cols] = np.where(np.isnan(full[:, cols]), data, full[:, cols])
+            setattr(out, name, list(full))
         for r in records:
             out.send_times.update(r.send_times)
             out.start_skew_s.update(r.start_skew_s)
@@ -295,6 +296,7 @@ class Fleet(FleetCommands):
         #: session index -> its own certified way, off the shared leg: out of the show, or a spare's in
         self.ways: dict[int, Leg] = {}
         self.row: dict[int, int] = {}  # session index -> its row in the flight record
+        self._column: dict[int, int] = {}  # session index -> its column in the record's arrays
         self.spares: list[int] = []  # session indices of spares standing by on the ground
         self.auto_swap = True  # a drone taken out mid-show is replaced by a spare, if one can be
         self._swapping = asyncio.Lock()
@@ -464,6 +466,9 @@ class Fleet(FleetCommands):
         first = self.show.drones + spare_row0
         self.row = {**self.slot, **{k: first + n for n, k in enumerate(self.spares)}}
         self.record.slot_of_drone = {self.sessions[k].sysid: j for k, j in self.row.items()}
+        self.record.rows = sorted(self.row.values())
+        column = {r: c for c, r in enumerate(self.record.rows)}
+        self._column = {k: column[r] for k, r in self.row.items()}
 
     # --- flying ---------------------------------------------------------------------------------
 
@@ -675,12 +680,12 @@ class Fleet(FleetCommands):
     def _log_colours(self, flying: list[int], t: float, colours: np.ndarray) -> None:
         """The colour log's tick: each flying drone's planned colour, and the slot whose light
         program it follows while it flies the show's leg."""
-        rows = self.show.drones + len(self.spares)
+        rows = len(self._column)
         rgb, slots = np.zeros((rows, 3), dtype=np.uint8), np.full(rows, NOT_FLYING, dtype=np.int16)
         program = self.leg.colors is None
         for k in flying:
-            rgb[self.row[k]] = colours[self.slot[k]]
-            slots[self.row[k]] = self.slot[k] if program and k not in self.ways else OFF_PROGRAM
+            rgb[self._column[k]] = colours[self.slot[k]]
+            slots[self._column[k]] = self.slot[k] if program and k not in self.ways else OFF_PROGRAM
         self.colour_log.add(t, self.leg.state(t)[0] if program else np.nan, rgb, slots)
 
     def colour_traces(self) -> dict[int, ColourTrace]:
@@ -694,7 +699,7 @@ class Fleet(FleetCommands):
             t = self.clock.at(np.array([at for at, _ in samples])) - self.t0
             outputs = np.array([values[:16] + [np.nan] * (16 - len(values[:16])) for _, values in samples])
             flown = channel.levels(outputs[:, [o - 1 for o in channel.outputs]], *s.light_range_us)
-            traces[s.sysid] = self.colour_log.trace(self.row[k], t, flown, self.show.lights)
+            traces[s.sysid] = self.colour_log.trace(self._column[k], t, flown, self.show.lights)
         return traces
 
     def _all_down(self) -> bool:
@@ -708,14 +713,14 @@ class Fleet(FleetCommands):
     async def _observe(self, flying: list[int], t: float) -> None:
         """The record's row for every drone flying (planned and flown, show frame) and the checks
         on them: link, tracking, bubbles, fence."""
-        planned = np.full((self.show.drones + len(self.spares), 3), np.nan)  # rows: slots, then spares
+        planned = np.full((len(self._column), 3), np.nan)  # this fleet's drones' rows (record.rows)
         flown = np.full_like(planned, np.nan)
         held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
         if held:  # the column kept clear below a held drone is from where it is now (and it is flown)
             self.held.update(zip(held, self._last_seen_m(held)))
-            flown[[self.row[k] for k in held]] = [self.held[k] for k in held]
+            flown[[self._column[k] for k in held]] = [self.held[k] for k in held]
         pos, vel, _ = self.planned_kinematics(flying, t)
-        planned[[self.row[k] for k in flying]] = pos
+        planned[[self._column[k] for k in flying]] = pos
         heard, at = [], []
         for n, k in enumerate(flying):
             s = self.sessions[k]
@@ -734,7 +739,7 @@ class Fleet(FleetCommands):
             heard.append(k)
             at.append(n)
         if heard:  # one frame conversion for all: per drone it was a third of the loop's time
-            rows = [self.row[k] for k in heard]
+            rows = [self._column[k] for k in heard]
             flown[rows] = self._last_seen_m(heard)
             aloft = {}
             low = np.minimum(flown[rows, 2], planned[rows, 2]) < AIRBORNE_M

@@ -138,3 +138,31 @@ def test_a_slowed_fleet_flies_its_show_on_setpoints_at_the_rate_of_show_time():
         first, last = v.setpoints_span_s
         assert v.setpoints / (last - first) == pytest.approx(20.0, rel=0.15), v.sysid
     assert not sim.dyn.armed.any()
+
+
+def test_worker_records_keep_only_their_own_rows_and_merge_into_the_whole_show():
+    """A 1,588-drone show over 32 workers ran out of memory when each worker kept every slot's row
+    at every tick; now each keeps its own columns, and the merge puts them in their rows,
+    interpolated to the first record's ticks."""
+    import numpy as np
+
+    from fleet.show_runner import FlightRecord
+
+    def record(t, rows):
+        r = FlightRecord(list(t), rows=rows)
+        for tk in t:
+            pos = np.array([[row, tk, 10.0] for row in rows], dtype=float)
+            r.planned_m.append(pos)
+            r.flown_m.append(pos + 0.1)
+        return r
+
+    a = record([0.0, 0.05, 0.10, 0.15], [0, 2, 4])  # a worker's slots 0 and 2, and spare row 4
+    b = record([0.025, 0.075, 0.125], [1, 3])
+    assert a.planned_m[0].shape == (3, 3)  # its own drones only
+    merged = FlightRecord.merge([a, b])
+    planned, flown = np.stack(merged.planned_m), np.stack(merged.flown_m)
+    assert planned.shape == (4, 5, 3) and merged.rows is None
+    assert np.allclose(planned[:, [0, 2, 4], 0], [0, 2, 4])  # the first record's own, as taken
+    assert np.allclose(planned[1:3, [1, 3], 1], [[0.05, 0.05], [0.10, 0.10]])  # the other's, interpolated
+    assert np.isnan(planned[0, 1]).all() and np.isnan(planned[3, 3]).all()  # outside its ticks
+    assert np.allclose(flown[1:3, [1, 3]] - planned[1:3, [1, 3]], 0.1)
