@@ -426,6 +426,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             speed=args.speed,
             stream_scale=args.stream_scale,
             sysids=[d.sysid for d in sim_ids(first + n)[first:]],
+            flight_log=False,  # nobody reads it from outside the process
             **placement,
         )
     except OSError as exc:

@@ -256,12 +256,16 @@ class SimFleet:
         seed: int = 0,
         homes_ned_m: np.ndarray | None = None,
         sysids: list[int] | None = None,
+        flight_log: bool = True,
     ) -> None:
         """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
         (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
         setpoints relative to its own home. Vehicle i has system id ``sysids[i]`` (default i + 1), so one
         large fleet can run as several SimFleets in several processes."""
         self.n, self.speed, self.origin, self.host = n, speed, origin, host
+        #: Each vehicle's log at CONTROL_HZ (the truth tests compare with); a simulator in a process
+        #: of its own has nobody to read it, and 50 vehicles' logs grew by 1 MB a show second.
+        self.flight_log = flight_log
         self.sysids = list(sysids) if sysids is not None else list(range(1, n + 1))
         self.dyn = Quadrotors(n)
         if homes_ned_m is None:
@@ -863,7 +867,8 @@ class SimFleet:
             ):
                 self._light(v)  # arming (and its ramp) and disarming move the outputs
                 v.lights_armed = armed[i]
-            v.log.append(LogRow(d.t, tuple(pos[i]), tuple(vel[i]), tuple(sp[i]), v.mode_name, armed[i], v.led))
+            if self.flight_log:
+                v.log.append(LogRow(d.t, tuple(pos[i]), tuple(vel[i]), tuple(sp[i]), v.mode_name, armed[i], v.led))
 
     # --- telemetry ---------------------------------------------------------------------------
 
