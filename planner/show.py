@@ -167,9 +167,8 @@ def plan_show(
                 hold = moving_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
         hold_start, _ = add([hold], f.name, "hold")
         if step.wave is not None:
-            goals = np.zeros((n, 3))
-            goals[flying] = f.points_m[plan.assignment.goal_of_drone[flying]]
-            times, keyed = wave_keys(step.wave, goals[flying], colors[flying], step.hold_s)
+            goals = f.points_m[plan.assignment.goal_of_drone[flying]]  # the wave moves with the formation
+            times, keyed = wave_keys(step.wave, goals, colors[flying], step.hold_s)
             for dt, row in zip(times, keyed):
                 frame = colors.copy()
                 frame[flying] = row
