@@ -21,7 +21,7 @@ from planner.kinematics import limits_report
 from planner.limits import HEADROOM, Limits
 from planner.timing import unit_profile
 from planner.trajectory import PolyStage, RigidStage, Trajectory
-from planner.waypoints import DEGREE, SnapPath, plan_path
+from planner.waypoints import SnapPath, plan_path
 
 #: Axes a formation may turn about, through its centre: z (a turntable), y (a wheel facing the audience).
 AXES = {"z": np.array([0.0, 0.0, 1.0]), "y": np.array([0.0, 1.0, 0.0])}
@@ -79,7 +79,7 @@ def sweeping_hold(name: str, points_m: np.ndarray, hold_s: float, path_m, limits
         stage = _sweep(name, points_m, path, hold_s)
         if not limits_report(Trajectory((stage,))).violations(limits):
             return stage
-        path = _stretched(path, 1.1)
+        path = path.stretched(1.1)
     raise InputError(f"{name}: cannot fly its path within the show's limits; shorten motion.path_m")
 
 
@@ -88,16 +88,8 @@ def _scaled(limits: Limits, k: float) -> Limits:
     return replace(limits, **{f: getattr(limits, f) * k for f in fields})
 
 
-def _stretched(path: SnapPath, k: float) -> SnapPath:
-    """The same path k times slower: velocity / k, acceleration / k^2, jerk / k^3."""
-    return SnapPath(path.breaks_s * k, path.coeffs / k ** np.arange(DEGREE + 1)[None, :, None])
-
-
 def _sweep(name: str, points_m: np.ndarray, path: SnapPath, hold_s: float) -> RigidStage:
-    steps = max(1, int(np.ceil(path.duration_s / PIECE_S)))
-    t = np.unique(np.concatenate([np.linspace(0.0, path.duration_s, steps + 1), path.breaks_s]))
-    t = t[np.r_[True, np.diff(t) > 1e-9]]
-    t[-1] = path.duration_s
+    t = _piece_times(path.duration_s, path.breaks_s)
     moving = len(t)
     if hold_s > path.duration_s + 1e-9:
         t = np.append(t, hold_s)  # standing at the end: one piece at rest
@@ -114,11 +106,8 @@ def _sweep(name: str, points_m: np.ndarray, path: SnapPath, hold_s: float) -> Ri
 def _max_fourth(path: SnapPath) -> float:
     """A bound on the norm of the path's fourth derivative: the norm of each axis's own maximum,
     from its values at the segments' ends and its critical points."""
-    c = path.coeffs
-    for _ in range(4):
-        c = c[:, 1:] * np.arange(1, c.shape[1])[None, :, None]
     worst = np.zeros(3)
-    for k, seg in enumerate(c):  # seg: (4, 3), ascending powers: a cubic per axis
+    for k, seg in enumerate(path.derivative(4)):  # seg: (4, 3), ascending powers: a cubic per axis
         dur = path.breaks_s[k + 1] - path.breaks_s[k]
         for d in range(3):
             p = seg[::-1, d]
@@ -177,13 +166,8 @@ def turning_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion,
 def _turn(name, centre, arm, axis, radius, turn, angle_limits, hold_s, sign) -> RigidStage:
     w, alpha, zeta = angle_limits
     profile = unit_profile(w / turn, alpha / turn, zeta / turn) if turn > 0 else None
-    steps = max(1, int(np.ceil(hold_s / PIECE_S)))
     # Piece breaks on the angle profile's own breaks too: inside a piece the angle is one cubic.
-    t = np.linspace(0.0, hold_s, steps + 1)
-    if profile is not None:
-        t = np.unique(np.concatenate([t, np.clip(profile.breaks_s, 0.0, hold_s)]))
-        t = t[np.r_[True, np.diff(t) > 1e-9]]
-        t[-1] = hold_s  # exactly: the stage lasts the hold
+    t = _piece_times(hold_s, profile.breaks_s if profile is not None else ())
     s = profile.evaluate(t) if profile else np.zeros_like(t)
     theta, omega = sign * turn * s, sign * turn * (profile.evaluate(t, 1) if profile else np.zeros_like(t))
     c, sn = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
@@ -200,6 +184,17 @@ def _turn(name, centre, arm, axis, radius, turn, angle_limits, hold_s, sign) -> 
     fourth = radius * (4 * w * zeta + 3 * alpha**2 + 6 * w**2 * alpha + w**4)
     deviation = np.sqrt(3) * float(np.diff(t).max()) ** 4 / 384 * fourth
     return RigidStage(stage.name, stage.breaks_s, stage.coeffs, deviation, keeps_vertical=bool(axis[2] == 1.0))
+
+
+def _piece_times(duration_s: float, breaks_s=()) -> np.ndarray:
+    """Piece ends every PIECE_S and at the motion's own breaks (inside a piece the motion is one
+    polynomial), the last exactly at ``duration_s``."""
+    steps = max(1, int(np.ceil(duration_s / PIECE_S)))
+    t = np.linspace(0.0, duration_s, steps + 1)
+    t = np.unique(np.concatenate([t, np.clip(np.asarray(breaks_s, dtype=float), 0.0, duration_s)]))
+    t = t[np.r_[True, np.diff(t) > 1e-9]]
+    t[-1] = duration_s
+    return t
 
 
 def _pieces(name: str, t: np.ndarray, pos: np.ndarray, vel: np.ndarray) -> PolyStage:

@@ -38,21 +38,28 @@ class SnapPath:
         t = np.clip(np.atleast_1d(np.asarray(t_s, dtype=float)), 0.0, self.duration_s)
         k = np.clip(np.searchsorted(self.breaks_s, t, side="right") - 1, 0, len(self.coeffs) - 1)
         tau = t - self.breaks_s[k]
-        c = self.coeffs[k]
-        for _ in range(derivative):
-            c = c[:, 1:] * np.arange(1, c.shape[1])[None, :, None]
+        c = self.derivative(derivative)[k]
         powers = tau[:, None] ** np.arange(c.shape[1])[None, :]
         return np.einsum("tp,tpd->td", powers, c)
+
+    def derivative(self, n: int) -> np.ndarray:
+        """The coefficients (K, 8 - n, 3), ascending, of the path's n-th derivative."""
+        c = self.coeffs
+        for _ in range(n):
+            c = c[:, 1:] * np.arange(1, c.shape[1])[None, :, None]
+        return c
+
+    def stretched(self, k: float) -> SnapPath:
+        """The same path k times slower: velocity / k, acceleration / k^2, jerk / k^3."""
+        return SnapPath(self.breaks_s * k, self.coeffs / k ** np.arange(self.coeffs.shape[1])[None, :, None])
 
     def maxima(self) -> dict[str, float]:
         """Exact maxima of horizontal and vertical speed, |acceleration| and |jerk|."""
         out = {"v_xy": 0.0, "v_z": 0.0, "a": 0.0, "j": 0.0}
-        for k, c in enumerate(self.coeffs):
+        derivs = [self.derivative(n) for n in range(1, 5)]
+        for k in range(len(self.coeffs)):
             dur = self.breaks_s[k + 1] - self.breaks_s[k]
-            derivs = [c]
-            for _ in range(4):
-                derivs.append(derivs[-1][1:] * np.arange(1, len(derivs[-1]))[:, None])
-            v, a, j, s = derivs[1], derivs[2], derivs[3], derivs[4]
+            v, a, j, s = (d[k] for d in derivs)
             for name, poly, axes, rate in (
                 ("v_xy", v, [0, 1], a),
                 ("v_z", v, [2], a),
@@ -154,5 +161,4 @@ def plan_path(waypoints_m: np.ndarray, limits: Limits) -> SnapPath:
         np.sqrt(m["a"] / limits.a_mps2),
         np.cbrt(m["j"] / limits.j_mps3),
     ) * (1 + 1e-9)
-    scale = k ** np.arange(DEGREE + 1)[None, :, None]
-    return SnapPath(path.breaks_s * k, path.coeffs / scale)
+    return path.stretched(k)
