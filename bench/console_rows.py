@@ -42,8 +42,9 @@ def states(n: int, t: float) -> list[DroneState]:
 
 
 def run(n: int, refreshes: int) -> dict:
+    half = 80.0 + n / 10  # wider than the ring
     fence = Geofence(
-        (np.array([[-2 * 40.0 - n / 10, -30.0], [80.0 + n / 10, -30], [80 + n / 10, 30], [-80 - n / 10, 30]]),),
+        (np.array([[-half, -30.0], [half, -30.0], [half, 30.0], [-half, 30.0]]),),
         (True,),
         200.0,
     )

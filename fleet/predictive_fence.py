@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planner.geofence import PREDICTIVE_MARGIN_M, Geofence, fence_clearance_m, stopping_points
+from planner.geofence import LATENCY_S, PREDICTIVE_MARGIN_M, Geofence, fence_clearance_m, stopping_points
 
 #: This many predicted breaches at once (or this share of the fleet) abort the show instead.
 ABORT_AT = 3
@@ -24,14 +24,19 @@ class PredictiveFence:
     fence: Geofence
     decel_mps2: float
     margin_m: float = PREDICTIVE_MARGIN_M
+    latency_s: float = LATENCY_S
     tripped: set[int] = field(default_factory=set)
+
+    def clearance_m(self, pos_m: np.ndarray, vel_mps: np.ndarray) -> np.ndarray:
+        """How far inside the fence each drone's stopping point is (negative: past it)."""
+        return fence_clearance_m(stopping_points(pos_m, vel_mps, self.decel_mps2, self.latency_s), self.fence)
 
     def check(self, sysids: list[int], pos_m: np.ndarray, vel_mps: np.ndarray) -> list[tuple[int, float]]:
         """Drones (sysid, predicted clearance m) whose stopping point has just come within the
         margin, once each."""
         if not sysids:
             return []
-        clearance = fence_clearance_m(stopping_points(pos_m, vel_mps, self.decel_mps2), self.fence)
+        clearance = self.clearance_m(pos_m, vel_mps)
         out = []
         for sysid, c in zip(sysids, clearance.tolist()):
             if c < self.margin_m and sysid not in self.tripped:

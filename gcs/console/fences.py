@@ -14,8 +14,9 @@ import numpy as np
 from rich.text import Text
 from textual.widgets import Static
 
+from fleet.predictive_fence import PredictiveFence
 from gcs.console.model import ConsoleModel
-from planner.geofence import fence_clearance_m, stopping_points
+from planner.geofence import fence_clearance_m
 
 #: Drones listed per layer.
 NEAREST = 5
@@ -57,9 +58,9 @@ def layer_lines(model: ConsoleModel) -> list[LayerLine]:
         return out
     known = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
     predicted = np.full(len(flying), np.nan)
-    if known.any():
-        stops = stopping_points(pos[known], vel[known], layers.decel_mps2, layers.latency_s)
-        predicted[known] = fence_clearance_m(stops, fence) - layers.predictive_margin_m
+    if known.any():  # the predictive layer's own clearance, less its margin
+        layer = PredictiveFence(fence, layers.decel_mps2, layers.predictive_margin_m, layers.latency_s)
+        predicted[known] = layer.clearance_m(pos[known], vel[known]) - layer.margin_m
     inside = np.full(len(flying), np.nan)
     seen = np.isfinite(pos).all(axis=1)
     if seen.any():
