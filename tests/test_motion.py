@@ -47,11 +47,14 @@ def test_a_turning_formation_keeps_its_spacing_and_the_limits(ring, axis):
         jump = np.abs(stage.evaluate(t - 1e-9, 2) - stage.evaluate(t + 1e-9, 2)).max()
         assert jump < 0.01
     # The certificate agrees with brute force at 1 kHz: below it, and close.
+    _certificate_agrees_with_sampling(traj, ts[::50])
+
+
+def _certificate_agrees_with_sampling(traj: Trajectory, ts: np.ndarray) -> None:
+    """The certified minimum distance is at most the closest pair sampled at ``ts``, within 5 mm."""
     report = certify(traj, LIMITS.min_separation_m)
-    sampled = min(
-        np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(len(ring), 1)].min()
-        for p in (stage.evaluate(t) for t in ts[::50])
-    )
+    pairs = np.triu_indices(traj.drones, 1)
+    sampled = min(np.linalg.norm(p[:, None] - p[None], axis=2)[pairs].min() for p in map(traj.evaluate, ts))
     assert report.min_distance_m <= sampled + 1e-9 and sampled - report.min_distance_m < 0.005
 
 
@@ -125,12 +128,7 @@ def test_a_formation_flying_a_path_keeps_its_shape_the_limits_and_ends_at_rest_w
         assert np.abs(stage.evaluate(t, 1)).max() < 1e-9
     centre = np.array([stage.evaluate(t).mean(axis=0) - ring.mean(axis=0) for t in ts[::10]])
     assert np.linalg.norm(centre - PATH[0], axis=1).min() < 0.05  # it passes through its waypoint
-    report = certify(traj, LIMITS.min_separation_m)
-    sampled = min(
-        np.linalg.norm(p[:, None] - p[None], axis=2)[np.triu_indices(len(ring), 1)].min()
-        for p in (stage.evaluate(t) for t in ts[::250])
-    )
-    assert report.min_distance_m <= sampled + 1e-9 and sampled - report.min_distance_m < 0.005
+    _certificate_agrees_with_sampling(traj, ts[::250])
 
 
 def test_a_path_longer_than_its_hold_is_refused_naming_the_fix(ring):
