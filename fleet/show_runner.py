@@ -72,6 +72,8 @@ KEEP_FIRST_S = 0.1
 #: The light test's colours and how long each shows.
 LIGHT_TEST_COLOURS = ((255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255), (0, 0, 0))
 LIGHT_TEST_STEP_S = 1.0
+#: How many report periods past a light test step a drone's outputs may take to show its colour.
+LIGHT_READBACK_PERIODS = 8
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
 SPARE_LEAD_S = 4.0
 ABORT_RETRY_S = 1.0
@@ -1167,23 +1169,46 @@ class Fleet(FleetCommands):
             for s in chosen:
                 s.light_now(self.lights.channel(s.sysid), rgb)
             await asyncio.sleep(step_s)
-            for s in chosen:
-                channel = self.lights.channel(s.sysid)
-                if channel.kind != "actuator" or channel.feedback_hz <= 0 or s.sysid in wrong:
-                    continue
-                seen = [values for at, values in list(s.outputs) if at > sent + step_s / 2]
-                if not seen:
-                    wrong[s.sysid] = "PX4 reported no outputs (ACTUATOR_OUTPUT_STATUS) to check it by"
-                    continue
-                got = channel.levels(np.array(seen[-1])[[o - 1 for o in channel.outputs]], *s.light_range_us)
-                if np.abs(got - rgb).max() > TOLERANCE_LEVELS:
-                    wrong[s.sysid] = (
-                        f"showed {tuple(int(x) for x in np.rint(got))} for {rgb}; check the outputs' wiring "
-                        "and functions, and that COM_PREARM_MODE is 2 (lights live on the ground)"
-                    )
+            checked = [
+                s
+                for s in chosen
+                if s.sysid not in wrong and (c := self.lights.channel(s.sysid)).kind == "actuator" and c.feedback_hz > 0
+            ]
+            wrong |= await self._read_back_light(checked, rgb, sent)
         problems = [f"drone {sysid}: light test: {why}" for sysid, why in sorted(wrong.items())]
         self.record.events.append(light_test_note(len(chosen), problems))
         return problems
+
+    async def _read_back_light(self, sessions: list[Session], rgb: tuple[int, int, int], sent: float) -> dict[int, str]:
+        """Wait for each drone's outputs, as PX4 reports them after ``sent``, to show ``rgb``: until
+        a few report periods have passed (a loaded link or GCS delays reports, it does not make
+        the light wrong). Returns why for each drone whose light did not follow."""
+        period_s = max((1.0 / self.lights.channel(s.sysid).feedback_hz for s in sessions), default=0.0)
+        deadline = self.clock.deadline(LIGHT_READBACK_PERIODS * period_s)
+        waiting = {s.sysid: s for s in sessions}
+        shown: dict[int, np.ndarray] = {}
+        while waiting:
+            for sysid, s in list(waiting.items()):
+                channel = self.lights.channel(sysid)
+                seen = [values for at, values in list(s.outputs) if at > sent]
+                if seen:
+                    shown[sysid] = channel.levels(
+                        np.array(seen[-1])[[o - 1 for o in channel.outputs]], *s.light_range_us
+                    )
+                    if np.abs(shown[sysid] - rgb).max() <= TOLERANCE_LEVELS:
+                        del waiting[sysid]
+            if not waiting or deadline.passed():
+                break
+            await asyncio.sleep(min(0.05, period_s))
+        return {
+            sysid: (
+                f"showed {tuple(int(x) for x in np.rint(shown[sysid]))} for {rgb}; check the outputs' wiring "
+                "and functions, and that COM_PREARM_MODE is 2 (lights live on the ground)"
+                if sysid in shown
+                else "PX4 reported no outputs (ACTUATOR_OUTPUT_STATUS) to check it by"
+            )
+            for sysid in waiting
+        }
 
     async def land_one(self, sysid: int) -> bool:
         """Take one drone out of the show on a certified way out (``planner.leaving``): it
