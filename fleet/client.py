@@ -120,6 +120,7 @@ class FleetClient:
                     "battery_pct": number(r["battery_pct"]),
                     "link_age_s": number(r["link_age_s"]),
                     "tracking_error_m": number(r["tracking_error_m"]),
+                    "position_uncertainty_m": number(r["position_uncertainty_m"]),
                 }
             )
             for r in await self.request("snapshot")

@@ -22,6 +22,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync, TelemetryError
 from fleet.clock import ShowClock
 from fleet.lights import PREARM_ALWAYS, PWM_RANGE_US, LightChannel, function_name
 from fleet.networks import DroneId
+from fleet.position_source import FIX_NAMES, uncertainty_m
 from fleet.vehicle_params import Requirement
 
 GCS_SYSID, GCS_COMPID = 245, 190
@@ -128,6 +129,9 @@ class Telemetry:
     mode: str = ""
     battery_pct: float = float("nan")
     gps_ok: bool = False
+    gps_fix: str = "no GPS"
+    #: How far the true position may be from the estimate (m; fleet/position_source.py).
+    position_uncertainty_m: float = float("inf")
 
 
 class Session:
@@ -376,7 +380,7 @@ class Session:
         self._outputs_handle = self._tel_now.subscribe_actuator_output_status(store)
 
     def refresh_status(self) -> None:
-        """Armed, mode, battery and GPS: MAVSDK's latest values, read from its cache in place (no
+        """Armed, mode, battery, GPS fix and accuracy: MAVSDK's latest values, read from its cache in place (no
         message is sent, so no executor round trip is needed)."""
         tel, t = self._tel_now, self.telemetry
         t.armed = bool(tel.armed())
@@ -384,6 +388,9 @@ class Session:
         t.mode = getattr(mode, "name", str(mode))  # an IntEnum: str() would give its number
         t.battery_pct = float(tel.battery().remaining_percent)
         t.gps_ok = bool(tel.health().is_global_position_ok)
+        fix, raw = int(tel.gps_info().fix_type), tel.raw_gps()
+        t.gps_fix = FIX_NAMES.get(fix, f"fix {fix}")
+        t.position_uncertainty_m = uncertainty_m(fix, raw.horizontal_uncertainty_m, raw.vertical_uncertainty_m)
 
     def link_age_s(self) -> float:
         """Show seconds (the drone's own, for a slowed simulator) since its last position message."""

@@ -27,12 +27,13 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from fleet import ways_out
 from fleet.alerts import Alert
-from fleet.bubbles import Bubbles, bubble_radius_m
+from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
 from fleet.networks import number_ranges, why_missing
+from fleet.position_source import position_problem
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
@@ -191,6 +192,9 @@ class DroneState:
     #: Where its plan (the show, or its own way in or out) puts it now, and its flown velocity.
     planned_show_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     vel_show_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    #: Its GPS's fix ("RTK fixed", "3D fix", ...) and how far its true position may be from its own.
+    gps_fix: str = ""
+    position_uncertainty_m: float = math.nan
 
 
 @dataclass
@@ -431,6 +435,10 @@ class Fleet(FleetCommands):
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         self.refresh_status()
         for s in self.sessions:
+            if why := position_problem(
+                s.telemetry.gps_fix, self.position_uncertainty_m(s), self.bubbles.radius_m, HARD_CLEARANCE_M
+            ):
+                problems.append(f"drone {s.sysid}: {why}")
             if not s.telemetry.battery_pct >= MIN_BATTERY_PCT:
                 problems.append(
                     f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
@@ -756,7 +764,7 @@ class Fleet(FleetCommands):
                 # Bubbles aloft only (lifting off late or touching down is no danger to anyone), and
                 # on fresh telemetry: going silent is the link's alert, not a drone off its plan.
                 if not low[n] and ages[n] <= BUBBLE_MAX_AGE_S:
-                    aloft[sysid] = off[n]
+                    aloft[sysid] = off[n] + self.position_uncertainty_m(self.sessions[k])
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
                     self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
@@ -775,7 +783,12 @@ class Fleet(FleetCommands):
             return  # a way down is certified from where the drones stopped, with its own margins
         tripped = self.bubbles.check(t, errors)
         for sysid in tripped:
-            detail = f"{errors[sysid]:.2f} m from its plan, outside its {self.bubbles.radius_m:.2f} m bubble; PX4 Hold"
+            u = self.position_uncertainty_m(self._session(sysid))
+            known = f" and its position known to {u:.2f} m" if u >= 0.1 else ""
+            detail = (
+                f"{errors[sysid] - u:.2f} m from its plan{known}, outside its {self.bubbles.radius_m:.2f} m bubble; "
+                "PX4 Hold"
+            )
             self.record.alerts.append(Alert("bubble_left", detail, t, sysid))
             self._take_out(self._index(sysid), hold=True)
         if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's
@@ -784,6 +797,11 @@ class Fleet(FleetCommands):
         else:
             for sysid in tripped:
                 self._spawn(self._bring_down_held(self._index(sysid), t))
+
+    def position_uncertainty_m(self, s: Session) -> float:
+        """How far the drone's true position may be from what it reports: what the operator
+        vouches for the fleet (``Envelope.position_error_m``), else its GPS's accuracy."""
+        return self.envelope.position_error_m or s.telemetry.position_uncertainty_m
 
     def _index(self, sysid: int) -> int:
         """The session index of a connected drone."""
@@ -945,6 +963,8 @@ class Fleet(FleetCommands):
                     self._role(k),
                     tuple(planned[k].tolist()),
                     tuple(vel[k]),
+                    t.gps_fix,
+                    self.position_uncertainty_m(s),
                 )
             )
         return out

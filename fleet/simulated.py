@@ -20,7 +20,12 @@ def placement_for_show(show: Show, spares: int = 0) -> dict:
 
 
 def fleet_for_show(
-    show: Show, speed: float = 1.0, stream_scale: float = 0.5, spares: int = 0, ids: list[DroneId] | None = None
+    show: Show,
+    speed: float = 1.0,
+    stream_scale: float = 0.5,
+    spares: int = 0,
+    ids: list[DroneId] | None = None,
+    gps: str = "rtk",
 ) -> tuple[SimFleet, list[str]]:
     """Vehicles on the show's slots (and spares beside them), each writing to its own free GCS
     port (as PX4 SITL does), and the MAVSDK URL that listens there. ``ids``: each vehicle's
@@ -33,6 +38,7 @@ def fleet_for_show(
         speed=speed,
         stream_scale=stream_scale,
         sysids=[d.sysid for d in (ids or sim_ids(n))],
+        gps=gps,
         **placement_for_show(show, spares),
     )
     return sim, listen_urls(base, n)

@@ -33,6 +33,10 @@ class Envelope:
     z_vel_down_mps: float = 4.0
     acc_mps2: float = 10.0
     jerk_mps3: float = 40.0
+    #: How well the operator vouches the drones know their positions (m), instead of what their
+    #: GPS reports; 0: what they report. For simulators that report worse than they fly (PX4
+    #: SITL's GPS says 0.9 m and 1.78 m and wanders a few decimetres).
+    position_error_m: float = 0.0
 
 
 def load_envelope(text: str, source: str) -> Envelope:
@@ -44,7 +48,10 @@ def load_envelope(text: str, source: str) -> Envelope:
     table = Fields(source, "envelope", read_toml(text, source).get("envelope", {}))
     base = Envelope()
     values = {
-        f.name: table.number(f.name, getattr(base, f.name), positive=True, maximum=100.0) for f in fields(Envelope)
+        f.name: table.number(
+            f.name, getattr(base, f.name), positive=f.name != "position_error_m", minimum=0.0, maximum=100.0
+        )
+        for f in fields(Envelope)
     }
     table.done()
     return Envelope(**values)

@@ -427,6 +427,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             stream_scale=args.stream_scale,
             sysids=[d.sysid for d in sim_ids(first + n)[first:]],
             flight_log=False,  # nobody reads it from outside the process
+            gps=args.gps,
             **placement,
         )
     except OSError as exc:
@@ -721,6 +722,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--stream-scale", type=number(above=0, hi=10), default=1.0, help="telemetry rates as a fraction of PX4's"
+    )
+    s.add_argument(
+        "--gps",
+        choices=("rtk", "float", "3d"),
+        default="rtk",
+        help="every vehicle's fix: RTK fixed (show drones), RTK float, or a plain 3D fix as PX4 SITL's",
     )
     s.add_argument(
         "--shard", metavar="K/COUNT", help="run only the K-th of COUNT equal parts of the fleet (one process each)"

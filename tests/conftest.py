@@ -18,3 +18,9 @@ def run_cli(capsys):
         return code, out.out, out.err
 
     return run
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow flights first: two workers then share them, and the quick tests fill in after,
+    instead of one worker flying the last minutes alone (it did for five of fifteen)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

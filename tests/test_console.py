@@ -79,6 +79,19 @@ def test_the_inventory_shows_each_drones_network_and_system_id_beside_its_number
     assert [cells(r)[:2] for r in model.rows] == [("7", "0:7"), ("1005", "1:5")]
 
 
+def test_the_gps_column_shows_the_fix_and_how_far_off_a_drone_without_rtk_may_be():
+    from dataclasses import replace
+
+    model = ConsoleModel()
+    rtk = replace(_state(1, 0), gps_fix="RTK fixed", position_uncertainty_m=0.03)
+    plain = replace(_state(2, 1), gps_fix="3D fix", position_uncertainty_m=1.78)
+    lost = replace(_state(3, 2), gps_ok=False, gps_fix="no fix")
+    model.update(Status("flying", "Show", 3, 1.0, 60.0, 0, 1), [rtk, plain, lost])
+    gps = {r.sysid: cells(r)[6] for r in model.rows}
+    assert gps[1] == "RTK" and str(gps[2]) == "3D 1.8" and gps[2].style == "yellow"
+    assert str(gps[3]) == "no" and gps[3].style == "bold red"
+
+
 def test_alerts_replayed_on_re_attach_are_not_doubled_and_can_be_acknowledged():
     model = ConsoleModel()
     alert = Alert("link_lost", "no telemetry for 1.5 s", 10.0, 3)

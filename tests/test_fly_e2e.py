@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from conftest import SHOWS
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from fleet import stream_rate
 from fleet.bubbles import HARD_CLEARANCE_M
@@ -539,11 +540,13 @@ def test_a_gcs_started_again_brings_the_held_drones_down_on_a_certified_way(digi
 
 
 @pytest.mark.slow
-def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(digits):
-    """Drone 5's offboard setpoints drift off at 1 m/s (a fly-away): outside its bubble for the
-    grace it is taken out, PX4's Hold stops it and it comes straight down (or the show aborts
-    clear of it; a way down its column blocks is planned again once it has landed). It never
-    comes within the bubbles' hard clearance of a neighbour."""
+@pytest.mark.parametrize("fault", ["flyaway", "rtk_lost"])
+def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(digits, fault):
+    """Drone 5's offboard setpoints drift off at 1 m/s (a fly-away), or its GPS loses RTK (its
+    position now known to 1.78 m, more than its bubble): outside its bubble for the grace it is
+    taken out, PX4's Hold stops it and it comes straight down (or the show aborts clear of it; a
+    way down its column blocks is planned again once it has landed). It never comes within the
+    bubbles' hard clearance of a neighbour."""
     seen = {}
 
     async def body(fleet, sim):
@@ -552,7 +555,11 @@ def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(d
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 10.0)
         runaway = sim.vehicles[4]
-        runaway.flyaway_mps, runaway.flyaway_t0 = np.array([0.0, 1.0, 0.0]), sim.now()
+        if fault == "flyaway":
+            runaway.flyaway_mps, runaway.flyaway_t0 = np.array([0.0, 1.0, 0.0]), sim.now()
+        else:
+            with sim.lock:
+                sim._inject(runaway, mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_WRONG, 0)
         cut = time.monotonic()
         while not any(a.kind == "bubble_left" for a in fleet.record.alerts) and time.monotonic() - cut < 15:
             await asyncio.sleep(0.05)
@@ -571,7 +578,9 @@ def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(d
     assert ("bubble_left", 5) in kinds, kinds
     bubble = next(a for a in record.alerts if a.kind == "bubble_left")
     assert "bubble; PX4 Hold" in bubble.detail and bubble.severity == "critical"
-    assert seen["mode"] == "HOLD" and seen["taken_out_after_s"] < 2.0
+    if fault == "rtk_lost":  # seen at the next GPS report and status poll (1 Hz each)
+        assert "its position known to 1.78 m" in bubble.detail
+    assert seen["mode"] == "HOLD" and seen["taken_out_after_s"] < (2.0 if fault == "flyaway" else 3.0)
     flown = np.stack(record.flown_m)
     slot = record.slot_of_drone[5]
     others = [j for j in range(flown.shape[1]) if j != slot]

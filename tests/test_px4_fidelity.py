@@ -8,10 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from fleet import show_runner
 from fleet.show_runner import Fleet, PreflightError
-from fleet.sim.px4 import _float32_homes
+from fleet.sim.px4 import CONTROL_HZ, SimFleet, _float32_homes
 from fleet.simulated import fleet_for_show
 from fleet.vehicle_params import Envelope
 from planner.frame import Frame
@@ -44,9 +45,9 @@ def ring():
     return plan_show(parse_spec(SPEC, Path("ring.toml")))
 
 
-def fly(show, flights=1, envelope=None, before=None):
+def fly(show, flights=1, envelope=None, before=None, gps="rtk"):
     """Fly the show ``flights`` times on one simulator boot; per flight: (record, the sim's logs)."""
-    sim, urls = fleet_for_show(show)
+    sim, urls = fleet_for_show(show, gps=gps)
     sim.start()
 
     async def main():
@@ -137,6 +138,50 @@ def test_preflight_refuses_a_show_faster_than_the_fleet_allows_naming_drone_and_
     message = str(info.value)
     assert "MPC_Z_VEL_MAX_DN must be at least 3 for limits.v_z_mps 2.5" in message  # said once for all four
     assert ": drones 1 to 4" in message and "lower limits.v_z_mps" in message
+
+
+def test_a_plain_fix_reports_px4_sitls_accuracy_and_its_estimate_wanders_unlike_rtk():
+    """PX4 SITL's GPS (a 3D fix reporting 0.9 m and 1.78 m) moves the estimate decimetres off the
+    truth; RTK a centimetre. The accuracy goes out in GPS_RAW_INT as PX4 sends its receiver's."""
+    sim = SimFleet(2, gps="3d")
+    try:
+        sim.vehicles[1].gps = "rtk"
+        walk = []
+        for _ in range(3000):  # a minute at the control rate
+            sim._wander(1.0 / CONTROL_HZ)
+            walk.append(sim.estimate_error.copy())
+        spread = np.std(walk, axis=0)
+        assert 0.08 < spread[0, :2].min() and spread[0, :2].max() < 0.3 and 0.12 < spread[0, 2] < 0.45
+        assert spread[1].max() < 0.03
+        raw = [sim._stream_message(v, "GPS_RAW_INT") for v in sim.vehicles]
+        assert (raw[0].fix_type, raw[0].h_acc, raw[0].v_acc) == (3, 900, 1780)
+        assert (raw[1].fix_type, raw[1].h_acc, raw[1].v_acc) == (6, 20, 30)
+        sim._inject(sim.vehicles[1], mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_WRONG, 0)
+        assert sim.vehicles[1].gps == "3d"  # RTK corrections lost
+    finally:
+        sim.stop()
+
+
+@pytest.mark.slow
+def test_a_fleet_on_a_plain_fix_is_refused_and_flown_when_vouched_for_its_error_unseen_by_the_gcs(ring):
+    """Drones that know their position to 1.78 m cannot keep a 1.5 m show's bubbles: refused,
+    naming the accuracy and the fix. Vouched for (as PX4 SITL needs), the show flies, and the
+    wander of each estimate moves the drones themselves off their plans where the GCS cannot
+    see it: the promise in the air depends on the position source."""
+    with pytest.raises(PreflightError) as info:
+        fly(ring, gps="3d")
+    message = str(info.value)
+    assert "its position is known to 1.78 m (3D fix)" in message and ": drones 1 to 4" in message
+    assert "fly it on RTK" in message
+    [(record, sim_t0, logs, _)], sim = fly(ring, gps="3d", envelope=Envelope(position_error_m=0.1))
+    assert not [a for a in record.alerts if a.kind == "bubble_left"]
+    seen = record.tracking_error().max()  # estimate against plan, as the GCS sees it
+    true_off = []
+    for log in logs:
+        truth = np.array([row.pos_ned_m for row in log if row.t_s > sim_t0 + 8 and row.armed])
+        setp = np.array([row.setpoint_ned_m for row in log if row.t_s > sim_t0 + 8 and row.armed])
+        true_off.append(np.linalg.norm(truth - setp, axis=1).max())
+    assert max(true_off) > 0.2 and seen < 0.5
 
 
 def test_homes_are_rounded_as_px4_sitls_float32_home_parameters():

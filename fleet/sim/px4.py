@@ -12,6 +12,11 @@ MAV_CMD_DO_SET_ACTUATOR for the actuator sets, outputs live while armed or prear
 when asked for. Each vehicle's RGB LED driver is wired to outputs 5, 6, 7 (MIN..MAX is off..full).
 LED_CONTROL (ardupilotmega dialect, pattern 255), as an onboard consumer would take it, sets the
 light too; the light is echoed as NAMED_VALUE_INT "LED_RGB" (0xRRGGBB).
+
+Positions as PX4 knows them: each vehicle's estimate is its true position plus an error that
+wanders (a first-order Gauss-Markov process) with the size its GPS gives it; PX4 flies its
+estimate to the setpoint, so the error moves the vehicle, unseen by the GCS. The fix type and the
+accuracy (GPS_RAW_INT h_acc, v_acc) are reported as PX4 reports its receiver's.
 """
 
 from __future__ import annotations
@@ -128,6 +133,31 @@ MSG_IDS = {
 }
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
+#: Streams that carry the vehicle's position (its estimate).
+POSITION_STREAMS = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD"}
+
+
+@dataclass(frozen=True)
+class GpsQuality:
+    """A receiver's fix as PX4 reports it (GPS_RAW_INT fix_type, h_acc, v_acc) and how far the
+    estimate it gives wanders from the truth (standard deviation per axis, correlation time)."""
+
+    fix_type: int
+    h_acc_m: float
+    v_acc_m: float
+    wander_h_m: float
+    wander_v_m: float
+    wander_tau_s: float = 2.0
+
+
+#: RTK fixed (show drones fly on it); RTK float; a plain 3D fix as PX4 SITL's simulated GPS gives
+#: it (sensor_gps_sim: eph 0.9 m, epv 1.78 m reported, white noise of 0.2 m horizontally and 0.5 m
+#: vertically, which PX4's estimator smooths into a wander of roughly the sizes below).
+GPS_QUALITY = {
+    "rtk": GpsQuality(mav.GPS_FIX_TYPE_RTK_FIXED, 0.02, 0.03, 0.01, 0.015),
+    "float": GpsQuality(mav.GPS_FIX_TYPE_RTK_FLOAT, 0.3, 0.5, 0.1, 0.15),
+    "3d": GpsQuality(mav.GPS_FIX_TYPE_3D_FIX, 0.9, 1.78, 0.15, 0.25),
+}
 #: Flight-log rows kept per vehicle: an hour at the control rate.
 LOG_ROWS = int(CONTROL_HZ * 3600)
 
@@ -206,6 +236,8 @@ class Vehicle:
     home_ned: np.ndarray = field(default_factory=lambda: np.zeros(3))
     rtl_phase: int = 0
     gps_ok: bool = True
+    #: The receiver's fix (GPS_QUALITY); MAV_CMD_INJECT_FAILURE "wrong" on the GPS loses RTK.
+    gps: str = "rtk"
     battery_override: float | None = None
     #: A fly-away in OFFBOARD (NED m/s, from sim time ``flyaway_t0``): the setpoints it flies drift
     #: off the GCS's at this speed, as when its position feed goes wrong; PX4's own modes (Hold,
@@ -257,15 +289,18 @@ class SimFleet:
         homes_ned_m: np.ndarray | None = None,
         sysids: list[int] | None = None,
         flight_log: bool = True,
+        gps: str = "rtk",
     ) -> None:
         """``homes_ned_m`` (N, 3): where the vehicles stand, north/east/down from ``origin``
         (default: a grid ``spacing_m`` apart). Like PX4, each reports LOCAL_POSITION_NED and takes
         setpoints relative to its own home. Vehicle i has system id ``sysids[i]`` (default i + 1), so one
-        large fleet can run as several SimFleets in several processes."""
+        large fleet can run as several SimFleets in several processes. ``gps``: every vehicle's fix
+        (a key of GPS_QUALITY)."""
         self.n, self.speed, self.origin, self.host = n, speed, origin, host
         #: Each vehicle's log at CONTROL_HZ (the truth tests compare with); a simulator in a process
         #: of its own has nobody to read it, and 50 vehicles' logs grew by 1 MB a show second.
         self.flight_log = flight_log
+        self.gps = gps
         self.sysids = list(sysids) if sysids is not None else list(range(1, n + 1))
         self.dyn = Quadrotors(n)
         if homes_ned_m is None:
@@ -277,6 +312,10 @@ class SimFleet:
         # stands at every arming.
         self.local_origin = self.dyn.pos.copy()
         self.rng = random.Random(seed)
+        #: Each vehicle's estimate minus its true position (NED m): what PX4 believes is off by it.
+        self.estimate_error = np.zeros((n, 3))
+        self._wander_rng = np.random.default_rng(seed)
+        self._wander_of: tuple = ()  # the fixes (and step) the wander's coefficients are for
         self.sel = selectors.DefaultSelector()
         self.vehicles: list[Vehicle] = []
         # The HEARTBEAT keeps 1 Hz of real time in a slowed simulator: MAVSDK, on real time, takes
@@ -287,7 +326,7 @@ class SimFleet:
             s.bind((host, bind_ports[i] if bind_ports else 0))
             s.setblocking(False)
             remote = (host, remote_ports[i]) if remote_ports else None
-            v = Vehicle(i, s, remote, sysid=self.sysids[i])
+            v = Vehicle(i, s, remote, sysid=self.sysids[i], gps=gps)
             for name, hz in STREAMS.items():
                 v.interval[name] = hz * stream_scale if name != "HEARTBEAT" else heartbeat_hz
             v.hold_ned = self.local_origin[i].copy()
@@ -540,8 +579,8 @@ class SimFleet:
                     self.statustext(v, f"Preflight Fail: {problem}", mav.MAV_SEVERITY_CRITICAL)
                     return self._ack(v, c, DENIED)
                 d.armed[i], v.landed_since, v.armed_at = True, None, self.dyn.t
-                v.hold_ned = d.pos[i].copy()
-                v.home_ned = d.pos[i].copy()
+                v.hold_ned = self.estimate(i)
+                v.home_ned = self.estimate(i)
                 self.statustext(v, "Armed by external command")
             else:
                 if not d.on_ground[i] and p[1] != 21196:
@@ -554,7 +593,7 @@ class SimFleet:
                 return self._ack(v, c, DENIED)
             v.main, v.sub = AUTO, TAKEOFF
             alt = v.params["MIS_TAKEOFF_ALT"] if math.isnan(p[6]) else p[6] - self.origin[2]
-            v.hold_ned = np.array([d.pos[i, 0], d.pos[i, 1], d.pos[i, 2] - alt])
+            v.hold_ned = self.estimate(i) - [0.0, 0.0, alt]
             self.statustext(v, f"Using default takeoff altitude: {alt:.1f} m")
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_NAV_LAND:
@@ -616,8 +655,11 @@ class SimFleet:
             motors = range(4) if instance == 0 else [instance - 1]
             for k in motors:
                 self.dyn.motor_ok[v.index, k] = ok
+        elif unit == mav.FAILURE_UNIT_SENSOR_GPS and kind == mav.FAILURE_TYPE_WRONG:
+            v.gps = "3d"  # RTK corrections lost: a plain fix, and the estimate starts to wander
         elif unit == mav.FAILURE_UNIT_SENSOR_GPS:
             v.gps_ok = ok
+            v.gps = self.gps if ok else v.gps
         elif unit == mav.FAILURE_UNIT_SYSTEM_BATTERY:
             v.battery_override = None if ok else (0.05 if kind == mav.FAILURE_TYPE_OFF else 0.12)
         elif unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
@@ -684,7 +726,7 @@ class SimFleet:
         if main == OFFBOARD:
             v.offboard_since, v.failsafe = self.dyn.t, False
         if main == AUTO and sub in (LOITER, LAND, RTL):
-            v.hold_ned = self.dyn.pos[i].copy()
+            v.hold_ned = self.estimate(i)
 
     def _setpoint(self, v: Vehicle, m) -> None:
         mask = m.type_mask
@@ -745,9 +787,27 @@ class SimFleet:
         d.vel_limit[i] = (p["MPC_XY_VEL_MAX"], up, max(p["MPC_Z_VEL_MAX_DN"], 0.0))
         d.thrust_on[i] = v.takeoff >= RAMPUP
 
+    def _wander(self, dt: float) -> None:
+        """Each estimate's error, one step of a first-order Gauss-Markov process of its GPS's size."""
+        fixes = tuple(v.gps for v in self.vehicles)
+        if self._wander_of != (fixes, dt):  # only when a fix changes
+            q = [GPS_QUALITY[f] for f in fixes]
+            a = np.exp(-dt / np.array([g.wander_tau_s for g in q]))[:, None]
+            sigma = np.array([[g.wander_h_m, g.wander_h_m, g.wander_v_m] for g in q])
+            self._wander_of, self._wander_step = (fixes, dt), (a, sigma * np.sqrt(1.0 - a * a))
+        a, step = self._wander_step
+        noise = self._wander_rng.standard_normal(self.estimate_error.shape)
+        self.estimate_error[:] = a * self.estimate_error + step * noise
+
+    def estimate(self, i: int) -> np.ndarray:
+        """Where vehicle i's PX4 believes it is (NED m from the simulator's origin)."""
+        return self.dyn.pos[i] + self.estimate_error[i]
+
     def _control(self) -> None:
         d, now = self.dyn, self.dyn.t
         control_dt = 1.0 / CONTROL_HZ
+        self._wander(control_dt)
+        est = d.pos + self.estimate_error
         for v in self.vehicles:
             i = v.index
             d.sp_vel[i] = 0.0
@@ -761,13 +821,13 @@ class SimFleet:
                     if v.sub == RTL:
                         self.statustext(v, "RTL: start return", mav.MAV_SEVERITY_INFO)
                 else:
-                    pos, vel, acc, yaw = v.offboard_sp or (d.pos[i].copy(), np.zeros(3), np.zeros(3), 0.0)
+                    pos, vel, acc, yaw = v.offboard_sp or (est[i].copy(), np.zeros(3), np.zeros(3), 0.0)
                     if v.flyaway_mps is not None:
                         pos, vel = pos + v.flyaway_mps * (now - v.flyaway_t0), vel + v.flyaway_mps
                     d.sp_pos[i], d.sp_vel[i], d.sp_acc[i], d.sp_yaw[i] = pos, vel, acc, yaw
             elif v.main == AUTO and v.sub in (TAKEOFF, LOITER):
                 d.sp_pos[i] = v.hold_ned
-                if v.sub == TAKEOFF and abs(d.pos[i, 2] - v.hold_ned[2]) < 0.3:
+                if v.sub == TAKEOFF and abs(est[i, 2] - v.hold_ned[2]) < 0.3:
                     v.sub = LOITER
             elif v.main == AUTO and v.sub == RTL:
                 home = v.home_ned
@@ -777,13 +837,13 @@ class SimFleet:
                         v.hold_ned[1],
                         min(v.hold_ned[2], home[2]) - v.params["RTL_RETURN_ALT"],
                     ]
-                    if abs(d.pos[i, 2] - d.sp_pos[i, 2]) < 0.5:
+                    if abs(est[i, 2] - d.sp_pos[i, 2]) < 0.5:
                         v.rtl_phase = 1
                         v.hold_ned = d.sp_pos[i].copy()
                 elif v.rtl_phase == 1:
-                    step = home[:2] - d.pos[i, :2]
+                    step = home[:2] - est[i, :2]
                     dist = np.linalg.norm(step)
-                    d.sp_pos[i] = [d.pos[i, 0], d.pos[i, 1], v.hold_ned[2]]
+                    d.sp_pos[i] = [est[i, 0], est[i, 1], v.hold_ned[2]]
                     d.sp_vel[i, :2] = step / max(dist, 1e-9) * min(2.8, dist)
                     d.sp_pos[i, :2] = np.nan
                     if dist < 0.5:
@@ -804,6 +864,7 @@ class SimFleet:
                     d.armed[i] = False
                     self.statustext(v, "Disarmed by landing")
                     self._set_mode(v, *v.user_mode)  # PX4 returns to the user's mode, e.g. OFFBOARD
+            d.sp_pos[i] -= self.estimate_error[i]  # PX4 flies its estimate to the setpoint (NaN stays NaN)
             self._takeoff_handling(v, control_dt)
             self._fence(v)
             if v.battery_override is not None and d.armed[i] and (v.main, v.sub) != (AUTO, LAND):
@@ -816,7 +877,7 @@ class SimFleet:
         if v.fence_breached or not self.dyn.armed[v.index]:
             return
         ceiling = float(v.params["GF_MAX_VER_DIST"])
-        if ceiling > 0 and v.home_ned[2] - self.dyn.pos[v.index, 2] > ceiling:
+        if ceiling > 0 and v.home_ned[2] - self.estimate(v.index)[2] > ceiling:
             self._breach(v)
             return
         if not v.fence:
@@ -859,7 +920,8 @@ class SimFleet:
 
     def _log(self) -> None:
         d = self.dyn
-        pos, vel, sp, armed = d.pos.tolist(), d.vel.tolist(), np.nan_to_num(d.sp_pos).tolist(), d.armed.tolist()
+        commanded = np.nan_to_num(d.sp_pos + self.estimate_error)  # as asked, before PX4 flies its estimate
+        pos, vel, sp, armed = d.pos.tolist(), d.vel.tolist(), commanded.tolist(), d.armed.tolist()
         for v in self.vehicles:
             i = v.index
             if v.lights_armed is not None and (
@@ -874,7 +936,7 @@ class SimFleet:
 
     def _latlon(self, i: int) -> tuple[float, float]:
         lat0, lon0, _ = self.origin
-        n, e = self.dyn.pos[i, 0], self.dyn.pos[i, 1]
+        n, e, _ = self.estimate(i)
         return (
             lat0 + math.degrees(n / EARTH_RADIUS_M),
             lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))),
@@ -917,6 +979,7 @@ class SimFleet:
     def _stream_message(self, v: Vehicle, name: str):
         d, i = self.dyn, v.index
         ms = int(d.t * 1000) & 0xFFFFFFFF
+        pos = self.estimate(i) if name in POSITION_STREAMS else None
         if name == "HEARTBEAT":
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if d.armed[i] else 0)
             status = (
@@ -958,17 +1021,17 @@ class SimFleet:
                 landed = mav.MAV_LANDED_STATE_IN_AIR
             return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_UNDEFINED, landed)
         if name == "LOCAL_POSITION_NED":
-            p, vel = d.pos[i] - self.local_origin[i], d.vel[i]
+            p, vel = pos - self.local_origin[i], d.vel[i]
             return mav.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, vel))
         if name == "GLOBAL_POSITION_INT":
             lat, lon = self._latlon(i)
-            alt = self.origin[2] - d.pos[i, 2]
+            alt = self.origin[2] - pos[2]
             return mav.MAVLink_global_position_int_message(
                 ms,
                 int(lat * 1e7),
                 int(lon * 1e7),
                 int(alt * 1000),
-                int(-d.pos[i, 2] * 1000),
+                int(-pos[2] * 1000),
                 *(int(x * 100) for x in d.vel[i]),
                 int((math.degrees(d.euler_of(i)[2]) % 360) * 100),
             )
@@ -978,18 +1041,20 @@ class SimFleet:
             return mav.MAVLink_attitude_message(ms, float(r), float(p), float(y), *map(float, w))
         if name == "GPS_RAW_INT":
             lat, lon = self._latlon(i)
-            fix = 3 if v.gps_ok else 0
+            q = GPS_QUALITY[v.gps]
             return mav.MAVLink_gps_raw_int_message(
                 int(d.t * 1e6),
-                fix,
+                q.fix_type if v.gps_ok else mav.GPS_FIX_TYPE_NO_FIX,
                 int(lat * 1e7),
                 int(lon * 1e7),
-                int((self.origin[2] - d.pos[i, 2]) * 1000),
+                int((self.origin[2] - pos[2]) * 1000),
                 80,
                 120,
                 int(np.linalg.norm(d.vel[i, :2]) * 100),
                 0,
                 14 if v.gps_ok else 0,
+                h_acc=round(q.h_acc_m * 1000),
+                v_acc=round(q.v_acc_m * 1000),
             )
         if name == "BATTERY_STATUS":
             batt = self._battery(v)
@@ -1013,14 +1078,14 @@ class SimFleet:
                 int(hlat * 1e7), int(hlon * 1e7), int((alt0 - h[2]) * 1000), 0.0, 0.0, 0.0, [1, 0, 0, 0], 0, 0, 0
             )
         if name == "ALTITUDE":
-            amsl = self.origin[2] - d.pos[i, 2]
+            amsl = self.origin[2] - pos[2]
             return mav.MAVLink_altitude_message(
                 int(d.t * 1e6),
                 float(amsl),
                 float(amsl),
-                float(-d.pos[i, 2]),
-                float(-d.pos[i, 2]),
-                float(-d.pos[i, 2]),
+                float(-pos[2]),
+                float(-pos[2]),
+                float(-pos[2]),
                 float("nan"),
             )
         if name == "VFR_HUD":
@@ -1029,7 +1094,7 @@ class SimFleet:
                 float(np.linalg.norm(d.vel[i, :2])),
                 int(math.degrees(d.euler_of(i)[2]) % 360),
                 50 if d.armed[i] else 0,
-                float(self.origin[2] - d.pos[i, 2]),
+                float(self.origin[2] - pos[2]),
                 float(-d.vel[i, 2]),
             )
         if name == "NAMED_VALUE_INT":

@@ -17,6 +17,19 @@ def _number(value: float, digits: int) -> str:
     return "–" if value != value or math.isinf(value) else f"{value:.{digits}f}"
 
 
+#: The GPS column: RTK fixed plainly, anything worse with how far off the drone may be (m).
+FIX_SHORT = {"RTK fixed": "RTK", "RTK float": "float", "3D fix": "3D", "2D fix": "2D", "DGPS": "DGPS"}
+
+
+def _gps(row: Row):
+    if not row.gps_ok:
+        return Text("no", style="bold red")
+    short = FIX_SHORT.get(row.gps_fix, row.gps_fix or "ok")
+    if short == "RTK" or not row.position_uncertainty_m < math.inf:
+        return short
+    return Text(f"{short} {row.position_uncertainty_m:.1f}", style="yellow")
+
+
 def cells(row: Row) -> tuple:
     """The row's cells; ``net:id`` is the drone's MAVLink network and system id (fleet/networks.py)."""
     r, g, b = row.led_rgb
@@ -28,7 +41,7 @@ def cells(row: Row) -> tuple:
         row.mode,
         "yes" if row.armed else "no",
         _number(row.battery_pct, 0),
-        "ok" if row.gps_ok else Text("no", style="bold red"),
+        _gps(row),
         _number(row.link_age_s, 1),
         _number(row.error_m, 2),
         Text("██", style=f"rgb({r},{g},{b})") if (r, g, b) != (0, 0, 0) else Text("··", style="dim"),

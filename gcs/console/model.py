@@ -44,6 +44,8 @@ class Row:
     planned_show_m: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     vel_show_mps: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     kind: str = "show"  # the fleet's role: show, spare, joining, leaving, held, lost, out
+    gps_fix: str = ""
+    position_uncertainty_m: float = math.nan
 
 
 def _problem(s: DroneState, flying: bool) -> str:
@@ -80,6 +82,8 @@ def row_of(s: DroneState, flying: bool) -> Row:
         tuple(s.planned_show_m),
         tuple(s.vel_show_mps),
         s.role,
+        s.gps_fix,
+        s.position_uncertainty_m,
     )
 
 
