@@ -6,11 +6,14 @@
 Each seed flies the show with spares standing beside the grid; at random moments in the
 formations a share of the drones (at least one) fail: a motor (the drone falls), the battery
 (PX4's critical-battery failsafe lands it) or the link (silent; PX4's offboard-loss failsafe holds
-it), each through the simulator's MAV_CMD_INJECT_FAILURE handler (the link as the radio would).
+it), RTK lost (its position then known to 1.78 m and wandering), each through the simulator's
+MAV_CMD_INJECT_FAILURE handler (the link as the radio would), or a fly-away (its setpoints drift
+off at 1 m/s, as a wrong position feed would move it).
 Printed per seed: holes opened (drones taken out of a slot), refilled, time from the take-out to
 the spare joining (median, max), the closest pair of airborne drones that did not fail, drones lost
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
-flew in, and whether the show aborted. With ``--workers K`` the fleet is sharded over K GCS worker
+flew in, whether the show aborted, the drones PX4's own fence acted on, and the take-outs by
+the layer that made them (bubble, predictive fence, link, leaving OFFBOARD). With ``--workers K`` the fleet is sharded over K GCS worker
 processes (spares then come from whichever worker holds them).
 """
 
@@ -22,6 +25,7 @@ import json
 import random
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -35,10 +39,29 @@ from planner.show import plan_show
 from planner.spec import load_spec
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def _failure(unit: int, kind: int = mav.FAILURE_TYPE_OFF, instance: int = 0):
+    def inject(sim, vehicle) -> None:
+        sim._inject(vehicle, unit, kind, instance)
+        if unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
+            vehicle.link_lost = True
+
+    return inject
+
+
+def _flyaway(sim, vehicle) -> None:
+    """Its setpoints drift off at 1 m/s in a random horizontal direction (a wrong position feed)."""
+    heading = sim.rng.uniform(0.0, 2 * np.pi)
+    vehicle.flyaway_mps, vehicle.flyaway_t0 = np.array([np.cos(heading), np.sin(heading), 0.0]), sim.now()
+
+
 FAULTS = {
-    "motor": (mav.FAILURE_UNIT_SYSTEM_MOTOR, 1),
-    "battery": (mav.FAILURE_UNIT_SYSTEM_BATTERY, 0),
-    "link": (mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL, 0),
+    "motor": _failure(mav.FAILURE_UNIT_SYSTEM_MOTOR, instance=1),
+    "battery": _failure(mav.FAILURE_UNIT_SYSTEM_BATTERY),
+    "link": _failure(mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL),
+    "rtk": _failure(mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_WRONG),  # RTK lost: a plain fix, wandering
+    "flyaway": _flyaway,
 }
 TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
 
@@ -62,12 +85,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
             task = asyncio.create_task(fleet.stream())
             for at, v, kind in plan:
                 await asyncio.sleep(max(0.0, fleet.t0 + at - time.monotonic()))
-                unit, instance = FAULTS[kind]
-                vehicle = sim.vehicles[v]
                 with sim.lock:
-                    sim._inject(vehicle, unit, mav.FAILURE_TYPE_OFF, instance)
-                    if kind == "link":
-                        vehicle.link_lost = True
+                    FAULTS[kind](sim, sim.vehicles[v])
             try:  # a show that never ends (held on the plan, say) is a finding, not a hang
                 await asyncio.wait_for(asyncio.shield(task), fleet.t0 + show.duration_s + 60.0 - time.monotonic())
             except TimeoutError:
@@ -123,6 +142,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),
         "aborted": any("abort: way down" in e for e in record.events),
+        "layers": dict(Counter(a.kind for a in record.alerts if a.kind in TAKE_OUTS)),
+        "fence_breaches": sum(v.fence_breached for v in sim.vehicles),
         "hung": any(e.startswith("bench:") for e in record.events),
         "events": record.events,
         "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined")],
@@ -150,7 +171,10 @@ def main() -> None:
         return
     where = f", {args.workers} GCS workers" if args.workers else ""
     print(f"{show.name}: {show.drones} drones + {args.spares} spares, {args.seeds} seeds{where}")
-    print("seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort")
+    print(
+        "seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort"
+        "  PX4 fence  take-outs by layer"
+    )
     for r in runs:
         faults = ", ".join(f"{f['kind']}:{f['drone']}@{f['t_s']:g}" for f in r["faults"])
         j = r["join_s"]
@@ -158,6 +182,7 @@ def main() -> None:
         print(
             f"{r['seed']:>4}  {faults:<30} {r['holes']:>5} {r['refilled']:>8}  {join:>17}  {r['min_airborne_m']:>9.2f}"
             f"  {len(r['drones_lost']):>4}  {r['setpoint_p99_ms']:>6}  {'yes' if r['aborted'] else 'no':>5}"
+            f"  {r['fence_breaches']:>9}  {', '.join(f'{k} {n}' for k, n in sorted(r['layers'].items()))}"
         )
         for line in r["alerts"]:
             print(f"      {line}")

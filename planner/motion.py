@@ -1,4 +1,5 @@
-"""Formations that move while they are shown: turning about their own centre, or flying a path.
+"""Formations that move while they are shown: turning about their own centre, beating (growing
+and back), or flying a path.
 
 A turn starts and ends at rest within the hold (its angle follows a time-optimal rest-to-rest
 profile); a path (waypoints for the formation's centre) is a minimum-snap polynomial timed with
@@ -42,6 +43,10 @@ class Motion:
     #: Where the formation's centre goes during the hold, as offsets (m, show frame) from where it
     #: stands: a smooth path through them from rest to rest; it stays at the last one.
     path_m: tuple[tuple[float, float, float], ...] = ()
+    #: A beat: the formation grows about its centre by this fraction and back, ``pulses`` times
+    #: over the hold (growing only, so no two drones come closer than the formation has them).
+    pulse: float = 0.0
+    pulses: int = 1
 
     def lowest_offset_m(self) -> float:
         """How far below its start the path's waypoints take the formation (the smooth path
@@ -49,11 +54,27 @@ class Motion:
         return min((p[2] for p in self.path_m), default=0.0)
 
 
-def moving_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits) -> PolyStage:
-    """The hold of a moving formation: along its path, or turning."""
+def moving_hold(
+    name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits, moving: np.ndarray | None = None
+) -> PolyStage:
+    """The hold of a moving formation: along its path, pulsing, or turning. ``moving``: the rows
+    of ``points_m`` that make the formation (indices or a mask; default all); the others (spares waiting at the
+    staging layer) stay still, and the stage is then certified as general polynomials."""
+    rows = np.arange(len(points_m)) if moving is None else np.asarray(moving)
+    rows = np.flatnonzero(rows) if rows.dtype == bool else rows
     if motion.path_m:
-        return sweeping_hold(name, points_m, hold_s, motion.path_m, limits)
-    return turning_hold(name, points_m, hold_s, motion, limits)
+        stage = sweeping_hold(name, points_m[rows], hold_s, motion.path_m, limits)
+    elif motion.pulse:
+        stage = pulsing_hold(name, points_m[rows], hold_s, motion, limits)
+    else:
+        stage = turning_hold(name, points_m[rows], hold_s, motion, limits)
+    if len(rows) == len(points_m):
+        return stage
+    breaks = np.tile(stage.breaks_s[:1], (len(points_m), 1))
+    coeffs = np.zeros((len(points_m), *stage.coeffs.shape[1:]))
+    coeffs[:, :, 0] = points_m[:, None]
+    coeffs[rows] = stage.coeffs
+    return PolyStage(name, breaks, coeffs)
 
 
 def _still(name: str, points_m: np.ndarray, hold_s: float) -> RigidStage:
@@ -81,6 +102,54 @@ def sweeping_hold(name: str, points_m: np.ndarray, hold_s: float, path_m, limits
             return stage
         path = path.stretched(1.1)
     raise InputError(f"{name}: cannot fly its path within the show's limits; shorten motion.path_m")
+
+
+def pulsing_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits) -> RigidStage:
+    """Every drone at ``c + (1 + pulse s(t)) (p - c)`` about the formation's centre c, s going
+    0 -> 1 -> 0 ``pulses`` times on the time-optimal rest-to-rest profile, slowed to fill the
+    hold. Inside a piece s is one cubic, so the pieces are exact; distances only grow, so the
+    certificate is the formation's own (a rigid stage with no deviation)."""
+    if not 0 < motion.pulse <= 1 or motion.pulses < 1:
+        raise InputError(f"{name}: motion.pulse must be in (0, 1] and motion.pulses at least 1")
+    centre = 0.5 * (points_m.min(axis=0) + points_m.max(axis=0))
+    arm = points_m - centre
+    reach_xy = float(np.linalg.norm(arm[:, :2], axis=1).max()) * motion.pulse
+    reach_z = float(np.abs(arm[:, 2]).max()) * motion.pulse
+    reach = float(np.linalg.norm(arm, axis=1).max()) * motion.pulse
+    if reach <= 1e-9 or hold_s <= 0:
+        return _still(name, points_m, hold_s)
+    half = hold_s / (2 * motion.pulses)
+    k = MARGIN * (1 - HEADROOM)
+    v = k * min(limits.v_xy_mps / max(reach_xy, 1e-9), limits.v_z_mps / max(reach_z, 1e-9))
+    a, j = k * limits.a_mps2 / reach, k * limits.j_mps3 / reach
+    for _ in range(8):  # the exact check has the last word
+        profile = unit_profile(v, a, j)
+        if profile.duration_s > half:
+            raise InputError(
+                f"{name}: each beat of its pulse takes {2 * profile.duration_s:.1f} s at the show's limits, more "
+                f"than hold_s / pulses = {2 * half:.1f} s; lengthen hold_s, or lower motion.pulse or motion.pulses"
+            )
+        stage = _pulse(name, centre, arm, motion, profile, half)
+        if not limits_report(Trajectory((stage,))).violations(limits):
+            return stage
+        v, a, j = 0.8 * v, 0.8 * a, 0.8 * j
+    raise InputError(f"{name}: cannot pulse within the show's limits; lower motion.pulse")
+
+
+def _pulse(name: str, centre, arm, motion: Motion, profile, half: float) -> RigidStage:
+    stretch = half / profile.duration_s  # the profile slowed to fill each half beat
+    halves = 2 * motion.pulses
+    breaks = (np.arange(halves)[:, None] * half + profile.breaks_s[None] * stretch).ravel()
+    t = _piece_times(halves * half, breaks)
+    k = np.minimum((t // half).astype(int), halves - 1)
+    local = (t - k * half) / stretch
+    out = k % 2 == 0
+    s = np.where(out, profile.evaluate(local), 1.0 - profile.evaluate(local))
+    rate = np.where(out, 1.0, -1.0) * profile.evaluate(local, 1) / stretch
+    pos = centre + (1.0 + motion.pulse * s)[:, None, None] * arm[None]
+    vel = (motion.pulse * rate)[:, None, None] * arm[None]
+    stage = _pieces(name, t, pos, vel)
+    return RigidStage(stage.name, stage.breaks_s, stage.coeffs, 0.0, keeps_vertical=True)
 
 
 def _scaled(limits: Limits, k: float) -> Limits:

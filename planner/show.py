@@ -84,8 +84,10 @@ def _check_clear_of_staging(
     f: Formation, staging_alt: float, sep: float, name: str, motion: Motion | None = None
 ) -> None:
     low = float(f.points_m[:, 2].min()) + (motion.lowest_offset_m() if motion is not None else 0.0)
-    if motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
-        centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
+    centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
+    if motion is not None and motion.pulse:  # a beat grows it downwards too
+        low = float(centre[2] - (1 + motion.pulse) * (centre[2] - f.points_m[:, 2].min()))
+    elif motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
         low = float(centre[2] - np.linalg.norm((f.points_m - centre)[:, [0, 2]], axis=1).max())
     if low - staging_alt < 2 * sep:
         raise InputError(
@@ -147,7 +149,7 @@ def plan_show(
         takeoff = line("takeoff", slots, staging, replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS)))
     add([takeoff], "takeoff", "takeoff")
     pos, members = staging, np.zeros(n, dtype=bool)
-    for step, f in zip(spec.steps, formations):
+    for index, (step, f) in enumerate(zip(spec.steps, formations)):
         plan = plan_transition(
             f"transition to {f.name}", pos, members, f.points_m, staging, limits, limits.downwash_ratio, stopwatch
         )
@@ -164,7 +166,10 @@ def plan_show(
             hold = HoldStage(f.name, plan.end_m, step.hold_s)
         else:
             with clock("trajectories"):
-                hold = moving_hold(f.name, plan.end_m, step.hold_s, step.motion, limits)
+                try:
+                    hold = moving_hold(f.name, plan.end_m, step.hold_s, step.motion, limits, flying)
+                except InputError as exc:
+                    raise type(exc)(f"{spec.path}: formation[{index + 1}].motion: {exc}") from None
         hold_start, _ = add([hold], f.name, "hold")
         if step.wave is not None:
             goals = f.points_m[plan.assignment.goal_of_drone[flying]]  # the wave moves with the formation

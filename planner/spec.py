@@ -124,16 +124,23 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
     if t.get("motion") is not None:
         m = t.table("motion")
         path = m.vectors("path_m", 3, limit=budget.MAX_COORD_M, most=MAX_WAYPOINTS)
+        pulse = m.number("pulse", 0.0, minimum=0.0, maximum=1.0)
+        other = bool(path) or pulse > 0
         motion = Motion(
             rotate_deg_per_s=m.number(
-                "rotate_deg_per_s", 0.0 if path else None, minimum=-360.0, maximum=360.0, required=not path
+                "rotate_deg_per_s", 0.0 if other else None, minimum=-360.0, maximum=360.0, required=not other
             ),
             axis=m.text("axis", "z", choices=tuple(AXES)),
             path_m=path,
+            pulse=pulse,
+            pulses=m.integer("pulses", 1, minimum=1, maximum=100),
         )
-        if path and motion.rotate_deg_per_s:
+        given = [
+            k for k, on in (("path_m", path), ("rotate_deg_per_s", motion.rotate_deg_per_s), ("pulse", pulse)) if on
+        ]
+        if len(given) > 1:
             raise m.fail(
-                "path_m", "and rotate_deg_per_s are both given", "a formation either turns or follows a path: keep one"
+                given[0], f"and {given[1]} are both given", "a formation turns, beats or follows a path: keep one"
             )
         m.done()
     wave = None

@@ -118,8 +118,9 @@ class PolyStage:
 
 @dataclass(frozen=True)
 class RigidStage(PolyStage):
-    """Per-drone cubics that follow a rigid motion of the whole formation (a turn) to within
-    ``deviation_m``: every pairwise distance stays what it was, give or take twice that."""
+    """Per-drone cubics that follow a motion of the whole formation to within ``deviation_m``
+    under which no pairwise distance falls below what it was at the start, give or take twice
+    that: a rigid one (a turn, a path) or a growth about the centre (a beat)."""
 
     deviation_m: float = 0.0
     #: Whether the motion keeps the downwash metric too (a turn about the vertical does).

@@ -10,7 +10,7 @@ from planner.errors import InputError
 from planner.formation import FormationSpec, make_formation
 from planner.kinematics import limits_report
 from planner.limits import Limits
-from planner.motion import Motion, sweeping_hold, turning_hold
+from planner.motion import Motion, pulsing_hold, sweeping_hold, turning_hold
 from planner.placement import Placement
 from planner.separation import certify
 from planner.show import plan_show
@@ -180,3 +180,56 @@ def test_a_light_wave_travels_along_the_formation_in_its_own_time_and_fades_in_a
     assert np.abs(later - blue).max() > 0.3  # it travels
     with pytest.raises(InputError, match="wave_axis"):
         parse_spec(text.replace('wave_axis = "x"', 'wave_axis = "w"'), tmp_path / "wave.toml")
+
+
+def test_a_beating_formation_only_grows_meets_the_limits_and_ends_where_it_started(ring):
+    """A heart beat: the ring grows by 20 % about its centre and back, twice; no two drones come
+    closer than the formation has them (so its certificate is the formation's own), the limits
+    hold, the pieces join smoothly and it ends still, where it began."""
+    stage = pulsing_hold("ring", ring, 16.0, Motion(pulse=0.2, pulses=2), LIMITS)
+    traj = Trajectory((stage,))
+    assert limits_report(traj).violations(LIMITS) == []
+    start = np.linalg.norm(ring[:, None] - ring[None], axis=2)
+    ts = np.linspace(0.0, stage.duration_s, 16001)  # 1 kHz
+    centre = 0.5 * (ring.min(axis=0) + ring.max(axis=0))
+    growth = []
+    for t in ts[::41]:
+        p = stage.evaluate(t)
+        assert (np.linalg.norm(p[:, None] - p[None], axis=2) >= start - 1e-9).all()
+        growth.append(np.linalg.norm(p - centre, axis=1).max() / np.linalg.norm(ring - centre, axis=1).max())
+    assert max(growth) == pytest.approx(1.2, abs=1e-3) and sum(np.diff(np.sign(np.diff(growth))) < 0) == 2
+    assert np.abs(stage.end_m - ring).max() < 1e-9
+    for t in (0.0, stage.duration_s):
+        assert np.abs(stage.evaluate(t, 1)).max() < 1e-9
+    for t in stage.breaks_s[0, 1:-1]:
+        for d in (0, 1, 2):
+            assert np.abs(stage.evaluate(t - 1e-9, d) - stage.evaluate(t + 1e-9, d)).max() < 1e-5
+    _certificate_agrees_with_sampling(traj, ts[::50])
+
+
+def test_a_beat_too_big_for_its_hold_is_refused_naming_the_fix(ring):
+    with pytest.raises(InputError, match="lengthen hold_s, or lower motion.pulse or motion.pulses"):
+        pulsing_hold("ring", ring, 4.0, Motion(pulse=0.5, pulses=3), LIMITS)
+
+
+def test_spares_waiting_at_the_staging_layer_stay_still_while_their_formation_beats(tmp_path):
+    """30 drones, 24 in the ring: the six others wait dark at the staging layer and must not beat
+    with it; the stage is then certified as general polynomials, in agreement with sampling."""
+    spec = (
+        SPEC.replace("size_m = 24", "size_m = 24\ndrones = 24")
+        .replace("[0, 0, 22]", "[0, 0, 25]")
+        .replace('rotate_deg_per_s = 15\naxis = "y"', "pulse = 0.15")
+    )
+    show = plan_show(parse_spec(spec, tmp_path / "beat.toml"))
+    hold = next(p for p in show.phases if p.kind == "hold")
+    a, b = show.trajectory.evaluate(hold.start_s), show.trajectory.evaluate((hold.start_s + hold.end_s) / 2)
+    moved = np.linalg.norm(a - b, axis=1) > 0.5
+    assert moved.sum() == 24 and np.allclose(a[~moved], b[~moved])
+    assert show.separation.ok and show.kinematics.violations(show.limits) == []
+    stage = show.trajectory.stages[list(show.phases).index(hold)]
+    _certificate_agrees_with_sampling(Trajectory((stage,)), np.linspace(0.0, stage.duration_s, 400))
+
+
+def test_two_motions_for_one_formation_are_refused_naming_both(tmp_path):
+    with pytest.raises(InputError, match=r"rotate_deg_per_s: and pulse are both given.*keep one"):
+        parse_spec(SPEC.replace('axis = "y"', "pulse = 0.2"), tmp_path / "turning.toml")
