@@ -179,6 +179,15 @@ class Fields:
             raise self.fail(key, f"has values beyond {limit:g} m", f"give values within ±{limit:g} m")
         return tuple(tuple(float(x) for x in v) for v in value)
 
+    def tables(self, key: str, *, most: int = 1000) -> list[Fields]:
+        """An array of tables (``[[where.key]]`` in TOML), each read as its own Fields; [] if absent."""
+        value = self.get(key, [])
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            raise self.fail(key, "must be a list of tables", f"write each as [[{self.where.split('[')[0]}.{key}]]")
+        if len(value) > most:
+            raise self.fail(key, f"has {len(value)} entries", f"give at most {most}")
+        return [Fields(self.source, f"{self.where}.{key}[{k + 1}]", v, self.syntax) for k, v in enumerate(value)]
+
     def color(self, key: str, default: str = "#ffffff") -> tuple[int, int, int]:
         value = self.get(key, default)
         rgb = parse_rgb(value)

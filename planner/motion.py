@@ -1,5 +1,5 @@
 """Formations that move while they are shown: turning about their own centre, beating (growing
-and back), or flying a path.
+and back), flying a path, or passing through keyframed poses.
 
 A turn starts and ends at rest within the hold (its angle follows a time-optimal rest-to-rest
 profile); a path (waypoints for the formation's centre) is a minimum-snap polynomial timed with
@@ -22,7 +22,7 @@ from planner.kinematics import limits_report
 from planner.limits import HEADROOM, Limits
 from planner.timing import unit_profile
 from planner.trajectory import PolyStage, RigidStage, Trajectory
-from planner.waypoints import SnapPath, plan_path
+from planner.waypoints import SnapPath, min_snap, plan_path
 
 #: Axes a formation may turn about, through its centre: z (a turntable), y (a wheel facing the audience).
 AXES = {"z": np.array([0.0, 0.0, 1.0]), "y": np.array([0.0, 1.0, 0.0])}
@@ -32,6 +32,17 @@ PIECE_S = 0.2
 MARGIN = 0.9
 #: Waypoints a formation's path may have.
 MAX_WAYPOINTS = 50
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """A pose of the whole formation at ``t_s`` into its hold, about its centre: grown by
+    ``scale``, turned by ``rotate_deg`` about the motion's axis, moved by ``offset_m``."""
+
+    t_s: float
+    scale: float = 1.0
+    rotate_deg: float = 0.0
+    offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -47,11 +58,27 @@ class Motion:
     #: over the hold (growing only, so no two drones come closer than the formation has them).
     pulse: float = 0.0
     pulses: int = 1
+    #: Poses the formation passes through (in time order, after its own pose at 0), on a
+    #: minimum-snap path for every drone timed alike, at rest at the start and at the last.
+    keyframes: tuple[Keyframe, ...] = ()
 
-    def lowest_offset_m(self) -> float:
-        """How far below its start the path's waypoints take the formation (the smooth path
-        between them may dip a little more: the certificate has the last word)."""
-        return min((p[2] for p in self.path_m), default=0.0)
+    def lowest_m(self, points_m: np.ndarray) -> float:
+        """The lowest height the formation at ``points_m`` reaches while it moves: through its
+        waypoints, poses or beats, or its wheel's lowest point (the smooth path between
+        waypoints may dip a little more: the certificate has the last word)."""
+        centre = 0.5 * (points_m.min(axis=0) + points_m.max(axis=0))
+        arm = points_m - centre
+        if self.keyframes:
+            axis = AXES.get(self.axis, AXES["z"])
+            poses = [
+                f.offset_m[2] + f.scale * _rotated(arm, axis, np.radians(f.rotate_deg))[:, 2] for f in self.keyframes
+            ]
+            return float(centre[2] + min(0.0, *(p.min() for p in poses), arm[:, 2].min()))
+        if self.pulse:
+            return float(centre[2] + (1 + self.pulse) * arm[:, 2].min())
+        if self.rotate_deg_per_s and self.axis != "z":
+            return float(centre[2] - np.linalg.norm(arm[:, [0, 2]], axis=1).max())
+        return float(points_m[:, 2].min() + min((p[2] for p in self.path_m), default=0.0))
 
 
 def moving_hold(
@@ -64,6 +91,8 @@ def moving_hold(
     rows = np.flatnonzero(rows) if rows.dtype == bool else rows
     if motion.path_m:
         stage = sweeping_hold(name, points_m[rows], hold_s, motion.path_m, limits)
+    elif motion.keyframes:
+        stage = keyframed_hold(name, points_m[rows], hold_s, motion, limits)
     elif motion.pulse:
         stage = pulsing_hold(name, points_m[rows], hold_s, motion, limits)
     else:
@@ -150,6 +179,52 @@ def _pulse(name: str, centre, arm, motion: Motion, profile, half: float) -> Rigi
     vel = (motion.pulse * rate)[:, None, None] * arm[None]
     stage = _pieces(name, t, pos, vel)
     return RigidStage(stage.name, stage.breaks_s, stage.coeffs, 0.0, keeps_vertical=True)
+
+
+def keyframed_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits) -> PolyStage:
+    """Every drone through its own place in each keyframe's pose at the keyframe's time: the
+    minimum-snap spline through them (one linear system for all, as they share the times), as
+    cubic pieces through its exact position and velocity every PIECE_S. The keyframes' times are
+    the artist's: a formation that cannot keep them within the limits is refused with how much
+    more time it needs. A pose may bring drones closer, so the stage is certified as general
+    polynomials (what is certified is the pieces, exactly as flown)."""
+    frames = (Keyframe(0.0), *motion.keyframes)
+    times = np.array([f.t_s for f in frames])
+    if np.any(np.diff(times) <= 0) or times[-1] > hold_s:
+        raise InputError(f"{name}: keyframes must come in time order, after 0 and by hold_s ({hold_s:g} s)")
+    axis = AXES[motion.axis]
+    centre = 0.5 * (points_m.min(axis=0) + points_m.max(axis=0))
+    arm = points_m - centre
+    poses = np.stack(
+        [centre + np.asarray(f.offset_m) + f.scale * _rotated(arm, axis, np.radians(f.rotate_deg)) for f in frames]
+    )
+    n = len(points_m)
+    path = min_snap(poses.reshape(len(frames), 3 * n), np.diff(times))
+    t = _piece_times(path.duration_s, path.breaks_s)
+    if hold_s > path.duration_s + 1e-9:
+        t = np.append(t, hold_s)  # at rest in the last pose
+    pos, vel = (path.evaluate(t, d).reshape(len(t), n, 3) for d in (0, 1))
+    stage = _pieces(name, t, pos, vel)
+    if problems := limits_report(Trajectory((stage,))).violations(limits):
+        m = limits_report(Trajectory((stage,))).maxima()
+        k = max(
+            m["max_speed_xy_mps"] / limits.v_xy_mps,
+            m["max_speed_z_mps"] / limits.v_z_mps,
+            np.sqrt(m["max_accel_mps2"] / limits.a_mps2),
+            np.cbrt(m["max_jerk_mps3"] / limits.j_mps3),
+        )
+        k = max(np.ceil(k * 100) / 100, 1.01)
+        raise InputError(
+            f"{name}: its keyframes come too fast for the show's limits ({problems[0]}); give them about "
+            f"{k:.2f} times their t_s (the last at {k * times[-1]:.1f} s), or ask less of each"
+        )
+    return stage
+
+
+def _rotated(arm: np.ndarray, axis: np.ndarray, theta: float) -> np.ndarray:
+    """Rodrigues: R(theta) v = v cos + (k x v) sin + k (k . v)(1 - cos)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return arm * c + np.cross(axis, arm) * s + np.outer(arm @ axis, axis) * (1 - c)
 
 
 def _scaled(limits: Limits, k: float) -> Limits:

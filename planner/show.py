@@ -83,12 +83,7 @@ class Show:
 def _check_clear_of_staging(
     f: Formation, staging_alt: float, sep: float, name: str, motion: Motion | None = None
 ) -> None:
-    low = float(f.points_m[:, 2].min()) + (motion.lowest_offset_m() if motion is not None else 0.0)
-    centre = 0.5 * (f.points_m.min(axis=0) + f.points_m.max(axis=0))
-    if motion is not None and motion.pulse:  # a beat grows it downwards too
-        low = float(centre[2] - (1 + motion.pulse) * (centre[2] - f.points_m[:, 2].min()))
-    elif motion is not None and motion.axis != "z":  # a wheel sweeps lower than it stands
-        low = float(centre[2] - np.linalg.norm((f.points_m - centre)[:, [0, 2]], axis=1).max())
+    low = motion.lowest_m(f.points_m) if motion is not None else float(f.points_m[:, 2].min())
     if low - staging_alt < 2 * sep:
         raise InputError(
             f"{name}: its lowest drone is at {low:.1f} m, too close to the staging layer at {staging_alt:g} m; "

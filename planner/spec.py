@@ -19,7 +19,7 @@ from planner.light_motion import AXES as WAVE_AXES
 from planner.light_motion import LightWave
 from planner.limits import RANGES as LIMIT_RANGES
 from planner.limits import Limits
-from planner.motion import AXES, MAX_WAYPOINTS, Motion
+from planner.motion import AXES, MAX_WAYPOINTS, Keyframe, Motion
 from planner.placement import Placement
 
 #: Formations in one show; more is a generated file gone wrong (each costs a transition to plan).
@@ -63,6 +63,17 @@ class ShowSpec:
 # --- the spec --------------------------------------------------------------------------------
 
 _SOURCE_KEY = {"text": "text", "shape": "shape", "picture": "file", "svg": "file", "points": "file"}
+
+
+def _keyframe(k: Fields) -> Keyframe:
+    frame = Keyframe(
+        t_s=k.number("t_s", required=True, positive=True, maximum=budget.MAX_SHOW_S, unit="seconds"),
+        scale=k.number("scale", 1.0, minimum=0.1, maximum=10.0),
+        rotate_deg=k.number("rotate_deg", 0.0, minimum=-3600.0, maximum=3600.0, unit="degrees"),
+        offset_m=k.vector("offset_m", 3, (0.0, 0.0, 0.0), limit=budget.MAX_COORD_M),
+    )
+    k.done()
+    return frame
 
 
 def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -> Step:
@@ -125,7 +136,8 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
         m = t.table("motion")
         path = m.vectors("path_m", 3, limit=budget.MAX_COORD_M, most=MAX_WAYPOINTS)
         pulse = m.number("pulse", 0.0, minimum=0.0, maximum=1.0)
-        other = bool(path) or pulse > 0
+        keyframes = tuple(_keyframe(k) for k in m.tables("keyframes", most=MAX_WAYPOINTS))
+        other = bool(path) or pulse > 0 or bool(keyframes)
         motion = Motion(
             rotate_deg_per_s=m.number(
                 "rotate_deg_per_s", 0.0 if other else None, minimum=-360.0, maximum=360.0, required=not other
@@ -134,13 +146,16 @@ def _formation(t: Fields, index: int, fleet: Fleet, limits: Limits, seed: int) -
             path_m=path,
             pulse=pulse,
             pulses=m.integer("pulses", 1, minimum=1, maximum=100),
+            keyframes=keyframes,
         )
-        given = [
-            k for k, on in (("path_m", path), ("rotate_deg_per_s", motion.rotate_deg_per_s), ("pulse", pulse)) if on
-        ]
+        kinds = {"path_m": path, "rotate_deg_per_s": motion.rotate_deg_per_s, "pulse": pulse, "keyframes": keyframes}
+        given = [k for k, on in kinds.items() if on]
         if len(given) > 1:
+            raise m.fail(given[0], f"and {given[1]} are both given", "a formation moves one way: keep one")
+        times = [f.t_s for f in keyframes]
+        if times and (any(b <= a for a, b in zip(times, times[1:])) or times[-1] > hold):
             raise m.fail(
-                given[0], f"and {given[1]} are both given", "a formation turns, beats or follows a path: keep one"
+                "keyframes", "must come in time order and by the formation's hold_s", f"give t_s within (0, {hold:g}]"
             )
         m.done()
     wave = None

@@ -86,7 +86,9 @@ def _row(t: float, derivative: int) -> np.ndarray:
 
 
 def min_snap(waypoints_m: np.ndarray, durations_s: np.ndarray) -> SnapPath:
-    """The minimum-snap path through the waypoints with given segment durations, at rest at both ends."""
+    """The minimum-snap path through the waypoints (W, D) with given segment durations, at rest
+    at both ends: coefficients (K, 8, D). D is 3 for one path; a formation's drones, timed alike,
+    solve as one system with 3 columns each (the optimum is linear in the waypoints)."""
     unit = float(np.mean(durations_s))  # solve in time units near 1: powers up to t^7 stay well conditioned
     path = _min_snap_unit(np.asarray(waypoints_m, dtype=float), np.asarray(durations_s, dtype=float) / unit)
     return SnapPath(path.breaks_s * unit, path.coeffs / unit ** np.arange(DEGREE + 1)[None, :, None])
@@ -107,16 +109,16 @@ def _min_snap_unit(waypoints_m: np.ndarray, durations_s: np.ndarray) -> SnapPath
                 r = np.zeros(K * n)
                 r[base : base + n] = _row(T, d)
                 r[base + n : base + 2 * n] = -_row(0.0, d)
-                rows.append(r), rhs.append(np.zeros(3))
+                rows.append(r), rhs.append(np.zeros(wp.shape[1]))
     for d in (1, 2, 3):  # at rest at both ends
         for seg, where in ((0, 0.0), (K - 1, durations_s[-1])):
             r = np.zeros(K * n)
             r[seg * n : (seg + 1) * n] = _row(where, d)
-            rows.append(r), rhs.append(np.zeros(3))
+            rows.append(r), rhs.append(np.zeros(wp.shape[1]))
     # 2K waypoint + 6(K-1) continuity + 6 rest conditions fix all 8K coefficients: the minimum-snap
     # optimum is exactly the degree-7 spline continuous through the 6th derivative.
     sol = np.linalg.solve(np.array(rows), np.array(rhs))
-    return SnapPath(np.concatenate([[0.0], np.cumsum(durations_s)]), sol.reshape(K, n, 3))
+    return SnapPath(np.concatenate([[0.0], np.cumsum(durations_s)]), sol.reshape(K, n, wp.shape[1]))
 
 
 def _toppra_durations(wp: np.ndarray, limits: Limits) -> np.ndarray:

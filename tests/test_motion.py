@@ -10,7 +10,7 @@ from planner.errors import InputError
 from planner.formation import FormationSpec, make_formation
 from planner.kinematics import limits_report
 from planner.limits import Limits
-from planner.motion import Motion, pulsing_hold, sweeping_hold, turning_hold
+from planner.motion import Keyframe, Motion, keyframed_hold, pulsing_hold, sweeping_hold, turning_hold
 from planner.placement import Placement
 from planner.separation import certify
 from planner.show import plan_show
@@ -233,3 +233,54 @@ def test_spares_waiting_at_the_staging_layer_stay_still_while_their_formation_be
 def test_two_motions_for_one_formation_are_refused_naming_both(tmp_path):
     with pytest.raises(InputError, match=r"rotate_deg_per_s: and pulse are both given.*keep one"):
         parse_spec(SPEC.replace('axis = "y"', "pulse = 0.2"), tmp_path / "turning.toml")
+
+
+def _poses(ring, frames, axis="y"):
+    from planner.motion import AXES, _rotated
+
+    centre = 0.5 * (ring.min(axis=0) + ring.max(axis=0))
+    return [
+        centre + np.asarray(f.offset_m) + f.scale * _rotated(ring - centre, AXES[axis], np.radians(f.rotate_deg))
+        for f in frames
+    ]
+
+
+def test_a_keyframed_formation_passes_each_pose_at_its_time_and_is_certified_as_flown(ring):
+    """Grown and lifted, then turned and shrunk: every drone is at its place in each pose at the
+    pose's time, at rest at the start and the end, within the limits, and the certificate of the
+    pieces (general polynomials: a shrinking pose brings drones closer) agrees with 1 kHz sampling."""
+    frames = (Keyframe(13.0, 1.3, 30.0, (0.0, 0.0, 3.0)), Keyframe(26.0, 0.8, 75.0))
+    stage = keyframed_hold("ring", ring, 30.0, Motion(axis="y", keyframes=frames), LIMITS)
+    traj = Trajectory((stage,))
+    assert limits_report(traj).violations(LIMITS) == []
+    for f, pose in zip(frames, _poses(ring, frames)):
+        assert np.abs(stage.evaluate(f.t_s) - pose).max() < 1e-6
+    assert (
+        np.abs(stage.evaluate(0.0) - ring).max() < 1e-9 and np.abs(stage.end_m - _poses(ring, frames)[-1]).max() < 1e-6
+    )
+    for t in (0.0, 26.0, stage.duration_s):
+        assert np.abs(stage.evaluate(t, 1)).max() < 1e-6
+    start = np.linalg.norm(ring[:, None] - ring[None], axis=2)[np.triu_indices(len(ring), 1)].min()
+    report = certify(traj, LIMITS.min_separation_m)
+    assert report.min_distance_m < start  # the shrunk pose is closer than the ring: no rigid shortcut
+    _certificate_agrees_with_sampling(traj, np.linspace(0.0, stage.duration_s, 30001)[::10])
+
+
+def test_keyframes_too_fast_are_refused_with_the_time_they_need_and_that_time_is_enough(ring):
+    frames = (Keyframe(3.0, 1.2, 20.0), Keyframe(6.0, 1.0, 40.0))
+    with pytest.raises(InputError, match=r"give them about ([0-9.]+) times their t_s") as info:
+        keyframed_hold("ring", ring, 40.0, Motion(axis="y", keyframes=frames), LIMITS)
+    import re
+
+    k = float(re.search(r"about ([0-9.]+) times", str(info.value)).group(1))
+    slower = tuple(Keyframe(f.t_s * k * 1.02, f.scale, f.rotate_deg) for f in frames)
+    stage = keyframed_hold("ring", ring, 40.0, Motion(axis="y", keyframes=slower), LIMITS)
+    assert limits_report(Trajectory((stage,))).violations(LIMITS) == []
+
+
+def test_keyframes_out_of_order_are_refused_naming_the_field(tmp_path):
+    spec = SPEC.replace('rotate_deg_per_s = 15\naxis = "y"', "[[formation.motion.keyframes]]\nt_s = 9\n")
+    with pytest.raises(InputError, match=r"formation\[1\]\.motion\.keyframes: must come in time order"):
+        parse_spec(spec, tmp_path / "kf.toml")
+    with pytest.raises(InputError, match=r"keyframes\[1\]\.scale: must be at least 0.1"):
+        parse_spec(spec.replace("t_s = 9", "t_s = 4\nscale = 0"), tmp_path / "kf.toml")
