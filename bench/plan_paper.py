@@ -31,7 +31,7 @@ PAPER = {
     "picture": (1588, 1, 5.1196),
 }
 #: Our moving specs (planner/motion.py): no paper figure to compare with.
-MOVING = ("ring-turning", "car-driving", "ring-sweep")
+MOVING = ("ring-turning", "car-driving", "ring-sweep", "beat-and-pose")
 
 
 def run(name: str, repeat: int) -> dict:

@@ -21,6 +21,7 @@ def run_cli(capsys):
 
 
 def pytest_collection_modifyitems(config, items):
-    """The slow flights first: two workers then share them, and the quick tests fill in after,
-    instead of one worker flying the last minutes alone (it did for five of fifteen)."""
+    """The slow flights first, so that the quick tests fill in after them: with xdist's work
+    stealing (``--dist worksteal`` in pyproject's addopts) an idle worker takes tests queued for
+    the other, instead of waiting out the last minutes alone (it did, for five of fifteen)."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
