@@ -284,3 +284,16 @@ def test_keyframes_out_of_order_are_refused_naming_the_field(tmp_path):
         parse_spec(spec, tmp_path / "kf.toml")
     with pytest.raises(InputError, match=r"keyframes\[1\]\.scale: must be at least 0.1"):
         parse_spec(spec.replace("t_s = 9", "t_s = 4\nscale = 0"), tmp_path / "kf.toml")
+
+
+def test_the_beat_and_pose_show_plans_certifies_and_keeps_its_motion_through_skyc():
+    from conftest import SHOWS
+
+    from planner.spec import load_spec
+
+    show = plan_show(load_spec(SHOWS / "beat-and-pose.toml"))
+    assert show.kinematics.violations(show.limits) == [] and show.separation.ok
+    back = skybrush.read_skyc(skybrush.write_skyc(show), "beat.skyc")
+    assert back.kinematics.violations(show.limits) == []
+    ts = np.linspace(0.0, show.duration_s, 800)
+    assert np.abs(back.trajectory.sample(ts) - show.trajectory.sample(ts)).max() <= skybrush.SKYC_TOLERANCE_M
