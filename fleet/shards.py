@@ -24,6 +24,7 @@ from fleet.alerts import Alert
 from fleet.bubbles import bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
+from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
 from fleet.networks import number_ranges
 from fleet.show_runner import (
@@ -32,9 +33,7 @@ from fleet.show_runner import (
     Fleet,
     FlightRecord,
     PreflightError,
-    check_light_test,
     check_show,
-    light_test_note,
     match_slots,
     refusal,
     spare_ready,

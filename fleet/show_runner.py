@@ -31,22 +31,22 @@ from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
 from fleet.frames import ned_to_show, show_to_ned
-from fleet.lights import NOT_FLYING, OFF_PROGRAM, TOLERANCE_LEVELS, ColourLog, ColourTrace, Lights, LightStream
+from fleet.light_test import LightTest
+from fleet.lights import NOT_FLYING, OFF_PROGRAM, ColourLog, ColourTrace, Lights, LightStream
 from fleet.networks import number_ranges, why_missing
 from fleet.position_source import position_problem
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
+from fleet.spare_swaps import SpareSwaps
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local, local_to_latlon
-from planner.insertion import Way, choose_spares, plan_insertion
 from planner.leaving import column_clearance_m, plan_exit
 from planner.sampling import min_spacing
 from planner.show import Show
-from planner.trajectory import HoldStage, Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +70,6 @@ GO_LEAD_S = 0.5
 LINKS_PER_MAVSDK = 10
 #: Seconds between repeats of the first setpoints while a fleet arms (PX4 wants them within 0.5 s).
 KEEP_FIRST_S = 0.1
-#: The light test's colours and how long each shows.
-LIGHT_TEST_COLOURS = ((255, 0, 0), (0, 255, 0), (0, 0, 255), (255, 255, 255), (0, 0, 0))
-LIGHT_TEST_STEP_S = 1.0
-#: How many report periods past a light test step a drone's outputs may take to show its colour.
-LIGHT_READBACK_PERIODS = 8
-#: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
-SPARE_LEAD_S = 4.0
 ABORT_RETRY_S = 1.0
 #: Telemetry older than this is not judged by the bubbles (its age times the speed is no longer a
 #: fair correction mid-transition).
@@ -125,18 +118,6 @@ def spare_ready(state: DroneState) -> bool:
         and state.pos_show_m[2] < AIRBORNE_M
         and state.battery_pct >= MIN_BATTERY_PCT
     )
-
-
-def check_light_test(sysids: list[int] | None, known: set[int]) -> None:
-    """A light test's drones must be connected ones (none named: every drone)."""
-    if missing := sorted(set(sysids or ()) - known):
-        raise InputError(f"light test: no connected drone has system id {missing[0]}; give ids the fleet has")
-
-
-def light_test_note(tested: int, problems: list[str]) -> str:
-    """The flight record's line for a light test."""
-    outcome = f"{len(problems)} did not follow" if problems else "every light checked followed"
-    return f"light test: {tested} drones, red green blue white off; {outcome}"
 
 
 def match_slots(homes_m: np.ndarray, slots_m: np.ndarray, sysids: list[int]) -> tuple[dict[int, int], list[str]]:
@@ -271,7 +252,7 @@ class FlightRecord:
         return min((min_spacing(pos) for pos in finite), default=np.inf)
 
 
-class Fleet(FleetCommands):
+class Fleet(SpareSwaps, LightTest, FleetCommands):
     def __init__(
         self,
         show: Show,
@@ -982,6 +963,10 @@ class Fleet(FleetCommands):
             return "spare"  # (before the slots are taken, every drone stands by)
         return "out"
 
+    def _idle_spares(self) -> list[int]:
+        """Spares standing by, heard from, on the ground, with a battery for a show."""
+        return [k for k, state in enumerate(self.snapshot()) if k in self.spares and spare_ready(state)]
+
     async def land_all(self) -> None:
         """Land every drone heard from where it is (the show's own end is already on the ground
         slots); a silent one would only time the command out."""
@@ -1174,62 +1159,6 @@ class Fleet(FleetCommands):
                 return s
         raise InputError(f"no connected drone has system id {sysid}")
 
-    async def light_test(self, sysids: list[int] | None = None, step_s: float = LIGHT_TEST_STEP_S) -> list[str]:
-        """Before the show: red, green, blue, white, then off on the chosen drones' lights (every
-        drone without ``sysids``), ``step_s`` each. An actuator light is read back from the
-        outputs PX4 reports; the problems name each drone whose light did not follow."""
-        if self.t0 is not None:
-            raise InputError("light test: only on the ground before the show starts")
-        known = {s.sysid: s for s in self.sessions}
-        check_light_test(sysids, set(known))
-        chosen = [known[i] for i in sysids] if sysids else self.sessions
-        wrong: dict[int, str] = {}
-        for rgb in LIGHT_TEST_COLOURS:
-            sent = self.clock.real()
-            for s in chosen:
-                s.light_now(self.lights.channel(s.sysid), rgb)
-            await asyncio.sleep(step_s)
-            checked = [
-                s
-                for s in chosen
-                if s.sysid not in wrong and (c := self.lights.channel(s.sysid)).kind == "actuator" and c.feedback_hz > 0
-            ]
-            wrong |= await self._read_back_light(checked, rgb, sent)
-        problems = [f"drone {sysid}: light test: {why}" for sysid, why in sorted(wrong.items())]
-        self.record.events.append(light_test_note(len(chosen), problems))
-        return problems
-
-    async def _read_back_light(self, sessions: list[Session], rgb: tuple[int, int, int], sent: float) -> dict[int, str]:
-        """Wait for each drone's outputs, as PX4 reports them after ``sent``, to show ``rgb``: until
-        a few report periods have passed (a loaded link or GCS delays reports, it does not make
-        the light wrong). Returns why for each drone whose light did not follow."""
-        period_s = max((1.0 / self.lights.channel(s.sysid).feedback_hz for s in sessions), default=0.0)
-        deadline = self.clock.deadline(LIGHT_READBACK_PERIODS * period_s)
-        waiting = {s.sysid: s for s in sessions}
-        shown: dict[int, np.ndarray] = {}
-        while waiting:
-            for sysid, s in list(waiting.items()):
-                channel = self.lights.channel(sysid)
-                seen = [values for at, values in list(s.outputs) if at > sent]
-                if seen:
-                    shown[sysid] = channel.levels(
-                        np.array(seen[-1])[[o - 1 for o in channel.outputs]], *s.light_range_us
-                    )
-                    if np.abs(shown[sysid] - rgb).max() <= TOLERANCE_LEVELS:
-                        del waiting[sysid]
-            if not waiting or deadline.passed():
-                break
-            await asyncio.sleep(min(0.05, period_s))
-        return {
-            sysid: (
-                f"showed {tuple(int(x) for x in np.rint(shown[sysid]))} for {rgb}; check the outputs' wiring "
-                "and functions, and that COM_PREARM_MODE is 2 (lights live on the ground)"
-                if sysid in shown
-                else "PX4 reported no outputs (ACTUATOR_OUTPUT_STATUS) to check it by"
-            )
-            for sysid in waiting
-        }
-
     async def land_one(self, sysid: int) -> bool:
         """Take one drone out of the show on a certified way out (``planner.leaving``): it
         finishes its move, goes dark, leaves the formation away from the audience and lands
@@ -1288,129 +1217,8 @@ class Fleet(FleetCommands):
 
     # --- spares: a drone taken out mid-show is replaced on a certified way in ----------------------
 
-    def _holes(self) -> list[int]:
-        """Show slots nobody flies in good standing: their drone held, landed or lost."""
-        flown = {j for k, j in self.slot.items() if self.sessions[k].sysid not in self.lost}
-        return [j for j in range(self.show.drones) if j not in flown]
-
-    def _idle_spares(self) -> list[int]:
-        """Spares standing by, heard from, on the ground, with a battery for a show."""
-        return [k for k, state in enumerate(self.snapshot()) if k in self.spares and spare_ready(state)]
-
-    async def swap(self, sysid: int) -> bool:
-        """The operator's swap (also with ``--no-auto-swap``): the drone leaves on its certified
-        way out, and a spare takes its slot once it is out; a lost drone's slot is taken over at
-        once. False if it cannot leave (the event says why)."""
-        k = self._index(sysid)
-        if k in self.slot:
-            self._wanted.add(self.slot[k])
-        if sysid in self.lost:
-            self._spawn(self.refill())
-            return True
-        return await self.land_one(sysid)
-
-    async def refill(self) -> int:
-        """Send spares to the holes (with ``auto_swap`` off, those the operator asked for): the
-        optimal choice of spare for each (time to get there), each way in certified against
-        everyone's plan, the ways already flown off it and the columns of drones out of control;
-        a hole whose drone is lost is taken over, the lost drone's column kept clear. Holes that
-        stay are told once with why. Returns how many spares were sent."""
-        async with self._swapping:
-            if not self.spares or self.t0 is None or self.leg.kind != "show":
-                return 0
-            t = self.clock.elapsed()
-            tau, rate, _ = self.leg.state(t)
-            holes = [j for j in self._holes() if self.auto_swap or j in self._wanted]
-            if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
-                return 0
-            idle = self._idle_spares()
-            spots = self._last_seen_m(idle)
-            choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
-            for j in holes:
-                if j not in choice:
-                    self._tell_hole(t, j, "no spare left")
-            sent = 0
-            for j, r in sorted(choice.items()):
-                sent += await self.send_spare(idle[r], j, t)
-            return sent
-
-    def keepouts(self) -> tuple[tuple[Way, ...], np.ndarray]:
-        """What a spare's way in must keep clear of besides the show's plan: the ways out and in
-        on show time, and the columns of drones out of control (held off their plan, or lost)."""
-        lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
-        columns = np.array([*self.held.values(), *self._last_seen_m(lost)]).reshape(-1, 3)
-        return tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0), columns
-
-    def give_up_slot(self, slot: int) -> None:
-        """A spare takes ``slot`` over: its lost drone is out of the show, its column kept clear."""
-        for q in [q for q, j in self.slot.items() if j == slot and self.sessions[q].sysid in self.lost]:
-            self.held[q] = self._last_seen_m([q])[0]
-            self.slot.pop(q)
-
-    async def send_spare(self, k: int, slot: int, t: float, elsewhere: tuple | None = None) -> bool:
-        """Plan spare ``k``'s way in to ``slot`` from where it stands and fly it; ``elsewhere``:
-        the keepouts of other GCS workers' drones (``keepouts``). False if it is not sent (the
-        hole's alert says why)."""
-        s, limits, spot_m = self.sessions[k], self.show.limits, self._last_seen_m([k])[0]
-        tau = self.leg.state(t)[0]
-        lead = max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
-        ways, columns = self.keepouts()
-        if elsewhere is not None:
-            ways, columns = ways + tuple(elsewhere[0]), np.vstack([columns, elsewhere[1]])
-        others = np.array([j for j in range(self.show.drones) if j != slot])
-        speed = limits.top_speed_mps
-        args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
-        started = time.perf_counter()
-        try:
-            ins = await asyncio.get_running_loop().run_in_executor(
-                None, partial(plan_insertion, *args, ways=ways, columns_m=columns)
-            )
-        except SeparationError as exc:
-            self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
-            return False
-        now_tau, rate, _ = self.leg.state(self.clock.elapsed())
-        if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - s.spoolup_s - 0.5:
-            self._tell_hole(t, slot, f"spare {s.sysid}: the show moved on while its way in was planned")
-            return False
-        self.give_up_slot(slot)
-        waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
-        leg = self.leg
-        self.ways[k] = Leg(
-            ins.trajectory, leg.start_s, leg.warp, slot_rows=np.array([slot]), kind="join",
-            previous=waiting, tau_offset_s=ins.depart_tau_s,
-        )  # fmt: skip
-        self.slot[k] = slot
-        self._told.discard(slot)
-        detail = (
-            f"spare for slot {slot + 1}: way in certified {ins.min_distance_m:.2f} m from everyone "
-            f"(planned in {time.perf_counter() - started:.2f} s), joins at show time {ins.join_tau_s:.1f} s"
-        )
-        self.record.alerts.append(Alert("spare_sent", detail, t, s.sysid))
-        try:
-            pos, vel, acc = self._local_setpoints([k], self.clock.elapsed())
-            s.setpoint_now(pos[0], vel[0], acc[0])
-            await s.action.arm()
-            await s.start_offboard()
-        except Exception as exc:  # MAVSDK's ActionError, OffboardError: the spare stays down
-            self.ways.pop(k, None)
-            self.slot.pop(k, None)
-            self._spent.add(k)
-            self._spawn(s.action.land())
-            self._tell_hole(t, slot, f"spare {s.sysid} could not take off ({exc})")
-            return False
-        return True
-
     def _raise(self, alert: Alert) -> None:
         self.record.alerts.append(alert)
-
-    def _hand_over(self, t: float) -> None:
-        """A spare at its join time flies the hole's own path from now on, lights and all."""
-        for k, w in list(self.ways.items()):
-            if w.kind == "join" and w.state(t)[0] >= w.trajectory.duration_s:
-                del self.ways[k]
-                self.record.alerts.append(
-                    Alert("spare_joined", f"joined slot {self.slot[k] + 1}", t, self.sessions[k].sysid)
-                )
 
     async def _kill(self, sysid: int) -> None:
         s = self._session(sysid)
