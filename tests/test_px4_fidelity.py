@@ -146,6 +146,7 @@ def test_a_plain_fix_reports_px4_sitls_accuracy_and_its_estimate_wanders_unlike_
     sim = SimFleet(2, gps="3d")
     try:
         sim.vehicles[1].gps = "rtk"
+        sim.dyn.pos[:, 2] = -10.0  # in the air (on the ground the height is held)
         walk = []
         for _ in range(3000):  # a minute at the control rate
             sim._wander(1.0 / CONTROL_HZ)

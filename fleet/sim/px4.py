@@ -798,6 +798,9 @@ class SimFleet:
         a, step = self._wander_step
         noise = self._wander_rng.standard_normal(self.estimate_error.shape)
         self.estimate_error[:] = a * self.estimate_error + step * noise
+        # On the ground the height is known: PX4 compares a setpoint with its estimate to decide a
+        # takeoff, and a height wandering there started the takeoff ramp from noise.
+        self.estimate_error[self.dyn.on_ground, 2] = 0.0
 
     def estimate(self, i: int) -> np.ndarray:
         """Where vehicle i's PX4 believes it is (NED m from the simulator's origin)."""
