@@ -1,0 +1,189 @@
+"""The ways off the plan: pause and resume, abort to the ground, one drone out, PX4's own Hold
+and Return. Each way is certified before it is flown (``fleet.ways_out``, ``planner.descent``,
+``planner.leaving``); a way that cannot be is refused with why, and the drones stay on the plan
+(a blocked way down is tried again as the drones in its way move). ``Emergencies`` is part of
+``Fleet`` (fleet/show_runner.py), on its sessions, legs and record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import numpy as np
+
+from fleet import ways_out
+from fleet.alerts import Alert
+from fleet.clock import Leg
+from planner.errors import SeparationError
+from planner.leaving import plan_exit
+
+#: A refused way down is planned again this often (s) while the drones hold on the plan.
+ABORT_RETRY_S = 1.0
+
+
+class Emergencies:
+    async def pause(self) -> bool:
+        """Slow the show clock to a stop: every drone stops on its certified path, within the
+        show's acceleration and jerk limits. False if already paused or not started."""
+        return self.t0 is not None and self._apply(ways_out.paused(self.leg, self.show, self.clock.elapsed()))
+
+    async def resume(self) -> bool:
+        """Speed the show clock up again from a pause; holes left meanwhile get their spares once
+        it runs at full speed. False if not paused (or on the way down)."""
+        if self.t0 is None or not self._apply(ways_out.resumed(self.leg, self.show, self.clock.elapsed())):
+            return False
+        self._spawn(self._refill_at_full_speed())
+        return True
+
+    async def _refill_at_full_speed(self) -> None:
+        ramp = self.leg.warp.ramps[-1]  # the resume's, ending at full speed
+        await self.clock.sleep(self.leg.start_s + ramp.t1_s - self.clock.elapsed() + 0.1)
+        await self.refill()
+
+    def _apply(self, change: tuple[Leg, str] | None) -> bool:
+        if change is None:
+            return False
+        self.fly_leg(change[0])
+        self._event(self.clock.elapsed(), change[1])
+        return True
+
+    async def abort_to_ground(self) -> bool:
+        """The default emergency (Ctrl-C in ``dls fly``): stop on the plan, then fly the certified
+        way down (``planner.descent``) to the ground slots; the stream ends when all are down and
+        ``finish`` disarms them. If no certified way is found the drones stay paused, at rest and
+        apart on the plan, and the event says so. False if already on the way down."""
+        async with self._aborting:  # one way down, however many ask for it at once
+            return await self._abort_to_ground()
+
+    async def _abort_to_ground(self) -> bool:
+        if self.t0 is None or self.leg.kind == "abort":
+            return False
+        await self.pause()
+        t = self.clock.elapsed()
+        exiting_m, on_clock, called_off = self.stop_exits()
+        for sysid in called_off:
+            self._event(t, f"land {sysid}: called off by the abort; it comes down with everyone")
+        lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
+        # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
+        # and those held off their plan, are obstacles, their columns kept clear.
+        descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
+        if not descending:  # every drone left is held off its plan, lost or on its way out
+            self._refused = False  # nothing to plan, so nothing to try again
+            self._event(t, "abort: no drone left on the plan; those held off it come straight down")
+            for k in list(self.held):
+                self._spawn(self._bring_down_held(k, t))
+            return False
+        lost_m = np.vstack([self._last_seen_m(sorted(lost)), *self.held.values()]).reshape(-1, 3)
+        started = time.perf_counter()
+        try:
+            change = await asyncio.get_running_loop().run_in_executor(
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m
+            )
+        except SeparationError as exc:
+            if not self._refused:  # said once; tried again as the drones in the way move
+                self._refused = True
+                self._event(t, f"abort: no certified way down ({exc}); holding on the plan, trying again")
+                detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
+                self.record.alerts.append(Alert("abort_blocked", detail, t))
+                self._spawn(self._retry_abort())
+            return False
+        self._refused = False
+        self.fly_leg(change[0])
+        self._event(t, f"{change[1]} (planned in {time.perf_counter() - started:.2f} s)")
+        return True
+
+    async def _retry_abort(self) -> None:
+        """A refused way down is planned again every ABORT_RETRY_S while the drones hold on the
+        plan: a held drone landing (its column is checked again against the stopped plan), or a
+        lost one heard again, may clear the way."""
+        while self._refused and self.leg.kind == "show" and not self._abort.is_set():
+            await self.clock.sleep(ABORT_RETRY_S)
+            for k in [k for k in self.held if k not in self._landing]:
+                await self._bring_down_held(k, self.clock.elapsed(), abort=False)
+            await self.abort_to_ground()
+
+    def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:
+        """Before a way down (the leg paused): a way out on show time stops with everyone, so one
+        not begun by then is called off (its drone comes down with the others) and one begun
+        comes down from where it stops on it. Returns those stop positions by slot, the slots on
+        a way out on the clock (asked while paused), which go on, and the drones called off."""
+        stop_t = ways_out.stop_time(self.leg)
+        stop_tau = self.leg.state(stop_t)[0]
+        called_off = []
+        for k in [k for k, way in self.ways.items() if way.tau_offset_s > stop_tau]:
+            if self.ways.pop(k).kind == "join":  # a spare not yet off the ground stays there
+                self.slot.pop(k)
+                self._spawn(self.sessions[k].action.land())
+            else:
+                called_off.append(k)
+        exiting = {self.slot[k]: leg for k, leg in self.ways.items() if leg.tau_offset_s > 0}
+        on_clock = {self.slot[k] for k, leg in self.ways.items() if leg.tau_offset_s == 0}
+        stops = {j: leg.positions(stop_t, [j])[0] for j, leg in exiting.items()}
+        return stops, on_clock, [self.sessions[k].sysid for k in called_off]
+
+    async def hold_all(self) -> None:
+        self._abort.set()
+        await asyncio.gather(*(s.action.hold() for s in self.sessions), return_exceptions=True)
+
+    async def return_all(self) -> None:
+        self._abort.set()
+        await asyncio.gather(*(s.action.return_to_launch() for s in self.sessions), return_exceptions=True)
+
+    async def land_one(self, sysid: int) -> bool:
+        """Take one drone out of the show on a certified way out (``planner.leaving``): it
+        finishes its move, goes dark, leaves the formation away from the audience and lands
+        behind it; the stream lands it for good once down. If no clear way is found it stays on
+        its plan (False, and the event says why). Before the show or on a way down it lands
+        where it is."""
+        k = self._index(sysid)
+        s = self.sessions[k]
+        leg, t = self.leg, self.clock.elapsed() if self.t0 is not None else 0.0
+        if k in self.ways:
+            return True
+        if self.t0 is None or leg.kind != "show" or k not in self.slot:
+            self.slot.pop(k, None)
+            await s.action.land()
+            return True
+        slot = self.slot[k]
+        tau, rate, _ = leg.state(t)
+        others = np.array([j for j in range(self.show.drones) if j != slot])  # everyone else, to be safe
+        speed = self.show.limits.top_speed_mps
+        try:
+            out = plan_exit(leg.trajectory, slot, max(tau, 0.0), others, self.show.limits, speed)
+        except SeparationError as exc:
+            self._event(t, f"land {sysid}: refused, it stays on its plan ({exc})")
+            return False
+        at = leg.warp.time_at(out.leave_tau_s)
+        begin = t if rate == 0.0 or at is None else leg.start_s + at
+        if rate == 0.0:  # paused: it leaves now, on the clock
+            self.ways[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
+        else:  # on the show's own clock: a pause or resume slows its way out with everyone's
+            self.ways[k] = Leg(
+                out.trajectory,
+                leg.start_s,
+                leg.warp,
+                slot_rows=np.array([slot]),
+                kind="leave",
+                previous=leg,
+                tau_offset_s=out.leave_tau_s,
+            )
+        self._event(
+            t,
+            f"land {sysid}: leaves the show at t={begin:.1f} s on a way out certified "
+            f"{out.min_distance_m:.2f} m from everyone, down after {out.duration_s:.1f} s",
+        )
+        return True
+
+    async def _land_the_left(self, t: float) -> None:
+        """Drones whose way out has ended stand on the ground: land (disarm) them, out of the show;
+        the hole each leaves is refilled."""
+        done = [k for k, leg in self.ways.items() if leg.kind != "join" and leg.ended(t, hold_s=0.5)]
+        for k in done:
+            del self.ways[k]
+            self.slot.pop(k, None)
+            await self.sessions[k].action.land()
+        if done:
+            self._spawn(self.refill())
+
+    # --- spares: a drone taken out mid-show is replaced on a certified way in ----------------------
