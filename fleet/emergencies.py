@@ -66,7 +66,8 @@ class Emergencies:
             self._event(t, f"land {sysid}: called off by the abort; it comes down with everyone")
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
         # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
-        # and those held off their plan, are obstacles, their columns kept clear.
+        # and those held off their plan coming down or not heard, are obstacles, their columns
+        # kept clear; those hovering in Hold are kept clear of where they are, and land after.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         if not descending:  # every drone left is held off its plan, lost or on its way out
             self._refused = False  # nothing to plan, so nothing to try again
@@ -74,11 +75,14 @@ class Emergencies:
             for k in list(self.held):
                 self._spawn(self._bring_down_held(k, t))
             return False
-        lost_m = np.vstack([self._last_seen_m(sorted(lost)), *self.held.values()]).reshape(-1, 3)
+        hovering = self.hovering_held()
+        falling = [self.held[k] for k in self.held if k not in hovering]
+        lost_m = np.vstack([self._last_seen_m(sorted(lost)), *falling]).reshape(-1, 3)
+        held_m = np.array([self.held[k] for k in hovering]).reshape(-1, 3)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m, held_m
             )
         except SeparationError as exc:
             if not self._refused:  # said once; tried again as the drones in the way move

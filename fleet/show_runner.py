@@ -823,6 +823,11 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             await self.abort_to_ground()
         return False
 
+    def hovering_held(self) -> list[int]:
+        """Drones held off their plan that hover in PX4's Hold where they are: heard from, and
+        not told to come down."""
+        return [k for k in self.held if k not in self._landing and self.sessions[k].link_age_s() <= LINK_ALERT_S]
+
     def _watch_fence(self, t: float, heard: list[int], flown_m: np.ndarray) -> None:
         """The predictive layer: a drone whose stopping point nears the fence is stopped by PX4's
         own Hold (no more setpoints go to it); several at once abort the show to the ground."""

@@ -40,18 +40,22 @@ def plan_descent(
     lift_m: float,
     limits: Limits,
     columns_m: np.ndarray | None = None,
+    points_m: np.ndarray | None = None,
 ) -> Descent:
     """Bring drones at ``start_m`` (M, 3) down to M of the free ``slots_m`` (ground) by way of
     the staging layer ``lift_m`` above them. ``columns_m`` (K, 3) are where drones out of
     control were last seen (a lost link): the column from each down to the ground is kept clear
-    by the separation, and slots under them are not used. Raises SeparationError if no certified
-    way is found (the caller then holds the drones where they are)."""
+    by the separation. ``points_m`` are drones hovering where they are (PX4's Hold, heard from),
+    which come straight down once the others are down: the way keeps the separation from them,
+    not from their columns. Slots under either are not used. Raises SeparationError if no
+    certified way is found (the caller then holds the drones where they are)."""
     sep = limits.min_separation_m
     columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
-    if len(columns):  # the ground grid and a ring of spots around it, less those under the columns
+    points = np.empty((0, 3)) if points_m is None else np.asarray(points_m, float).reshape(-1, 3)
+    if len(columns) or len(points):  # the ground grid and a ring of spots around it, less those under them
         slots_m = np.vstack([slots_m, _ring(slots_m)])
     free = np.ones(len(slots_m), dtype=bool)
-    for c in columns:
+    for c in (*columns, *points):
         free &= np.linalg.norm(slots_m[:, :2] - c[:2], axis=1) >= sep
     if free.sum() < len(start_m):
         raise SeparationError(f"{len(start_m)} drones to bring down but only {free.sum()} ground spots are clear")
@@ -74,6 +78,10 @@ def plan_descent(
             raise SeparationError(
                 f"the way down passes {clearance:.2f} m from a lost drone's column (separation {sep:g} m)"
             )
+    if len(points):
+        clearance = column_clearance(trajectory, points, limits, down=False)
+        if clearance < sep:
+            raise SeparationError(f"the way down passes {clearance:.2f} m from a held drone (separation {sep:g} m)")
     slot_of_row = np.flatnonzero(free)[chosen[move.assignment.goal_of_drone]]  # (beyond the slots: the ring)
     return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
 
@@ -94,15 +102,16 @@ def _ring(slots_m: np.ndarray) -> np.ndarray:
 COLUMN_DT_S = 0.05
 
 
-def column_clearance(trajectory: Trajectory, columns_m: np.ndarray, limits: Limits) -> float:
+def column_clearance(trajectory: Trajectory, columns_m: np.ndarray, limits: Limits, down: bool = True) -> float:
     """Lower bound of every drone's distance to the vertical segments from ``columns_m`` down to
-    the ground, over the whole trajectory (samples every COLUMN_DT_S, minus the most a drone at the
-    show's speed limits moves in half a step)."""
+    the ground (without ``down``: to the points themselves), over the whole trajectory (samples
+    every COLUMN_DT_S, minus the most a drone at the show's speed limits moves in half a step)."""
     speed = limits.top_speed_mps
     worst = np.inf
     for t in np.arange(0.0, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
         p = trajectory.evaluate(min(t, trajectory.duration_s))
         horizontal = np.linalg.norm(p[:, None, :2] - columns_m[None, :, :2], axis=2)
-        above = np.maximum(p[:, None, 2] - columns_m[None, :, 2], 0.0)  # beyond the top, not the side
+        above = p[:, None, 2] - columns_m[None, :, 2]
+        above = np.maximum(above, 0.0) if down else np.abs(above)  # a column: beyond its top, not its side
         worst = min(worst, float(np.hypot(horizontal, above).min()))
     return worst - speed * COLUMN_DT_S / 2

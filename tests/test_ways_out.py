@@ -154,6 +154,25 @@ def test_the_way_down_keeps_clear_of_a_lost_drones_column_or_is_refused(digits):
         plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[middle][None])
 
 
+def test_a_drone_hovering_in_hold_atop_the_stroke_is_passed_by_the_separation_and_nobody_lands_under_it(digits):
+    """The top of the '1' is held, heard and hovering in PX4's Hold: its column down through the
+    stroke blocks every way down, but the drones below can come down clear of where it hovers,
+    the separation kept at every sample, leaving the ground under it free for its own landing."""
+    hold = next(p for p in digits.phases if p.name == "one")
+    pos = digits.trajectory.evaluate(hold.start_s + 0.5)
+    sep = digits.limits.min_separation_m
+    top = int(np.argmax(pos[:, 2]))
+    rest = np.array([k for k in range(digits.drones) if k != top])
+    with pytest.raises(SeparationError, match="lost drone's column"):
+        plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[top][None])
+    down = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, points_m=pos[top][None])
+    assert down.report.ok
+    for t in np.arange(0.0, down.duration_s, 0.01):
+        assert np.linalg.norm(down.trajectory.evaluate(t) - pos[top], axis=1).min() >= sep - 1e-9, t
+    ends = down.trajectory.evaluate(down.duration_s)
+    assert np.linalg.norm(ends[:, :2] - pos[top][:2], axis=1).min() >= sep
+
+
 def _fleet_on_a_driven_clock(show):
     """A Fleet with no links whose show clock a test sets: its legs and ways out, no MAVLink."""
     from types import SimpleNamespace
