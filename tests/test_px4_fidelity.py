@@ -142,7 +142,7 @@ def test_preflight_refuses_a_show_faster_than_the_fleet_allows_naming_drone_and_
 
 def test_a_plain_fix_reports_px4_sitls_accuracy_and_its_estimate_wanders_unlike_rtk():
     """PX4 SITL's GPS (a 3D fix reporting 0.9 m and 1.78 m) moves the estimate decimetres off the
-    truth; RTK a centimetre. The accuracy goes out in GPS_RAW_INT as PX4 sends its receiver's."""
+    truth; RTK a centimetre (and SIH's heading estimate wanders by degrees). The accuracy goes out in GPS_RAW_INT as PX4 sends its receiver's."""
     sim = SimFleet(2, gps="3d")
     try:
         sim.vehicles[1].gps = "rtk"
@@ -152,6 +152,8 @@ def test_a_plain_fix_reports_px4_sitls_accuracy_and_its_estimate_wanders_unlike_
             sim._wander(1.0 / CONTROL_HZ)
             walk.append(sim.estimate_error.copy())
         spread = np.std(walk, axis=0)
+        heading = np.degrees(np.abs(sim.dyn.heading_error))
+        assert heading[1] < 5.0  # RTK drones keep their compass's heading; SIH's drifted 10-26 degrees
         assert 0.08 < spread[0, :2].min() and spread[0, :2].max() < 0.3 and 0.12 < spread[0, 2] < 0.45
         assert spread[1].max() < 0.03
         raw = [sim._stream_message(v, "GPS_RAW_INT") for v in sim.vehicles]

@@ -73,6 +73,9 @@ class Quadrotors:
         self.vel_int = np.zeros((n, 3))
         self.battery = np.ones(n)  # fraction
         self.wind = np.zeros((n, 3))
+        #: Each vehicle's heading estimate minus its true heading (rad): the thrust PX4 asks for
+        #: points that much off in the horizontal plane (SIH's estimate drifted 10-26 degrees).
+        self.heading_error = np.zeros(n)
         self.t = 0.0
         self._steps = 0
         w = self.af.thrust_coeff
@@ -113,6 +116,7 @@ class Quadrotors:
             self.vel_int,
             self.battery,
             self.wind,
+            self.heading_error,
             af.mass_kg,
             np.array(af.inertia_kgm2),
             af.max_rotor_rad_s,
@@ -180,6 +184,7 @@ def _integrate(
     vel_int,
     battery,
     wind,
+    heading_error,
     mass,
     inertia,
     max_rotor,
@@ -226,6 +231,9 @@ def _integrate(
                 acc_ff = 0.0 if np.isnan(sp_acc[i, k]) else sp_acc[i, k]
                 vel_p, vel_i = (vel_p_z, vel_i_z) if k == 2 else (vel_p_xy, vel_i_xy)
                 force[k] = mass * (vel_p * err[k] + vel_i * vel_int[i, k] + acc_ff - (G if k == 2 else 0.0))
+            if heading_error[i] != 0.0:  # attitude from a wrong heading: the thrust turns by its error
+                c, s = np.cos(heading_error[i]), np.sin(heading_error[i])
+                force[0], force[1] = c * force[0] + s * force[1], -s * force[0] + c * force[1]
             if pos[i, 2] > -LIFTOFF_M:  # taking off: like PX4's takeoff ramp, level, thrust only up
                 force[0], force[1] = 0.0, 0.0
                 vel_int[i, 0], vel_int[i, 1] = 0.0, 0.0

@@ -134,6 +134,8 @@ MSG_IDS = {
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
 #: Streams that carry the vehicle's position (its estimate).
+#: Correlation time of the heading estimate's wander (s).
+HEADING_TAU_S = 20.0
 POSITION_STREAMS = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD"}
 
 
@@ -148,15 +150,18 @@ class GpsQuality:
     wander_h_m: float
     wander_v_m: float
     wander_tau_s: float = 2.0
+    #: How far the heading estimate wanders (standard deviation, degrees; correlation 20 s).
+    heading_wander_deg: float = 1.0
 
 
 #: RTK fixed (show drones fly on it); RTK float; a plain 3D fix as PX4 SITL's simulated GPS gives
 #: it (sensor_gps_sim: eph 0.9 m, epv 1.78 m reported, white noise of 0.2 m horizontally and 0.5 m
-#: vertically, which PX4's estimator smooths into a wander of roughly the sizes below).
+#: vertically, which PX4's estimator smooths into a wander of roughly the sizes below), with SIH's
+#: heading estimate, measured 10-26 degrees off its truth over a 43 s flight.
 GPS_QUALITY = {
     "rtk": GpsQuality(mav.GPS_FIX_TYPE_RTK_FIXED, 0.02, 0.03, 0.01, 0.015),
     "float": GpsQuality(mav.GPS_FIX_TYPE_RTK_FLOAT, 0.3, 0.5, 0.1, 0.15),
-    "3d": GpsQuality(mav.GPS_FIX_TYPE_3D_FIX, 0.9, 1.78, 0.15, 0.25),
+    "3d": GpsQuality(mav.GPS_FIX_TYPE_3D_FIX, 0.9, 1.78, 0.15, 0.25, heading_wander_deg=10.0),
 }
 #: Flight-log rows kept per vehicle: an hour at the control rate.
 LOG_ROWS = int(CONTROL_HZ * 3600)
@@ -316,6 +321,10 @@ class SimFleet:
         self.estimate_error = np.zeros((n, 3))
         self._wander_rng = np.random.default_rng(seed)
         self._wander_of: tuple = ()  # the fixes (and step) the wander's coefficients are for
+        # The heading wanders from boot: a fleet starts with its stationary spread.
+        self.dyn.heading_error[:] = np.radians(GPS_QUALITY[gps].heading_wander_deg) * self._wander_rng.standard_normal(
+            n
+        )
         self.sel = selectors.DefaultSelector()
         self.vehicles: list[Vehicle] = []
         # The HEARTBEAT keeps 1 Hz of real time in a slowed simulator: MAVSDK, on real time, takes
@@ -794,10 +803,13 @@ class SimFleet:
             q = [GPS_QUALITY[f] for f in fixes]
             a = np.exp(-dt / np.array([g.wander_tau_s for g in q]))[:, None]
             sigma = np.array([[g.wander_h_m, g.wander_h_m, g.wander_v_m] for g in q])
-            self._wander_of, self._wander_step = (fixes, dt), (a, sigma * np.sqrt(1.0 - a * a))
-        a, step = self._wander_step
-        noise = self._wander_rng.standard_normal(self.estimate_error.shape)
-        self.estimate_error[:] = a * self.estimate_error + step * noise
+            b = np.exp(-dt / HEADING_TAU_S)
+            heading = np.radians([g.heading_wander_deg for g in q]) * np.sqrt(1.0 - b * b)
+            self._wander_of, self._wander_step = (fixes, dt), (a, sigma * np.sqrt(1.0 - a * a), b, heading)
+        a, step, b, heading = self._wander_step
+        noise = self._wander_rng.standard_normal((self.n, 4))
+        self.estimate_error[:] = a * self.estimate_error + step * noise[:, :3]
+        self.dyn.heading_error[:] = b * self.dyn.heading_error + heading * noise[:, 3]
         # On the ground the height is known: PX4 compares a setpoint with its estimate to decide a
         # takeoff, and a height wandering there started the takeoff ramp from noise.
         self.estimate_error[self.dyn.on_ground, 2] = 0.0
