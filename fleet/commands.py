@@ -9,8 +9,11 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 
+import numpy as np
+
 from fleet.alerts import Alert
 from planner.errors import InputError
+from planner.insertion import choose_spares
 
 
 class FleetCommands(ABC):
@@ -32,6 +35,16 @@ class FleetCommands(ABC):
         if not confirm:
             raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
         await self._kill(sysid)
+
+    def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, int]:
+        """Which spare (a row of ``spots_m``) takes which hole: the optimal choice on time to get
+        there at show time ``tau_s`` (``planner.insertion.choose_spares``); a hole left without
+        one is told so."""
+        choice = choose_spares(self.leg.trajectory, holes, spots_m, tau_s, self.show.limits)
+        for j in holes:
+            if j not in choice:
+                self._tell_hole(t, j, "no spare left")
+        return choice
 
     def _tell_hole(self, t: float, slot: int, why: str) -> None:
         """A hole that stays, told once until a spare is sent to it (``self._told``)."""

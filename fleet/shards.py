@@ -41,7 +41,6 @@ from fleet.show_runner import (
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
 from planner.errors import InputError, SeparationError
-from planner.insertion import choose_spares
 from planner.show import Show
 
 #: Sessions per worker process. MAVSDK 4 broadcasts each system's PING on every connection of
@@ -415,10 +414,7 @@ class ShardedFleet(FleetCommands):
                 return 0
             idle = self._idle()
             spots = np.array([s.pos_show_m for s in idle]).reshape(-1, 3)
-            choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
-            for j in holes:
-                if j not in choice:
-                    self._tell_hole(t, j, "no spare left")
+            choice = self._assign_spares(holes, spots, tau, t)
             count = 0
             for j, r in sorted(choice.items()):
                 flier = self._worker_of(idle[r].sysid)

@@ -18,7 +18,7 @@ import numpy as np
 from fleet.alerts import Alert
 from fleet.clock import Leg
 from planner.errors import SeparationError
-from planner.insertion import Way, choose_spares, plan_insertion
+from planner.insertion import Way, plan_insertion
 from planner.trajectory import HoldStage, Trajectory
 
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
@@ -59,10 +59,7 @@ class SpareSwaps:
                 return 0
             idle = self._idle_spares()
             spots = self._last_seen_m(idle)
-            choice = choose_spares(self.leg.trajectory, holes, spots, tau, self.show.limits)
-            for j in holes:
-                if j not in choice:
-                    self._tell_hole(t, j, "no spare left")
+            choice = self._assign_spares(holes, spots, tau, t)
             sent = 0
             for j, r in sorted(choice.items()):
                 sent += await self.send_spare(idle[r], j, t)

@@ -73,7 +73,7 @@ class Motion:
             poses = [
                 f.offset_m[2] + f.scale * _rotated(arm, axis, np.radians(f.rotate_deg))[:, 2] for f in self.keyframes
             ]
-            return float(centre[2] + min(0.0, *(p.min() for p in poses), arm[:, 2].min()))
+            return float(centre[2] + min(arm[:, 2].min(), *(p.min() for p in poses)))
         if self.pulse:
             return float(centre[2] + (1 + self.pulse) * arm[:, 2].min())
         if self.rotate_deg_per_s and self.axis != "z":
@@ -84,7 +84,7 @@ class Motion:
 def moving_hold(
     name: str, points_m: np.ndarray, hold_s: float, motion: Motion, limits: Limits, moving: np.ndarray | None = None
 ) -> PolyStage:
-    """The hold of a moving formation: along its path, pulsing, or turning. ``moving``: the rows
+    """The hold of a moving formation: along its path, through its keyframes, beating, or turning. ``moving``: the rows
     of ``points_m`` that make the formation (indices or a mask; default all); the others (spares waiting at the
     staging layer) stay still, and the stage is then certified as general polynomials."""
     rows = np.arange(len(points_m)) if moving is None else np.asarray(moving)
@@ -205,8 +205,9 @@ def keyframed_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motio
         t = np.append(t, hold_s)  # at rest in the last pose
     pos, vel = (path.evaluate(t, d).reshape(len(t), n, 3) for d in (0, 1))
     stage = _pieces(name, t, pos, vel)
-    if problems := limits_report(Trajectory((stage,))).violations(limits):
-        m = limits_report(Trajectory((stage,))).maxima()
+    report = limits_report(Trajectory((stage,)))
+    if problems := report.violations(limits):
+        m = report.maxima()
         k = max(
             m["max_speed_xy_mps"] / limits.v_xy_mps,
             m["max_speed_z_mps"] / limits.v_z_mps,
@@ -221,9 +222,11 @@ def keyframed_hold(name: str, points_m: np.ndarray, hold_s: float, motion: Motio
     return stage
 
 
-def _rotated(arm: np.ndarray, axis: np.ndarray, theta: float) -> np.ndarray:
-    """Rodrigues: R(theta) v = v cos + (k x v) sin + k (k . v)(1 - cos)."""
-    c, s = np.cos(theta), np.sin(theta)
+def _rotated(arm: np.ndarray, axis: np.ndarray, theta) -> np.ndarray:
+    """Rodrigues: R(theta) v = v cos + (k x v) sin + k (k . v)(1 - cos), for the rows of ``arm``
+    (N, 3) at one angle, or at each of T angles: (T, N, 3)."""
+    theta = np.asarray(theta, dtype=float)
+    c, s = np.cos(theta)[..., None, None], np.sin(theta)[..., None, None]
     return arm * c + np.cross(axis, arm) * s + np.outer(arm @ axis, axis) * (1 - c)
 
 
@@ -314,11 +317,7 @@ def _turn(name, centre, arm, axis, radius, turn, angle_limits, hold_s, sign) -> 
     t = _piece_times(hold_s, profile.breaks_s if profile is not None else ())
     s = profile.evaluate(t) if profile else np.zeros_like(t)
     theta, omega = sign * turn * s, sign * turn * (profile.evaluate(t, 1) if profile else np.zeros_like(t))
-    c, sn = np.cos(theta)[:, None, None], np.sin(theta)[:, None, None]
-    along = (arm @ axis)[None, :, None] * axis
-    cross = np.cross(axis, arm)[None]
-    # Rodrigues: R(theta) v = v cos + (k x v) sin + k (k . v)(1 - cos)
-    rotated = arm[None] * c + cross * sn + along * (1 - c)
+    rotated = _rotated(arm, axis, theta)
     velocity = omega[:, None, None] * np.cross(axis, rotated)
     stage = _pieces(name, t, centre + rotated, velocity)
     # Hermite's remainder: |e| <= sqrt(3) h^4 / 384 max|p(4)|, and for p = R(theta(t)) a with theta

@@ -133,9 +133,9 @@ MSG_IDS = {
 }
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
-#: Streams that carry the vehicle's position (its estimate).
 #: Correlation time of the heading estimate's wander (s).
 HEADING_TAU_S = 20.0
+#: Streams that carry the vehicle's position (its estimate).
 POSITION_STREAMS = {"LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD"}
 
 
@@ -897,7 +897,7 @@ class SimFleet:
             return
         if not v.fence:
             return
-        lat, lon = self._latlon(v.index)
+        lat, lon = self._latlon(self.estimate(v.index))
         inclusions, inside_any, excluded, polygon = 0, False, False, []
         for cmd, p1, flat, flon in v.fence:
             if cmd == mav.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION:
@@ -949,9 +949,9 @@ class SimFleet:
 
     # --- telemetry ---------------------------------------------------------------------------
 
-    def _latlon(self, i: int) -> tuple[float, float]:
+    def _latlon(self, ned_m: np.ndarray) -> tuple[float, float]:
         lat0, lon0, _ = self.origin
-        n, e, _ = self.estimate(i)
+        n, e, _ = ned_m
         return (
             lat0 + math.degrees(n / EARTH_RADIUS_M),
             lon0 + math.degrees(e / (EARTH_RADIUS_M * math.cos(math.radians(lat0)))),
@@ -1039,7 +1039,7 @@ class SimFleet:
             p, vel = pos - self.local_origin[i], d.vel[i]
             return mav.MAVLink_local_position_ned_message(ms, *map(float, p), *map(float, vel))
         if name == "GLOBAL_POSITION_INT":
-            lat, lon = self._latlon(i)
+            lat, lon = self._latlon(pos)
             alt = self.origin[2] - pos[2]
             return mav.MAVLink_global_position_int_message(
                 ms,
@@ -1055,7 +1055,7 @@ class SimFleet:
             w = d.omega[i]
             return mav.MAVLink_attitude_message(ms, float(r), float(p), float(y), *map(float, w))
         if name == "GPS_RAW_INT":
-            lat, lon = self._latlon(i)
+            lat, lon = self._latlon(pos)
             q = GPS_QUALITY[v.gps]
             return mav.MAVLink_gps_raw_int_message(
                 int(d.t * 1e6),
