@@ -16,6 +16,7 @@ from textual.binding import Binding
 from textual.screen import Screen
 from textual.widgets import Footer, Input, TabbedContent, TabPane
 
+from fleet.alerts import Alert
 from fleet.client import CommandError, FleetClient
 from gcs.console.alerts import AlertsPanel
 from gcs.console.confirm import ConfirmScreen
@@ -116,11 +117,16 @@ class ConsoleApp(App):
                 self.model.layers = await self.client.fences()
             except CommandError:
                 self.model.layers = None  # a service older than the fences query
+            self._alerted = asyncio.Event()
             events = asyncio.create_task(self._events(self.client))
             try:
                 while not events.done():
                     await self.refresh_now()
-                    await asyncio.sleep(1.0 / REFRESH_HZ)
+                    try:  # an alert brings the next refresh forward: its drone's row shows at once
+                        await asyncio.wait_for(self._alerted.wait(), 1.0 / REFRESH_HZ)
+                    except TimeoutError:
+                        pass
+                    self._alerted.clear()
             except (CommandError, OSError, ConnectionError):
                 pass
             finally:
@@ -135,6 +141,8 @@ class ConsoleApp(App):
         async for event in client.events():
             self.model.add_event(event)
             self.query_one(AlertsPanel).show(self.model)
+            if isinstance(event, Alert):
+                self._alerted.set()
 
     async def refresh_now(self) -> None:
         client = self.client
