@@ -17,11 +17,22 @@ from dataclasses import dataclass, field
 HARD_CLEARANCE_M = 0.8
 #: Outside the bubble this long (s) before a drone is taken out: a gust is not a failure.
 GRACE_S = 0.3
+#: How far a drone hovering in PX4's Hold (or landing straight down) strays from where it stopped
+#: (m): PX4's position hold in still air, with room.
+HOVER_ERROR_M = 0.2
 
 
 def bubble_radius_m(certified_min_m: float, clearance_m: float = HARD_CLEARANCE_M) -> float:
     """The largest radius with which two drones in their bubbles keep ``clearance_m`` apart."""
     return max((certified_min_m - clearance_m) / 2.0, 0.0)
+
+
+def held_clearance_m(radius_m: float, uncertainty_m: float, clearance_m: float = HARD_CLEARANCE_M) -> float:
+    """How far the plan of every drone in its bubble (``radius_m``) must stay from a drone held
+    off its plan where it hovers, or from the column it comes straight down, for the two to keep
+    ``clearance_m`` apart: the held one is within its hover error and the ``uncertainty_m`` of its
+    reported position."""
+    return clearance_m + radius_m + HOVER_ERROR_M + uncertainty_m
 
 
 @dataclass

@@ -48,15 +48,16 @@ class Emergencies:
         self._event(self.clock.elapsed(), change[1])
         return True
 
-    async def abort_to_ground(self) -> bool:
+    async def abort_to_ground(self, why: str = "abort") -> bool:
         """The default emergency (Ctrl-C in ``dls fly``): stop on the plan, then fly the certified
         way down (``planner.descent``) to the ground slots; the stream ends when all are down and
         ``finish`` disarms them. If no certified way is found the drones stay paused, at rest and
-        apart on the plan, and the event says so. False if already on the way down."""
+        apart on the plan, and the event says so. False if already on the way down. ``why``
+        heads its events: "end" for the show's own end flown clear of drones taken out."""
         async with self._aborting:  # one way down, however many ask for it at once
-            return await self._abort_to_ground()
+            return await self._abort_to_ground(why)
 
-    async def _abort_to_ground(self) -> bool:
+    async def _abort_to_ground(self, why: str) -> bool:
         if self.t0 is None or self.leg.kind == "abort":
             return False
         await self.pause()
@@ -71,7 +72,7 @@ class Emergencies:
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         if not descending:  # every drone left is held off its plan, lost or on its way out
             self._refused = False  # nothing to plan, so nothing to try again
-            self._event(t, "abort: no drone left on the plan; those held off it come straight down")
+            self._event(t, f"{why}: no drone left on the plan; those held off it come straight down")
             for k in list(self.held):
                 self._spawn(self._bring_down_held(k, t))
             return False
@@ -82,22 +83,22 @@ class Emergencies:
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m, held_m
+                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m, held_m, why
             )
         except SeparationError as exc:
             if not self._refused:  # said once; tried again as the drones in the way move
                 self._refused = True
-                self._event(t, f"abort: no certified way down ({exc}); holding on the plan, trying again")
+                self._event(t, f"{why}: no certified way down ({exc}); holding on the plan, trying again")
                 detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
                 self.record.alerts.append(Alert("abort_blocked", detail, t))
-                self._spawn(self._retry_abort())
+                self._spawn(self._retry_abort(why))
             return False
         self._refused = False
         self.fly_leg(change[0])
         self._event(t, f"{change[1]} (planned in {time.perf_counter() - started:.2f} s)")
         return True
 
-    async def _retry_abort(self) -> None:
+    async def _retry_abort(self, why: str) -> None:
         """A refused way down is planned again every ABORT_RETRY_S while the drones hold on the
         plan: a held drone landing (its column is checked again against the stopped plan), or a
         lost one heard again, may clear the way."""
@@ -105,7 +106,7 @@ class Emergencies:
             await self.clock.sleep(ABORT_RETRY_S)
             for k in [k for k in self.held if k not in self._landing]:
                 await self._bring_down_held(k, self.clock.elapsed(), abort=False)
-            await self.abort_to_ground()
+            await self.abort_to_ground(why)
 
     def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:
         """Before a way down (the leg paused): a way out on show time stops with everyone, so one

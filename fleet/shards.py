@@ -28,6 +28,7 @@ from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
 from fleet.networks import number_ranges
 from fleet.show_runner import (
+    END_LEAD_S,
     GO_LEAD_S,
     DroneState,
     Fleet,
@@ -188,6 +189,7 @@ class ShardedFleet(FleetCommands):
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._refilling: asyncio.Task | None = None
         self._dead: set[int] = set()  # workers whose process ended
+        self._ending = False  # the show's end is flown clear of drones taken out
 
     @property
     def t0(self) -> float | None:
@@ -215,6 +217,13 @@ class ShardedFleet(FleetCommands):
         self.record.alerts = in_order([a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts)
         # A refill for a hole a spare could take, or one not yet told to stay empty (not one
         # every push for a hole no spare can fill).
+        if streaming and not self._ending and self.t0 is not None and self.leg.kind == "show":
+            # As Fleet's: the show's return flown clear of drones taken out, planned here for all.
+            end = next((p.start_s for p in reversed(self.show.phases) if p.kind == "return"), None)
+            out = any(s.role in ("held", "lost") for w in self._states.values() for s in w)
+            if end is not None and out and self.leg.state(self.clock.elapsed())[0] >= end - END_LEAD_S:
+                self._ending = True
+                asyncio.get_running_loop().create_task(self.abort_to_ground("end"))
         holes = self._holes() if streaming else []
         if holes and (set(holes) - self._told or self._idle()) and (self._refilling is None or self._refilling.done()):
             self._refilling = asyncio.get_running_loop().create_task(self.refill())
@@ -315,7 +324,7 @@ class ShardedFleet(FleetCommands):
         t = self.clock.elapsed()
         return self.t0 is not None and await self._fly_leg(ways_out.resumed(self.leg, self.show, t), t)
 
-    async def abort_to_ground(self) -> bool:
+    async def abort_to_ground(self, why: str = "abort") -> bool:
         """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once."""
         if self.t0 is None or self.leg.kind == "abort":
             return False
@@ -335,10 +344,10 @@ class ShardedFleet(FleetCommands):
         lost_m = np.array([s.pos_show_m for s in states if s.role in ("lost", "held")]).reshape(-1, 3)
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m
+                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m, None, why
             )
         except SeparationError as exc:
-            self.record.events.append(f"t={t:.1f} s abort: no certified way down ({exc}); holding on the plan")
+            self.record.events.append(f"t={t:.1f} s {why}: no certified way down ({exc}); holding on the plan")
             return False
         return await self._fly_leg(change, t)
 
@@ -477,6 +486,7 @@ class _Serve:
         self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls), time_scale)
         # The coordinator chooses the spares, from every worker's (ShardedFleet.refill).
         self.fleet.auto_swap = False
+        self.fleet.ends_clear = False  # and flies the show's end clear of drones taken out
         self.streaming: asyncio.Task | None = None
 
     def _state(self) -> None:

@@ -25,7 +25,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from fleet.alerts import Alert
-from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m
+from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m, held_clearance_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
 from fleet.emergencies import Emergencies
@@ -41,9 +41,9 @@ from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
 from planner.descent import plan_descent
-from planner.errors import InputError
+from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local, local_to_latlon
-from planner.leaving import column_clearance_m
+from planner.leaving import plan_held_descent
 from planner.sampling import min_spacing
 from planner.show import Show
 
@@ -58,6 +58,12 @@ DEVIATION_ALERT_M = 2.0
 #: that bounds how long its column must stay clear.
 HOLD_STOP_S = 1.5
 LAND_SPEED_MPS = 0.7
+#: From the landing command to PX4 descending (the command's round trip, the mode change), at most.
+LAND_LAG_S = 1.0
+#: A held drone going down faster than this (m/s) is falling, past stopping: PX4 descends at 1.5 at most.
+FALLING_MPS = 3.0
+#: The show's end flown clear of drones taken out stops this long (show time) before its return.
+END_LEAD_S = 1.0
 START_LEAD_S = 2.0
 #: A stream started before T holds the first setpoints until T is named, at most this long.
 UNTIL_NAMED_S = 3600.0
@@ -289,7 +295,10 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
         self._refused = False  # the last way down asked for was refused
-        self._landing: set[int] = set()  # held drones told to come straight down
+        self._landing: set[int] = set()  # held drones told to come straight down (or falling)
+        self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
+        self._ending = False  # the show's end is flown clear of drones taken out
+        self.ends_clear = True  # that is this fleet's to plan (not a GCS worker's: its coordinator's)
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
@@ -303,6 +312,9 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         # Each drone's bubble (fleet/bubbles.py): by default what the certificate allows, 0 for none.
         self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m) if bubble_m is None else bubble_m)
         self.held: dict[int, np.ndarray] = {}  # session index -> where it was held off its plan (show frame)
+        #: Show time the show's own way down (its return) begins: flown as a certified way down
+        #: clear of drones taken out, if any are (None: the plan has no return phase).
+        self.return_tau_s = next((p.start_s for p in reversed(show.phases) if p.kind == "return"), None)
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
@@ -587,6 +599,7 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
                 if now >= settle_until or self._all_down():
                     break
             self._hand_over(t)
+            self._end_clear_of_the_out(t)
             # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
             pos, vel, acc = self._local_setpoints(flying, t)
@@ -708,6 +721,10 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         if held:  # the column kept clear below a held drone is from where it is now (and it is flown)
             self.held.update(zip(held, self._last_seen_m(held)))
             flown[[self._column[k] for k in held]] = [self.held[k] for k in held]
+            down = [k for k in held if k in self._landing and k not in self._grounded and self.held[k][2] < AIRBORNE_M]
+            if down:  # its column is a spot on the ground now: a spare refused for it may go
+                self._grounded.update(down)
+                self._spawn(self.refill())
         pos, vel, _ = self.planned_kinematics(flying, t)
         planned[[self._column[k] for k in flying]] = pos
         heard, at = [], []
@@ -798,30 +815,79 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._spawn(self.refill())
 
     async def _bring_down_held(self, k: int, t: float, abort: bool = True) -> bool:
-        """A drone held off its plan comes straight down if nobody's remaining plan comes near the
-        column below it while it does (checked off the event loop, in the show time the leg's
-        warp gives: none while paused), or else (with ``abort``) the show aborts clear of it.
-        True if it comes down."""
+        """A drone held off its plan comes straight down once nobody's remaining plan comes near
+        the column below it while it does (``planner.leaving.plan_held_descent``, off the event
+        loop): at once, or after hovering where it is while that stays clear. One falling (a
+        motor gone) is past stopping: its column is kept clear of the ways down and in, and the
+        show flies on. Otherwise (with ``abort``) the show aborts clear of it. True if it comes
+        down."""
         if k in self._landing:
             return True
-        where, tau = self.held[k], self.leg.state(t)[0]
-        others = np.array(sorted(self.slot.values()), dtype=np.intp)
-        speed = self.show.limits.top_speed_mps
-        window = self.leg.state(t + HOLD_STOP_S + max(where[2], 0.0) / LAND_SPEED_MPS)[0] - tau
-        clear = await asyncio.get_running_loop().run_in_executor(
-            None, column_clearance_m, self.leg.trajectory, where, tau, window, others, speed
-        )
-        sysid = self.sessions[k].sysid
-        if clear >= self.show.limits.min_separation_m:
+        s = self.sessions[k]
+        sysid, where, (tau, rate, _) = s.sysid, self.held[k], self.leg.state(t)
+        if s.telemetry.vel_ned_mps[2] > FALLING_MPS:
             self._landing.add(k)
-            self._event(t, f"drone {sysid}: held off its plan; its column is clear ({clear:.2f} m): straight down")
-            await self.clock.sleep(HOLD_STOP_S)
-            await self.sessions[k].action.land()
+            self._event(t, f"drone {sysid}: falling ({s.telemetry.vel_ned_mps[2]:.1f} m/s); its column is kept clear")
             return True
-        if abort:
-            self._event(t, f"drone {sysid}: held off its plan, {clear:.2f} m from others' plans below; the show aborts")
-            await self.abort_to_ground()
-        return False
+        others = np.array(sorted(self.slot.values()), dtype=np.intp)
+        radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
+        apart = held_clearance_m(radius, self.position_uncertainty_m(s))
+        args = (self.leg.trajectory, where, tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps, apart)
+        try:
+            descent = await asyncio.get_running_loop().run_in_executor(
+                None, plan_held_descent, *args, LAND_SPEED_MPS, HOLD_STOP_S + LAND_LAG_S
+            )
+        except SeparationError as exc:
+            descent = None
+            why = str(exc)
+        if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
+            if abort:  # (paused: the show time waits too, so only a way down now would do)
+                why = why if descent is None else "paused, and its column is not clear now"
+                self._event(t, f"drone {sysid}: {why}; the show aborts")
+                await self.abort_to_ground()
+            return False
+        if descent.wait_s is None:
+            self._event(
+                t,
+                f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
+                "until the show's end, and lands after the others",
+            )
+            return True
+        self._landing.add(k)
+        if descent.wait_s > 0:
+            self._event(
+                t,
+                f"drone {sysid}: held off its plan; hovers where it is until show time {tau + descent.wait_s:.1f} s, "
+                f"then straight down ({descent.clearance_m:.2f} m clear)",
+            )
+            # On show time: a pause holds it with everyone (the same plan, slowed); a way down
+            # planned meanwhile keeps its column clear.
+            while self.leg.kind == "show" and self.leg.state(self.clock.elapsed())[0] < tau + descent.wait_s:
+                await self.clock.sleep(0.1)
+            if self.leg.kind != "show":
+                return False
+        else:
+            self._event(
+                t, f"drone {sysid}: held off its plan; its column is clear ({descent.clearance_m:.2f} m): straight down"
+            )
+        await self.clock.sleep(HOLD_STOP_S)
+        await s.action.land()
+        return True
+
+    @property
+    def air_end_tau_s(self) -> float:
+        """Show time up to which drones taken out must be kept clear of the plan itself."""
+        return self.leg.trajectory.duration_s if self.return_tau_s is None else self.return_tau_s
+
+    def _end_clear_of_the_out(self, t: float) -> None:
+        """With drones taken out still in the air or landed where they were (held, or silent),
+        the show's return to the ground slots is flown as a certified way down clear of them
+        (their slots may be under them), from a stop just before it begins."""
+        if not self.ends_clear or self.return_tau_s is None or self._ending or self.leg.kind != "show":
+            return
+        if (self.held or self.lost) and self.leg.state(t)[0] >= self.return_tau_s - END_LEAD_S:
+            self._ending = True
+            self._spawn(self.abort_to_ground("end"))
 
     def hovering_held(self) -> list[int]:
         """Drones held off their plan that hover in PX4's Hold where they are: heard from, and

@@ -54,13 +54,14 @@ def way_down(
     lost_m: np.ndarray | None = None,
     exiting_m: dict[int, np.ndarray] | None = None,
     held_m: np.ndarray | None = None,
+    why: str = "abort",
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
     clear of the columns below ``lost_m`` (where drones whose link is lost were last seen) and of
     ``held_m`` (drones hovering in PX4's Hold, heard from; they land once the others are down). Slots
     in ``exiting_m`` start where they stopped on their own way out instead. The lights keep the
-    colours they stopped with. Raises SeparationError when none is found."""
+    colours they stopped with; ``why`` heads the sentence. Raises SeparationError when none is found."""
     stop_t = stop_time(paused_leg)
     start_m = paused_leg.positions(stop_t, slots)
     for row, slot in enumerate(slots):
@@ -71,7 +72,7 @@ def way_down(
     colors = paused_leg.colors_at(stop_t, show.lights)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)
     return leg, (
-        f"abort: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart"
+        f"{why}: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart"
         f"{f' and clear of {len(lost_m)} lost drones' if lost_m is not None and len(lost_m) else ''}"
         f"{f' and {len(held_m)} held ones' if held_m is not None and len(held_m) else ''}; "
         f"descending from t={begin:.1f} s for {descent.duration_s:.1f} s"

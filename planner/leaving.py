@@ -22,6 +22,8 @@ from planner.transition import line
 #: Show time searched ahead for the leaving drone's next rest, seconds.
 REST_SEARCH_S = 60.0
 CHECK_DT_S = 0.05
+#: Samples taken at once (times x drones x 3 floats) where a whole show would not fit.
+CHUNK = 256
 #: Lanes tried, in separations behind the rearmost point of anyone's remaining plan.
 LANES = (2.0, 3.0, 5.0)
 
@@ -109,22 +111,66 @@ def _certify(
     return worst
 
 
-def column_clearance_m(
+@dataclass(frozen=True)
+class HeldDescent:
+    """When a drone held off its plan comes straight down: after hovering where it is for
+    ``wait_s`` of show time, or (None) not before the show's air part ends, hovering till then;
+    ``clearance_m`` bounds everyone's distance to it meanwhile."""
+
+    wait_s: float | None
+    clearance_m: float
+
+
+def plan_held_descent(
     trajectory: Trajectory,
     top_m: np.ndarray,
     tau_s: float,
-    window_s: float,
+    until_tau_s: float,
     others: np.ndarray,
     speed_bound_mps: float,
+    separation_m: float,
+    land_mps: float,
+    lag_s: float,
+    wait_step_s: float = 0.5,
     dt_s: float = CHECK_DT_S,
-) -> float:
-    """Lower bound of the distance between the rows ``others`` flying ``trajectory`` from show
-    time ``tau_s`` for ``window_s`` and the vertical column below ``top_m`` (a drone held off its
-    plan, coming straight down at its own pace: every point of the column, at every instant)."""
-    worst = np.inf
-    for tau in np.arange(tau_s, tau_s + window_s + dt_s, dt_s):
-        them = trajectory.evaluate(min(tau, trajectory.duration_s))[others]
-        above = np.maximum(them[:, 2] - top_m[2], 0.0)
-        d = np.hypot(np.linalg.norm(them[:, :2] - top_m[:2], axis=1), above)
-        worst = min(worst, float(d.min(initial=np.inf)) - speed_bound_mps * dt_s / 2)
-    return worst
+) -> HeldDescent:
+    """The first wait (in steps of ``wait_step_s``) after which a drone hovering at ``top_m`` from
+    show time ``tau_s`` can come straight down, keeping ``separation_m`` from the rows ``others``
+    flying ``trajectory`` up to ``until_tau_s`` (the show's way down after that is planned clear
+    of it): clear of where it hovers while it waits, then of the column from the ground up to the
+    highest it can still be (it stays at ``top_m`` for ``lag_s``, to stop and turn to landing, then
+    descends at ``land_mps`` at least). A pause only leaves it lower than that, so the bound holds
+    through one. Raises SeparationError if it cannot even hover where it is until it could
+    descend, or to ``until_tau_s``."""
+    offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
+    times = np.minimum(tau_s + offsets, trajectory.duration_s)
+    slack = speed_bound_mps * dt_s / 2
+    # Pass one, in chunks (a long show of many drones is too big to sample at once): the
+    # clearance of the hover point at each sample, and which others ever come near the column.
+    hover, closest = np.empty(len(times)), np.full(len(others), np.inf)
+    for lo in range(0, len(times), CHUNK):
+        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        hover[lo : lo + CHUNK] = np.linalg.norm(them - top_m, axis=2).min(axis=1, initial=np.inf) - slack
+        closest = np.minimum(closest, np.linalg.norm(them[..., :2] - top_m[:2], axis=2).min(axis=0))
+    near = closest < separation_m + slack
+    far = float(closest[~near].min(initial=np.inf)) - slack  # the column's distance to all the others
+    hovering = np.minimum.accumulate(hover)  # clearance hovering from tau_s up to each sample
+    near_them = trajectory.sample(times)[:, others[near]] if near.any() else np.zeros((len(times), 0, 3))
+    horizontal, height = np.linalg.norm(near_them[..., :2] - top_m[:2], axis=2), near_them[..., 2]
+    best = -np.inf
+    for start in range(0, len(offsets), max(1, round(wait_step_s / dt_s))):
+        if start and hovering[start - 1] < separation_m:
+            raise SeparationError(
+                f"held {hovering[start - 1]:.2f} m from another drone's plan before its column is clear "
+                f"(best way down {best:.2f} m; separation {separation_m:g} m)"
+            )
+        rest = offsets[start:] - offsets[start]
+        highest = np.maximum(top_m[2] - land_mps * np.maximum(rest - lag_s, 0.0), 0.0)
+        above = np.maximum(height[start:] - highest[:, None], 0.0)
+        clear = min(float(np.hypot(horizontal[start:], above).min(initial=np.inf)) - slack, far)
+        if clear >= separation_m:
+            return HeldDescent(float(offsets[start]), clear)
+        best = max(best, clear)
+    if hovering[-1] < separation_m:
+        raise SeparationError(f"held {hovering[-1]:.2f} m from another drone's plan (separation {separation_m:g} m)")
+    return HeldDescent(None, float(hovering[-1]))
