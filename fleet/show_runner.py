@@ -40,7 +40,7 @@ from fleet.spare_swaps import SpareSwaps
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
 from fleet.vehicle_params import Envelope, requirements
 from planner.assignment import assign
-from planner.descent import plan_descent
+from planner.descent import column_clearance, plan_descent
 from planner.errors import InputError, SeparationError
 from planner.geodesy import latlon_to_local, local_to_latlon
 from planner.leaving import plan_held_descent
@@ -887,7 +887,26 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             return
         if (self.held or self.lost) and self.leg.state(t)[0] >= self.return_tau_s - END_LEAD_S:
             self._ending = True
-            self._spawn(self.abort_to_ground("end"))
+            self._spawn(self._fly_the_end(t))
+
+    async def _fly_the_end(self, t: float) -> None:
+        """The show's own return if it keeps the separation from the columns of every drone taken
+        out (hovering, landed or silent: each may come down where it is, or stands there), else
+        a certified way down clear of them."""
+        out = [*self.held, *(k for k in self.slot if self.sessions[k].sysid in self.lost)]
+        columns = np.array([self.held[k] if k in self.held else self._last_seen_m([k])[0] for k in out])
+        rows = np.array(
+            sorted(j for k, j in self.slot.items() if self.sessions[k].sysid not in self.lost), dtype=np.intp
+        )
+        args = (self.leg.trajectory, columns, self.show.limits, True, self.return_tau_s - END_LEAD_S, rows)
+        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
+        if clear >= self.show.limits.min_separation_m:
+            self._event(
+                t, f"end: the show's return passes {clear:.2f} m from the {len(out)} drones taken out; flown as planned"
+            )
+            return
+        self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
+        await self.abort_to_ground("end")
 
     def hovering_held(self) -> list[int]:
         """Drones held off their plan that hover in PX4's Hold where they are: heard from, and

@@ -102,16 +102,25 @@ def _ring(slots_m: np.ndarray) -> np.ndarray:
 COLUMN_DT_S = 0.05
 
 
-def column_clearance(trajectory: Trajectory, columns_m: np.ndarray, limits: Limits, down: bool = True) -> float:
-    """Lower bound of every drone's distance to the vertical segments from ``columns_m`` down to
-    the ground (without ``down``: to the points themselves), over the whole trajectory (samples
-    every COLUMN_DT_S, minus the most a drone at the show's speed limits moves in half a step)."""
+def column_clearance(
+    trajectory: Trajectory,
+    columns_m: np.ndarray,
+    limits: Limits,
+    down: bool = True,
+    from_s: float = 0.0,
+    rows: np.ndarray | None = None,
+) -> float:
+    """Lower bound of the distance of every drone (or of ``rows``) to the vertical segments from
+    ``columns_m`` down to the ground (without ``down``: to the points themselves), over the
+    trajectory from ``from_s`` on (samples every COLUMN_DT_S, minus the most a drone at the
+    show's speed limits moves in half a step)."""
     speed = limits.top_speed_mps
     worst = np.inf
-    for t in np.arange(0.0, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
+    for t in np.arange(from_s, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
         p = trajectory.evaluate(min(t, trajectory.duration_s))
+        p = p if rows is None else p[rows]
         horizontal = np.linalg.norm(p[:, None, :2] - columns_m[None, :, :2], axis=2)
         above = p[:, None, 2] - columns_m[None, :, 2]
         above = np.maximum(above, 0.0) if down else np.abs(above)  # a column: beyond its top, not its side
-        worst = min(worst, float(np.hypot(horizontal, above).min()))
+        worst = min(worst, float(np.hypot(horizontal, above).min(initial=np.inf)))
     return worst - speed * COLUMN_DT_S / 2

@@ -225,3 +225,60 @@ def test_a_drone_on_its_way_out_stays_certified_through_a_pause_resume_or_abort(
     assert closest >= digits.limits.min_separation_m - 0.05, (closest, when, fleet.record.events)
     if abort:
         assert "abort: way down for 16 drones" in fleet.record.events[-1]  # drone 7 among them
+
+
+def _held_brute_force(trajectory, top, tau, until, others, wait, land_mps, lag_s, dt=2e-3):
+    """The closest any other drone comes, sampled every ``dt``, to a held drone hovering at ``top``
+    for ``wait`` and then anywhere in the column from the ground up to where the slowest descent
+    allowed would have it."""
+    closest = np.inf
+    for off in np.arange(0.0, until - tau + dt / 2, dt):
+        them = trajectory.evaluate(min(tau + off, trajectory.duration_s))[others]
+        if off < wait:
+            d = np.linalg.norm(them - top, axis=1)
+        else:
+            highest = max(top[2] - land_mps * max(off - wait - lag_s, 0.0), 0.0)
+            d = np.hypot(np.linalg.norm(them[:, :2] - top[:2], axis=1), np.maximum(them[:, 2] - highest, 0.0))
+        closest = min(closest, float(d.min()))
+    return closest
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.sampled_from([13.0, 14.5, 20.0, 22.0, 30.0, 33.0]), st.integers(0, 15), st.floats(-0.4, 0.4))
+def test_a_held_drone_comes_down_only_when_its_column_is_clear_as_sampling_finds(digits, tau, drone, dx):
+    """A drone held off its plan (``dx`` beside its place) hovers until nobody's plan comes near
+    the column below it as it descends: the bound agrees with 500 Hz sampling of every position
+    the descent may take, and hovering longer is only chosen when coming down now is not clear."""
+    from planner.leaving import plan_held_descent
+
+    until, apart, land, lag = 34.5, 1.5, 0.7, 2.5
+    top = digits.trajectory.evaluate(tau)[drone] + [dx, 0.0, 0.0]
+    others = np.array([j for j in range(digits.drones) if j != drone])
+    speed = digits.limits.top_speed_mps
+    try:
+        held = plan_held_descent(digits.trajectory, top, tau, until, others, speed, apart, land, lag)
+    except SeparationError:
+        # Refused only where hovering itself comes too close before any way down is clear.
+        assert _held_brute_force(digits.trajectory, top, tau, until, others, until, land, lag) < apart + 0.05
+        return
+    wait = until if held.wait_s is None else held.wait_s
+    sampled = _held_brute_force(digits.trajectory, top, tau, until, others, wait, land, lag)
+    assert apart <= held.clearance_m <= sampled + 1e-9
+    if wait > 0:  # coming down at once was not clear
+        assert _held_brute_force(digits.trajectory, top, tau, until, others, 0.0, land, lag, dt=0.01) < apart + 0.2
+
+
+def test_a_held_drone_waits_for_the_drone_below_it_to_move_away(digits):
+    """Held in the second hold of the digits, slot 13's drone has a neighbour's path below it in
+    the next transition: it hovers where it is until that has passed, then comes down; the
+    same descent at once is not clear."""
+    from planner.leaving import plan_held_descent
+
+    tau, drone, apart, land, lag = 22.0, 12, 1.5, 0.7, 2.5
+    top = digits.trajectory.evaluate(tau)[drone]
+    others = np.array([j for j in range(digits.drones) if j != drone])
+    speed = digits.limits.top_speed_mps
+    held = plan_held_descent(digits.trajectory, top, tau, 34.5, others, speed, apart, land, lag)
+    assert held.wait_s is not None and 2.0 < held.wait_s < 12.0
+    assert _held_brute_force(digits.trajectory, top, tau, 34.5, others, 0.0, land, lag, dt=0.01) < apart
+    assert _held_brute_force(digits.trajectory, top, tau, 34.5, others, held.wait_s, land, lag) >= apart
