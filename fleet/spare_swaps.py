@@ -94,7 +94,7 @@ class SpareSwaps:
         started = time.perf_counter()
         try:
             ins = await asyncio.get_running_loop().run_in_executor(
-                None, partial(plan_insertion, *args, ways=ways, columns_m=columns)
+                None, partial(plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s)
             )
         except SeparationError as exc:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")

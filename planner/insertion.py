@@ -78,6 +78,7 @@ def plan_insertion(
     ways: tuple[Way, ...] = (),
     columns_m: np.ndarray | None = None,
     horizon_s: float = HORIZON_S,
+    until_tau_s: float | None = None,
 ) -> Insertion:
     """The earliest certified insertion of a spare standing at ``start_m`` into ``slot``, setting
     off at show time ``depart_tau_s``. ``others`` are the slots flown by everyone else (their
@@ -85,12 +86,14 @@ def plan_insertion(
     ``hole_free_tau_s``; ``ways`` are drones off the show's trajectory, ``columns_m`` the tops of
     columns (down to the ground) kept clear. A spare below ``lift_m`` climbs to it first; it then
     comes in straight, or (where that is not clear) by a lane behind everyone's plan, from which
-    it meets the hole head-on from behind. Raises SeparationError if no join time up to
-    ``horizon_s`` later passes."""
+    it meets the hole head-on from behind. After the join the hole's path keeps clear of the
+    ways and columns too, up to ``until_tau_s`` (the show's return, planned clear of them; the
+    spare must join before it). Raises SeparationError if no join time up to ``horizon_s``
+    later (nor by ``until_tau_s``) passes."""
     sep = limits.min_separation_m
     start = np.asarray(start_m, float)
     lifted = np.array([start[0], start[1], max(start[2], lift_m)])
-    end_tau = min(depart_tau_s + horizon_s, show.duration_s)
+    end_tau = min(depart_tau_s + horizon_s, show.duration_s, np.inf if until_tau_s is None else until_tau_s)
     # Everything the candidates are checked against, sampled once on one grid of show times.
     grid = np.arange(depart_tau_s, end_tau + CHECK_DT_S, CHECK_DT_S)
     clear_of = _Obstacles(show, slot, others, grid, hole_free_tau_s, ways, columns_m)
@@ -158,16 +161,25 @@ class _Obstacles:
         if taken.any():
             worst = min(worst, float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()))
         if len(self.columns):
-            horizontal = np.linalg.norm(me[:, None, :2] - self.columns[None, :, :2], axis=2)
-            above = np.maximum(me[:, None, 2] - self.columns[None, :, 2], 0.0)
-            worst = min(worst, float(np.hypot(horizontal, above).min()))
+            worst = min(worst, _column_distance(me, self.columns))
         return worst
 
     def hole_after(self, first: int) -> float:
-        """Least distance from the hole's path, from grid row ``first`` on, to the other ways."""
-        if not self.ways.shape[1]:
-            return np.inf
-        return float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
+        """Least distance from the hole's path, from grid row ``first`` on, to the other ways and
+        the columns (a lost drone hovers where its slot was)."""
+        worst = np.inf
+        if self.ways.shape[1]:
+            worst = float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
+        if len(self.columns):
+            worst = min(worst, _column_distance(self.hole[first:], self.columns))
+        return worst
+
+
+def _column_distance(path_m: np.ndarray, columns_m: np.ndarray) -> float:
+    """Least distance from positions ``path_m`` (T, 3) to the columns from ``columns_m`` down."""
+    horizontal = np.linalg.norm(path_m[:, None, :2] - columns_m[None, :, :2], axis=2)
+    above = np.maximum(path_m[:, None, 2] - columns_m[None, :, 2], 0.0)
+    return float(np.hypot(horizontal, above).min(initial=np.inf))
 
 
 def _per_axis(limits: Limits) -> tuple[list[float], list[float], list[float]]:

@@ -127,6 +127,7 @@ def test_the_light_test_command_takes_an_optional_list_of_system_ids():
         parse_request(b'{"cmd": "light_test", "args": {"sysids": [2, "x"]}}')
 
 
+@pytest.mark.slow
 def test_the_light_test_cycles_the_colours_and_names_a_drone_whose_light_did_not_follow():
     show = plan_show(load_spec(SHOWS / "numbers.toml"))
     sim, urls = fleet_for_show(show)

@@ -71,6 +71,7 @@ def _refusal(sim: SimFleet, urls: list[str], timeout_s: float, networks=None) ->
         sim.stop()
 
 
+@pytest.mark.slow  # each waits out its connect timeout
 @pytest.mark.parametrize("links", [3, LINKS_PER_MAVSDK + 1])
 def test_two_drones_with_one_id_on_a_network_are_refused_naming_both(links):
     """Within one MAVSDK instance (it takes them for one drone) and across two (each hears one)."""
@@ -84,6 +85,7 @@ def test_two_drones_with_one_id_on_a_network_are_refused_naming_both(links):
     )
 
 
+@pytest.mark.slow
 def test_a_silent_link_is_named():
     base = free_port_block(2)
     urls = listen_urls(base, 2)
