@@ -1,7 +1,7 @@
 """A fault campaign: drones fail mid-show and spares take over, flown in the simulator through MAVSDK.
 
     .venv/bin/python bench/faults.py [--json] [--show numbers] [--spares 2] [--seeds 3] [--share 0.05]
-        [--workers K]
+        [--workers K] [--aloft]
 
 Each seed flies the show with spares standing beside the grid; at random moments in the
 formations a share of the drones (at least one) fail: a motor (the drone falls), the battery
@@ -66,7 +66,7 @@ FAULTS = {
 TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
 
 
-def campaign(show, spares: int, seed: int, share: float, workers: int | None = None) -> dict:
+def campaign(show, spares: int, seed: int, share: float, workers: int | None = None, aloft: bool = False) -> dict:
     rng = random.Random(seed)
     count = max(1, round(share * show.drones))
     victims = rng.sample(range(show.drones), count)
@@ -78,6 +78,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
 
     async def main():
         fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
+        fleet.spares_aloft = aloft
         await fleet.connect()
         try:
             await fleet.preflight()
@@ -158,19 +159,27 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--share", type=float, default=0.05, help="share of the show's drones that fail (at least one)")
     ap.add_argument("--workers", type=int, help="GCS worker processes (default: the fleet in this process)")
+    ap.add_argument("--aloft", action="store_true", help="spares wait aloft at the staging layer (--spares-aloft)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     show = plan_show(load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml"))
     runs = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         started = time.perf_counter()
-        runs.append(campaign(show, args.spares, seed, args.share, args.workers))
-        print(f"seed {seed}: flown in {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+        runs.append(campaign(show, args.spares, seed, args.share, args.workers, args.aloft))
+        r = runs[-1]
+        print(
+            f"seed {seed}: flown in {time.perf_counter() - started:.0f} s: {r['holes']} holes, {r['refilled']} refilled, "
+            f"join {r['join_s']}, min {r['min_airborne_m']} m, lost {r['drones_lost']}, hung {r['hung']}",
+            file=sys.stderr,
+            flush=True,
+        )
     if args.json:
         print(json.dumps(runs, indent=2))
         return
     where = f", {args.workers} GCS workers" if args.workers else ""
-    print(f"{show.name}: {show.drones} drones + {args.spares} spares, {args.seeds} seeds{where}")
+    aloft = " waiting aloft" if args.aloft else " on the ground"
+    print(f"{show.name}: {show.drones} drones + {args.spares} spares{aloft}, {args.seeds} seeds{where}")
     print(
         "seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort"
         "  PX4 fence  take-outs by layer"

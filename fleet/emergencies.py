@@ -79,7 +79,8 @@ class Emergencies:
         hovering = self.hovering_held()
         falling = [self.held[k] for k in self.held if k not in hovering]
         lost_m = np.vstack([self._last_seen_m(sorted(lost)), *falling]).reshape(-1, 3)
-        held_m = np.array([self.held[k] for k in hovering]).reshape(-1, 3)
+        aloft = [w.positions(t, [0])[0] for w in self.aloft.values()]  # spares aloft hover too, and land after
+        held_m = np.array([*(self.held[k] for k in hovering), *aloft]).reshape(-1, 3)
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
@@ -117,10 +118,10 @@ class Emergencies:
         stop_tau = self.leg.state(stop_t)[0]
         called_off = []
         for k in [k for k, way in self.ways.items() if way.tau_offset_s > stop_tau]:
-            if self.ways.pop(k).kind == "join":  # a spare not yet off the ground stays there
-                self.slot.pop(k)
-                self._spawn(self.sessions[k].action.land())
+            if self.ways[k].kind == "join":  # a spare not yet set off stays where it waits
+                self.stand_down(k)
             else:
+                self.ways.pop(k)
                 called_off.append(k)
         exiting = {self.slot[k]: leg for k, leg in self.ways.items() if leg.tau_offset_s > 0}
         on_clock = {self.slot[k] for k, leg in self.ways.items() if leg.tau_offset_s == 0}
@@ -148,6 +149,7 @@ class Emergencies:
             return True
         if self.t0 is None or leg.kind != "show" or k not in self.slot:
             self.slot.pop(k, None)
+            self.aloft.pop(k, None)
             await s.action.land()
             return True
         slot = self.slot[k]
@@ -186,7 +188,8 @@ class Emergencies:
         done = [k for k, leg in self.ways.items() if leg.kind != "join" and leg.ended(t, hold_s=0.5)]
         for k in done:
             del self.ways[k]
-            self.slot.pop(k, None)
+            if k in self.slot:
+                self._left[k] = self.slot.pop(k)
             await self.sessions[k].action.land()
         if done:
             self._spawn(self.refill())

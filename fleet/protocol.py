@@ -47,6 +47,7 @@ COMMANDS: dict[str, dict[str, type]] = {
     "hold": {},
     "land": {"sysid": int},
     "swap": {"sysid": int},
+    "keep": {"sysid": int},
     "kill": {"sysid": int, "confirm": bool},
     "light_test": {"sysids": list},
 }

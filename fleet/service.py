@@ -291,6 +291,8 @@ class FleetService:
             return {"done": (await fleet.land_one(args["sysid"])) is not False}
         if cmd == "swap":
             return {"done": await fleet.swap(args["sysid"])}
+        if cmd == "keep":
+            return {"done": await fleet.keep_hole(args["sysid"])}
         if cmd == "light_test":
             if self.phase not in ("ready",):
                 raise ProtocolError(f"light_test: after preflight, before the start (the flight is {self.phase})")

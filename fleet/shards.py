@@ -184,6 +184,7 @@ class ShardedFleet(FleetCommands):
         self._ended = asyncio.Event()
         self.auto_swap = True  # a hole in any worker's slots gets a spare from any worker
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
+        self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
         self._swapping = asyncio.Lock()
         self._pending: dict[int, int] = {}  # slot -> the spare sent to it, until a snapshot shows it there
         self._told: set[int] = set()  # holes the operator has been told stay empty
@@ -386,10 +387,29 @@ class ShardedFleet(FleetCommands):
         state = next((s for s in self.snapshot() if s.sysid == sysid), None)
         if state is not None and state.slot is not None:
             self._wanted.add(state.slot)
+            self._vetoed.discard(state.slot)
         if state is not None and state.role == "lost":
             await self.refill()
             return True
         return await self._worker_of(sysid).request("land_one", sysid) is not False
+
+    async def keep_hole(self, sysid: int) -> bool:
+        """As ``Fleet.keep_hole``: no spare from any worker for this drone's slot; one sent but
+        not yet set off is called off by its worker."""
+        state = next((s for s in self.snapshot() if s.sysid == sysid), None)
+        slot = None if state is None else state.slot if state.slot is not None else state.left_slot
+        if slot is None:
+            return False
+        self._vetoed.add(slot)
+        self._wanted.discard(slot)
+        t = self.clock.elapsed() if self.t0 is not None else 0.0
+        self.record.events.append(f"t={t:.1f} s keep slot {slot + 1} empty: no spare goes")
+        spare = self._pending.get(slot) or next(
+            (s.sysid for s in self.snapshot() if s.slot == slot and s.role == "joining"), None
+        )
+        if spare is not None:
+            await self._worker_of(spare).request("call_off", slot)
+        return True
 
     def _holes(self) -> list[int]:
         """Show slots nobody flies in good standing (as ``Fleet._holes``, from the merged
@@ -401,7 +421,8 @@ class ShardedFleet(FleetCommands):
             if any(s.sysid == sysid and (s.slot == j or s.role == "out") for s in states):
                 del self._pending[j]
         flown = {s.slot for s in states if s.slot is not None and s.role != "lost"} | set(self._pending)
-        return [j for j in range(self.show.drones) if j not in flown and (self.auto_swap or j in self._wanted)]
+        wanted = self._wanted | (set(range(self.show.drones)) - self._vetoed if self.auto_swap else set())
+        return [j for j in range(self.show.drones) if j not in flown and j in wanted]
 
     def _idle(self) -> list[DroneState]:
         """Spares ready to go (``spare_ready``) that none has been sent yet."""
@@ -542,6 +563,9 @@ class _Serve:
 
     async def do_send_spare(self, sysid: int, slot: int, t: float, elsewhere) -> bool:
         return await self.fleet.send_spare(self.fleet._index(sysid), slot, t, elsewhere)
+
+    async def do_call_off(self, slot: int) -> None:
+        self.fleet.call_off_spare(slot)
 
     async def do_give_up_slot(self, slot: int) -> None:
         self.fleet.give_up_slot(slot)

@@ -115,11 +115,12 @@ def refusal(problems: list[str]) -> PreflightError:
 
 
 def spare_ready(state: DroneState) -> bool:
-    """A spare standing by (not spent or out), heard from, on the ground, with a battery for a show."""
+    """A spare standing by (not spent or out), heard from, on the ground or waiting aloft (in
+    OFFBOARD, on its own way), with a battery for a show."""
     return (
         state.role == "spare"
         and state.link_age_s <= LINK_ALERT_S
-        and state.pos_show_m[2] < AIRBORNE_M
+        and (state.pos_show_m[2] < AIRBORNE_M or (state.armed and state.mode == "OFFBOARD"))
         and state.battery_pct >= MIN_BATTERY_PCT
     )
 
@@ -180,6 +181,8 @@ class DroneState:
     #: Its GPS's fix ("RTK fixed", "3D fix", ...) and how far its true position may be from its own.
     gps_fix: str = ""
     position_uncertainty_m: float = math.nan
+    #: The slot a drone taken out of the show flew (its hole, kept empty on the operator's veto).
+    left_slot: int | None = None
 
 
 @dataclass
@@ -288,12 +291,18 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.ways: dict[int, Leg] = {}
         self.row: dict[int, int] = {}  # session index -> its row in the flight record
         self._column: dict[int, int] = {}  # session index -> its column in the record's arrays
-        self.spares: list[int] = []  # session indices of spares standing by on the ground
+        self.spares: list[int] = []  # session indices of spares standing by (on the ground, or aloft)
+        #: Spares wait aloft, dark at the staging layer above their spots, if their way there is
+        #: certified (``planner.insertion.plan_aloft``); session index -> that way, on show time.
+        self.spares_aloft = False
+        self.aloft: dict[int, Leg] = {}
         self.auto_swap = True  # a drone taken out mid-show is replaced by a spare, if one can be
         self._swapping = asyncio.Lock()
         self._spent: set[int] = set()  # spares that failed to take off
         self._told: set[int] = set()  # holes the operator has been told stay empty
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
+        self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
+        self._left: dict[int, int] = {}  # session index -> the slot it flew before it was taken out
         self._refused = False  # the last way down asked for was refused
         self._landing: set[int] = set()  # held drones told to come straight down (or falling)
         self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
@@ -485,12 +494,14 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         """What these drones (session indices) fly at clock time ``t``, in the show frame: the
         leg, or each one's own way out."""
         pos, vel, acc = (np.empty((len(drones), 3)) for _ in range(3))
-        staying = [n for n, k in enumerate(drones) if k not in self.ways]
+        staying = [n for n, k in enumerate(drones) if k not in self.ways and k not in self.aloft]
         if staying:
             pos[staying], vel[staying], acc[staying] = self.leg.kinematics(t, [self.slot[drones[n]] for n in staying])
-        for n, k in enumerate(drones):  # the few leaving the show fly their own way out
-            if k in self.ways:
-                p, v, a = self.ways[k].kinematics(t, [self.slot[k]])
+        for n, k in enumerate(drones):  # the few leaving the show fly their own way out, spares aloft theirs
+            if k in self.ways or k in self.aloft:
+                p, v, a = (
+                    self.ways[k].kinematics(t, [self.slot[k]]) if k in self.ways else self.aloft[k].kinematics(t, [0])
+                )
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
         return pos, vel, acc
 
@@ -527,13 +538,15 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
 
     def start_lead_s(self) -> float:
         """From arming to T: at least every drone's spool-up and half a second."""
-        spoolup = max((self.sessions[k].spoolup_s for k in self.slot), default=0.0)
+        spoolup = max((self.sessions[k].spoolup_s for k in [*self.slot, *self.aloft]), default=0.0)
         return max(START_LEAD_S, spoolup + 0.5)
 
     async def arm(self) -> None:
         """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
         follow at once (PX4 leaves offboard after COM_OF_LOSS_T without setpoints)."""
-        flying = list(self.slot)
+        if self.spares_aloft:
+            await self._send_spares_aloft()
+        flying = [*self.slot, *self.aloft]
         self._keep_first(flying)
         await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))
         await asyncio.gather(*(self.sessions[k].start_offboard() for k in flying))
@@ -602,8 +615,9 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             self._end_clear_of_the_out(t)
             # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
-            pos, vel, acc = self._local_setpoints(flying, t)
-            for n, k in enumerate(flying):
+            aloft = [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (dark)
+            pos, vel, acc = self._local_setpoints(flying + aloft, t)
+            for n, k in enumerate(flying + aloft):
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])
                 self.record.send_times.setdefault(s.sysid, []).append(now)
@@ -623,9 +637,9 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             if tick % status_every == 0:  # keeps the snapshot's status fresh, and checks it in the show
                 self.refresh_status()
                 if now >= self.t0:
-                    self._check_status(flying, t)
+                    self._check_status(flying + aloft, t)
             if now >= self.t0:
-                await self._observe(list(self.slot), t)
+                await self._observe([*self.slot, *self.aloft], t)
                 if self.ways:
                     await self._land_the_left(t)
             tick += 1
@@ -808,8 +822,10 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         it is heard), and a spare is sent for its slot. With ``hold`` PX4's own Hold stops it;
         without, what flies it now (PX4's failsafe, a pilot) goes on."""
         self.held[k] = self._last_seen_m([k])[0]
-        self.slot.pop(k, None)
+        if k in self.slot:
+            self._left[k] = self.slot.pop(k)
         self.ways.pop(k, None)
+        self.aloft.pop(k, None)
         if hold:
             self._spawn(self.sessions[k].action.hold())
         self._spawn(self.refill())
@@ -832,7 +848,8 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         others = np.array(sorted(self.slot.values()), dtype=np.intp)
         radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
         apart = held_clearance_m(radius, self.position_uncertainty_m(s))
-        args = (self.leg.trajectory, where, tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps, apart)
+        until = tau if rate == 0.0 else self.air_end_tau_s  # paused, the others stand where they stopped
+        args = (self.leg.trajectory, where, tau, until, others, self.show.limits.top_speed_mps, apart)
         try:
             descent = await asyncio.get_running_loop().run_in_executor(
                 None, plan_held_descent, *args, LAND_SPEED_MPS, HOLD_STOP_S + LAND_LAG_S
@@ -1034,6 +1051,7 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
                     tuple(vel[k]),
                     t.gps_fix,
                     self.position_uncertainty_m(s),
+                    self._left.get(k),
                 )
             )
         return out
@@ -1085,6 +1103,8 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             on_leg = set(leg.slot_rows.tolist())
             for k in [k for k, j in self.slot.items() if k not in self.ways and j not in on_leg]:
                 self._take_out(k, hold=True)
+        if leg.kind == "show":  # spares aloft are on show time too: a pause stops them with everyone
+            self.aloft = {k: replace(w, start_s=leg.start_s, warp=leg.warp) for k, w in self.aloft.items()}
         for k, leaving in list(self.ways.items()):
             if leaving.tau_offset_s > 0 and leg.kind == "show":
                 previous = leg if leaving.kind == "leave" else leaving.previous

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -18,11 +19,14 @@ import numpy as np
 from fleet.alerts import Alert
 from fleet.clock import Leg
 from planner.errors import SeparationError
-from planner.insertion import Way, plan_insertion
+from planner.insertion import Way, plan_aloft, plan_insertion
+from planner.show import TAKEOFF_SPEED_MPS
 from planner.trajectory import HoldStage, Trajectory
 
 #: A spare sets off this long (at least) after it is chosen: planning, arming, PX4's spool-up.
 SPARE_LEAD_S = 4.0
+#: One waiting aloft is armed and in OFFBOARD already: planning, and the setpoints' way there.
+ALOFT_LEAD_S = 1.0
 
 
 class SpareSwaps:
@@ -38,6 +42,7 @@ class SpareSwaps:
         k = self._index(sysid)
         if k in self.slot:
             self._wanted.add(self.slot[k])
+            self._vetoed.discard(self.slot[k])
         if sysid in self.lost:
             self._spawn(self.refill())
             return True
@@ -54,7 +59,7 @@ class SpareSwaps:
                 return 0
             t = self.clock.elapsed()
             tau, rate, _ = self.leg.state(t)
-            holes = [j for j in self._holes() if self.auto_swap or j in self._wanted]
+            holes = [j for j in self._holes() if (self.auto_swap and j not in self._vetoed) or j in self._wanted]
             if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
                 return 0
             idle = self._idle_spares()
@@ -65,27 +70,93 @@ class SpareSwaps:
                 sent += await self.send_spare(idle[r], j, t)
             return sent
 
+    async def keep_hole(self, sysid: int) -> bool:
+        """The operator's veto: no spare for the slot this drone flies or flew (until a ``swap``
+        asks for one). A spare already sent there that has not set off is called off and lands
+        where it stands (a spare again); one on its way in joins. False if the drone never flew
+        a slot."""
+        k = self._index(sysid)
+        slot = self.slot.get(k, self._left.get(k))
+        if slot is None:
+            return False
+        self._vetoed.add(slot)
+        self._wanted.discard(slot)
+        self._event(self.clock.elapsed() if self.t0 is not None else 0.0, f"keep slot {slot + 1} empty: no spare goes")
+        self.call_off_spare(slot)
+        return True
+
+    def call_off_spare(self, slot: int) -> None:
+        """A spare sent to ``slot`` that has not yet set off stays where it waits (``stand_down``)."""
+        t = self.clock.elapsed() if self.t0 is not None else 0.0
+        for q, way in list(self.ways.items()):
+            if way.kind != "join" or self.slot.get(q) != slot:
+                continue
+            if self.leg.state(t)[0] < way.tau_offset_s:
+                self.stand_down(q)
+                self._event(
+                    t, f"keep slot {slot + 1} empty: spare {self.sessions[q].sysid} called off before it set off"
+                )
+            else:
+                self._event(t, f"keep slot {slot + 1} empty: spare {self.sessions[q].sysid} is on its way in; it joins")
+
+    async def _send_spares_aloft(self) -> None:
+        """Before the start: each spare standing by whose way aloft is certified (against every
+        slot's plan and the spares already aloft) flies it with the show; one whose way is not
+        stays on the ground, a spare still."""
+        limits = self.show.limits
+        climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))  # as the show takes off
+        landing = float(self.show.trajectory.starts_s[-2])  # the show's own landing, its last stage
+        ready = set(self._idle_spares())
+        ways: list[Way] = []
+        for k in [k for k in self.spares if k in ready]:
+            args = (self.show.trajectory, self._last_seen_m([k])[0], self.show.staging_lift_m, landing, limits, climb)
+            try:
+                aloft = await asyncio.get_running_loop().run_in_executor(
+                    None, partial(plan_aloft, *args, limits.top_speed_mps, tuple(ways))
+                )
+            except SeparationError as exc:
+                self._event(0.0, f"spare {self.sessions[k].sysid} stays on the ground: {exc}")
+                continue
+            ways.append(aloft.way)
+            self.aloft[k] = Leg(aloft.way.trajectory, kind="aloft")
+        if self.aloft:
+            sysids = ", ".join(str(self.sessions[k].sysid) for k in self.aloft)
+            self._event(0.0, f"spares {sysids} wait aloft, dark at the staging layer above their spots")
+
+    def stand_down(self, k: int) -> None:
+        """A spare sent that has not set off is a spare again: back to waiting aloft if it was,
+        else it lands where it stands."""
+        way = self.ways.pop(k)
+        self.slot.pop(k, None)
+        if way.previous is not None and way.previous.kind == "aloft":
+            self.aloft[k] = replace(way.previous, slot_rows=None)
+        else:
+            self._spawn(self.sessions[k].action.land())
+
     def keepouts(self) -> tuple[tuple[Way, ...], np.ndarray]:
         """What a spare's way in must keep clear of besides the show's plan: the ways out and in
         on show time, and the columns of drones out of control (held off their plan, or lost)."""
         lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
         columns = np.array([*self.held.values(), *self._last_seen_m(lost)]).reshape(-1, 3)
-        return tuple(Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0), columns
+        ways = [Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0]
+        return (*ways, *(Way(0.0, w.trajectory) for w in self.aloft.values())), columns
 
     def give_up_slot(self, slot: int) -> None:
         """A spare takes ``slot`` over: its lost drone is out of the show, its column kept clear."""
         for q in [q for q, j in self.slot.items() if j == slot and self.sessions[q].sysid in self.lost]:
             self.held[q] = self._last_seen_m([q])[0]
-            self.slot.pop(q)
+            self._left[q] = self.slot.pop(q)
 
     async def send_spare(self, k: int, slot: int, t: float, elsewhere: tuple | None = None) -> bool:
         """Plan spare ``k``'s way in to ``slot`` from where it stands and fly it; ``elsewhere``:
         the keepouts of other GCS workers' drones (``keepouts``). False if it is not sent (the
         hole's alert says why)."""
-        s, limits, spot_m = self.sessions[k], self.show.limits, self._last_seen_m([k])[0]
+        s, limits, aloft = self.sessions[k], self.show.limits, self.aloft.get(k)
+        spot_m = self._last_seen_m([k])[0] if aloft is None else aloft.positions(t, [0])[0]
         tau = self.leg.state(t)[0]
-        lead = max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
+        lead = ALOFT_LEAD_S if aloft is not None else max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
         ways, columns = self.keepouts()
+        ways = tuple(w for w in ways if aloft is None or w.trajectory is not aloft.trajectory)  # (not itself)
         if elsewhere is not None:
             ways, columns = ways + tuple(elsewhere[0]), np.vstack([columns, elsewhere[1]])
         others = np.array([j for j in range(self.show.drones) if j != slot])
@@ -100,11 +171,14 @@ class SpareSwaps:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
             return False
         now_tau, rate, _ = self.leg.state(self.clock.elapsed())
-        if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - s.spoolup_s - 0.5:
+        ready_s = 0.1 if aloft is not None else s.spoolup_s + 0.5
+        if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - ready_s:
             self._tell_hole(t, slot, f"spare {s.sysid}: the show moved on while its way in was planned")
             return False
         self.give_up_slot(slot)
         waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
+        if aloft is not None:  # it flies its way aloft (hovering there) until it sets off
+            waiting = replace(self.aloft.pop(k), slot_rows=np.array([slot]))
         leg = self.leg
         self.ways[k] = Leg(
             ins.trajectory, leg.start_s, leg.warp, slot_rows=np.array([slot]), kind="join",
@@ -117,6 +191,8 @@ class SpareSwaps:
             f"(planned in {time.perf_counter() - started:.2f} s), joins at show time {ins.join_tau_s:.1f} s"
         )
         self.record.alerts.append(Alert("spare_sent", detail, t, s.sysid))
+        if aloft is not None:
+            return True  # armed and in OFFBOARD already
         try:
             pos, vel, acc = self._local_setpoints([k], self.clock.elapsed())
             s.setpoint_now(pos[0], vel[0], acc[0])

@@ -525,6 +525,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
+    if args.spares_aloft and args.workers:
+        raise InputError("--spares-aloft: not yet with --workers; give one or the other")
     if args.wait and (args.recover or events):
         raise InputError("--wait lets a client start the show: give it without --recover and --event")
     from fleet.vehicle_params import load_envelope
@@ -562,6 +564,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         bubble_m=args.bubble,
         spares=args.spares,
         auto_swap=not args.no_auto_swap,
+        spares_aloft=args.spares_aloft,
         sim_argv=placing_argv(args),
         lights=lights,
         light_test=args.light_test,
@@ -765,6 +768,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="a drone taken out mid-show leaves a hole; spares join only on the operator's swap",
     )
     fl.add_argument(
+        "--spares-aloft",
+        action="store_true",
+        help="spares take off with the show and wait dark at the staging layer above their spots (where "
+        "that is certified), joining a hole in seconds; not yet with --workers",
+    )
+    fl.add_argument(
         "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"
     )
     fl.add_argument(
@@ -790,7 +799,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KIND@T",
         help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
-        "down, as Ctrl-C), land:SYSID@T, swap:SYSID@T (it leaves, a spare takes its slot); repeat for more",
+        "down, as Ctrl-C), land:SYSID@T, swap:SYSID@T (it leaves, a spare takes its slot), keep:SYSID@T (no spare for its slot); repeat for more",
     )
     fl.add_argument(
         "--bubble",

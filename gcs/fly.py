@@ -130,12 +130,12 @@ class SimProcess:
 class ScriptedEvent:
     """``--event KIND[:SYSID]@T``: a command at clock time T (seconds after the show's start)."""
 
-    kind: str  # pause | resume | abort | land | swap
+    kind: str  # pause | resume | abort | land | swap | keep
     t_s: float
     sysid: int | None = None
 
-    KINDS = ("pause", "resume", "abort", "land", "swap")
-    ONE_DRONE = ("land", "swap")
+    KINDS = ("pause", "resume", "abort", "land", "swap", "keep")
+    ONE_DRONE = ("land", "swap", "keep")
 
     @classmethod
     def parse(cls, text: str) -> ScriptedEvent:
@@ -143,8 +143,8 @@ class ScriptedEvent:
         kind, sysid, when = (m.group(1), m.group(2), m.group(3)) if m else (None, None, None)
         if kind not in cls.KINDS or (kind in cls.ONE_DRONE) != (sysid is not None):
             raise InputError(
-                f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or land:SYSID@SECONDS "
-                "or swap:SYSID@SECONDS (e.g. --event pause@20 --event land:5@12)"
+                f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or land:SYSID@SECONDS, "
+                "swap:SYSID@SECONDS or keep:SYSID@SECONDS (e.g. --event pause@20 --event land:5@12)"
             )
         try:
             t = float(when)
@@ -176,6 +176,8 @@ class ScriptedEvent:
             await fleet.land_one(self.sysid)
         elif self.kind == "swap":
             await fleet.swap(self.sysid)
+        elif self.kind == "keep":
+            await fleet.keep_hole(self.sysid)
         elif self.kind == "abort":
             await fleet.abort_to_ground()
         else:
@@ -198,6 +200,7 @@ def fly_show(
     bubble_m: float | None = None,
     spares: int = 0,
     auto_swap: bool = True,
+    spares_aloft: bool = False,
     sim_argv: list[str] = (),
     lights: Lights | None = None,
     light_test: bool = False,
@@ -227,6 +230,7 @@ def fly_show(
                 light_test,
                 networks,
                 time_scale,
+                spares_aloft,
             )
             asyncio.run(plan.run(control or Path(out_dir) / CONTROL_SOCKET, wait, flown))
     finally:
@@ -315,6 +319,7 @@ class Flight:
     light_test: bool = False
     networks: list[int] | None = None
     time_scale: float = 1.0
+    spares_aloft: bool = False
 
     async def run(self, control: Path | None, wait: bool = False, flown: dict | None = None):
         """Connect, preflight, start, stream; Ctrl-C once aborts to the ground on the certified way
@@ -339,6 +344,7 @@ class Flight:
             )
         if not self.auto_swap:
             fleet.auto_swap = False
+        fleet.spares_aloft = self.spares_aloft
         if flown is not None:
             flown["fleet"] = fleet
         service = FleetService(fleet, show, control, wait=wait and not self.recover)

@@ -140,6 +140,50 @@ def plan_insertion(
     )
 
 
+@dataclass(frozen=True)
+class Aloft:
+    """A spare's own way beside the show, flown on show time from 0: up to the staging layer
+    above its spot as the show takes off, hovering there dark, down again as the show lands."""
+
+    way: Way
+    min_distance_m: float  # certified lower bound against every slot's plan and the ways given
+
+    @property
+    def hover_m(self) -> np.ndarray:
+        return self.way.trajectory.stages[0].end_m[0]
+
+
+def plan_aloft(
+    show: Trajectory,
+    spot_m: np.ndarray,
+    lift_m: float,
+    landing_tau_s: float,
+    limits: Limits,
+    climb_limits: Limits,
+    speed_bound_mps: float,
+    ways: tuple[Way, ...] = (),
+) -> Aloft:
+    """The way of a spare standing at ``spot_m`` that waits aloft: it climbs (``climb_limits``,
+    the show's takeoff) to ``lift_m`` from show time 0, hovers, and from ``landing_tau_s`` comes
+    straight down. Certified like a way in against every slot of ``show`` and ``ways`` (other
+    spares aloft); raises SeparationError where it comes within the separation. A spare aloft
+    joins a hole in the time its way in takes, without PX4's spool-up or the climb."""
+    sep = limits.min_separation_m
+    spot = np.asarray(spot_m, float)
+    lifted = spot + [0.0, 0.0, lift_m]
+    up = line("spare climbs to wait aloft", spot[None], lifted[None], climb_limits)
+    down = line("spare lands with the show", lifted[None], spot[None], limits)
+    hover = HoldStage("spare waits aloft", lifted[None], max(landing_tau_s - up.duration_s, 0.0))
+    trajectory = Trajectory((up, hover, down))
+    grid = np.arange(0.0, min(trajectory.duration_s, show.duration_s) + CHECK_DT_S, CHECK_DT_S)
+    clear_of = _Obstacles(show, 0, np.arange(show.drones), grid, None, ways, None)
+    margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
+    bound = clear_of.distance(_sample(trajectory, grid)) - margin
+    if bound < sep:
+        raise SeparationError(f"waiting aloft it would pass {bound:.2f} m from a drone's plan (separation {sep:g} m)")
+    return Aloft(Way(0.0, trajectory), bound)
+
+
 class _Obstacles:
     """Positions of everything a spare must keep clear of, on a grid of show times."""
 

@@ -711,6 +711,74 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
     assert not sim.dyn.armed.any()
 
 
+@pytest.mark.slow
+def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits):
+    """With spares aloft, both spares take off with the show and wait dark at the staging layer
+    above their spots; a motor fails in the first hold (drone 5, in the '1'), and the nearer
+    spare, armed and in OFFBOARD already, is on the hole's path within 20 s of the take-out and
+    takes its lights. Nobody else comes within 1.5 m; every drone ends on the ground."""
+
+    async def body(fleet, sim):
+        fleet.spares_aloft = True
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 14.0)
+        waiting = -sim.dyn.pos[16:18, 2].copy()  # NED down: the spares' heights
+        sim.dyn.motor_ok[4, 0] = False
+        await task
+        await fleet.finish()
+        return fleet.record, waiting
+
+    (record, waiting), sim = run(digits, body, spares=2)
+    assert np.allclose(waiting, digits.staging_lift_m, atol=0.3), waiting
+    assert any("spares 17, 18 wait aloft" in e for e in record.events), record.events
+    out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 5))
+    joined = [a for a in record.alerts if a.kind == "spare_joined"]
+    assert len(joined) == 1 and joined[0].t_s - out.t_s < 20.0, record.alerts
+    spare = joined[0].sysid
+    lit = [(r.t_s, r.led_rgb) for r in sim.vehicles[spare - 1].log if r.led_rgb != (0, 0, 0)]
+    assert lit, "the spare took the hole's lights"
+    flown = np.stack(record.flown_m)
+    air = np.delete(flown, record.rows.index(record.slot_of_drone[5]), axis=1)
+    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
+    assert min(sep) >= 1.5
+    assert not sim.dyn.armed.any()
+
+
+@pytest.mark.slow
+def test_the_operators_veto_keeps_a_hole_empty_and_calls_off_a_spare_still_on_the_ground(digits):
+    """A motor fails in the first hold and a spare is sent; the operator vetoes the swap before the
+    spare sets off (``keep``): it is called off and lands where it stands, the hole stays empty,
+    and a second failure is not refilled for that slot either."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 13.0)
+        sim.dyn.motor_ok[0, 0] = False
+        cut = time.monotonic()
+        while not any(a.kind == "spare_sent" for a in fleet.record.alerts) and time.monotonic() - cut < 10:
+            await asyncio.sleep(0.05)
+        assert await fleet.keep_hole(1)
+        roles = {s.sysid: s.role for s in fleet.snapshot()}
+        await asyncio.sleep(6.0)
+        spare = next(a.sysid for a in fleet.record.alerts if a.kind == "spare_sent")
+        grounded = sim.dyn.pos[spare - 1, 2] > -0.3
+        fleet.abort()
+        await task
+        await fleet.land_all()
+        await fleet._wait_disarmed()
+        return fleet.record, roles, spare, grounded
+
+    (record, roles, spare, grounded), sim = run(digits, body, spares=2)
+    assert roles[1] == "held" and roles[spare] == "spare", roles
+    assert any(e.endswith(f"keep slot 1 empty: spare {spare} called off before it set off") for e in record.events)
+    assert not any(a.kind == "spare_joined" for a in record.alerts) and grounded
+    assert sum(a.kind == "spare_sent" for a in record.alerts) == 1  # not sent again for the vetoed slot
+
+
 def test_a_battery_that_will_not_last_the_show_is_seen_from_its_own_use(digits):
     """90 % at the start, 70 % ten seconds in: 2 %/s is too much for the 42 s left with PX4's
     15 % reserve kept; a drone using a twentieth of that is fine."""

@@ -48,6 +48,7 @@ class ConsoleApp(App):
         Binding("a", "abort", "abort"),
         Binding("l", "land", "land"),
         Binding("w", "swap", "swap"),
+        Binding("v", "keep", "keep slot empty", show=False),
         Binding("h", "hold", "hold"),
         Binding("t", "light_test", "lights"),
         Binding("k", "kill", "kill"),
@@ -68,6 +69,7 @@ class ConsoleApp(App):
         ("Hold all", "every drone hovers where it is in PX4 Hold (asks first)", "hold"),
         ("Land the selected drone", "it leaves on a certified way out (asks first)", "land"),
         ("Swap the selected drone for a spare", "it leaves, a spare takes its slot (asks first)", "swap"),
+        ("Keep the selected drone's slot empty", "no spare takes it; one not yet off the ground stays", "keep"),
         ("Kill the selected drone", "its motors stop: it falls (asks first)", "kill"),
         ("Light test", "cycle the selected drones' lights before the start", "light_test"),
         ("Select drones by id", "e.g. 5, 7-9, 100-200", "filter"),
@@ -218,6 +220,10 @@ class ConsoleApp(App):
     def action_swap(self) -> None:
         if (sysid := self._selected("swap")) is not None:
             self._confirmed(self.model.question("swap", sysid), f"swap {sysid}", ("swap", {"sysid": sysid}))
+
+    def action_keep(self) -> None:
+        if (sysid := self._selected("keep")) is not None:
+            self.run_worker(self._send(f"keep {sysid}", ("keep", {"sysid": sysid})), group="command")
 
     def action_kill(self) -> None:
         if (sysid := self._selected("kill")) is not None:
