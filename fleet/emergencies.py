@@ -84,7 +84,17 @@ class Emergencies:
         started = time.perf_counter()
         try:
             change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, descending, t + 0.1, lost_m, exiting_m, held_m, why
+                None,
+                ways_out.way_down,
+                self.leg,
+                self.show,
+                descending,
+                t + 0.1,
+                lost_m,
+                exiting_m,
+                held_m,
+                why,
+                self.held_apart_m([*hovering, *self.aloft]),
             )
         except SeparationError as exc:
             if not self._refused:  # said once; tried again as the drones in the way move

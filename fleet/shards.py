@@ -41,6 +41,7 @@ from fleet.show_runner import (
 )
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
+from planner.descent import column_clearance
 from planner.errors import InputError, SeparationError
 from planner.show import Show
 
@@ -191,6 +192,7 @@ class ShardedFleet(FleetCommands):
         self._refilling: asyncio.Task | None = None
         self._dead: set[int] = set()  # workers whose process ended
         self._ending = False  # the show's end is flown clear of drones taken out
+        self._end_task: asyncio.Task | None = None  # (kept so that it is not collected)
 
     @property
     def t0(self) -> float | None:
@@ -224,7 +226,7 @@ class ShardedFleet(FleetCommands):
             out = any(s.role in ("held", "lost") for w in self._states.values() for s in w)
             if end is not None and out and self.leg.state(self.clock.elapsed())[0] >= end - END_LEAD_S:
                 self._ending = True
-                asyncio.get_running_loop().create_task(self.abort_to_ground("end"))
+                self._end_task = asyncio.get_running_loop().create_task(self._fly_the_end(end - END_LEAD_S))
         holes = self._holes() if streaming else []
         if holes and (set(holes) - self._told or self._idle()) and (self._refilling is None or self._refilling.done()):
             self._refilling = asyncio.get_running_loop().create_task(self.refill())
@@ -306,7 +308,7 @@ class ShardedFleet(FleetCommands):
         return [s for k in sorted(self._states) for s in self._states[k]]
 
     def abort(self) -> None:
-        for w in self.workers:
+        for w in self._live():
             w.conn.send(("abort", ()))
 
     async def _fly_leg(self, change: tuple[Leg, str] | None, t: float) -> bool:
@@ -324,6 +326,23 @@ class ShardedFleet(FleetCommands):
     async def resume(self) -> bool:
         t = self.clock.elapsed()
         return self.t0 is not None and await self._fly_leg(ways_out.resumed(self.leg, self.show, t), t)
+
+    async def _fly_the_end(self, from_tau_s: float) -> None:
+        """As ``Fleet._fly_the_end``, for every worker's drones: the show's return as planned if
+        it passes the columns of every drone taken out by the separation, else a way down."""
+        t, states = self.clock.elapsed(), self.snapshot()
+        out = np.array([s.pos_show_m for s in states if s.role in ("held", "lost")]).reshape(-1, 3)
+        rows = np.array(sorted(s.slot for s in states if s.slot is not None and s.role != "lost"), dtype=np.intp)
+        args = (self.leg.trajectory, out, self.show.limits, True, from_tau_s, rows)
+        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
+        if clear >= self.show.limits.min_separation_m:
+            self.record.events.append(
+                f"t={t:.1f} s end: the show's return passes {clear:.2f} m from the {len(out)} drones taken out; "
+                "flown as planned"
+            )
+            return
+        self.record.events.append(f"t={t:.1f} s end: the show's return passes {clear:.2f} m from a drone taken out")
+        await self.abort_to_ground("end")
 
     async def abort_to_ground(self, why: str = "abort") -> bool:
         """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once."""
@@ -349,6 +368,8 @@ class ShardedFleet(FleetCommands):
             )
         except SeparationError as exc:
             self.record.events.append(f"t={t:.1f} s {why}: no certified way down ({exc}); holding on the plan")
+            detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
+            self._own_alerts.append(Alert("abort_blocked", detail, t))
             return False
         return await self._fly_leg(change, t)
 

@@ -35,7 +35,7 @@ from fleet.lights import NOT_FLYING, OFF_PROGRAM, ColourLog, ColourTrace, Lights
 from fleet.networks import number_ranges, why_missing
 from fleet.position_source import position_problem
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
-from fleet.session import Session
+from fleet.session import SHOW_PARAMS_FLOAT, Session
 from fleet.spare_swaps import SpareSwaps
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, TickRate, check_rate
 from fleet.vehicle_params import Envelope, requirements
@@ -306,6 +306,7 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._refused = False  # the last way down asked for was refused
         self._landing: set[int] = set()  # held drones told to come straight down (or falling)
         self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
+        self._hovering: set[int] = set()  # held drones told to hover until the show's end
         self._ending = False  # the show's end is flown clear of drones taken out
         self.ends_clear = True  # that is this fleet's to plan (not a GCS worker's: its coordinator's)
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
@@ -753,6 +754,7 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
                         Alert("link_lost", f"link lost ({age:.1f} s without telemetry)", t, s.sysid)
                     )
                     self._spawn(self.refill())
+                    self._spawn(self._keep_clear_of_lost(k, t, age))
                 continue
             if s.sysid in self.lost:
                 self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))
@@ -846,8 +848,7 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             self._event(t, f"drone {sysid}: falling ({s.telemetry.vel_ned_mps[2]:.1f} m/s); its column is kept clear")
             return True
         others = np.array(sorted(self.slot.values()), dtype=np.intp)
-        radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
-        apart = held_clearance_m(radius, self.position_uncertainty_m(s))
+        apart = self.held_apart_m([k])
         until = tau if rate == 0.0 else self.air_end_tau_s  # paused, the others stand where they stopped
         args = (self.leg.trajectory, where, tau, until, others, self.show.limits.top_speed_mps, apart)
         try:
@@ -864,11 +865,13 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
                 await self.abort_to_ground()
             return False
         if descent.wait_s is None:
-            self._event(
-                t,
-                f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
-                "until the show's end, and lands after the others",
-            )
+            if k not in self._hovering:  # (said once: a blocked way down asks again every second)
+                self._hovering.add(k)
+                self._event(
+                    t,
+                    f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
+                    "until the show's end, and lands after the others",
+                )
             return True
         self._landing.add(k)
         if descent.wait_s > 0:
@@ -924,6 +927,39 @@ class Fleet(Emergencies, SpareSwaps, LightTest, FleetCommands):
             return
         self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
         await self.abort_to_ground("end")
+
+    async def _keep_clear_of_lost(self, k: int, t: float, age_s: float) -> None:
+        """A drone whose link is lost flies on to the last setpoint it heard and hovers near it
+        (PX4's offboard-loss failsafe after COM_OF_LOSS_T: Hold, the show's COM_OBL_RC_ACT): the
+        rest of the plan must keep clear of there by the held clearance, what it flies on in that
+        second and its braking, or the show aborts clear of its column."""
+        if self.leg.kind != "show" or k not in self.slot or self.t0 is None:
+            return
+        heard_s, slot = t - age_s, self.slot[k]
+        pos, vel, _ = self.leg.kinematics(heard_s, [slot])
+        speed = float(np.linalg.norm(vel[0]))
+        drift = speed * SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"] + speed**2 / (
+            2 * self.show.limits.a_mps2
+        )  # (set at preflight)
+        others = np.array(sorted(j for q, j in self.slot.items() if q != k), dtype=np.intp)
+        tau = self.leg.state(t)[0]
+        args = (self.leg.trajectory, pos[0], tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps)
+        try:
+            await asyncio.get_running_loop().run_in_executor(
+                None, plan_held_descent, *args, self.held_apart_m([k]) + drift, LAND_SPEED_MPS, HOLD_STOP_S
+            )
+        except SeparationError as exc:
+            self._event(
+                t, f"drone {self.sessions[k].sysid}: link lost, hovering near its last setpoint {exc}; the show aborts"
+            )
+            await self.abort_to_ground()
+
+    def held_apart_m(self, drones: list[int]) -> float:
+        """How far the plans of drones in their bubbles must keep from these held (hovering)
+        ones: ``fleet.bubbles.held_clearance_m`` for the least sure of where it is."""
+        radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
+        worst = max((self.position_uncertainty_m(self.sessions[k]) for k in drones), default=0.0)
+        return held_clearance_m(radius, worst)
 
     def hovering_held(self) -> list[int]:
         """Drones held off their plan that hover in PX4's Hold where they are: heard from, and

@@ -55,19 +55,21 @@ def way_down(
     exiting_m: dict[int, np.ndarray] | None = None,
     held_m: np.ndarray | None = None,
     why: str = "abort",
+    held_apart_m: float | None = None,
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
     clear of the columns below ``lost_m`` (where drones whose link is lost were last seen) and of
     ``held_m`` (drones hovering in PX4's Hold, heard from; they land once the others are down). Slots
     in ``exiting_m`` start where they stopped on their own way out instead. The lights keep the
-    colours they stopped with; ``why`` heads the sentence. Raises SeparationError when none is found."""
+    colours they stopped with; ``why`` heads the sentence; ``held_apart_m`` is kept from
+    the held ones (default the separation). Raises SeparationError when none is found."""
     stop_t = stop_time(paused_leg)
     start_m = paused_leg.positions(stop_t, slots)
     for row, slot in enumerate(slots):
         if exiting_m and slot in exiting_m:
             start_m[row] = exiting_m[slot]
-    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m, held_m)
+    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m, held_m, held_apart_m)
     begin = max(stop_t, t_s)
     colors = paused_leg.colors_at(stop_t, show.lights)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)

@@ -41,13 +41,14 @@ def plan_descent(
     limits: Limits,
     columns_m: np.ndarray | None = None,
     points_m: np.ndarray | None = None,
+    points_apart_m: float | None = None,
 ) -> Descent:
     """Bring drones at ``start_m`` (M, 3) down to M of the free ``slots_m`` (ground) by way of
     the staging layer ``lift_m`` above them. ``columns_m`` (K, 3) are where drones out of
     control were last seen (a lost link): the column from each down to the ground is kept clear
     by the separation. ``points_m`` are drones hovering where they are (PX4's Hold, heard from),
-    which come straight down once the others are down: the way keeps the separation from them,
-    not from their columns. Slots under either are not used. Raises SeparationError if no
+    which come straight down once the others are down: the way keeps ``points_apart_m`` (default
+    the separation) from them, not from their columns. Slots under either are not used. Raises SeparationError if no
     certified way is found (the caller then holds the drones where they are)."""
     sep = limits.min_separation_m
     columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
@@ -79,9 +80,9 @@ def plan_descent(
                 f"the way down passes {clearance:.2f} m from a lost drone's column (separation {sep:g} m)"
             )
     if len(points):
-        clearance = column_clearance(trajectory, points, limits, down=False)
-        if clearance < sep:
-            raise SeparationError(f"the way down passes {clearance:.2f} m from a held drone (separation {sep:g} m)")
+        clearance, apart = column_clearance(trajectory, points, limits, down=False), points_apart_m or sep
+        if clearance < apart:
+            raise SeparationError(f"the way down passes {clearance:.2f} m from a held drone (to keep {apart:.2f} m)")
     slot_of_row = np.flatnonzero(free)[chosen[move.assignment.goal_of_drone]]  # (beyond the slots: the ring)
     return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
 

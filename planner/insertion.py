@@ -134,9 +134,9 @@ def plan_insertion(
             best = max(best, bound)
     window = f"by show time {end_tau:.1f} s"
     raise SeparationError(
-        f"no certified way in for slot {slot} {window} (closest {best:.2f} m to another drone, separation {sep:g} m)"
+        f"no certified way in for slot {slot + 1} {window} (closest {best:.2f} m to another drone, separation {sep:g} m)"
         if np.isfinite(best)
-        else f"no way in for slot {slot} {window} that the limits allow"
+        else f"no way in for slot {slot + 1} {window} that the limits allow"
     )
 
 

@@ -823,8 +823,10 @@ def test_a_machine_too_slow_for_its_fleet_is_found_before_takeoff_and_nothing_fl
 @pytest.mark.slow
 def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_rest_fly_on(digits):
     """One of two GCS worker processes is killed 8 s into the show: the coordinator says which
-    drones it held (PX4's offboard-loss failsafe holds them), the other worker's drones fly their
-    show to the ground, and the flight ends instead of waiting for the dead worker forever."""
+    drones it held (PX4's offboard-loss failsafe holds them), the other worker's drones fly on; the
+    show's return would pass through the held ones and no certified way down clears them, so the
+    rest hold on the plan with a critical alert until the operator lands everyone where they are
+    (before, they flew the return through the held drones)."""
 
     async def body(fleet, sim):
         await fleet.preflight()
@@ -832,12 +834,18 @@ def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_res
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 8.0)
         fleet.workers[0].proc.kill()
-        await asyncio.wait_for(task, 120.0)
+        deadline = time.monotonic() + 60.0
+        while not any(a.kind == "abort_blocked" for a in fleet._own_alerts) and time.monotonic() < deadline:
+            await asyncio.sleep(0.2)
+        fleet.abort()  # the operator's second Ctrl-C: everyone lands where they are
+        await asyncio.wait_for(task, 60.0)
         return await fleet.finish()
 
     record, sim = run(digits, body, workers=2)
     lost = [a for a in record.alerts if a.kind == "worker_lost"]
     assert len(lost) == 1 and "drones 1 to 8" in lost[0].detail and lost[0].severity == "critical", record.alerts
+    assert any("end: the show's return passes" in e for e in record.events), record.events
+    assert any(a.kind == "abort_blocked" and a.severity == "critical" for a in record.alerts), record.alerts
     held = [v.mode_name for v in sim.vehicles[:8]]
     assert held == ["HOLD"] * 8, held  # PX4's offboard-loss failsafe
     assert not sim.dyn.armed[8:].any() and np.allclose(sim.dyn.pos[8:, 2], 0.0, atol=0.05)  # landed

@@ -96,7 +96,7 @@ def test_a_spare_whose_way_in_cannot_be_certified_is_not_sent(digits):
     """A column of a drone out of control standing right over the spare: no way up is clear."""
     show = digits
     spot = _spare_spot(show)
-    with pytest.raises(SeparationError, match="no certified way in for slot 3 by show time"):
+    with pytest.raises(SeparationError, match="no certified way in for slot 4 by show time"):
         plan_insertion(
             show.trajectory, 3, spot, 10.0, _others(show, 3), show.limits, _speed(show), show.staging_lift_m,
             columns_m=spot + [0.5, 0.0, 20.0],
