@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+LINK_ALERT_S = 1.5  # telemetry older than this raises a link-loss alert
+
 #: Each kind of alert and how bad it is: critical needs the operator now, warning soon.
 SEVERITY = {
     "link_lost": "critical",

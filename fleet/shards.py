@@ -24,11 +24,11 @@ from fleet.alerts import Alert
 from fleet.bubbles import bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
+from fleet.held_drones import END_LEAD_S
 from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
 from fleet.networks import number_ranges
 from fleet.show_runner import (
-    END_LEAD_S,
     GO_LEAD_S,
     DroneState,
     Fleet,

@@ -1,0 +1,178 @@
+"""Drones held off their plan (taken out by a geofence layer, or a pilot's switch) and drones
+whose link is lost: obstacles the rest of the show keeps clear of. A held drone comes straight
+down once its column is clear, hovering where it is until then; one falling is past stopping; a
+lost one hovers near its last setpoint. The show's return is flown clear of them all.
+``HeldDrones`` is part of ``Fleet`` (fleet/show_runner.py), on its sessions, legs and record.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from fleet.alerts import LINK_ALERT_S
+from fleet.bubbles import bubble_radius_m, held_clearance_m
+from fleet.session import SHOW_PARAMS_FLOAT
+from planner.descent import column_clearance
+from planner.errors import SeparationError
+from planner.leaving import plan_held_descent
+
+#: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
+#: that bounds how long its column must stay clear.
+HOLD_STOP_S = 1.5
+LAND_SPEED_MPS = 0.7
+#: From the landing command to PX4 descending (the command's round trip, the mode change), at most.
+LAND_LAG_S = 1.0
+#: A held drone going down faster than this (m/s) is falling, past stopping: PX4 descends at 1.5 at most.
+FALLING_MPS = 3.0
+#: The show's end flown clear of drones taken out stops this long (show time) before its return.
+END_LEAD_S = 1.0
+
+
+class HeldDrones:
+    def _take_out(self, k: int, hold: bool) -> None:
+        """No more setpoints to this drone; where it is stays an obstacle (``held``, followed while
+        it is heard), and a spare is sent for its slot. With ``hold`` PX4's own Hold stops it;
+        without, what flies it now (PX4's failsafe, a pilot) goes on."""
+        self.held[k] = self._last_seen_m([k])[0]
+        if k in self.slot:
+            self._left[k] = self.slot.pop(k)
+        self.ways.pop(k, None)
+        self.aloft.pop(k, None)
+        if hold:
+            self._spawn(self.sessions[k].action.hold())
+        self._spawn(self.refill())
+
+    async def _bring_down_held(self, k: int, t: float, abort: bool = True) -> bool:
+        """A drone held off its plan comes straight down once nobody's remaining plan comes near
+        the column below it while it does (``planner.leaving.plan_held_descent``, off the event
+        loop): at once, or after hovering where it is while that stays clear. One falling (a
+        motor gone) is past stopping: its column is kept clear of the ways down and in, and the
+        show flies on. Otherwise (with ``abort``) the show aborts clear of it. True if it comes
+        down."""
+        if k in self._landing:
+            return True
+        s = self.sessions[k]
+        sysid, where, (tau, rate, _) = s.sysid, self.held[k], self.leg.state(t)
+        if s.telemetry.vel_ned_mps[2] > FALLING_MPS:
+            self._landing.add(k)
+            self._event(t, f"drone {sysid}: falling ({s.telemetry.vel_ned_mps[2]:.1f} m/s); its column is kept clear")
+            return True
+        others = np.array(sorted(self.slot.values()), dtype=np.intp)
+        apart = self.held_apart_m([k])
+        until = tau if rate == 0.0 else self.air_end_tau_s  # paused, the others stand where they stopped
+        args = (self.leg.trajectory, where, tau, until, others, self.show.limits.top_speed_mps, apart)
+        try:
+            descent = await asyncio.get_running_loop().run_in_executor(
+                None, plan_held_descent, *args, LAND_SPEED_MPS, HOLD_STOP_S + LAND_LAG_S
+            )
+        except SeparationError as exc:
+            descent = None
+            why = str(exc)
+        if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
+            if abort:  # (paused: the show time waits too, so only a way down now would do)
+                why = why if descent is None else "paused, and its column is not clear now"
+                self._event(t, f"drone {sysid}: {why}; the show aborts")
+                await self.abort_to_ground()
+            return False
+        if descent.wait_s is None:
+            if k not in self._hovering:  # (said once: a blocked way down asks again every second)
+                self._hovering.add(k)
+                self._event(
+                    t,
+                    f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
+                    "until the show's end, and lands after the others",
+                )
+            return True
+        self._landing.add(k)
+        if descent.wait_s > 0:
+            self._event(
+                t,
+                f"drone {sysid}: held off its plan; hovers where it is until show time {tau + descent.wait_s:.1f} s, "
+                f"then straight down ({descent.clearance_m:.2f} m clear)",
+            )
+            # On show time: a pause holds it with everyone (the same plan, slowed); a way down
+            # planned meanwhile keeps its column clear.
+            while self.leg.kind == "show" and self.leg.state(self.clock.elapsed())[0] < tau + descent.wait_s:
+                await self.clock.sleep(0.1)
+            if self.leg.kind != "show":
+                return False
+        else:
+            self._event(
+                t, f"drone {sysid}: held off its plan; its column is clear ({descent.clearance_m:.2f} m): straight down"
+            )
+        await self.clock.sleep(HOLD_STOP_S)
+        await s.action.land()
+        return True
+
+    @property
+    def air_end_tau_s(self) -> float:
+        """Show time up to which drones taken out must be kept clear of the plan itself."""
+        return self.leg.trajectory.duration_s if self.return_tau_s is None else self.return_tau_s
+
+    def _end_clear_of_the_out(self, t: float) -> None:
+        """With drones taken out still in the air or landed where they were (held, or silent),
+        the show's return to the ground slots is flown as a certified way down clear of them
+        (their slots may be under them), from a stop just before it begins."""
+        if not self.ends_clear or self.return_tau_s is None or self._ending or self.leg.kind != "show":
+            return
+        if (self.held or self.lost) and self.leg.state(t)[0] >= self.return_tau_s - END_LEAD_S:
+            self._ending = True
+            self._spawn(self._fly_the_end(t))
+
+    async def _fly_the_end(self, t: float) -> None:
+        """The show's own return if it keeps the separation from the columns of every drone taken
+        out (hovering, landed or silent: each may come down where it is, or stands there), else
+        a certified way down clear of them."""
+        out = [*self.held, *(k for k in self.slot if self.sessions[k].sysid in self.lost)]
+        columns = np.array([self.held[k] if k in self.held else self._last_seen_m([k])[0] for k in out])
+        rows = np.array(
+            sorted(j for k, j in self.slot.items() if self.sessions[k].sysid not in self.lost), dtype=np.intp
+        )
+        args = (self.leg.trajectory, columns, self.show.limits, True, self.return_tau_s - END_LEAD_S, rows)
+        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
+        if clear >= self.show.limits.min_separation_m:
+            self._event(
+                t, f"end: the show's return passes {clear:.2f} m from the {len(out)} drones taken out; flown as planned"
+            )
+            return
+        self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
+        await self.abort_to_ground("end")
+
+    async def _keep_clear_of_lost(self, k: int, t: float, age_s: float) -> None:
+        """A drone whose link is lost flies on to the last setpoint it heard and hovers near it
+        (PX4's offboard-loss failsafe after COM_OF_LOSS_T: Hold, the show's COM_OBL_RC_ACT): the
+        rest of the plan must keep clear of there by the held clearance, what it flies on in that
+        second and its braking, or the show aborts clear of its column."""
+        if self.leg.kind != "show" or k not in self.slot or self.t0 is None:
+            return
+        heard_s, slot = t - age_s, self.slot[k]
+        pos, vel, _ = self.leg.kinematics(heard_s, [slot])
+        speed = float(np.linalg.norm(vel[0]))
+        loss_s = SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]  # (set at preflight)
+        drift = speed * loss_s + speed**2 / (2 * self.show.limits.a_mps2)
+        others = np.array(sorted(j for q, j in self.slot.items() if q != k), dtype=np.intp)
+        tau = self.leg.state(t)[0]
+        args = (self.leg.trajectory, pos[0], tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps)
+        try:
+            await asyncio.get_running_loop().run_in_executor(
+                None, plan_held_descent, *args, self.held_apart_m([k]) + drift, LAND_SPEED_MPS, HOLD_STOP_S
+            )
+        except SeparationError as exc:
+            self._event(
+                t, f"drone {self.sessions[k].sysid}: link lost, hovering near its last setpoint {exc}; the show aborts"
+            )
+            await self.abort_to_ground()
+
+    def held_apart_m(self, drones: list[int]) -> float:
+        """How far the plans of drones in their bubbles must keep from these held (hovering)
+        ones: ``fleet.bubbles.held_clearance_m`` for the least sure of where it is."""
+        radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
+        worst = max((self.position_uncertainty_m(self.sessions[k]) for k in drones), default=0.0)
+        return held_clearance_m(radius, worst)
+
+    def hovering_held(self) -> list[int]:
+        """Drones held off their plan that hover in PX4's Hold where they are: heard from, and
+        not told to come down."""
+        return [k for k in self.held if k not in self._landing and self.sessions[k].link_age_s() <= LINK_ALERT_S]
