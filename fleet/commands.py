@@ -15,6 +15,15 @@ from fleet.alerts import Alert
 from planner.errors import InputError
 from planner.insertion import choose_spares
 
+#: Faults a test injects through PX4's own failure injection (MAV_CMD_INJECT_FAILURE, allowed by
+#: SYS_FAILURE_EN): MAVSDK's failure unit, type and instance (motor 1 of the quad; PX4 SITL takes these).
+FAULTS = {
+    "motor": ("SYSTEM_MOTOR", "OFF", 1),
+    "battery": ("SYSTEM_BATTERY", "OFF", 0),
+    "link": ("SYSTEM_MAVLINK_SIGNAL", "OFF", 0),
+    "gps": ("SENSOR_GPS", "WRONG", 0),  # a wrong position: our simulator's RTK lost, wandering
+}
+
 
 class FleetCommands(ABC):
     """The commands of a fleet (the control protocol's, ``fleet.protocol.COMMANDS``). Times are
@@ -35,6 +44,13 @@ class FleetCommands(ABC):
         if not confirm:
             raise InputError(f"kill drone {sysid} needs confirmation: it falls out of the sky")
         await self._kill(sysid)
+
+    async def inject_failure(self, sysid: int, fault: str) -> None:
+        """A test's fault on one drone (``FAULTS``), through PX4's failure injection: what the
+        geofence layers and the spares are tested against, on the simulator or PX4 SITL."""
+        if fault not in FAULTS:
+            raise InputError(f"no fault {fault!r}: give one of {', '.join(FAULTS)}")
+        await self._inject(sysid, fault)
 
     def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, int]:
         """Which spare (a row of ``spots_m``) takes which hole: the optimal choice on time to get

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.failure import FailureAsync, FailureType, FailureUnit
 from mavsdk.asyncio.plugins.geofence import FenceType, GeofenceAsync, GeofenceData, GeofenceError, Point, Polygon
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync, MavlinkMessage
 from mavsdk.asyncio.plugins.offboard import AccelerationNed, OffboardAsync, PositionNedYaw, VelocityNedYaw
@@ -415,6 +416,12 @@ class Session:
             )
         else:
             self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
+
+    async def inject_failure(self, unit: str, kind: str, instance: int) -> None:
+        """A fault through PX4's own failure injection (MAV_CMD_INJECT_FAILURE; MAVSDK's failure
+        unit and type by name), allowed first: PX4 refuses it without SYS_FAILURE_EN."""
+        await Patient(self.param, ParamError).set_param_int("SYS_FAILURE_EN", 1)
+        await FailureAsync(self.system).inject(FailureUnit[unit], FailureType[kind], instance)
 
     async def start_offboard(self) -> None:
         """OFFBOARD, on setpoints already sent (PX4 refuses it without recent ones). With direct

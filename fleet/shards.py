@@ -484,6 +484,9 @@ class ShardedFleet(FleetCommands):
     def _raise(self, alert: Alert) -> None:
         self._own_alerts.append(alert)  # beside the workers' own, which they push
 
+    async def _inject(self, sysid: int, fault: str) -> None:
+        await self._worker_of(sysid).request("inject", sysid, fault)
+
     async def _kill(self, sysid: int) -> None:
         await self._worker_of(sysid).request("kill_one", sysid)
 
@@ -622,6 +625,9 @@ class _Serve:
 
     async def do_land_one(self, sysid: int) -> None:
         await self.fleet.land_one(sysid)
+
+    async def do_inject(self, sysid: int, fault: str) -> None:
+        await self.fleet.inject_failure(sysid, fault)
 
     async def do_kill_one(self, sysid: int) -> None:
         await self.fleet.kill_one(sysid, confirm=True)

@@ -27,7 +27,7 @@ from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from fleet.alerts import LINK_ALERT_S, Alert
 from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
-from fleet.commands import FleetCommands
+from fleet.commands import FAULTS, FleetCommands
 from fleet.emergencies import Emergencies
 from fleet.frames import ned_to_show, show_to_ned
 from fleet.held_drones import HeldDrones
@@ -1040,6 +1040,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
 
     def _raise(self, alert: Alert) -> None:
         self.record.alerts.append(alert)
+
+    async def _inject(self, sysid: int, fault: str) -> None:
+        await self._session(sysid).inject_failure(*FAULTS[fault])
 
     async def _kill(self, sysid: int) -> None:
         s = self._session(sysid)

@@ -799,7 +799,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KIND@T",
         help="a scripted command at T seconds after the start: pause@T, resume@T, abort@T (the certified way "
-        "down, as Ctrl-C), land:SYSID@T, swap:SYSID@T (it leaves, a spare takes its slot), keep:SYSID@T (no spare for its slot); repeat for more",
+        "down, as Ctrl-C), land:SYSID@T, swap:SYSID@T (it leaves, a spare takes its slot), keep:SYSID@T (no spare for its slot), "
+        "motor|battery|link|gps:SYSID@T (a fault through PX4's failure injection); repeat for more",
     )
     fl.add_argument(
         "--bubble",

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fleet.alerts import Alert
+from fleet.commands import FAULTS
 from fleet.lights import Lights
 from fleet.networks import MAX_IDS_PER_NETWORK, DroneId, number_ranges, sim_ids
 from fleet.ports import free_port_block, listen_urls
@@ -130,12 +131,12 @@ class SimProcess:
 class ScriptedEvent:
     """``--event KIND[:SYSID]@T``: a command at clock time T (seconds after the show's start)."""
 
-    kind: str  # pause | resume | abort | land | swap | keep
+    kind: str  # pause | resume | abort | land | swap | keep, or a fault (fleet.commands.FAULTS)
     t_s: float
     sysid: int | None = None
 
-    KINDS = ("pause", "resume", "abort", "land", "swap", "keep")
-    ONE_DRONE = ("land", "swap", "keep")
+    ONE_DRONE = ("land", "swap", "keep", *FAULTS)
+    KINDS = ("pause", "resume", "abort", *ONE_DRONE)
 
     @classmethod
     def parse(cls, text: str) -> ScriptedEvent:
@@ -143,8 +144,9 @@ class ScriptedEvent:
         kind, sysid, when = (m.group(1), m.group(2), m.group(3)) if m else (None, None, None)
         if kind not in cls.KINDS or (kind in cls.ONE_DRONE) != (sysid is not None):
             raise InputError(
-                f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or land:SYSID@SECONDS, "
-                "swap:SYSID@SECONDS or keep:SYSID@SECONDS (e.g. --event pause@20 --event land:5@12)"
+                f"--event {text}: give KIND@SECONDS with KIND one of pause, resume, abort, or KIND:SYSID@SECONDS "
+                f"with KIND one of land, swap, keep or a fault to inject ({', '.join(FAULTS)}; e.g. --event "
+                "pause@20 --event land:5@12 --event motor:7@20)"
             )
         try:
             t = float(when)
@@ -178,6 +180,8 @@ class ScriptedEvent:
             await fleet.swap(self.sysid)
         elif self.kind == "keep":
             await fleet.keep_hole(self.sysid)
+        elif self.kind in FAULTS:
+            await fleet.inject_failure(self.sysid, self.kind)
         elif self.kind == "abort":
             await fleet.abort_to_ground()
         else:

@@ -748,7 +748,8 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits):
 
 @pytest.mark.slow
 def test_the_operators_veto_keeps_a_hole_empty_and_calls_off_a_spare_still_on_the_ground(digits):
-    """A motor fails in the first hold and a spare is sent; the operator vetoes the swap before the
+    """A motor fails in the first hold (injected as a test does on PX4 SITL: MAV_CMD_INJECT_FAILURE)
+    and a spare is sent; the operator vetoes the swap before the
     spare sets off (``keep``): it is called off and lands where it stands, the hole stays empty,
     and a second failure is not refilled for that slot either."""
 
@@ -757,7 +758,7 @@ def test_the_operators_veto_keeps_a_hole_empty_and_calls_off_a_spare_still_on_th
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 13.0)
-        sim.dyn.motor_ok[0, 0] = False
+        await fleet.inject_failure(1, "motor")  # through PX4's failure injection, as --event motor:1@13
         cut = time.monotonic()
         while not any(a.kind == "spare_sent" for a in fleet.record.alerts) and time.monotonic() - cut < 10:
             await asyncio.sleep(0.05)
