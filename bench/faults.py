@@ -126,6 +126,14 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     for a in sent:
         joining |= (t >= a.t_s) & (t <= joined.get(a.sysid, a.t_s))
     gaps = [np.diff(v) for v in record.send_times.values() if len(v) > 2]
+    stalls = sorted(
+        (
+            (float(np.diff(v).max()), float(v[int(np.diff(v).argmax())]))
+            for v in record.send_times.values()
+            if len(v) > 2
+        ),
+        reverse=True,
+    )
     lost = [
         s.sysid
         for s in sim.vehicles
@@ -142,6 +150,9 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "drones_lost": lost,
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),
+        # The longest wait between two setpoints to one drone, and when it began (clock, monotonic s).
+        "setpoint_max_ms": round(stalls[0][0] * 1000, 1) if stalls else None,
+        "setpoint_max_at_s": round(stalls[0][1], 2) if stalls else None,
         "aborted": any("abort: way down" in e for e in record.events),
         "layers": dict(Counter(a.kind for a in record.alerts if a.kind in TAKE_OUTS)),
         "fence_breaches": sum(v.fence_breached for v in sim.vehicles),
