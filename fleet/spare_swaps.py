@@ -72,9 +72,9 @@ class SpareSwaps:
 
     async def keep_hole(self, sysid: int) -> bool:
         """The operator's veto: no spare for the slot this drone flies or flew (until a ``swap``
-        asks for one). A spare already sent there that has not set off is called off and lands
-        where it stands (a spare again); one on its way in joins. False if the drone never flew
-        a slot."""
+        asks for one). A spare already sent there that has not set off is called off, a spare
+        again where it waits (``stand_down``); one on its way in joins. False if the drone never
+        flew a slot."""
         k = self._index(sysid)
         slot = self.slot.get(k, self._left.get(k))
         if slot is None:
@@ -129,7 +129,10 @@ class SpareSwaps:
         way = self.ways.pop(k)
         self.slot.pop(k, None)
         if way.previous is not None and way.previous.kind == "aloft":
-            self.aloft[k] = replace(way.previous, slot_rows=None)
+            aloft = replace(way.previous, slot_rows=None)
+            if self.leg.kind == "show":  # on the show's time as it is now (paused, say)
+                aloft = replace(aloft, start_s=self.leg.start_s, warp=self.leg.warp)
+            self.aloft[k] = aloft
         else:
             self._spawn(self.sessions[k].action.land())
 

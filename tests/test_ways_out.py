@@ -282,3 +282,50 @@ def test_a_held_drone_waits_for_the_drone_below_it_to_move_away(digits):
     assert held.wait_s is not None and 2.0 < held.wait_s < 12.0
     assert _held_brute_force(digits.trajectory, top, tau, 34.5, others, 0.0, land, lag, dt=0.01) < apart
     assert _held_brute_force(digits.trajectory, top, tau, 34.5, others, held.wait_s, land, lag) >= apart
+
+
+def test_a_spare_aloft_called_off_hovers_where_it_waits_clear_of_a_way_down(digits):
+    """A spare waiting aloft is sent to a hole and called off before it sets off (the operator's
+    veto): it is a spare aloft again, on the show's time. An abort then stops the show: the spare
+    hovers where it waited (it does not come down at the plan's landing time while the others fly
+    their way down), and the way down keeps clear of it."""
+    import asyncio
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from fleet.clock import Leg
+    from planner.ground import spare_spots
+    from planner.insertion import plan_aloft
+    from planner.show import TAKEOFF_SPEED_MPS
+
+    fleet, now = _fleet_on_a_driven_clock(digits)
+    limits = digits.limits
+    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
+    landing = float(digits.trajectory.starts_s[-2])
+    spot = spare_spots(digits.slots_m, 1)[0]
+    aloft = plan_aloft(digits.trajectory, spot, digits.staging_lift_m, landing, limits, climb, limits.top_speed_mps)
+    spare = digits.drones
+    rtk = SimpleNamespace(position_uncertainty_m=0.02)
+    fleet.sessions.append(SimpleNamespace(sysid=spare + 1, spoolup_s=1.0, telemetry=rtk))
+    fleet.spares, fleet.aloft = [spare], {spare: Leg(aloft.way.trajectory, kind="aloft")}
+    fleet.slot.pop(4)  # slot 5's drone is gone (out of the show): a hole
+
+    async def scenario():
+        now["t"] = 20.0
+        assert await fleet.send_spare(spare, 4, 20.0)
+        assert fleet.slot[spare] == 4 and spare not in fleet.aloft
+        now["t"] = 20.3  # before it sets off (1 s after it was chosen)
+        fleet.call_off_spare(4)
+        assert spare in fleet.aloft and spare not in fleet.slot
+        now["t"] = 20.5
+        assert await fleet.abort_to_ground()
+
+    asyncio.run(scenario())
+    assert any(e.endswith(f"spare {spare + 1} called off before it set off") for e in fleet.record.events)
+    assert "abort: way down for 15 drones" in fleet.record.events[-1] and "1 held ones" in fleet.record.events[-1]
+    end = fleet.leg.start_s + fleet.leg.trajectory.duration_s
+    times = np.arange(20.5, max(end, landing) + 5.0, 0.5)
+    where = np.stack([fleet.planned_kinematics([spare], t)[0][0] for t in times])
+    assert np.allclose(where, aloft.hover_m, atol=1e-9)  # hovering where it waited, past the plan's landing
+    down = fleet.leg.trajectory.sample(np.arange(0.0, fleet.leg.trajectory.duration_s, 0.05))
+    assert np.linalg.norm(down - aloft.hover_m, axis=2).min() >= limits.min_separation_m - 0.05
