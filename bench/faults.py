@@ -125,15 +125,9 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     joining = np.zeros(len(t), dtype=bool)
     for a in sent:
         joining |= (t >= a.t_s) & (t <= joined.get(a.sysid, a.t_s))
-    gaps = [np.diff(v) for v in record.send_times.values() if len(v) > 2]
-    stalls = sorted(
-        (
-            (float(np.diff(v).max()), float(v[int(np.diff(v).argmax())]))
-            for v in record.send_times.values()
-            if len(v) > 2
-        ),
-        reverse=True,
-    )
+    sends = [v for v in record.send_times.values() if len(v) > 2]
+    gaps = [np.diff(v) for v in sends]
+    stalls = sorted(((float(g.max()), float(v[int(g.argmax())])) for v, g in zip(sends, gaps)), reverse=True)
     lost = [
         s.sysid
         for s in sim.vehicles

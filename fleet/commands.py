@@ -7,11 +7,13 @@ the steps.
 
 from __future__ import annotations
 
+import asyncio
 from abc import ABC, abstractmethod
 
 import numpy as np
 
 from fleet.alerts import Alert
+from planner.descent import column_clearance
 from planner.errors import InputError
 from planner.insertion import choose_spares
 
@@ -51,6 +53,29 @@ class FleetCommands(ABC):
         if fault not in FAULTS:
             raise InputError(f"no fault {fault!r}: give one of {', '.join(FAULTS)}")
         await self._inject(sysid, fault)
+
+    def _event(self, t: float, text: str) -> None:
+        self.record.events.append(f"t={t:.1f} s {text}")
+
+    def _wants_spare(self, slot: int) -> bool:
+        """A hole a spare should take: asked for by the operator (swap), or any not vetoed
+        (keep) while the fleet swaps on its own."""
+        return slot in self._wanted or (self.auto_swap and slot not in self._vetoed)
+
+    async def _end_clear_of(self, t: float, from_tau_s: float, columns_m: np.ndarray, rows: np.ndarray) -> None:
+        """The show's own return from ``from_tau_s`` if the slots ``rows`` keep the separation
+        from the columns of every drone taken out (hovering, landed or silent: each may come down
+        where it is, or stands there), else a certified way down clear of them."""
+        args = (self.leg.trajectory, columns_m, self.show.limits, True, from_tau_s, rows)
+        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
+        if clear >= self.show.limits.min_separation_m:
+            self._event(
+                t,
+                f"end: the show's return passes {clear:.2f} m from the {len(columns_m)} drones taken out; flown as planned",
+            )
+            return
+        self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
+        await self.abort_to_ground("end")
 
     def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, int]:
         """Which spare (a row of ``spots_m``) takes which hole: the optimal choice on time to get

@@ -14,7 +14,6 @@ import numpy as np
 from fleet.alerts import LINK_ALERT_S
 from fleet.bubbles import bubble_radius_m, held_clearance_m
 from fleet.session import SHOW_PARAMS_FLOAT
-from planner.descent import column_clearance
 from planner.errors import SeparationError
 from planner.leaving import plan_held_descent
 
@@ -109,36 +108,28 @@ class HeldDrones:
     @property
     def air_end_tau_s(self) -> float:
         """Show time up to which drones taken out must be kept clear of the plan itself."""
-        return self.leg.trajectory.duration_s if self.return_tau_s is None else self.return_tau_s
+        end = self.show.return_tau_s
+        return self.leg.trajectory.duration_s if end is None else end
 
     def _end_clear_of_the_out(self, t: float) -> None:
         """With drones taken out still in the air or landed where they were (held, or silent),
         the show's return to the ground slots is flown as a certified way down clear of them
         (their slots may be under them), from a stop just before it begins."""
-        if not self.ends_clear or self.return_tau_s is None or self._ending or self.leg.kind != "show":
+        end = self.show.return_tau_s
+        if not self.ends_clear or end is None or self._ending or self.leg.kind != "show":
             return
-        if (self.held or self.lost) and self.leg.state(t)[0] >= self.return_tau_s - END_LEAD_S:
+        if (self.held or self.lost) and self.leg.state(t)[0] >= end - END_LEAD_S:
             self._ending = True
             self._spawn(self._fly_the_end(t))
 
     async def _fly_the_end(self, t: float) -> None:
-        """The show's own return if it keeps the separation from the columns of every drone taken
-        out (hovering, landed or silent: each may come down where it is, or stands there), else
-        a certified way down clear of them."""
+        """The show's return clear of every drone taken out here (``_end_clear_of``)."""
         out = [*self.held, *(k for k in self.slot if self.sessions[k].sysid in self.lost)]
         columns = np.array([self.held[k] if k in self.held else self._last_seen_m([k])[0] for k in out])
         rows = np.array(
             sorted(j for k, j in self.slot.items() if self.sessions[k].sysid not in self.lost), dtype=np.intp
         )
-        args = (self.leg.trajectory, columns, self.show.limits, True, self.return_tau_s - END_LEAD_S, rows)
-        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
-        if clear >= self.show.limits.min_separation_m:
-            self._event(
-                t, f"end: the show's return passes {clear:.2f} m from the {len(out)} drones taken out; flown as planned"
-            )
-            return
-        self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
-        await self.abort_to_ground("end")
+        await self._end_clear_of(t, self.show.return_tau_s - END_LEAD_S, columns, rows)
 
     async def _keep_clear_of_lost(self, k: int, t: float, age_s: float) -> None:
         """A drone whose link is lost flies on to the last setpoint it heard and hovers near it

@@ -41,7 +41,6 @@ from fleet.show_runner import (
 )
 from fleet.stream_rate import RATE_WINDOW_S, StreamTooSlow, check_rate
 from fleet.vehicle_params import Envelope
-from planner.descent import column_clearance
 from planner.errors import InputError, SeparationError
 from planner.show import Show
 
@@ -222,7 +221,7 @@ class ShardedFleet(FleetCommands):
         # every push for a hole no spare can fill).
         if streaming and not self._ending and self.t0 is not None and self.leg.kind == "show":
             # As Fleet's: the show's return flown clear of drones taken out, planned here for all.
-            end = next((p.start_s for p in reversed(self.show.phases) if p.kind == "return"), None)
+            end = self.show.return_tau_s
             out = any(s.role in ("held", "lost") for w in self._states.values() for s in w)
             if end is not None and out and self.leg.state(self.clock.elapsed())[0] >= end - END_LEAD_S:
                 self._ending = True
@@ -328,21 +327,11 @@ class ShardedFleet(FleetCommands):
         return self.t0 is not None and await self._fly_leg(ways_out.resumed(self.leg, self.show, t), t)
 
     async def _fly_the_end(self, from_tau_s: float) -> None:
-        """As ``Fleet._fly_the_end``, for every worker's drones: the show's return as planned if
-        it passes the columns of every drone taken out by the separation, else a way down."""
-        t, states = self.clock.elapsed(), self.snapshot()
+        """As ``Fleet._fly_the_end``, for every worker's drones (``_end_clear_of``)."""
+        states = self.snapshot()
         out = np.array([s.pos_show_m for s in states if s.role in ("held", "lost")]).reshape(-1, 3)
         rows = np.array(sorted(s.slot for s in states if s.slot is not None and s.role != "lost"), dtype=np.intp)
-        args = (self.leg.trajectory, out, self.show.limits, True, from_tau_s, rows)
-        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
-        if clear >= self.show.limits.min_separation_m:
-            self.record.events.append(
-                f"t={t:.1f} s end: the show's return passes {clear:.2f} m from the {len(out)} drones taken out; "
-                "flown as planned"
-            )
-            return
-        self.record.events.append(f"t={t:.1f} s end: the show's return passes {clear:.2f} m from a drone taken out")
-        await self.abort_to_ground("end")
+        await self._end_clear_of(self.clock.elapsed(), from_tau_s, out, rows)
 
     async def abort_to_ground(self, why: str = "abort") -> bool:
         """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once."""
@@ -442,8 +431,7 @@ class ShardedFleet(FleetCommands):
             if any(s.sysid == sysid and (s.slot == j or s.role == "out") for s in states):
                 del self._pending[j]
         flown = {s.slot for s in states if s.slot is not None and s.role != "lost"} | set(self._pending)
-        wanted = self._wanted | (set(range(self.show.drones)) - self._vetoed if self.auto_swap else set())
-        return [j for j in range(self.show.drones) if j not in flown and j in wanted]
+        return [j for j in range(self.show.drones) if j not in flown and self._wants_spare(j)]
 
     def _idle(self) -> list[DroneState]:
         """Spares ready to go (``spare_ready``) that none has been sent yet."""

@@ -311,9 +311,6 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         # Each drone's bubble (fleet/bubbles.py): by default what the certificate allows, 0 for none.
         self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m) if bubble_m is None else bubble_m)
         self.held: dict[int, np.ndarray] = {}  # session index -> where it was held off its plan (show frame)
-        #: Show time the show's own way down (its return) begins: flown as a certified way down
-        #: clear of drones taken out, if any are (None: the plan has no return phase).
-        self.return_tau_s = next((p.start_s for p in reversed(show.phases) if p.kind == "return"), None)
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
@@ -605,9 +602,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             self._end_clear_of_the_out(t)
             # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
-            aloft = [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (dark)
-            pos, vel, acc = self._local_setpoints(flying + aloft, t)
-            for n, k in enumerate(flying + aloft):
+            streamed = flying + [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (aloft: dark)
+            pos, vel, acc = self._local_setpoints(streamed, t)
+            for n, k in enumerate(streamed):
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])
                 self.record.send_times.setdefault(s.sysid, []).append(now)
@@ -627,7 +624,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             if tick % status_every == 0:  # keeps the snapshot's status fresh, and checks it in the show
                 self.refresh_status()
                 if now >= self.t0:
-                    self._check_status(flying + aloft, t)
+                    self._check_status(streamed, t)
             if now >= self.t0:
                 await self._observe([*self.slot, *self.aloft], t)
                 if self.ways:
@@ -967,9 +964,6 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._abort.set()
 
     # --- ways out on the plan: pause, resume, abort to the ground -------------------------------
-
-    def _event(self, t: float, text: str) -> None:
-        self.record.events.append(f"t={t:.1f} s {text}")
 
     def fly_leg(self, leg: Leg) -> None:
         """Fly ``leg`` from now on: ways out on show time take its warp (a pause or resume), and

@@ -59,7 +59,7 @@ class SpareSwaps:
                 return 0
             t = self.clock.elapsed()
             tau, rate, _ = self.leg.state(t)
-            holes = [j for j in self._holes() if (self.auto_swap and j not in self._vetoed) or j in self._wanted]
+            holes = [j for j in self._holes() if self._wants_spare(j)]
             if not holes or rate != 1.0:  # paused or slowing: spares go when the show runs again
                 return 0
             idle = self._idle_spares()

@@ -119,9 +119,14 @@ def column_clearance(
     worst = np.inf
     for t in np.arange(from_s, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
         p = trajectory.evaluate(min(t, trajectory.duration_s))
-        p = p if rows is None else p[rows]
-        horizontal = np.linalg.norm(p[:, None, :2] - columns_m[None, :, :2], axis=2)
-        above = p[:, None, 2] - columns_m[None, :, 2]
-        above = np.maximum(above, 0.0) if down else np.abs(above)  # a column: beyond its top, not its side
-        worst = min(worst, float(np.hypot(horizontal, above).min(initial=np.inf)))
+        worst = min(worst, column_distance(p if rows is None else p[rows], columns_m, down))
     return worst - speed * COLUMN_DT_S / 2
+
+
+def column_distance(points_m: np.ndarray, columns_m: np.ndarray, down: bool = True) -> float:
+    """Least distance from ``points_m`` (P, 3) to the vertical segments from ``columns_m`` down to
+    the ground (without ``down``: to the points ``columns_m`` themselves)."""
+    horizontal = np.linalg.norm(points_m[:, None, :2] - columns_m[None, :, :2], axis=2)
+    above = points_m[:, None, 2] - columns_m[None, :, 2]
+    above = np.maximum(above, 0.0) if down else np.abs(above)  # a column: beyond its top, not its side
+    return float(np.hypot(horizontal, above).min(initial=np.inf))

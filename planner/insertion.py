@@ -23,6 +23,7 @@ from ruckig import InputParameter, Result, Ruckig, RuckigError
 from ruckig import Trajectory as RuckigTrajectory
 
 from planner.assignment import assign
+from planner.descent import column_distance
 from planner.errors import SeparationError
 from planner.limits import Limits
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
@@ -205,7 +206,7 @@ class _Obstacles:
         if taken.any():
             worst = min(worst, float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()))
         if len(self.columns):
-            worst = min(worst, _column_distance(me, self.columns))
+            worst = min(worst, column_distance(me, self.columns))
         return worst
 
     def hole_after(self, first: int) -> float:
@@ -215,15 +216,8 @@ class _Obstacles:
         if self.ways.shape[1]:
             worst = float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
         if len(self.columns):
-            worst = min(worst, _column_distance(self.hole[first:], self.columns))
+            worst = min(worst, column_distance(self.hole[first:], self.columns))
         return worst
-
-
-def _column_distance(path_m: np.ndarray, columns_m: np.ndarray) -> float:
-    """Least distance from positions ``path_m`` (T, 3) to the columns from ``columns_m`` down."""
-    horizontal = np.linalg.norm(path_m[:, None, :2] - columns_m[None, :, :2], axis=2)
-    above = np.maximum(path_m[:, None, 2] - columns_m[None, :, 2], 0.0)
-    return float(np.hypot(horizontal, above).min(initial=np.inf))
 
 
 def _per_axis(limits: Limits) -> tuple[list[float], list[float], list[float]]:

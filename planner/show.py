@@ -71,6 +71,12 @@ class Show:
         return self.trajectory.stages[-1].end_m
 
     @property
+    def return_tau_s(self) -> float | None:
+        """Show time the show's own way down (its return to the staging layer) begins; None for
+        a plan without one (an imported show)."""
+        return next((p.start_s for p in reversed(self.phases) if p.kind == "return"), None)
+
+    @property
     def staging_lift_m(self) -> float:
         """Height of the staging layer above the ground slots: where the takeoff ends, where
         spares wait and where a way down (planner.descent) gathers the drones."""
