@@ -15,7 +15,7 @@ from fleet.alerts import LINK_ALERT_S
 from fleet.bubbles import bubble_radius_m, held_clearance_m
 from fleet.session import SHOW_PARAMS_FLOAT
 from planner.errors import SeparationError
-from planner.leaving import plan_held_descent
+from planner.leaving import hover_clearance_m, plan_held_descent
 
 #: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
 #: that bounds how long its column must stay clear.
@@ -134,8 +134,9 @@ class HeldDrones:
     async def _keep_clear_of_lost(self, k: int, t: float, age_s: float) -> None:
         """A drone whose link is lost flies on to the last setpoint it heard and hovers near it
         (PX4's offboard-loss failsafe after COM_OF_LOSS_T: Hold, the show's COM_OBL_RC_ACT): the
-        rest of the plan must keep clear of there by the held clearance, what it flies on in that
-        second and its braking, or the show aborts clear of its column."""
+        rest of the plan, to the show's return, must keep clear of there by the held clearance,
+        what it flies on in that second and its braking (it is never told to come down), or the
+        show aborts clear of its column."""
         if self.leg.kind != "show" or k not in self.slot or self.t0 is None:
             return
         heard_s, slot = t - age_s, self.slot[k]
@@ -144,15 +145,16 @@ class HeldDrones:
         loss_s = SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]  # (set at preflight)
         drift = speed * loss_s + speed**2 / (2 * self.show.limits.a_mps2)
         others = np.array(sorted(j for q, j in self.slot.items() if q != k), dtype=np.intp)
-        tau = self.leg.state(t)[0]
-        args = (self.leg.trajectory, pos[0], tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps)
-        try:
-            await asyncio.get_running_loop().run_in_executor(
-                None, plan_held_descent, *args, self.held_apart_m([k]) + drift, LAND_SPEED_MPS, HOLD_STOP_S
-            )
-        except SeparationError as exc:
+        args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
+        clear = await asyncio.get_running_loop().run_in_executor(
+            None, hover_clearance_m, *args, self.show.limits.top_speed_mps
+        )
+        apart = self.held_apart_m([k]) + drift
+        if clear < apart:
             self._event(
-                t, f"drone {self.sessions[k].sysid}: link lost, hovering near its last setpoint {exc}; the show aborts"
+                t,
+                f"drone {self.sessions[k].sysid}: link lost, hovering near its last setpoint {clear:.2f} m from "
+                f"another drone's plan (to keep {apart:.2f} m); the show aborts",
             )
             await self.abort_to_ground()
 

@@ -145,13 +145,7 @@ def plan_held_descent(
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
     slack = speed_bound_mps * dt_s / 2
-    # Pass one, in chunks (a long show of many drones is too big to sample at once): the
-    # clearance of the hover point at each sample, and which others ever come near the column.
-    hover, closest = np.empty(len(times)), np.full(len(others), np.inf)
-    for lo in range(0, len(times), CHUNK):
-        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
-        hover[lo : lo + CHUNK] = np.linalg.norm(them - top_m, axis=2).min(axis=1, initial=np.inf) - slack
-        closest = np.minimum(closest, np.linalg.norm(them[..., :2] - top_m[:2], axis=2).min(axis=0))
+    hover, closest = _hover_samples(trajectory, top_m, times, others, slack)
     near = closest < separation_m + slack
     far = float(closest[~near].min(initial=np.inf)) - slack  # the column's distance to all the others
     hovering = np.minimum.accumulate(hover)  # clearance hovering from tau_s up to each sample
@@ -174,3 +168,33 @@ def plan_held_descent(
     if hovering[-1] < separation_m:
         raise SeparationError(f"held {hovering[-1]:.2f} m from another drone's plan (separation {separation_m:g} m)")
     return HeldDescent(None, float(hovering[-1]))
+
+
+def hover_clearance_m(
+    trajectory: Trajectory,
+    point_m: np.ndarray,
+    tau_s: float,
+    until_tau_s: float,
+    others: np.ndarray,
+    speed_bound_mps: float,
+    dt_s: float = CHECK_DT_S,
+) -> float:
+    """Lower bound of the distance between a drone hovering at ``point_m`` and the rows
+    ``others`` flying ``trajectory`` from show time ``tau_s`` to ``until_tau_s`` (one that will
+    not come down: a lost drone in PX4's Hold)."""
+    times = np.minimum(np.arange(tau_s, max(until_tau_s, tau_s) + dt_s, dt_s), trajectory.duration_s)
+    return float(_hover_samples(trajectory, point_m, times, others, speed_bound_mps * dt_s / 2)[0].min())
+
+
+def _hover_samples(
+    trajectory: Trajectory, point_m: np.ndarray, times: np.ndarray, others: np.ndarray, slack_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The bound on the others' distance to ``point_m`` at each of ``times`` (less ``slack_m``, the
+    most a pair closes between samples), and each other's least horizontal distance to it; in
+    chunks, as a long show of many drones is too big to sample at once."""
+    hover, closest = np.empty(len(times)), np.full(len(others), np.inf)
+    for lo in range(0, len(times), CHUNK):
+        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        hover[lo : lo + CHUNK] = np.linalg.norm(them - point_m, axis=2).min(axis=1, initial=np.inf) - slack_m
+        closest = np.minimum(closest, np.linalg.norm(them[..., :2] - point_m[:2], axis=2).min(axis=0))
+    return hover, closest

@@ -329,3 +329,19 @@ def test_a_spare_aloft_called_off_hovers_where_it_waits_clear_of_a_way_down(digi
     assert np.allclose(where, aloft.hover_m, atol=1e-9)  # hovering where it waited, past the plan's landing
     down = fleet.leg.trajectory.sample(np.arange(0.0, fleet.leg.trajectory.duration_s, 0.05))
     assert np.linalg.norm(down - aloft.hover_m, axis=2).min() >= limits.min_separation_m - 0.05
+
+
+def test_a_lost_drone_is_judged_on_hovering_to_the_return_not_on_a_descent_it_never_flies(digits):
+    """Slot 1's drone at show time 20 s could come straight down at once if it were held, but lost
+    it hovers (PX4's Hold) and is never told to land: someone's plan passes it at about half a
+    metre before the return. The hover bound agrees with 500 Hz sampling."""
+    from planner.leaving import hover_clearance_m, plan_held_descent
+
+    tau, drone, until, speed = 20.0, 0, 34.5, digits.limits.top_speed_mps
+    point = digits.trajectory.evaluate(tau)[drone]
+    others = np.array([j for j in range(digits.drones) if j != drone])
+    assert plan_held_descent(digits.trajectory, point, tau, until, others, speed, 1.5, 0.7, 2.5).wait_s == 0.0
+    bound = hover_clearance_m(digits.trajectory, point, tau, until, others, speed)
+    sampled = _held_brute_force(digits.trajectory, point, tau, until, others, until, 0.7, 2.5)
+    assert bound <= sampled + 1e-9 and sampled - bound < 0.2
+    assert bound < 1.0
