@@ -26,6 +26,8 @@ CHECK_DT_S = 0.05
 CHUNK = 256
 #: Lanes tried, in separations behind the rearmost point of anyone's remaining plan.
 LANES = (2.0, 3.0, 5.0)
+#: Below this height (m) a drone at rest is on the ground: it has nowhere to leave from.
+GROUND_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -40,8 +42,14 @@ class Exit:
 
 
 def _next_rest(trajectory: Trajectory, drone: int, tau_s: float) -> float:
-    """The first show time at or after ``tau_s`` when the drone stands still on its path."""
-    times = np.arange(tau_s, min(tau_s + REST_SEARCH_S, trajectory.duration_s) + CHECK_DT_S, CHECK_DT_S)
+    """The first show time at or after ``tau_s`` when the drone stands still on its path: in a
+    hold, or where one stage ends at rest and the next begins (a formation that moves is never
+    at rest, so the next rest may be the staging layer after the return; a grid would miss
+    that instant)."""
+    end = min(tau_s + REST_SEARCH_S, trajectory.duration_s)
+    grid = np.arange(tau_s, end + CHECK_DT_S, CHECK_DT_S)
+    starts = trajectory.starts_s
+    times = np.union1d(grid, starts[(starts >= tau_s) & (starts <= end)])
     for t in times:
         if (
             np.linalg.norm(trajectory.evaluate(t, 1)[drone]) < 1e-6
@@ -74,6 +82,8 @@ def plan_exit(
     sep = limits.min_separation_m
     leave = _next_rest(trajectory, drone, tau_s)
     start = trajectory.evaluate(leave)[drone]
+    if start[2] < GROUND_M:
+        raise SeparationError(f"drone {drone}: its path has no rest in the air from show time {tau_s:.1f} s")
     rear = _rearmost(trajectory, leave, others)
     routes = [(start, start * [1, 1, 0])]  # straight down, where nothing comes below it
     for lane in LANES:

@@ -127,6 +127,30 @@ def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
 
 
+@pytest.mark.parametrize("tau", [9.0, 25.0])
+def test_a_drone_asked_to_leave_a_turning_wheel_flies_on_to_its_next_rest_and_leaves_apart(tau):
+    """The wheel turns through its hold, so its drones are never at rest there (asking one to
+    leave failed on an empty way out): it flies on to where its path next stands still, and its
+    way out from there misses everyone by the separation (sampled every 10 ms)."""
+    wheel = plan_show(load_spec(SHOWS / "wheel.toml"))
+    others = np.arange(1, wheel.drones)
+    out = plan_exit(wheel.trajectory, 0, tau, others, wheel.limits, wheel.limits.top_speed_mps)
+    assert out.leave_tau_s >= tau
+    for derivative in (1, 2):
+        assert np.linalg.norm(wheel.trajectory.evaluate(out.leave_tau_s, derivative)[0]) < 1e-6
+    if tau == 25.0:  # in the turning hold: not before the wheel stops
+        hold = next(p for p in wheel.phases if p.name == "wheel")
+        assert out.leave_tau_s >= hold.end_s - 1e-6
+    times = np.arange(0.0, out.duration_s, 0.01)
+    ends = np.minimum(out.leave_tau_s + times, wheel.duration_s)
+    gaps = [
+        np.linalg.norm(wheel.trajectory.evaluate(e)[others] - out.trajectory.evaluate(t)[0], axis=1).min()
+        for t, e in zip(times, ends)
+    ]
+    assert min(gaps) >= wheel.limits.min_separation_m
+    assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
+
+
 def test_the_way_down_keeps_clear_of_a_lost_drones_column_or_is_refused(digits):
     """The link to one drone is lost during the '1': the others come down without passing within
     the separation of the column from where it was last seen down to the ground. A spare waiting
