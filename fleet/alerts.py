@@ -24,6 +24,7 @@ SEVERITY = {
     "hole_open": "critical",
     "abort_blocked": "critical",
     "worker_lost": "critical",
+    "stream_stalled": "warning",
 }
 
 

@@ -20,6 +20,11 @@ GRACE_S = 0.3
 #: How far a drone hovering in PX4's Hold (or landing straight down) strays from where it stopped
 #: (m): PX4's position hold in still air, with room.
 HOVER_ERROR_M = 0.2
+#: After the GCS's own stream stalled for g seconds, PX4 brings a drone back onto its plan within
+#: CATCH_UP_S + CATCH_UP_PER_S * g once setpoints come again (measured on the digits at 2.5 m/s:
+#: 2.2 m behind after a 1.5 s stall, back within 0.6 m 3.5 s later).
+CATCH_UP_S = 1.0
+CATCH_UP_PER_S = 3.0
 
 
 def bubble_radius_m(certified_min_m: float, clearance_m: float = HARD_CLEARANCE_M) -> float:
@@ -41,9 +46,18 @@ class Bubbles:
     grace_s: float = GRACE_S
     outside_since: dict[int, float] = field(default_factory=dict)  # sysid -> show time it left
     tripped: set[int] = field(default_factory=set)
+    excused_until_s: float = float("-inf")
+
+    def excuse(self, until_s: float) -> None:
+        """The GCS sent no setpoints for a while (it stalled): every drone fell behind a plan it
+        was not given, through no fault of its own; none is judged before ``until_s``."""
+        self.excused_until_s = max(self.excused_until_s, until_s)
 
     def check(self, t_s: float, errors_m: dict[int, float]) -> list[int]:
         """The drones (sysids) whose bubble has just been left for longer than the grace, once each."""
+        if t_s < self.excused_until_s:
+            self.outside_since.clear()
+            return []
         out = []
         for sysid, error in errors_m.items():
             if error <= self.radius_m:

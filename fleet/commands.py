@@ -7,7 +7,6 @@ the steps.
 
 from __future__ import annotations
 
-import asyncio
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -67,7 +66,7 @@ class FleetCommands(ABC):
         from the columns of every drone taken out (hovering, landed or silent: each may come down
         where it is, or stands there), else a certified way down clear of them."""
         args = (self.leg.trajectory, columns_m, self.show.limits, True, from_tau_s, rows)
-        clear = await asyncio.get_running_loop().run_in_executor(None, column_clearance, *args)
+        clear = await self.planning.run(column_clearance, *args)
         if clear >= self.show.limits.min_separation_m:
             self._event(
                 t,

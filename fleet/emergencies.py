@@ -20,6 +20,8 @@ from planner.leaving import plan_exit
 
 #: A refused way down is planned again this often (s) while the drones hold on the plan.
 ABORT_RETRY_S = 1.0
+#: A way out is planned from this far ahead in show time (s): planning it takes a tenth of that.
+EXIT_PLAN_LEAD_S = 1.0
 
 
 class Emergencies:
@@ -83,8 +85,7 @@ class Emergencies:
         held_m = np.array([*(self.held[k] for k in hovering), *aloft]).reshape(-1, 3)
         started = time.perf_counter()
         try:
-            change = await asyncio.get_running_loop().run_in_executor(
-                None,
+            change = await self.planning.run(
                 ways_out.way_down,
                 self.leg,
                 self.show,
@@ -166,13 +167,20 @@ class Emergencies:
         tau, rate, _ = leg.state(t)
         others = np.array([j for j in range(self.show.drones) if j != slot])  # everyone else, to be safe
         speed = self.show.limits.top_speed_mps
+        # It leaves at its next rest from a moment the planning will not outlast (paused, it is at rest now).
+        ask = max(tau, 0.0) + (EXIT_PLAN_LEAD_S if rate > 0.0 else 0.0)
         try:
-            out = plan_exit(leg.trajectory, slot, max(tau, 0.0), others, self.show.limits, speed)
+            out = await self.planning.run(plan_exit, leg.trajectory, slot, ask, others, self.show.limits, speed)
         except SeparationError as exc:
             self._event(t, f"land {sysid}: refused, it stays on its plan ({exc})")
             return False
+        if k in self.ways:  # asked twice: the first way out stands
+            return True
+        if self.leg is not leg or k not in self.slot or leg.state(self.clock.elapsed())[0] > out.leave_tau_s:
+            self._event(t, f"land {sysid}: the show moved on while its way out was planned; it stays on its plan")
+            return False
         at = leg.warp.time_at(out.leave_tau_s)
-        begin = t if rate == 0.0 or at is None else leg.start_s + at
+        begin = self.clock.elapsed() if rate == 0.0 or at is None else leg.start_s + at  # (paused: it stands still)
         if rate == 0.0:  # paused: it leaves now, on the clock
             self.ways[k] = Leg(out.trajectory, begin, slot_rows=np.array([slot]), kind="leave", previous=leg)
         else:  # on the show's own clock: a pause or resume slows its way out with everyone's

@@ -7,8 +7,6 @@ lost one hovers near its last setpoint. The show's return is flown clear of them
 
 from __future__ import annotations
 
-import asyncio
-
 import numpy as np
 
 from fleet.alerts import LINK_ALERT_S
@@ -63,9 +61,7 @@ class HeldDrones:
         until = tau if rate == 0.0 else self.air_end_tau_s  # paused, the others stand where they stopped
         args = (self.leg.trajectory, where, tau, until, others, self.show.limits.top_speed_mps, apart)
         try:
-            descent = await asyncio.get_running_loop().run_in_executor(
-                None, plan_held_descent, *args, LAND_SPEED_MPS, HOLD_STOP_S + LAND_LAG_S
-            )
+            descent = await self.planning.run(plan_held_descent, *args, LAND_SPEED_MPS, HOLD_STOP_S + LAND_LAG_S)
         except SeparationError as exc:
             descent = None
             why = str(exc)
@@ -146,9 +142,7 @@ class HeldDrones:
         drift = speed * loss_s + speed**2 / (2 * self.show.limits.a_mps2)
         others = np.array(sorted(j for q, j in self.slot.items() if q != k), dtype=np.intp)
         args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
-        clear = await asyncio.get_running_loop().run_in_executor(
-            None, hover_clearance_m, *args, self.show.limits.top_speed_mps
-        )
+        clear = await self.planning.run(hover_clearance_m, *args, self.show.limits.top_speed_mps)
         apart = self.held_apart_m([k]) + drift
         if clear < apart:
             self._event(

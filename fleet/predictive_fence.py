@@ -27,6 +27,11 @@ class PredictiveFence:
     latency_s: float = LATENCY_S
     tripped: set[int] = field(default_factory=set)
 
+    def __post_init__(self) -> None:
+        # The polygon test loads matplotlib on first use (0.3-0.5 s): here, before the flight,
+        # not in the stream's first tick (it held the first setpoints of every show that long).
+        self.clearance_m(np.zeros((1, 3)), np.zeros((1, 3)))
+
     def clearance_m(self, pos_m: np.ndarray, vel_mps: np.ndarray) -> np.ndarray:
         """How far inside the fence each drone's stopping point is (negative: past it)."""
         return fence_clearance_m(stopping_points(pos_m, vel_mps, self.decel_mps2, self.latency_s), self.fence)

@@ -28,6 +28,7 @@ from fleet.held_drones import END_LEAD_S
 from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
 from fleet.networks import number_ranges
+from fleet.planning import PlanningProcess
 from fleet.show_runner import (
     GO_LEAD_S,
     DroneState,
@@ -192,6 +193,7 @@ class ShardedFleet(FleetCommands):
         self._dead: set[int] = set()  # workers whose process ended
         self._ending = False  # the show's end is flown clear of drones taken out
         self._end_task: asyncio.Task | None = None  # (kept so that it is not collected)
+        self.planning = PlanningProcess()
 
     @property
     def t0(self) -> float | None:
@@ -244,6 +246,7 @@ class ShardedFleet(FleetCommands):
         return [w for k, w in enumerate(self.workers) if k not in self._dead]
 
     async def connect(self, timeout_s: float = 20.0) -> None:
+        self.planning.start()
         ctx = multiprocessing.get_context("spawn")  # MAVSDK runs threads: never fork it
         self.workers = [
             _Worker(
@@ -352,8 +355,8 @@ class ShardedFleet(FleetCommands):
         slots = sorted(s.slot for s in states if s.slot is not None and s.slot not in on_clock and s.role != "lost")
         lost_m = np.array([s.pos_show_m for s in states if s.role in ("lost", "held")]).reshape(-1, 3)
         try:
-            change = await asyncio.get_running_loop().run_in_executor(
-                None, ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m, None, why
+            change = await self.planning.run(
+                ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m, None, why
             )
         except SeparationError as exc:
             self.record.events.append(f"t={t:.1f} s {why}: no certified way down ({exc}); holding on the plan")
@@ -493,10 +496,15 @@ class ShardedFleet(FleetCommands):
         for w in self.workers:
             w.stop()
         self.workers = []
+        self.planning.close()
 
 
 def _serve(conn, show: Show, urls: list[str], rate_hz: float, *options) -> None:  # pragma: no cover
     faulthandler.enable()  # a crash in MAVSDK's native code says where, on the worker's stderr
+    # The coordinator ends this worker as a daemon at its exit, whatever happens; the worker still
+    # plans in a process of its own (fleet.planning), which multiprocessing refuses a daemon. That
+    # process ends with this one (its pipes close), so this worker may call itself not a daemon.
+    multiprocessing.current_process().daemon = False
     asyncio.run(_Serve(conn, show, urls, rate_hz, *options).run())
 
 

@@ -25,7 +25,7 @@ import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 
 from fleet.alerts import LINK_ALERT_S, Alert
-from fleet.bubbles import HARD_CLEARANCE_M, Bubbles, bubble_radius_m
+from fleet.bubbles import CATCH_UP_PER_S, CATCH_UP_S, HARD_CLEARANCE_M, Bubbles, bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FAULTS, FleetCommands
 from fleet.emergencies import Emergencies
@@ -34,6 +34,7 @@ from fleet.held_drones import HeldDrones
 from fleet.light_test import LightTest
 from fleet.lights import NOT_FLYING, OFF_PROGRAM, ColourLog, ColourTrace, Lights, LightStream
 from fleet.networks import number_ranges, why_missing
+from fleet.planning import PlanningProcess
 from fleet.position_source import position_problem
 from fleet.predictive_fence import ABORT_AT, PredictiveFence
 from fleet.session import Session
@@ -67,6 +68,9 @@ KEEP_FIRST_S = 0.1
 #: Telemetry older than this is not judged by the bubbles (its age times the speed is no longer a
 #: fair correction mid-transition).
 BUBBLE_MAX_AGE_S = 0.5
+#: A gap between the stream's ticks longer than this many periods is a stall of this GCS (the
+#: drones got no setpoints meanwhile), not a drone's fault (ticks are 50-70 ms apart at 20 Hz).
+STALL_TICKS = 5
 #: A battery's use is judged over at least this much of the show; PX4's BAT_LOW_THR stays in reserve.
 BATTERY_WATCH_S = 10.0
 BATTERY_RESERVE_PCT = 15.0
@@ -317,6 +321,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._keeping: asyncio.Task | None = None  # the first setpoints, until the stream starts
         self.ticks = TickRate(rate_hz)
         self._streaming: asyncio.Task | None = None  # the stream ``start`` began
+        self.planning = PlanningProcess()  # ways out and in, planned off the streaming process
 
     @property
     def bubble_radius_m(self) -> float:
@@ -337,6 +342,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         """A MAVSDK instance for each LINKS_PER_MAVSDK links of a network, every link added; then
         a session per drone, in the order of their show numbers. Two drones answering with one
         system id on a network are refused, naming their links."""
+        self.planning.start()
         loop = asyncio.get_running_loop()
         loop.set_default_executor(ThreadPoolExecutor(max_workers=max(32, 4 * len(self.urls))))
         groups: dict[int, list[str]] = {}
@@ -588,10 +594,14 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         tick = 0
         deadline = self.clock.now()
         settle_until = None
+        last = None
         while not self._abort.is_set():
             now = self.clock.now()
             self.ticks.tick(now)
             t = max(0.0, now - self.t0)
+            if last is not None and now - last > STALL_TICKS * period and now >= self.t0:
+                self._stalled(t, now - last)
+            last = now
             if self.leg.ended(t):
                 # The plan is on the ground: hold its last setpoint until every drone heard from
                 # is down (PX4 lags its setpoints), so LAND comes when they are at their slots.
@@ -634,6 +644,15 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
             deadline = max(deadline + period, self.clock.now() - period)
             await self.clock.sleep(deadline - self.clock.now())
+
+    def _stalled(self, t: float, gap_s: float) -> None:
+        """The stream itself stopped for ``gap_s`` (this machine was busy): the drones held their
+        last setpoints meanwhile and are behind their plans by no fault of theirs. They are not
+        judged on their bubbles until PX4 has brought them back; the operator is told."""
+        until = t + CATCH_UP_S + CATCH_UP_PER_S * gap_s
+        self.bubbles.excuse(until)
+        detail = f"no setpoints for {gap_s:.2f} s (this GCS was busy); bubbles judged again from t={until:.1f} s"
+        self.record.alerts.append(Alert("stream_stalled", detail, t))
 
     def _send_lights(self, stream: LightStream, channels, lit: np.ndarray, now: float, ahead) -> None:
         """The light commands due now (``stream`` decides) to drones ``lit`` (session indices),
@@ -1077,6 +1096,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.record.alerts.append(Alert("armed_at_end", "some drones were still armed when the flight ended"))
 
     async def close(self) -> None:
+        self.planning.close()
         self._stop_keeping()
         for task in list(self._tasks):
             task.cancel()

@@ -9,10 +9,8 @@ drones out of control; at its join time the spare is the hole's own path, lights
 
 from __future__ import annotations
 
-import asyncio
 import time
 from dataclasses import replace
-from functools import partial
 
 import numpy as np
 
@@ -111,9 +109,7 @@ class SpareSwaps:
         for k in [k for k in self.spares if k in ready]:
             args = (self.show.trajectory, self._last_seen_m([k])[0], self.show.staging_lift_m, landing, limits, climb)
             try:
-                aloft = await asyncio.get_running_loop().run_in_executor(
-                    None, partial(plan_aloft, *args, limits.top_speed_mps, tuple(ways))
-                )
+                aloft = await self.planning.run(plan_aloft, *args, limits.top_speed_mps, tuple(ways))
             except SeparationError as exc:
                 self._event(0.0, f"spare {self.sessions[k].sysid} stays on the ground: {exc}")
                 continue
@@ -167,8 +163,8 @@ class SpareSwaps:
         args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
         started = time.perf_counter()
         try:
-            ins = await asyncio.get_running_loop().run_in_executor(
-                None, partial(plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s)
+            ins = await self.planning.run(
+                plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s
             )
         except SeparationError as exc:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")

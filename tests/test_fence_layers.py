@@ -53,6 +53,14 @@ def test_a_bubble_trips_only_after_its_grace_and_re_entering_in_time_cancels():
     assert b.check(11.2, {1: 0.9}) == [1] and b.check(11.5, {1: 1.0}) == []  # once
 
 
+def test_after_a_stall_of_the_gcs_no_drone_is_judged_until_the_excuse_ends():
+    b = Bubbles(radius_m=0.5, grace_s=0.3)
+    assert b.check(10.0, {1: 0.9}) == []
+    b.excuse(until_s=12.0)  # the stream stalled: everyone fell behind setpoints they never got
+    assert b.check(10.5, {1: 1.5, 2: 1.2}) == [] and b.check(11.9, {1: 0.9, 2: 0.4}) == []
+    assert b.check(12.0, {1: 0.9}) == [] and b.check(12.3, {1: 0.9}) == [1]  # its grace counts from the end
+
+
 def test_a_predicted_breach_trips_before_the_drone_reaches_the_fence():
     watch = PredictiveFence(BOX, decel_mps2=3.0)
     pos = np.array([[6.0, 0.0, 10.0], [6.0, 0.0, 10.0]])

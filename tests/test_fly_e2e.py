@@ -12,6 +12,7 @@ from conftest import SHOWS
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from fleet import stream_rate
+from fleet.alerts import LINK_ALERT_S
 from fleet.bubbles import HARD_CLEARANCE_M
 from fleet.lights import colour_summary, max_per_second
 from fleet.networks import DroneId
@@ -21,7 +22,7 @@ from fleet.show_runner import Fleet, PreflightError
 from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
 from fleet.stream_rate import StreamTooSlow
-from gcs.console.app import ConsoleApp
+from gcs.console.app import REFRESH_HZ, ConsoleApp
 from planner.lights import LightProgram
 from planner.sampling import min_spacing
 from planner.show import plan_show
@@ -268,7 +269,7 @@ def test_preflight_failure_names_the_drone(digits):
 @pytest.mark.slow
 def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits, tmp_path):
     """And an operator's console attached to the flight shows the lost drone in its alerts and its
-    table within 2 s."""
+    table at its next refresh."""
 
     def console_sees_it(app) -> bool:
         lost = any((e.alert.kind, e.alert.sysid) == ("link_lost", 6) for e in app.model.alerts)
@@ -326,7 +327,9 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
     # Bubbles of 1 m, as an operator would set on a starved machine: this is about the link (on
     # CI, 0.5 m bubbles tripped on lag alone and took the show down before the drone came back).
     (alert_after, console_after, others_error), sim = run(digits, body, bubble_m=1.0)
-    assert alert_after < 2.0 and console_after < 2.0  # problems first: the lost drone tops the table
+    # Silent past the link's threshold (telemetry comes at 10-50 Hz), then problems first: the lost
+    # drone tops the console's table within a refresh (a loaded machine took 0.43 s).
+    assert alert_after < LINK_ALERT_S + 0.5 and console_after < alert_after + 1.0 / REFRESH_HZ + 0.25
     assert others_error < 0.6  # the rest of the show went on as planned
     assert not sim.dyn.armed.any()
 
@@ -540,6 +543,35 @@ def test_a_gcs_started_again_brings_the_held_drones_down_on_a_certified_way(digi
     assert not sim.dyn.armed.any() and np.allclose(sim.dyn.pos[:, 2], 0.0, atol=0.05)
     assert _ground_spacing(sim) >= digits.limits.min_separation_m - 0.3
     assert record.min_flown_separation() >= digits.limits.min_separation_m - 0.3
+
+
+@pytest.mark.slow
+def test_a_stall_of_the_gcs_itself_is_an_alert_not_a_reason_to_take_drones_out(digits):
+    """The GCS's loop stops for 1.5 s mid-transition (the machine is busy): the drones fall up to
+    2 m behind a plan they got no setpoints for. That is this GCS's fault, not theirs: a warning
+    says so and no drone is taken out (with bubbles judged again after 2 s, two were, and the
+    show hung on them); once setpoints come again PX4 brings them back onto their plans."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 8.0)  # mid-transition to the '1', 2.5 m/s
+        time.sleep(1.5)  # the whole loop stalls: no setpoints, no telemetry handled
+        await asyncio.sleep(5.0)
+        errors = dict(fleet.errors)
+        assert await fleet.abort_to_ground()
+        await task
+        await fleet.finish()
+        return fleet.record, errors
+
+    (record, errors), sim = run(digits, body)
+    stall = next(a for a in record.alerts if a.kind == "stream_stalled")
+    assert stall.severity == "warning" and stall.sysid is None and 9.3 < stall.t_s < 9.8
+    assert "no setpoints for 1.5" in stall.detail
+    assert {a.kind for a in record.alerts} <= {"stream_stalled", "off_plan"}, record.alerts  # (2 m behind)
+    assert max(errors.values()) < 0.5  # back on their plans 5 s after
+    assert not sim.dyn.armed.any()
 
 
 @pytest.mark.slow
