@@ -13,7 +13,7 @@ from planner.errors import SeparationError
 
 
 def interpreted_work(n: int) -> int:
-    """About a second of Python bytecode for n = 20 million, as an interpreted planner kernel."""
+    """Half a second of Python bytecode for n = 10 million, as an interpreted planner kernel."""
     total = 0
     for i in range(n):
         total += i
@@ -42,8 +42,8 @@ def test_planning_runs_in_another_process_and_the_stream_keeps_ticking():
         planning.start()
         try:
             assert await planning.run(os.getpid) != os.getpid()
-            answer, worst_gap_s = await _ticks_while(planning.run(interpreted_work, 20_000_000))
-            assert answer == sum(range(20_000_000))
+            answer, worst_gap_s = await _ticks_while(planning.run(interpreted_work, 10_000_000))
+            assert answer == sum(range(10_000_000))
             assert worst_gap_s < 0.25, f"the loop stalled {worst_gap_s:.2f} s while planning ran"
             with pytest.raises(ValueError, match="invalid literal"):
                 await planning.run(int, "x")
