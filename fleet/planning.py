@@ -63,7 +63,7 @@ class PlanningProcess:
         try:
             return await loop.run_in_executor(self._pool, call)
         except BrokenExecutor:
-            self._pool = None
+            self.close()
             return await loop.run_in_executor(None, call)
 
     def close(self) -> None:

@@ -30,6 +30,17 @@ def digits():
     return plan_show(load_spec(SHOWS / "numbers.toml"))
 
 
+def _closest_on_the_way_out(show, out, others: np.ndarray, dt: float = 0.01) -> float:
+    """The closest any of ``others``, flying the rest of the show, comes to a drone on its way
+    out ``out``, sampled every ``dt``."""
+    times = np.arange(0.0, out.duration_s, dt)
+    ends = np.minimum(out.leave_tau_s + times, show.duration_s)
+    return min(
+        np.linalg.norm(show.trajectory.evaluate(e)[others] - out.trajectory.evaluate(t)[0], axis=1).min()
+        for t, e in zip(times, ends)
+    )
+
+
 def _flown(leg: Leg, slots: list[int], t0: float, t1: float, dt: float = 1e-3) -> np.ndarray:
     times = np.arange(t0, t1, dt)
     return times, np.stack([leg.kinematics(t, slots)[0] for t in times])
@@ -114,16 +125,8 @@ def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
     out = plan_exit(digits.trajectory, top, hold.start_s + 0.2, others, digits.limits, speed)
     assert out.leave_tau_s == pytest.approx(hold.start_s + 0.2)  # at rest in a hold: leaves at once
     assert len(out.trajectory.stages) == 2  # not straight down onto the drones below it: back, then down
-    times = np.arange(0.0, out.duration_s, 1e-3)
-    gaps = [
-        np.linalg.norm(
-            digits.trajectory.evaluate(min(out.leave_tau_s + t, digits.duration_s))[others]
-            - out.trajectory.evaluate(t)[0],
-            axis=1,
-        ).min()
-        for t in times[::10]
-    ]
-    assert min(gaps) >= max(out.min_distance_m, digits.limits.min_separation_m) - 1e-9
+    closest = _closest_on_the_way_out(digits, out, others)
+    assert closest >= max(out.min_distance_m, digits.limits.min_separation_m) - 1e-9
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
 
 
@@ -141,13 +144,7 @@ def test_a_drone_asked_to_leave_a_turning_wheel_flies_on_to_its_next_rest_and_le
     if tau == 25.0:  # in the turning hold: not before the wheel stops
         hold = next(p for p in wheel.phases if p.name == "wheel")
         assert out.leave_tau_s >= hold.end_s - 1e-6
-    times = np.arange(0.0, out.duration_s, 0.01)
-    ends = np.minimum(out.leave_tau_s + times, wheel.duration_s)
-    gaps = [
-        np.linalg.norm(wheel.trajectory.evaluate(e)[others] - out.trajectory.evaluate(t)[0], axis=1).min()
-        for t, e in zip(times, ends)
-    ]
-    assert min(gaps) >= wheel.limits.min_separation_m
+    assert _closest_on_the_way_out(wheel, out, others) >= wheel.limits.min_separation_m
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
 
 
