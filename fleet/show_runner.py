@@ -52,6 +52,9 @@ log = logging.getLogger(__name__)
 
 SLOT_TOLERANCE_M = 1.5
 MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
+#: Preflight waits this long (show seconds) for a battery under the minimum to report again: MAVSDK
+#: reads a battery it has not heard from yet as 0 %, and PX4 sends BATTERY_STATUS at 0.5-1 Hz.
+BATTERY_HEARD_S = 3.0
 LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery failsafe (BAT_LOW_THR 15 %)
 DEVIATION_ALERT_M = 2.0
 START_LEAD_S = 2.0
@@ -426,7 +429,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         for s, issues in zip(self.sessions, lit):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
-        self.refresh_status()
+        await self._batteries_heard()
         for s in self.sessions:
             if why := position_problem(
                 s.telemetry.gps_fix, self.position_uncertainty_m(s), self.bubbles.radius_m, HARD_CLEARANCE_M
@@ -437,6 +440,15 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                     f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
                 )
         return (problems, *await self.locate())
+
+    async def _batteries_heard(self) -> None:
+        """The status refreshed, with every battery under the minimum given BATTERY_HEARD_S to report
+        (on a busy GCS the first BATTERY_STATUS can come after the health checks pass)."""
+        deadline = self.clock.deadline(BATTERY_HEARD_S / self.clock.scale)
+        self.refresh_status()
+        while any(not s.telemetry.battery_pct >= MIN_BATTERY_PCT for s in self.sessions) and not deadline.passed():
+            await asyncio.sleep(0.25)
+            self.refresh_status()
 
     async def locate(self) -> tuple[np.ndarray, np.ndarray]:
         """Where every drone is now (show frame; on the ground at height 0, in the air at its height

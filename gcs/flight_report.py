@@ -4,16 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from fleet.lights import FRAME_S, TOLERANCE_LEVELS, colour_summary, max_per_second  # noqa: E402
-from fleet.show_runner import FlightRecord  # noqa: E402
-from gcs.files import atomic_path  # noqa: E402
-from gcs.preview import GROUND, SKY, _style  # noqa: E402
+from fleet.lights import FRAME_S, TOLERANCE_LEVELS, colour_summary, max_per_second
+from fleet.show_runner import FlightRecord
+from gcs.files import atomic_path
+from gcs.preview import GROUND, SKY, _style, pyplot
 
 
 def summary(record: FlightRecord, show) -> dict:
@@ -70,7 +66,7 @@ def _saved(fig, target: Path) -> Path:
     fig.tight_layout()
     with atomic_path(target) as tmp:
         fig.savefig(tmp, dpi=100, facecolor=SKY, format="png")
-    plt.close(fig)
+    pyplot().close(fig)
     return Path(target)
 
 
@@ -82,7 +78,7 @@ def _named(sysids: list[str], most: int = 8) -> str:
 def render_report(record: FlightRecord, show, target: Path) -> Path:
     planned, flown = np.stack(record.planned_m), np.stack(record.flown_m)
     err = record.tracking_error()
-    fig = plt.figure(figsize=(13, 8), facecolor=SKY)
+    fig = pyplot().figure(figsize=(13, 8), facecolor=SKY)
     grid = fig.add_gridspec(2, 2, height_ratios=[1.5, 1])
     front, top, bars = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, :])
     for j in range(planned.shape[1]):
@@ -124,7 +120,7 @@ def render_colours(record: FlightRecord, show, target: Path) -> Path | None:
     if not traces:
         return None
     order = sorted(traces, key=lambda k: (traces[k].share_within(), k))[:TIMELINE_DRONES]
-    fig, ax = plt.subplots(figsize=(13, 1.0 + 0.55 * len(order)), facecolor=SKY)
+    fig, ax = pyplot().subplots(figsize=(13, 1.0 + 0.55 * len(order)), facecolor=SKY)
     ax.set_facecolor(SKY)
     for n, sysid in enumerate(order):
         c = traces[sysid]

@@ -5,18 +5,26 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from gcs.files import atomic_path  # noqa: E402
-from planner.formation import Formation  # noqa: E402
-from planner.sampling import min_spacing  # noqa: E402
+from gcs.files import atomic_path
+from planner.formation import Formation
+from planner.sampling import min_spacing
 
 SKY = "#05070f"
 GROUND = "#8fa3bf"
+
+
+def pyplot():
+    """matplotlib's pyplot on its file-only backend, loaded by the first picture drawn: a command
+    that draws nothing yet (`dls fly` up to its report, or refusing its input) does not wait the
+    half second it takes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _glow(ax, x: np.ndarray, y: np.ndarray, rgb: np.ndarray, dot: float) -> None:
@@ -50,6 +58,7 @@ def render_formations(formations: Sequence[Formation], target: Path, title: str 
     with ``side``, from the side (y-z)."""
     rows = len(formations)
     cols = 3 if side else 2
+    plt = pyplot()
     fig, axes = plt.subplots(
         rows,
         cols,
@@ -102,6 +111,7 @@ def timeline(show, rate_hz: float = 4.0) -> dict[str, np.ndarray]:
 
 def render_show(show, target: Path) -> Path:
     """Paths in audience and top views, and validation charts over time."""
+    plt = pyplot()
     fig = plt.figure(figsize=(13, 9), facecolor=SKY)
     grid = fig.add_gridspec(2, 2, height_ratios=[1.4, 1])
     front, top = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])

@@ -70,3 +70,16 @@ def test_a_small_show_plans_without_loading_numba_trimesh_scipy_spatial_toppra_o
         """
     )
     assert out.split() == ["False"] * 5
+
+
+def test_dls_fly_loads_matplotlib_only_to_draw_its_report():
+    """matplotlib takes half a second to load: a refused `dls fly` would wait for it, and a flight
+    would start connecting that much later."""
+    out = _python(
+        """
+        import sys
+        import gcs.fly
+        print("matplotlib" in sys.modules)
+        """
+    )
+    assert out.split() == ["False"]

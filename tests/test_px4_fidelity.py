@@ -132,6 +132,37 @@ def test_prepared_drones_track_land_on_their_slots_and_fly_again_without_a_reboo
 
 
 @pytest.mark.slow
+def test_preflight_judges_a_battery_by_a_fresh_report_not_the_last_one_heard(ring):
+    """MAVSDK keeps the last battery it heard (0 % before any): a GCS busy enough to pass the health
+    checks before the next BATTERY_STATUS (0.5-1 Hz) came must not refuse a charged drone."""
+    sim, urls = fleet_for_show(ring)
+    v = sim.vehicles[0]
+    v.battery_override = 0.2
+    sim.start()
+
+    async def main():
+        fleet = Fleet(ring, urls)
+        try:
+            await fleet.connect()
+            deadline = fleet.clock.deadline(10.0)
+            while not fleet.sessions[0].telemetry.battery_pct == 20.0 and not deadline.passed():
+                await asyncio.sleep(0.1)
+                fleet.refresh_status()
+            assert fleet.sessions[0].telemetry.battery_pct == 20.0  # heard low
+            v.battery_override = None  # charged, its next report 2 s away
+            v.next_send["BATTERY_STATUS"] = sim.now() + 2.0
+            await fleet.preflight()
+            return fleet.sessions[0].telemetry.battery_pct
+        finally:
+            await fleet.close()
+
+    try:
+        assert asyncio.run(main()) > 60.0
+    finally:
+        sim.stop()
+
+
+@pytest.mark.slow
 def test_preflight_refuses_a_show_faster_than_the_fleet_allows_naming_drone_and_parameter(ring):
     with pytest.raises(PreflightError) as info:
         fly(ring, envelope=Envelope(z_vel_down_mps=2.0))

@@ -133,6 +133,8 @@ MSG_IDS = {
 }
 PING_ID, PING_CRC_EXTRA = mav.MAVLink_ping_message.id, bytes((mav.MAVLink_ping_message.crc_extra,))
 CONTROL_HZ = 50.0
+#: The longest the simulator waits for a datagram when nothing is due (so that it sees stop()).
+IDLE_MAX_S = 0.02
 #: Correlation time of the heading estimate's wander (s).
 HEADING_TAU_S = 20.0
 #: Streams that carry the vehicle's position (its estimate).
@@ -354,6 +356,7 @@ class SimFleet:
         self.lock = threading.Lock()
         self.bad_packets = 0
         self._next_due = 0.0  # sim time of the next telemetry message due on any vehicle
+        self._delayed_due = float("inf")  # wall time of the next delayed datagram due on any vehicle
 
     # --- public ------------------------------------------------------------------------------
 
@@ -393,7 +396,12 @@ class SimFleet:
         wall0 = time.monotonic()
         sim0 = self.dyn.t
         while not self._stop.is_set():
-            self._receive(timeout=0.002)
+            # Wait for datagrams until the next control step or delayed datagram is due (streams go
+            # out on control steps, as they run on simulated time): a fixed short wait cost a
+            # slowed simulator most of its CPU in wake-ups with nothing to do.
+            step_wall = wall0 + (self.dyn.t + control_dt - sim0) / self.speed
+            wait = min(step_wall, self._delayed_due) - time.monotonic()
+            self._receive(timeout=min(IDLE_MAX_S, max(0.0, wait)))
             target = sim0 + (time.monotonic() - wall0) * self.speed
             while self.dyn.t + control_dt <= target and not self._stop.is_set():
                 with self.lock:
@@ -421,7 +429,9 @@ class SimFleet:
     def _transmit(self, v: Vehicle, data: bytes) -> None:
         imp = v.impairment
         if imp.latency_s > 0:
-            v.delayed.append((time.monotonic() + imp.latency_s, data))
+            due = time.monotonic() + imp.latency_s
+            v.delayed.append((due, data))
+            self._delayed_due = min(self._delayed_due, due)
         else:
             self._sendto(v, data)
 
@@ -434,12 +444,17 @@ class SimFleet:
 
     def _flush_delayed(self) -> None:
         wall = time.monotonic()
+        if wall < self._delayed_due:
+            return
+        self._delayed_due = float("inf")
         for v in self.vehicles:
             if v.delayed and v.remote:
                 ready = [d for d in v.delayed if d[0] <= wall]
                 v.delayed = [d for d in v.delayed if d[0] > wall]
                 for _, data in ready:
                     self._sendto(v, data)
+            if v.delayed:
+                self._delayed_due = min(self._delayed_due, *(d[0] for d in v.delayed))
 
     def _receive(self, timeout: float) -> None:
         for key, _ in self.sel.select(timeout):
@@ -968,8 +983,14 @@ class SimFleet:
                     continue
                 due = v.next_send.get(name, 0.0)
                 if now >= due:
-                    due = v.next_send[name] = max(due + 1.0 / hz, now)
-                    self._send(v, self._stream_message(v, name))
+                    # Streams run on simulated time, which moves on at control steps: one faster
+                    # than the control loop (ATTITUDE at 100 Hz) sends what fell due since the last
+                    # step; one far behind (just turned on) starts again from now.
+                    n = min(int((now - due) * hz + 1e-9) + 1, math.ceil(hz / CONTROL_HZ))
+                    due = v.next_send[name] = max(due + n / hz, now)
+                    message = self._stream_message(v, name)
+                    for _ in range(n):
+                        self._send(v, message)
                 soonest = min(soonest, due)
         self._next_due = soonest
 
