@@ -53,7 +53,7 @@ log = logging.getLogger(__name__)
 SLOT_TOLERANCE_M = 1.5
 MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
 #: Preflight waits this long (show seconds) for a battery under the minimum to report again: MAVSDK
-#: reads a battery it has not heard from yet as 0 %, and PX4 sends BATTERY_STATUS at 0.5-1 Hz.
+#: keeps the last reading it had (SYS_STATUS at 5 Hz, BATTERY_STATUS at 0.5-1 Hz), 0 % before any.
 BATTERY_HEARD_S = 3.0
 LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery failsafe (BAT_LOW_THR 15 %)
 DEVIATION_ALERT_M = 2.0

@@ -133,8 +133,9 @@ def test_prepared_drones_track_land_on_their_slots_and_fly_again_without_a_reboo
 
 @pytest.mark.slow
 def test_preflight_judges_a_battery_by_a_fresh_report_not_the_last_one_heard(ring):
-    """MAVSDK keeps the last battery it heard (0 % before any): a GCS busy enough to pass the health
-    checks before the next BATTERY_STATUS (0.5-1 Hz) came must not refuse a charged drone."""
+    """MAVSDK keeps the last battery it heard (BATTERY_STATUS or SYS_STATUS; 0 % before any): a GCS
+    busy enough to reach the battery check before the next report came must not refuse a charged
+    drone on a stale reading."""
     sim, urls = fleet_for_show(ring)
     v = sim.vehicles[0]
     v.battery_override = 0.2
@@ -149,8 +150,8 @@ def test_preflight_judges_a_battery_by_a_fresh_report_not_the_last_one_heard(rin
                 await asyncio.sleep(0.1)
                 fleet.refresh_status()
             assert fleet.sessions[0].telemetry.battery_pct == 20.0  # heard low
-            v.battery_override = None  # charged, its next report 2 s away
-            v.next_send["BATTERY_STATUS"] = sim.now() + 2.0
+            v.battery_override = None  # charged, its next reports due after preflight's checks (3.7 s)
+            v.next_send["BATTERY_STATUS"] = v.next_send["SYS_STATUS"] = sim.now() + 5.0
             await fleet.preflight()
             return fleet.sessions[0].telemetry.battery_pct
         finally:
