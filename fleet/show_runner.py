@@ -443,7 +443,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
 
     async def _batteries_heard(self) -> None:
         """The status refreshed, with every battery under the minimum given BATTERY_HEARD_S to report
-        (on a busy GCS the first BATTERY_STATUS can come after the health checks pass)."""
+        again (on a busy GCS the checks can come before a drone's first or latest report)."""
         deadline = self.clock.deadline(BATTERY_HEARD_S / self.clock.scale)
         self.refresh_status()
         while any(not s.telemetry.battery_pct >= MIN_BATTERY_PCT for s in self.sessions) and not deadline.passed():
