@@ -599,6 +599,7 @@ class _Serve:
         return self.fleet.ticks.rate_hz(self.fleet.clock.now())
 
     async def do_go(self, t0: float) -> None:
+        self.fleet.anchor_heights()
         self.fleet.t0 = t0
 
     async def do_leg(self, leg: Leg) -> None:

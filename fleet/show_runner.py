@@ -78,6 +78,12 @@ STALL_TICKS = 5
 BATTERY_WATCH_S = 10.0
 BATTERY_RESERVE_PCT = 15.0
 AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
+#: Until T the first setpoint sits this far under the ground: PX4 takes off as soon as its setpoint
+#: is above its estimate, and a standing drone's height estimate wanders (PX4 SITL: 0.25-0.5 m).
+HOLD_BELOW_M = 0.5
+#: Just before T each drone on the ground takes its height estimate as the ground (anchor_heights),
+#: unless the estimate is further off than this (then it keeps the ground it was located on).
+ANCHOR_MAX_M = 1.0
 #: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
 #: last setpoint is held at most this long for the slow ones before LAND.
 DOWN_M = 0.15
@@ -489,9 +495,11 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
 
     def _local_setpoints(self, drones: list[int], t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity, acceleration setpoints (each (len(drones), 3)) in each drone's own
-        NED frame, whose origin is its local origin."""
+        NED frame, whose origin is its local origin; the acceleration with the fleet's drag fed
+        forward (``Envelope.drag_per_s``)."""
         h = self.show.frame.heading_deg
         pos, vel, acc = self.planned_kinematics(drones, t)
+        acc = acc + self.envelope.drag_per_s * vel
         origins = np.array([self.origin_show_m[k] for k in drones]).reshape(-1, 3)
         return show_to_ned(pos - origins, h), show_to_ned(vel, h), show_to_ned(acc, h)
 
@@ -526,6 +534,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             await self.stream()
             await self.finish()
             raise
+        self.anchor_heights()
         self.clock.start_in(GO_LEAD_S)
 
     async def hold_first(self) -> float:
@@ -540,6 +549,24 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.clock.start_in(UNTIL_NAMED_S)
         self._streaming = asyncio.get_running_loop().create_task(self._stream())
         return self.start_lead_s()
+
+    def anchor_heights(self) -> None:
+        """Just before T, each show drone standing on the ground takes the height its estimate has
+        now as the ground. Located at connection, the ground had drifted by T on PX4 SITL (0.25-0.5 m
+        up on a plain fix): the show then started that far off its plan, and PX4 lifted off only once
+        the climbing setpoint passed the estimate, late, and 0.4 m behind its plan."""
+        h = self.show.frame.heading_deg
+        for k in self.slot:
+            z = float(ned_to_show(np.asarray(self.sessions[k].telemetry.pos_ned_m, dtype=float), h)[2])
+            origin = self.origin_show_m[k]
+            if abs(z + origin[2]) < ANCHOR_MAX_M:
+                self.origin_show_m[k] = np.array([origin[0], origin[1], -z])
+
+    def _held_under_the_ground(self, drones: list[int], pos_ned: np.ndarray) -> np.ndarray:
+        """Before T: the first setpoints of the show's drones (on the ground) HOLD_BELOW_M lower."""
+        rows = [n for n, k in enumerate(drones) if k in self.slot and k not in self.ways]
+        pos_ned[rows, 2] += HOLD_BELOW_M
+        return pos_ned
 
     def start_lead_s(self) -> float:
         """From arming to T: at least every drone's spool-up and half a second."""
@@ -561,6 +588,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         starts: PX4 takes OFFBOARD only on recent setpoints and leaves it after COM_OF_LOSS_T
         without them, and direct setpoints have no MAVSDK plugin repeating them."""
         first = self._local_setpoints(drones, 0.0)
+        first = (self._held_under_the_ground(drones, first[0]), *first[1:])
 
         async def keep() -> None:
             while True:
@@ -626,6 +654,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
             streamed = flying + [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (aloft: dark)
             pos, vel, acc = self._local_setpoints(streamed, t)
+            if now < self.t0:
+                pos = self._held_under_the_ground(streamed, pos)
             for n, k in enumerate(streamed):
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])

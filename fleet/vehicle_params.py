@@ -37,6 +37,11 @@ class Envelope:
     #: GPS reports; 0: what they report. For simulators that report worse than they fly (PX4
     #: SITL's GPS says 0.9 m and 1.78 m and wanders a few decimetres).
     position_error_m: float = 0.0
+    #: The drones' linear air drag per kilogram (1/s; force = -drag x mass x velocity). PX4 does
+    #: not feed it forward: its velocity loop's integrator learns it over seconds, and a climb at
+    #: 2 m/s lagged its plan by 0.6 m on PX4 SITL (SIH: SIH_KDV / SIH_MASS = 1.0). dls adds
+    #: drag x planned velocity to each acceleration setpoint; 0: none.
+    drag_per_s: float = 0.0
 
 
 def load_envelope(text: str, source: str) -> Envelope:
@@ -49,7 +54,11 @@ def load_envelope(text: str, source: str) -> Envelope:
     base = Envelope()
     values = {
         f.name: table.number(
-            f.name, getattr(base, f.name), positive=f.name != "position_error_m", minimum=0.0, maximum=100.0
+            f.name,
+            getattr(base, f.name),
+            positive=f.name not in ("position_error_m", "drag_per_s"),
+            minimum=0.0,
+            maximum=100.0,
         )
         for f in fields(Envelope)
     }

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import asyncio
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -132,6 +133,34 @@ def test_prepared_drones_track_land_on_their_slots_and_fly_again_without_a_reboo
 
 
 @pytest.mark.slow
+def test_a_drifted_height_estimate_and_air_drag_do_not_make_the_takeoff_late(ring):
+    """As on PX4 SITL: once armed, the drones' height estimates drift from where preflight found
+    them (there: up 0.25-0.5 m before T), and SIH's drag (1/s) holds a climb back. Each drone takes
+    its estimate as the ground just before T, holds under it until then (PX4 rises to a setpoint
+    above its estimate), and the fleet's drag is fed forward: the takeoff tracks its plan from T.
+    Without the new ground the worst drone tracked 0.23 m, without the drag fed forward 0.27 m."""
+    drift = np.array([-0.4, 0.4, -0.4, 0.4])  # NED: two estimates above their drones, two below
+
+    def drifting_once_armed(sim):
+        sim.dyn.af = replace(sim.dyn.af, linear_drag=sim.dyn.af.mass_kg * 1.0)
+
+        async def drift_when_armed():
+            while not sim.dyn.armed.all():
+                await asyncio.sleep(0.02)
+            sim.estimate_bias[:, 2] = drift
+            sim.estimate_error[:, 2] += drift
+
+        sim.drifting = asyncio.get_running_loop().create_task(drift_when_armed())
+
+    [(record, sim_t0, logs, _)], _ = fly(ring, before=drifting_once_armed, envelope=Envelope(drag_per_s=1.0))
+    early = max(-row.pos_ned_m[2] for log in logs for row in log if row.t_s < sim_t0)
+    assert early < 0.05  # nobody rose before T
+    assert abs(liftoff_delay_s(ring, logs, sim_t0)) < 0.3
+    assert record.tracking_error().max() < 0.18
+    assert not record.alerts, record.alerts
+
+
+@pytest.mark.slow
 def test_preflight_judges_a_battery_by_a_fresh_report_not_the_last_one_heard(ring):
     """MAVSDK keeps the last battery it heard (BATTERY_STATUS or SYS_STATUS; 0 % before any): a GCS
     busy enough to reach the battery check before the next report came must not refuse a charged
@@ -178,7 +207,7 @@ def test_a_plain_fix_reports_px4_sitls_accuracy_and_its_estimate_wanders_unlike_
     sim = SimFleet(2, gps="3d")
     try:
         sim.vehicles[1].gps = "rtk"
-        sim.dyn.pos[:, 2] = -10.0  # in the air (on the ground the height is held)
+        sim.dyn.pos[:, 2] = -10.0  # in the air
         walk = []
         for _ in range(3000):  # a minute at the control rate
             sim._wander(1.0 / CONTROL_HZ)

@@ -321,6 +321,9 @@ class SimFleet:
         self.rng = random.Random(seed)
         #: Each vehicle's estimate minus its true position (NED m): what PX4 believes is off by it.
         self.estimate_error = np.zeros((n, 3))
+        #: The steady part of that error (a barometer's or receiver's offset), which the wander
+        #: moves about: PX4 SITL's height estimate rose 0.25-0.5 m while its drones stood armed.
+        self.estimate_bias = np.zeros((n, 3))
         self._wander_rng = np.random.default_rng(seed)
         self._wander_of: tuple = ()  # the fixes (and step) the wander's coefficients are for
         # The heading wanders from boot: a fleet starts with its stationary spread.
@@ -823,11 +826,9 @@ class SimFleet:
             self._wander_of, self._wander_step = (fixes, dt), (a, sigma * np.sqrt(1.0 - a * a), b, heading)
         a, step, b, heading = self._wander_step
         noise = self._wander_rng.standard_normal((self.n, 4))
-        self.estimate_error[:] = a * self.estimate_error + step * noise[:, :3]
+        wander = self.estimate_error - self.estimate_bias
+        self.estimate_error[:] = self.estimate_bias + a * wander + step * noise[:, :3]
         self.dyn.heading_error[:] = b * self.dyn.heading_error + heading * noise[:, 3]
-        # On the ground the height is known: PX4 compares a setpoint with its estimate to decide a
-        # takeoff, and a height wandering there started the takeoff ramp from noise.
-        self.estimate_error[self.dyn.on_ground, 2] = 0.0
 
     def estimate(self, i: int) -> np.ndarray:
         """Where vehicle i's PX4 believes it is (NED m from the simulator's origin)."""
