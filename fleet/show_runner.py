@@ -55,6 +55,10 @@ MIN_BATTERY_PCT = 60.0  # preflight: enough charge for a show
 #: Preflight waits this long (show seconds) for a battery under the minimum to report again: MAVSDK
 #: keeps the last reading it had (SYS_STATUS at 5 Hz, BATTERY_STATUS at 0.5-1 Hz), 0 % before any.
 BATTERY_HEARD_S = 3.0
+#: Preflight gives a light this long (show seconds) to be driven as commanded, and one whose
+#: outputs PX4 does not report this long (PX4 reads its parameters once a second).
+LIGHTS_LIVE_S = 3.0
+LIGHTS_UNSEEN_S = 1.2
 LOW_BATTERY_PCT = 30.0  # in flight: warn well before PX4's own low-battery failsafe (BAT_LOW_THR 15 %)
 DEVIATION_ALERT_M = 2.0
 START_LEAD_S = 2.0
@@ -78,8 +82,9 @@ STALL_TICKS = 5
 BATTERY_WATCH_S = 10.0
 BATTERY_RESERVE_PCT = 15.0
 AIRBORNE_M = 1.0  # higher above home than this, a drone is in the air (recovering a show)
-#: Until T the first setpoint sits this far under the ground: PX4 takes off as soon as its setpoint
-#: is above its estimate, and a standing drone's height estimate wanders (PX4 SITL: 0.25-0.5 m).
+#: Until T, and once the plan is on the ground, setpoints sit this far under it: PX4 takes off as
+#: soon as its setpoint is above its estimate, and a standing drone's height estimate wanders
+#: (PX4 SITL: 0.25-0.5 m).
 HOLD_BELOW_M = 0.5
 #: Just before T each drone on the ground takes its height estimate as the ground (anchor_heights),
 #: unless the estimate is further off than this (then it keeps the ground it was located on).
@@ -434,6 +439,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         lit = await asyncio.gather(*(s.prepare_lights(self.lights.channel(s.sysid)) for s in self.sessions))
         for s, issues in zip(self.sessions, lit):
             problems += [f"drone {s.sysid}: {p}" for p in issues]
+        problems += await self._lights_live()
         await asyncio.gather(*(s.apply_show_rates() for s in self.sessions))
         await self._batteries_heard()
         for s in self.sessions:
@@ -446,6 +452,43 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                     f"drone {s.sysid}: battery {s.telemetry.battery_pct:.0f} % is below {MIN_BATTERY_PCT:.0f} %"
                 )
         return (problems, *await self.locate())
+
+    async def _lights_live(self) -> list[str]:
+        """Each actuator light sent dark until PX4 reports its outputs driven. PX4 reads its
+        parameters once a second and takes changed output functions only while disarmed: armed
+        0.1 s after its light was assigned, a drone on PX4 SITL flew its whole show dark. A light
+        PX4 does not report (feedback off) gets that second; one that stays undriven is refused."""
+        channels = {s: self.lights.channel(s.sysid) for s in self.sessions}
+        waiting = {s: c for s, c in channels.items() if c.kind == "actuator"}
+        if not waiting:
+            return []
+        since = self.clock.real()
+        blind_until = self.clock.deadline(LIGHTS_UNSEEN_S / self.clock.scale)
+        deadline = self.clock.deadline(LIGHTS_LIVE_S / self.clock.scale)
+        seen: dict[Session, list[float]] = {}
+        while waiting and not deadline.passed():
+            for s, c in list(waiting.items()):
+                s.light_now(c, (0, 0, 0))
+                outputs = s.light_live(c, since)
+                if outputs is not None:
+                    seen[s] = outputs
+                lo, hi = s.light_range_us
+                if (c.feedback_hz <= 0 and blind_until.passed()) or (
+                    outputs is not None and all(a - 1 <= u <= b + 1 for u, a, b in zip(outputs, lo, hi))
+                ):
+                    del waiting[s]
+            await self.clock.sleep(0.25)
+        problems = []
+        for s, c in waiting.items():
+            a, b = c.outputs[0], c.outputs[-1]
+            lo, hi = s.light_range_us
+            told = "/".join(f"{u:.0f}" for u in seen[s]) + " µs" if s in seen else "nothing (ACTUATOR_OUTPUT_STATUS)"
+            problems.append(
+                f"drone {s.sysid}: its light's outputs {c.driver}{a}-{b} did not follow a command in "
+                f"{LIGHTS_LIVE_S:.0f} s (PX4 reported {told}; driven is {lo.min():.0f}-{hi.max():.0f} µs); PX4 takes "
+                f"changed output functions only while disarmed: check {c.driver}_FUNC{a}-{b}, or reboot the drone"
+            )
+        return problems
 
     async def _batteries_heard(self) -> None:
         """The status refreshed, with every battery under the minimum given BATTERY_HEARD_S to report
@@ -563,7 +606,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.origin_show_m[k] = np.array([origin[0], origin[1], -z])
 
     def _held_under_the_ground(self, drones: list[int], pos_ned: np.ndarray) -> np.ndarray:
-        """Before T: the first setpoints of the show's drones (on the ground) HOLD_BELOW_M lower."""
+        """Before T and once the plan is on the ground, the setpoints of the drones on it
+        HOLD_BELOW_M lower: PX4 then keeps them down at least thrust, where at the ground itself it
+        chased a wandering estimate (SIH drones slid 0.9 m on the ground waiting for LAND)."""
         rows = [n for n, k in enumerate(drones) if k in self.slot and k not in self.ways]
         pos_ned[rows, 2] += HOLD_BELOW_M
         return pos_ned
@@ -654,7 +699,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
             streamed = flying + [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (aloft: dark)
             pos, vel, acc = self._local_setpoints(streamed, t)
-            if now < self.t0:
+            if now < self.t0 or self.leg.ended(t):
                 pos = self._held_under_the_ground(streamed, pos)
             for n, k in enumerate(streamed):
                 s = self.sessions[k]
@@ -767,10 +812,11 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         return traces
 
     def _all_down(self) -> bool:
-        """Every flying drone still heard from stands within DOWN_M of its home's height."""
+        """Every flying drone still heard from is within DOWN_M of the ground it took off from (its
+        estimate's, as anchored at T: not its local frame's origin, which the estimate left)."""
         for k in self.slot:
             s = self.sessions[k]
-            if s.sysid not in self.lost and not -s.telemetry.pos_ned_m[2] < DOWN_M:
+            if s.sysid not in self.lost and not self.origin_show_m[k][2] - s.telemetry.pos_ned_m[2] < DOWN_M:
                 return False
         return True
 

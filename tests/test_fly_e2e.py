@@ -245,6 +245,8 @@ def test_preflight_failure_names_the_drone(digits):
         sim.vehicles[8].battery_override = 0.3
         sim.vehicles[5].fence_capacity = 2  # the show's fence does not fit drone 6
         sim.vehicles[10].params["PWM_MAIN_FUNC6"] = 104  # drone 11's green output drives a motor
+        take = sim.take_functions  # drone 13's output driver never takes its new functions
+        sim.take_functions = lambda v: None if v.index == 12 else take(v)
         with pytest.raises(PreflightError) as info:
             await fleet.preflight()
         message = str(info.value)
@@ -254,6 +256,11 @@ def test_preflight_failure_names_the_drone(digits):
             "drone 11: PWM_MAIN_FUNC6 is 104 (Motor 4), the light's green needs 302 (Peripheral via Actuator Set 2); "
             "free that output or choose others with lights.outputs" in message
         )
+        assert (
+            "drone 13: its light's outputs PWM_MAIN5-7 did not follow a command in 3 s (PX4 reported "
+            "900/900/900 µs; driven is 1000-2000 µs)" in message
+        )
+        assert "drone 1:" not in message  # the others' lights were driven within a second or so
         assert sim.vehicles[10].params["PWM_MAIN_FUNC6"] == 104  # an output in use is never taken
         assert sim.vehicles[0].params["PWM_MAIN_FUNC6"] == 302 and sim.vehicles[0].params["COM_PREARM_MODE"] == 2
         assert all(len(v.fence) == 4 for k, v in enumerate(sim.vehicles) if k != 5)  # the others hold it

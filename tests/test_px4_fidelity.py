@@ -137,8 +137,9 @@ def test_a_drifted_height_estimate_and_air_drag_do_not_make_the_takeoff_late(rin
     """As on PX4 SITL: once armed, the drones' height estimates drift from where preflight found
     them (there: up 0.25-0.5 m before T), and SIH's drag (1/s) holds a climb back. Each drone takes
     its estimate as the ground just before T, holds under it until then (PX4 rises to a setpoint
-    above its estimate), and the fleet's drag is fed forward: the takeoff tracks its plan from T.
-    Without the new ground the worst drone tracked 0.23 m, without the drag fed forward 0.27 m."""
+    above its estimate), and the fleet's drag is fed forward: the takeoff tracks its plan from T,
+    and the end knows them down. Without the new ground the worst drone tracked 0.23 m, without the
+    drag fed forward 0.27 m."""
     drift = np.array([-0.4, 0.4, -0.4, 0.4])  # NED: two estimates above their drones, two below
 
     def drifting_once_armed(sim):
@@ -158,6 +159,8 @@ def test_a_drifted_height_estimate_and_air_drag_do_not_make_the_takeoff_late(rin
     assert abs(liftoff_delay_s(ring, logs, sim_t0)) < 0.3
     assert record.tracking_error().max() < 0.18
     assert not record.alerts, record.alerts
+    # Down on the ground their estimates took at T, so LAND did not wait out the settling time.
+    assert record.t_s[-1] < ring.duration_s + show_runner.SETTLE_S / 2
 
 
 @pytest.mark.slow

@@ -172,7 +172,8 @@ def test_offboard_position_velocity_acceleration_and_led():
 def test_actuator_set_outputs_follow_px4s_rules_and_are_reported_when_asked():
     """PX4's mixer: an output with an actuator-set function follows MAV_CMD_DO_SET_ACTUATOR only
     while armed or prearmed (else its disarmed value), linearly from MIN at -1 to MAX at +1; NaN
-    leaves a set unchanged; ACTUATOR_OUTPUT_STATUS comes only once asked for."""
+    leaves a set unchanged; ACTUATOR_OUTPUT_STATUS comes only once asked for. A changed output
+    function is taken when PX4 next reads its parameters (once a second), and only while disarmed."""
 
     async def scenario(fleet, d):
         v = fleet.vehicles[0]
@@ -199,12 +200,20 @@ def test_actuator_set_outputs_follow_px4s_rules_and_are_reported_when_asked():
         assert await outputs() == [900] * 8  # disarmed and not prearmed: the disarmed value
         assert v.led == (0, 0, 0)
         await d.param.set_param_int("COM_PREARM_MODE", 2)
+        await until(lambda: seen and seen[-1][4] != 900, 1.5)  # the functions taken within a second
         assert await outputs() == [900] * 4 + [1750, 1000, 2000, 900]
         assert v.led == (191, 0, 255)
         await command(None, 0.0, None, None, None, None, 0)  # green alone; red and blue stay
         assert await outputs() == [900] * 4 + [1750, 1500, 2000, 900]
         await command(-1.0, -1.0, -1.0, None, None, None, 1)  # index 1: sets 7-12, which PX4 has not
         assert await outputs() == [900] * 4 + [1750, 1500, 2000, 900]
+        await d.action.arm()
+        await d.param.set_param_int("PWM_MAIN_FUNC8", 301)
+        await asyncio.sleep(1.5)
+        assert (await outputs())[7] == 900  # armed: PX4 keeps the functions it has
+        await d.action.disarm()
+        await until(lambda: seen and seen[-1][7] != 900, 1.5)
+        assert (await outputs())[4:] == [1750, 1500, 2000, 1750]  # disarmed (prearmed): taken
         native_plugin(d.tel).unsubscribe_actuator_output_status(handle)
 
     fly(scenario)

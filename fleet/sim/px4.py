@@ -229,6 +229,12 @@ class Vehicle:
     led_control: tuple[int, int, int] = (0, 0, 0)
     #: PX4's actuator sets 1-6 (DO_SET_ACTUATOR), NaN until set.
     actuator_set: list = field(default_factory=lambda: [math.nan] * 6)
+    #: The output functions the mixer runs (PWM_MAIN_FUNC1..16 as it last took them, see
+    #: take_functions), and the whole second of sim time it last looked.
+    functions: list = field(
+        default_factory=lambda: [int(PARAMS[f"PWM_MAIN_FUNC{n}"][0]) for n in range(1, OUTPUTS + 1)]
+    )
+    functions_read_s: int = -1
     lights_armed: bool | None = None  # once an actuator set is given: armed when the light was last worked out
     last_setpoint: float = -1e9
     #: Offboard setpoints received, and the sim times of the first and the last.
@@ -560,7 +566,7 @@ class SimFleet:
             if name in PARAMS:
                 v.params[name] = float(_unpack_param(m.param_value, PARAMS[name][1]))
                 self._param_value(v, name)
-                self._light(v)
+                self._light(v)  # (COM_PREARM_MODE at once; output functions in take_functions)
         elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
             v.fence_upload = [None] * m.count
             if m.count > v.fence_capacity:  # PX4 answers a fence it cannot store with NO_SPACE
@@ -695,6 +701,19 @@ class SimFleet:
             return UNSUPPORTED
         return ACCEPTED
 
+    def take_functions(self, v: Vehicle) -> None:
+        """PX4's mixer reads its parameters at most once a second and takes changed output functions
+        only while disarmed (src/lib/mixer_module): on PX4 SITL, lights assigned 0.1 s before arming
+        stayed at the disarmed value through the whole show."""
+        second = int(self.dyn.t)
+        if second == v.functions_read_s or self.dyn.armed[v.index]:
+            return
+        v.functions_read_s = second
+        taken = [int(v.params[f"PWM_MAIN_FUNC{n}"]) for n in range(1, OUTPUTS + 1)]
+        if taken != v.functions:
+            v.functions = taken
+            self._light(v)
+
     def outputs_us(self, v: Vehicle, channels=range(1, OUTPUTS + 1)) -> list[int]:
         """PX4's output values (µs) on these output numbers: an actuator-set function follows its
         set while armed or prearmed (ramping up over OUTPUT_RAMP_S after arming unless prearmed);
@@ -704,7 +723,7 @@ class SimFleet:
         ramp = 1.0 if prearmed else min(1.0, (d.t - v.armed_at) / OUTPUT_RAMP_S)
         out = []
         for n in channels:
-            f = int(v.params[f"PWM_MAIN_FUNC{n}"])
+            f = v.functions[n - 1]
             value = math.nan
             if 301 <= f <= 306 and (armed or prearmed):
                 value = v.actuator_set[f - 301]
@@ -720,7 +739,7 @@ class SimFleet:
     def _light(self, v: Vehicle) -> None:
         """The colour the LED driver shows: its outputs' when one carries an actuator set, else
         what LED_CONTROL set."""
-        if not any(301 <= int(v.params[f"PWM_MAIN_FUNC{n}"]) <= 306 for n in LED_OUTPUTS):
+        if not any(301 <= v.functions[n - 1] <= 306 for n in LED_OUTPUTS):
             v.led = v.led_control
             return
         span = PWM_MAX_US - PWM_MIN_US
@@ -841,6 +860,7 @@ class SimFleet:
         est = d.pos + self.estimate_error
         for v in self.vehicles:
             i = v.index
+            self.take_functions(v)
             d.sp_vel[i] = 0.0
             d.sp_acc[i] = 0.0
             if v.main == OFFBOARD and d.armed[i]:
