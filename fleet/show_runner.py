@@ -458,8 +458,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         parameters once a second and takes changed output functions only while disarmed: armed
         0.1 s after its light was assigned, a drone on PX4 SITL flew its whole show dark. A light
         PX4 does not report (feedback off) gets that second; one that stays undriven is refused."""
-        channels = {s: self.lights.channel(s.sysid) for s in self.sessions}
-        waiting = {s: c for s, c in channels.items() if c.kind == "actuator"}
+        waiting = {s: c for s in self.sessions if (c := self.lights.channel(s.sysid)).kind == "actuator"}
         if not waiting:
             return []
         since = self.clock.real()
@@ -605,13 +604,12 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             if abs(z + origin[2]) < ANCHOR_MAX_M:
                 self.origin_show_m[k] = np.array([origin[0], origin[1], -z])
 
-    def _held_under_the_ground(self, drones: list[int], pos_ned: np.ndarray) -> np.ndarray:
-        """Before T and once the plan is on the ground, the setpoints of the drones on it
+    def _held_under_the_ground(self, drones: list[int], pos_ned: np.ndarray) -> None:
+        """Before T and once the plan is on the ground, the setpoints (in place) of the drones on it
         HOLD_BELOW_M lower: PX4 then keeps them down at least thrust, where at the ground itself it
         chased a wandering estimate (SIH drones slid 0.9 m on the ground waiting for LAND)."""
         rows = [n for n, k in enumerate(drones) if k in self.slot and k not in self.ways]
         pos_ned[rows, 2] += HOLD_BELOW_M
-        return pos_ned
 
     def start_lead_s(self) -> float:
         """From arming to T: at least every drone's spool-up and half a second."""
@@ -633,7 +631,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         starts: PX4 takes OFFBOARD only on recent setpoints and leaves it after COM_OF_LOSS_T
         without them, and direct setpoints have no MAVSDK plugin repeating them."""
         first = self._local_setpoints(drones, 0.0)
-        first = (self._held_under_the_ground(drones, first[0]), *first[1:])
+        self._held_under_the_ground(drones, first[0])
 
         async def keep() -> None:
             while True:
@@ -700,7 +698,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             streamed = flying + [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (aloft: dark)
             pos, vel, acc = self._local_setpoints(streamed, t)
             if now < self.t0 or self.leg.ended(t):
-                pos = self._held_under_the_ground(streamed, pos)
+                self._held_under_the_ground(streamed, pos)
             for n, k in enumerate(streamed):
                 s = self.sessions[k]
                 s.setpoint_now(pos[n], vel[n], acc[n])

@@ -566,7 +566,7 @@ class SimFleet:
             if name in PARAMS:
                 v.params[name] = float(_unpack_param(m.param_value, PARAMS[name][1]))
                 self._param_value(v, name)
-                self._light(v)  # (COM_PREARM_MODE at once; output functions in take_functions)
+                self._light(v)  # COM_PREARM_MODE; changed output functions wait for take_functions
         elif kind == "MISSION_COUNT" and m.mission_type == mav.MAV_MISSION_TYPE_FENCE:
             v.fence_upload = [None] * m.count
             if m.count > v.fence_capacity:  # PX4 answers a fence it cannot store with NO_SPACE
