@@ -155,7 +155,7 @@ def test_a_drifted_height_estimate_and_air_drag_do_not_make_the_takeoff_late(rin
 
     [(record, sim_t0, logs, _)], _ = fly(ring, before=drifting_once_armed, envelope=Envelope(drag_per_s=1.0))
     early = max(-row.pos_ned_m[2] for log in logs for row in log if row.t_s < sim_t0)
-    assert early < 0.05  # nobody rose before T (this simulator's land detector holds 0.4 m hops anyway)
+    assert early < 0.05  # nobody rose before T (held level with the ground, the sunk two hopped 0.26 m)
     assert abs(liftoff_delay_s(ring, logs, sim_t0)) < 0.3
     assert record.tracking_error().max() < 0.18
     assert not record.alerts, record.alerts

@@ -799,12 +799,14 @@ class SimFleet:
         armed = bool(d.armed[i])
         on_ground = bool(d.on_ground[i])
         v.ground_since = (v.ground_since if v.ground_since is not None else now) if on_ground else None
-        landed = on_ground and now - v.ground_since >= LANDED_AFTER_S
         want = armed and (
             (not np.isnan(d.sp_pos[i, 2]) and d.sp_pos[i, 2] < d.pos[i, 2] - 1e-3)
             or d.sp_vel[i, 2] < 0
             or d.sp_acc[i, 2] < 0
         )
+        # PX4's land detector clears "landed" as soon as the thrust rises (it needs low thrust to
+        # hold it): in flight and asked to climb, a drone on the ground is taking off.
+        landed = on_ground and now - v.ground_since >= LANDED_AFTER_S and not (v.takeoff == FLIGHT and want)
         if not armed:
             v.takeoff = DISARMED
         if v.takeoff == DISARMED and armed:
