@@ -89,6 +89,8 @@ HOLD_BELOW_M = 0.5
 #: Just before T each drone on the ground takes its height estimate as the ground (anchor_heights),
 #: unless the estimate is further off than this (then it keeps the ground it was located on).
 ANCHOR_MAX_M = 1.0
+#: At the end, a drone armed but silent this long (show seconds) is not waited for.
+SILENT_AT_END_S = 5.0
 #: At the end of a leg on the ground: a drone this close to the ground counts as down, and the
 #: last setpoint is held at most this long for the slow ones before LAND.
 DOWN_M = 0.15
@@ -1165,12 +1167,14 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             await asyncio.sleep(0.2)
 
     async def _wait_disarmed(self, timeout_s: float = 60.0) -> None:
-        """Until every drone still heard from is disarmed (a silent one's "armed" is only the last
-        thing it said; it is named in an alert instead of holding the end up)."""
+        """Until every drone heard from lately is disarmed (a silent one's "armed" is only the last
+        thing it said; after SILENT_AT_END_S it is named in an alert instead of holding the end up).
+        Lately, not this instant: a one-second stall of the telemetry under load once ended the wait
+        with ten drones still coming down."""
         deadline = self.clock.deadline(timeout_s / self.clock.scale)  # show seconds: the landing is on sim time
         while not deadline.passed():
             self.refresh_status()
-            heard = self._heard()
+            heard = [s for s in self.sessions if s.link_age_s() <= SILENT_AT_END_S]
             if not any(s.telemetry.armed for s in heard):
                 for s in self.sessions:
                     if s not in heard and s.telemetry.armed:
