@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Iterable
+from contextlib import suppress
 from pathlib import Path
 
 from textual.app import App, ComposeResult, SystemCommand
 from textual.binding import Binding
+from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer, Input, TabbedContent, TabPane
 
@@ -112,7 +114,7 @@ class ConsoleApp(App):
                 self.client = await FleetClient.open(self.socket_path, timeout_s=2.0)
             except (TimeoutError, OSError, CommandError, ValueError):
                 self.model.attached = False
-                self.query_one(Timeline).update(f"no fleet service at {self.socket_path}; retrying")
+                self._say(f"no fleet service at {self.socket_path}; retrying")
                 await asyncio.sleep(1.0)
                 continue
             try:
@@ -136,13 +138,14 @@ class ConsoleApp(App):
                 await self.client.close()
                 self.client = None
                 self.model.attached = False
-                self.query_one(Timeline).update("the fleet service closed the connection; re-attaching")
+                self._say("the fleet service closed the connection; re-attaching")
             await asyncio.sleep(1.0)
 
     async def _events(self, client: FleetClient) -> None:
         async for event in client.events():
             self.model.add_event(event)
-            self.query_one(AlertsPanel).show(self.model)
+            with suppress(NoMatches):  # (closing: see _say)
+                self.query_one(AlertsPanel).show(self.model)
             if isinstance(event, Alert):
                 self._alerted.set()
 
@@ -152,8 +155,15 @@ class ConsoleApp(App):
             return
         status, states = await client.status(), await client.snapshot()
         self.model.update(status, states)
-        self.query_one(Timeline).update(self.model.clock_line())
-        self.show_model()
+        with suppress(NoMatches):  # (closing: see _say)
+            self.query_one(Timeline).update(self.model.clock_line())
+            self.show_model()
+
+    def _say(self, text: str) -> None:
+        """The timeline's line, from the attach worker, which can outlive the widgets for a moment
+        while the console closes (a refresh then found no Timeline and failed the app's exit)."""
+        with suppress(NoMatches):
+            self.query_one(Timeline).update(text)
 
     def show_model(self) -> None:
         """The view shown and the alerts, from the model (a view is brought up to date when it is
