@@ -71,11 +71,9 @@ class LightTest:
         while waiting:
             for sysid, s in list(waiting.items()):
                 channel = self.lights.channel(sysid)
-                seen = [values for at, values in list(s.outputs) if at > sent]
-                if seen:
-                    shown[sysid] = channel.levels(
-                        np.array(seen[-1])[[o - 1 for o in channel.outputs]], *s.light_range_us
-                    )
+                outputs = s.light_outputs_us(channel, sent)
+                if outputs is not None:
+                    shown[sysid] = channel.levels(outputs, *s.light_range_us)
                     if np.abs(shown[sysid] - rgb).max() <= TOLERANCE_LEVELS:
                         del waiting[sysid]
             if not waiting or deadline.passed():

@@ -355,14 +355,13 @@ class Session:
             self.follow_outputs()
         return problems
 
-    def light_live(self, channel: LightChannel, since_s: float) -> list[float] | None:
-        """The light's outputs (µs) as PX4 last reported them after ``since_s`` (the clock's real
-        time), or None before any report; driven when each lies in its MIN..MAX (a disarmed output
-        sits below: PWM_MAIN_DIS 900 µs on SITL)."""
-        if not self.outputs or self.outputs[-1][0] < since_s:
+    def light_outputs_us(self, channel: LightChannel, since_s: float) -> np.ndarray | None:
+        """The light's outputs (µs, R G B) as PX4 last reported them after ``since_s`` (the clock's
+        real time), or None if it has not reported since."""
+        if not self.outputs or self.outputs[-1][0] <= since_s:
             return None
         outputs = self.outputs[-1][1]
-        return [outputs[o - 1] if o - 1 < len(outputs) else math.nan for o in channel.outputs]
+        return np.array([outputs[o - 1] if o - 1 < len(outputs) else math.nan for o in channel.outputs])
 
     async def _output_range(self, channel: LightChannel) -> tuple[np.ndarray, np.ndarray]:
         """The light outputs' MIN and MAX (µs). A driver without them (SITL's simulated outputs,

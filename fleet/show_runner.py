@@ -466,16 +466,16 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         since = self.clock.real()
         blind_until = self.clock.deadline(LIGHTS_UNSEEN_S / self.clock.scale)
         deadline = self.clock.deadline(LIGHTS_LIVE_S / self.clock.scale)
-        seen: dict[Session, list[float]] = {}
+        seen: dict[Session, np.ndarray] = {}
         while waiting and not deadline.passed():
             for s, c in list(waiting.items()):
                 s.light_now(c, (0, 0, 0))
-                outputs = s.light_live(c, since)
+                outputs = s.light_outputs_us(c, since)
                 if outputs is not None:
                     seen[s] = outputs
-                lo, hi = s.light_range_us
+                lo, hi = s.light_range_us  # driven: within MIN..MAX (disarmed sits below: 900 µs on SITL)
                 if (c.feedback_hz <= 0 and blind_until.passed()) or (
-                    outputs is not None and all(a - 1 <= u <= b + 1 for u, a, b in zip(outputs, lo, hi))
+                    outputs is not None and ((lo - 1 <= outputs) & (outputs <= hi + 1)).all()
                 ):
                     del waiting[s]
             await self.clock.sleep(0.25)
@@ -599,12 +599,10 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         now as the ground. Located at connection, the ground had drifted by T on PX4 SITL (0.25-0.5 m
         up on a plain fix): the show then started that far off its plan, and PX4 lifted off only once
         the climbing setpoint passed the estimate, late, and 0.4 m behind its plan."""
-        h = self.show.frame.heading_deg
-        for k in self.slot:
-            z = float(ned_to_show(np.asarray(self.sessions[k].telemetry.pos_ned_m, dtype=float), h)[2])
-            origin = self.origin_show_m[k]
-            if abs(z + origin[2]) < ANCHOR_MAX_M:
-                self.origin_show_m[k] = np.array([origin[0], origin[1], -z])
+        drones = list(self.slot)
+        for k, height in zip(drones, self._last_seen_m(drones)[:, 2]):
+            if abs(height) < ANCHOR_MAX_M:
+                self.origin_show_m[k] = self.origin_show_m[k] - [0.0, 0.0, height]
 
     def _held_under_the_ground(self, drones: list[int], pos_ned: np.ndarray) -> None:
         """Before T and once the plan is on the ground, the setpoints (in place) of the drones on it
@@ -814,11 +812,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
     def _all_down(self) -> bool:
         """Every flying drone still heard from is within DOWN_M of the ground it took off from (its
         estimate's, as anchored at T: not its local frame's origin, which the estimate left)."""
-        for k in self.slot:
-            s = self.sessions[k]
-            if s.sysid not in self.lost and not self.origin_show_m[k][2] - s.telemetry.pos_ned_m[2] < DOWN_M:
-                return False
-        return True
+        flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
+        return bool((self._last_seen_m(flying)[:, 2] < DOWN_M).all())
 
     async def _observe(self, flying: list[int], t: float) -> None:
         """The record's row for every drone flying (planned and flown, show frame) and the checks
@@ -1061,9 +1056,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._stop_keeping()
         await asyncio.gather(*(s.action.land() for s in self._heard()), return_exceptions=True)
 
-    def _heard(self) -> list[Session]:
-        """The sessions whose telemetry is fresh (a silent drone's last state is only what it last said)."""
-        return [s for s in self.sessions if s.link_age_s() <= LINK_ALERT_S]
+    def _heard(self, within_s: float = LINK_ALERT_S) -> list[Session]:
+        """The sessions heard from within ``within_s`` (a silent drone's last state is only what it last said)."""
+        return [s for s in self.sessions if s.link_age_s() <= within_s]
 
     def abort(self) -> None:
         """End the streaming loop at once; the caller then lands everyone where they are (``fly``
@@ -1174,7 +1169,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         deadline = self.clock.deadline(timeout_s / self.clock.scale)  # show seconds: the landing is on sim time
         while not deadline.passed():
             self.refresh_status()
-            heard = [s for s in self.sessions if s.link_age_s() <= SILENT_AT_END_S]
+            heard = self._heard(SILENT_AT_END_S)
             if not any(s.telemetry.armed for s in heard):
                 for s in self.sessions:
                     if s not in heard and s.telemetry.armed:

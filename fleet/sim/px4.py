@@ -230,11 +230,10 @@ class Vehicle:
     #: PX4's actuator sets 1-6 (DO_SET_ACTUATOR), NaN until set.
     actuator_set: list = field(default_factory=lambda: [math.nan] * 6)
     #: The output functions the mixer runs (PWM_MAIN_FUNC1..16 as it last took them, see
-    #: take_functions), and the whole second of sim time it last looked.
+    #: take_functions).
     functions: list = field(
         default_factory=lambda: [int(PARAMS[f"PWM_MAIN_FUNC{n}"][0]) for n in range(1, OUTPUTS + 1)]
     )
-    functions_read_s: int = -1
     lights_armed: bool | None = None  # once an actuator set is given: armed when the light was last worked out
     last_setpoint: float = -1e9
     #: Offboard setpoints received, and the sim times of the first and the last.
@@ -330,6 +329,7 @@ class SimFleet:
         #: The steady part of that error (a barometer's or receiver's offset), which the wander
         #: moves about: PX4 SITL's height estimate rose 0.25-0.5 m while its drones stood armed.
         self.estimate_bias = np.zeros((n, 3))
+        self._params_read_s = -1  # the whole second of sim time the mixers last read their parameters
         self._wander_rng = np.random.default_rng(seed)
         self._wander_of: tuple = ()  # the fixes (and step) the wander's coefficients are for
         # The heading wanders from boot: a fleet starts with its stationary spread.
@@ -702,13 +702,12 @@ class SimFleet:
         return ACCEPTED
 
     def take_functions(self, v: Vehicle) -> None:
-        """PX4's mixer reads its parameters at most once a second and takes changed output functions
-        only while disarmed (src/lib/mixer_module): on PX4 SITL, lights assigned 0.1 s before arming
-        stayed at the disarmed value through the whole show."""
-        second = int(self.dyn.t)
-        if second == v.functions_read_s or self.dyn.armed[v.index]:
+        """PX4's mixer reads its parameters once a second (``_control`` calls this at each whole
+        second of sim time) and takes changed output functions only while disarmed
+        (src/lib/mixer_module): on PX4 SITL, lights assigned 0.1 s before arming stayed at the
+        disarmed value through the whole show."""
+        if self.dyn.armed[v.index]:
             return
-        v.functions_read_s = second
         taken = [int(v.params[f"PWM_MAIN_FUNC{n}"]) for n in range(1, OUTPUTS + 1)]
         if taken != v.functions:
             v.functions = taken
@@ -860,9 +859,12 @@ class SimFleet:
         control_dt = 1.0 / CONTROL_HZ
         self._wander(control_dt)
         est = d.pos + self.estimate_error
+        if int(now) != self._params_read_s:
+            self._params_read_s = int(now)
+            for v in self.vehicles:
+                self.take_functions(v)
         for v in self.vehicles:
             i = v.index
-            self.take_functions(v)
             d.sp_vel[i] = 0.0
             d.sp_acc[i] = 0.0
             if v.main == OFFBOARD and d.armed[i]:
