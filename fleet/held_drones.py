@@ -38,7 +38,7 @@ class HeldDrones:
         self.ways.pop(k, None)
         self.aloft.pop(k, None)
         if hold:
-            self._spawn(self.sessions[k].action.hold())
+            self._spawn(self.sessions[k].hold())
         self._spawn(self.refill())
 
     async def _bring_down_held(self, k: int, t: float, abort: bool = True) -> bool:

@@ -425,6 +425,15 @@ class Session:
         else:
             self._offboard_now.set_position_velocity_acceleration_ned(*self._setpoint_args(pos, vel, acc, yaw_deg))
 
+    async def hold(self) -> None:
+        """PX4's Hold, and no more setpoints from MAVSDK: its Offboard plugin repeats the last one
+        at 20 Hz until stopped, and stops by itself only on a HEARTBEAT out of OFFBOARD, which a
+        silent drone never sends (it would be repeated to it for the rest of the flight)."""
+        if self.direct_setpoints:
+            await self.action.hold()
+        else:
+            await self.offboard.stop()  # (stops the repeating, then asks for Hold)
+
     async def inject_failure(self, unit: str, kind: str, instance: int) -> None:
         """A fault through PX4's own failure injection (MAV_CMD_INJECT_FAILURE; MAVSDK's failure
         unit and type by name), allowed first: PX4 refuses it without SYS_FAILURE_EN."""

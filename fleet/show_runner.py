@@ -18,11 +18,14 @@ import re
 import traceback
 import warnings
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import suppress
 from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionError
+from mavsdk.asyncio.plugins.offboard import OffboardError
 
 from fleet.alerts import LINK_ALERT_S, Alert
 from fleet.bubbles import CATCH_UP_PER_S, CATCH_UP_S, HARD_CLEARANCE_M, Bubbles, bubble_radius_m
@@ -841,6 +844,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                     self.record.alerts.append(
                         Alert("link_lost", f"link lost ({age:.1f} s without telemetry)", t, s.sysid)
                     )
+                    self._spawn(self._silence(s))
                     self._spawn(self.refill())
                     self._spawn(self._keep_clear_of_lost(k, t, age))
                 continue
@@ -873,6 +877,13 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.record.t_s.append(t)
         self.record.planned_m.append(planned)
         self.record.flown_m.append(flown)
+
+    async def _silence(self, s: Session) -> None:
+        """A drone not heard from gets nothing more from the show, MAVSDK's repeated setpoint
+        included; Hold, what its offboard-loss failsafe does (COM_OBL_RC_ACT), is asked for in
+        case it still hears us."""
+        with suppress(ActionError, OffboardError):
+            await s.hold()
 
     def _watch_bubbles(self, t: float, errors: dict[int, float]) -> None:
         """The bubble layer: a drone outside its bubble past the grace is no longer where the

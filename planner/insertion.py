@@ -95,6 +95,11 @@ def plan_insertion(
     start = np.asarray(start_m, float)
     lifted = np.array([start[0], start[1], max(start[2], lift_m)])
     end_tau = min(depart_tau_s + horizon_s, show.duration_s, np.inf if until_tau_s is None else until_tau_s)
+    if end_tau <= depart_tau_s + JOIN_STEP_S:
+        raise SeparationError(
+            f"no time for a way in to slot {slot + 1}: it could set off at show time {depart_tau_s:.1f} s, "
+            f"the formations end at {end_tau:.1f} s"
+        )
     # Everything the candidates are checked against, sampled once on one grid of show times.
     grid = np.arange(depart_tau_s, end_tau + CHECK_DT_S, CHECK_DT_S)
     clear_of = _Obstacles(show, slot, others, grid, hole_free_tau_s, ways, columns_m)

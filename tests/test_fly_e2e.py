@@ -309,7 +309,10 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
             await asyncio.sleep(0.05)
         console_after = time.monotonic() - cut
         ticks_before = len(fleet.record.t_s)
-        await asyncio.sleep(4.0)
+        await asyncio.sleep(1.5)  # (Hold is asked for once, in case it hears: MAVSDK's retries)
+        reached = sim.vehicles[5].datagrams_in
+        await asyncio.sleep(2.5)
+        reached = sim.vehicles[5].datagrams_in - reached
         sim.vehicles[5].impairment.outage_until = 0.0  # it comes back, after PX4's failsafe acted
         back = time.monotonic()
         while (
@@ -329,15 +332,19 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
         planned = np.stack(fleet.record.planned_m[ticks_before:])
         flown = np.stack(fleet.record.flown_m[ticks_before:])
         others = [j for j in range(planned.shape[1]) if j != silent_slot]
-        return alert_after, console_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max()
+        return alert_after, console_after, np.linalg.norm(planned[:, others] - flown[:, others], axis=2).max(), reached
 
     # Bubbles of 1 m, as an operator would set on a starved machine: this is about the link (on
     # CI, 0.5 m bubbles tripped on lag alone and took the show down before the drone came back).
-    (alert_after, console_after, others_error), sim = run(digits, body, bubble_m=1.0)
+    (alert_after, console_after, others_error, reached), sim = run(digits, body, bubble_m=1.0)
     # Silent past the link's threshold (telemetry comes at 10-50 Hz), then problems first: the lost
     # drone tops the console's table within a refresh (a loaded machine took 0.43 s).
     assert alert_after < LINK_ALERT_S + 0.5 and console_after < alert_after + 1.0 / REFRESH_HZ + 0.25
     assert others_error < 0.6  # the rest of the show went on as planned
+    # Once lost it gets no setpoints, MAVSDK's own 20 Hz repeat of the last one included: in 2.5 s
+    # only the Hold asked for (MAVSDK's retries), MAVSDK's heartbeats and pings reach it (12
+    # measured; the repeat alone is 50 more).
+    assert reached < 25
     assert not sim.dyn.armed.any()
 
 

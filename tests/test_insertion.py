@@ -103,6 +103,17 @@ def test_a_spare_whose_way_in_cannot_be_certified_is_not_sent(digits):
         )  # fmt: skip
 
 
+def test_a_spare_asked_for_as_the_formations_end_is_refused_with_why(digits):
+    """A hole that opens just before the return leaves no join time: refused, not a crash."""
+    show = digits
+    end = float(show.return_tau_s)
+    with pytest.raises(SeparationError, match="no time for a way in to slot 4"):
+        plan_insertion(
+            show.trajectory, 3, _spare_spot(show), end + 0.1, _others(show, 3), show.limits, _speed(show),
+            show.staging_lift_m, until_tau_s=end,
+        )  # fmt: skip
+
+
 def test_a_second_insertion_keeps_clear_of_the_first(digits):
     show = digits
     first = plan_insertion(

@@ -257,6 +257,8 @@ class Vehicle:
     flyaway_mps: np.ndarray | None = None
     flyaway_t0: float = 0.0
     link_lost: bool = False
+    #: Datagrams that reached its socket, dropped by an impairment or not (what the GCS still sends it).
+    datagrams_in: int = 0
     fence: list = field(default_factory=list)
     fence_upload: list | None = None
     fence_breached: bool = False
@@ -475,6 +477,7 @@ class SimFleet:
                     break
                 except OSError:
                     break
+                v.datagrams_in += 1
                 imp = v.impairment
                 if v.link_lost or self.dyn.t < imp.outage_until or (imp.loss and self.rng.random() < imp.loss):
                     continue
