@@ -1,7 +1,7 @@
 """A fault campaign: drones fail mid-show and spares take over, flown in the simulator through MAVSDK.
 
     .venv/bin/python bench/faults.py [--json] [--show numbers] [--spares 2] [--seeds 3] [--share 0.05]
-        [--workers K] [--aloft]
+        [--workers K] [--aloft] [--drones N] [--hold-s S]
 
 Each seed flies the show with spares standing beside the grid; at random moments in the
 formations a share of the drones (at least one) fail: a motor (the drone falls), the battery
@@ -14,7 +14,9 @@ the spare joining (median, max), the closest pair of airborne drones that did no
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
 flew in, whether the show aborted, the drones PX4's own fence acted on, and the take-outs by
 the layer that made them (bubble, predictive fence, link, leaving OFFBOARD). With ``--workers K`` the fleet is sharded over K GCS worker
-processes (spares then come from whichever worker holds them).
+processes (spares then come from whichever worker holds them). ``--drones`` and ``--hold-s`` re-plan
+the show with that many drones and every formation held that long (the paper's shows hold each
+formation 2 s, too short for a spare to come in before the next move; shows hold theirs longer).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import random
 import sys
 import time
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -166,8 +169,15 @@ def main() -> None:
     ap.add_argument("--workers", type=int, help="GCS worker processes (default: the fleet in this process)")
     ap.add_argument("--aloft", action="store_true", help="spares wait aloft at the staging layer (--spares-aloft)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--drones", type=int, help="fly the show with this many drones (default: its own)")
+    ap.add_argument("--hold-s", type=float, help="hold every formation this long (default: the show's own holds)")
     args = ap.parse_args()
-    show = plan_show(load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml"))
+    spec = load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml")
+    if args.drones:
+        spec = replace(spec, fleet=replace(spec.fleet, drones=args.drones))
+    if args.hold_s is not None:
+        spec = replace(spec, steps=tuple(replace(step, hold_s=args.hold_s) for step in spec.steps))
+    show = plan_show(spec)
     runs = []
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         started = time.perf_counter()
@@ -184,7 +194,8 @@ def main() -> None:
         return
     where = f", {args.workers} GCS workers" if args.workers else ""
     aloft = " waiting aloft" if args.aloft else " on the ground"
-    print(f"{show.name}: {show.drones} drones + {args.spares} spares{aloft}, {args.seeds} seeds{where}")
+    held = f", formations held {args.hold_s:g} s" if args.hold_s is not None else ""
+    print(f"{show.name}: {show.drones} drones + {args.spares} spares{aloft}, {args.seeds} seeds{where}{held}")
     print(
         "seed  faults                         holes refilled  join median/max s  min air m  lost  p99 ms  abort"
         "  PX4 fence  take-outs by layer"

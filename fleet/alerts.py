@@ -23,6 +23,7 @@ SEVERITY = {
     "spare_joined": "warning",
     "hole_open": "critical",
     "abort_blocked": "critical",
+    "abort_asked": "critical",  # by a GCS worker's safety layer, of its coordinator
     "worker_lost": "critical",
     "stream_stalled": "warning",
 }

@@ -7,6 +7,7 @@ the steps.
 
 from __future__ import annotations
 
+import re
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -87,9 +88,12 @@ class FleetCommands(ABC):
         return choice
 
     def _tell_hole(self, t: float, slot: int, why: str) -> None:
-        """A hole that stays, told once until a spare is sent to it (``self._told``)."""
-        if slot not in self._told:
-            self._told.add(slot)
+        """A hole that stays, told once for each reason until a spare is sent to it
+        (``self._told``): a refill tried again each second is told again only when why it
+        fails changes (a column still over the slot, then no time left, say), not its figures."""
+        reason = re.sub(r"\d+(\.\d+)?", "#", why)
+        if self._told.get(slot) != reason:
+            self._told[slot] = reason
             self._raise(Alert("hole_open", f"slot {slot + 1} stays empty: {why}", t))
 
     @abstractmethod

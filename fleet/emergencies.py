@@ -56,6 +56,14 @@ class Emergencies:
         ``finish`` disarms them. If no certified way is found the drones stay paused, at rest and
         apart on the plan, and the event says so. False if already on the way down. ``why``
         heads its events: "end" for the show's own end flown clear of drones taken out."""
+        if not self.whole_fleet:  # a GCS worker: its coordinator plans it for every worker's drones
+            if not self._refused and self.t0 is not None and self.leg.kind == "show":
+                self._refused = True  # (asked once; its held drones are tried meanwhile, as below)
+                self._raise(
+                    Alert("abort_asked", f"{why}: the way down is asked of the coordinator", self.clock.elapsed())
+                )
+                self._spawn(self._retry_abort(why))
+            return False
         async with self._aborting:  # one way down, however many ask for it at once
             return await self._abort_to_ground(why)
 
@@ -113,12 +121,14 @@ class Emergencies:
     async def _retry_abort(self, why: str) -> None:
         """A refused way down is planned again every ABORT_RETRY_S while the drones hold on the
         plan: a held drone landing (its column is checked again against the stopped plan), or a
-        lost one heard again, may clear the way."""
+        lost one heard again, may clear the way. (A GCS worker tries its held drones until its
+        coordinator's way down comes; the coordinator plans that again itself.)"""
         while self._refused and self.leg.kind == "show" and not self._abort.is_set():
             await self.clock.sleep(ABORT_RETRY_S)
             for k in [k for k in self.held if k not in self._landing]:
                 await self._bring_down_held(k, self.clock.elapsed(), abort=False)
-            await self.abort_to_ground(why)
+            if self.whole_fleet:
+                await self.abort_to_ground(why)
 
     def stop_exits(self) -> tuple[dict[int, np.ndarray], set[int], list[int]]:
         """Before a way down (the leg paused): a way out on show time stops with everyone, so one

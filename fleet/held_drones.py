@@ -50,13 +50,15 @@ class HeldDrones:
         down."""
         if k in self._landing:
             return True
+        if self.leg.kind != "show":  # on a way down (its rows are not the show's): it lands after the others
+            return False
         s = self.sessions[k]
         sysid, where, (tau, rate, _) = s.sysid, self.held[k], self.leg.state(t)
         if s.telemetry.vel_ned_mps[2] > FALLING_MPS:
             self._landing.add(k)
             self._event(t, f"drone {sysid}: falling ({s.telemetry.vel_ned_mps[2]:.1f} m/s); its column is kept clear")
             return True
-        others = np.array(sorted(self.slot.values()), dtype=np.intp)
+        others = self.flown_slots()
         apart = self.held_apart_m([k])
         until = tau if rate == 0.0 else self.air_end_tau_s  # paused, the others stand where they stopped
         args = (self.leg.trajectory, where, tau, until, others, self.show.limits.top_speed_mps, apart)
@@ -112,7 +114,7 @@ class HeldDrones:
         the show's return to the ground slots is flown as a certified way down clear of them
         (their slots may be under them), from a stop just before it begins."""
         end = self.show.return_tau_s
-        if not self.ends_clear or end is None or self._ending or self.leg.kind != "show":
+        if not self.whole_fleet or end is None or self._ending or self.leg.kind != "show":
             return
         if (self.held or self.lost) and self.leg.state(t)[0] >= end - END_LEAD_S:
             self._ending = True
@@ -140,7 +142,7 @@ class HeldDrones:
         speed = float(np.linalg.norm(vel[0]))
         loss_s = SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]  # (set at preflight)
         drift = speed * loss_s + speed**2 / (2 * self.show.limits.a_mps2)
-        others = np.array(sorted(j for q, j in self.slot.items() if q != k), dtype=np.intp)
+        others = np.setdiff1d(self.flown_slots(), [self.slot[k]])
         args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
         clear = await self.planning.run(hover_clearance_m, *args, self.show.limits.top_speed_mps)
         apart = self.held_apart_m([k]) + drift
@@ -151,6 +153,13 @@ class HeldDrones:
                 f"another drone's plan (to keep {apart:.2f} m); the show aborts",
             )
             await self.abort_to_ground()
+
+    def flown_slots(self) -> np.ndarray:
+        """The slots still flown (or hovered near, a lost drone's), here or by another GCS worker's
+        drones: every slot but those this fleet took drones out of and no spare took over. (A
+        worker does not know the other workers' holes: their slots count as flown, to be safe.)"""
+        out = set(self._left.values()) - set(self.slot.values())
+        return np.array([j for j in range(self.show.drones) if j not in out], dtype=np.intp)
 
     def held_apart_m(self, drones: list[int]) -> float:
         """How far the plans of drones in their bubbles must keep from these held (hovering)

@@ -24,6 +24,7 @@ from fleet.alerts import Alert
 from fleet.bubbles import bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
+from fleet.emergencies import ABORT_RETRY_S
 from fleet.held_drones import END_LEAD_S
 from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
@@ -188,11 +189,15 @@ class ShardedFleet(FleetCommands):
         self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
         self._swapping = asyncio.Lock()
         self._pending: dict[int, int] = {}  # slot -> the spare sent to it, until a snapshot shows it there
-        self._told: set[int] = set()  # holes the operator has been told stay empty
+        self._told: dict[int, str] = {}  # holes the operator has been told stay empty, and why
         self._refilling: asyncio.Task | None = None
         self._dead: set[int] = set()  # workers whose process ended
         self._ending = False  # the show's end is flown clear of drones taken out
         self._end_task: asyncio.Task | None = None  # (kept so that it is not collected)
+        self._abort_task: asyncio.Task | None = None  # (likewise)
+        self._aborting = asyncio.Lock()
+        self._refused = False  # the last way down asked for was refused (planned again each second)
+        self._retry_task: asyncio.Task | None = None
         self.planning = PlanningProcess()
 
     @property
@@ -215,8 +220,11 @@ class ShardedFleet(FleetCommands):
                 detail = f"the GCS worker for drones {number_ranges(self.sysids[k])} ended; they hold on PX4's failsafe"
                 self._own_alerts.append(Alert("worker_lost", detail, t))
         states, alerts, streaming = payload
+        asked = [a for a in alerts[len(self._alerts.get(k, [])) :] if a.kind == "abort_asked"]
         self._states[k] = states
         self._alerts[k] = alerts
+        if asked and streaming and self.leg.kind == "show":  # a worker's safety layer wants every drone down
+            self._abort_task = asyncio.get_running_loop().create_task(self.abort_to_ground())
         # Live, as in Fleet: every worker's and this process's, in the order they were raised.
         self.record.alerts = in_order([a for w in sorted(self._alerts) for a in self._alerts[w]] + self._own_alerts)
         # A refill for a hole a spare could take, or one not yet told to stay empty (not one
@@ -229,7 +237,11 @@ class ShardedFleet(FleetCommands):
                 self._ending = True
                 self._end_task = asyncio.get_running_loop().create_task(self._fly_the_end(end - END_LEAD_S))
         holes = self._holes() if streaming else []
-        if holes and (set(holes) - self._told or self._idle()) and (self._refilling is None or self._refilling.done()):
+        if (
+            holes
+            and (set(holes) - self._told.keys() or self._idle())
+            and (self._refilling is None or self._refilling.done())
+        ):
             self._refilling = asyncio.get_running_loop().create_task(self.refill())
         if not streaming:
             self._streaming.discard(k)
@@ -337,7 +349,12 @@ class ShardedFleet(FleetCommands):
         await self._end_clear_of(self.clock.elapsed(), from_tau_s, out, rows)
 
     async def abort_to_ground(self, why: str = "abort") -> bool:
-        """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once."""
+        """As ``Fleet.abort_to_ground``, planned here for every worker's drones at once (asked by
+        the operator, or by a worker's safety layer: ``abort_asked``)."""
+        async with self._aborting:  # one way down, however many ask for it at once
+            return await self._abort_to_ground(why)
+
+    async def _abort_to_ground(self, why: str) -> bool:
         if self.t0 is None or self.leg.kind == "abort":
             return False
         await self.pause()
@@ -359,11 +376,22 @@ class ShardedFleet(FleetCommands):
                 ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m, None, why
             )
         except SeparationError as exc:
-            self.record.events.append(f"t={t:.1f} s {why}: no certified way down ({exc}); holding on the plan")
-            detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
-            self._own_alerts.append(Alert("abort_blocked", detail, t))
+            if not self._refused:  # said once; planned again as the drones in the way move
+                self._refused = True
+                self.record.events.append(f"t={t:.1f} s {why}: no certified way down ({exc}); holding on the plan")
+                detail = f"no certified way down ({exc}): every drone holds on the plan; land or wait"
+                self._own_alerts.append(Alert("abort_blocked", detail, t))
+                self._retry_task = asyncio.get_running_loop().create_task(self._retry_abort(why))
             return False
+        self._refused = False
         return await self._fly_leg(change, t)
+
+    async def _retry_abort(self, why: str) -> None:
+        """As ``Fleet._retry_abort``: a held drone landing (its worker tries it each second) or a
+        lost one heard again may clear the way down."""
+        while self._refused and self.leg.kind == "show" and self._streaming:
+            await self.clock.sleep(ABORT_RETRY_S)
+            await self.abort_to_ground(why)
 
     async def land_all(self) -> None:
         await self._all("land_all")
@@ -467,7 +495,7 @@ class ShardedFleet(FleetCommands):
                 columns = np.vstack([np.empty((0, 3)), *(c for _, c in keepouts)])
                 if await flier.request("send_spare", idle[r].sysid, j, t, (ways, columns)):
                     self._pending[j] = idle[r].sysid
-                    self._told.discard(j)
+                    self._told.pop(j, None)
                     await self._all("give_up_slot", *[(j,)] * len(self.workers))  # the hole's lost drone, if any
                     count += 1
             return count
@@ -527,7 +555,7 @@ class _Serve:
         self.fleet = Fleet(show, urls, rate_hz, envelope, bubble_m, lights, [network] * len(urls), time_scale)
         # The coordinator chooses the spares, from every worker's (ShardedFleet.refill).
         self.fleet.auto_swap = False
-        self.fleet.ends_clear = False  # and flies the show's end clear of drones taken out
+        self.fleet.whole_fleet = False  # and plans the ways down, for every worker's drones
         self.streaming: asyncio.Task | None = None
 
     def _state(self) -> None:

@@ -311,7 +311,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.auto_swap = True  # a drone taken out mid-show is replaced by a spare, if one can be
         self._swapping = asyncio.Lock()
         self._spent: set[int] = set()  # spares that failed to take off
-        self._told: set[int] = set()  # holes the operator has been told stay empty
+        self._told: dict[int, str] = {}  # holes the operator has been told stay empty, and why
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
         self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
         self._left: dict[int, int] = {}  # session index -> the slot it flew before it was taken out
@@ -320,7 +320,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
         self._hovering: set[int] = set()  # held drones told to hover until the show's end
         self._ending = False  # the show's end is flown clear of drones taken out
-        self.ends_clear = True  # that is this fleet's to plan (not a GCS worker's: its coordinator's)
+        # The whole fleet's ways (the way down, the end clear of drones taken out) are this fleet's
+        # to plan; a GCS worker's are its coordinator's, who knows every worker's drones.
+        self.whole_fleet = True
         self._charge: dict[int, tuple[float, float]] = {}  # sysid -> (show time, battery %) first seen
         self._abort = asyncio.Event()
         self._aborting = asyncio.Lock()
@@ -723,6 +725,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.refresh_status()
                 if now >= self.t0:
                     self._check_status(streamed, t)
+                    self._refill_again()
             if now >= self.t0:
                 await self._observe([*self.slot, *self.aloft], t)
                 if self.ways:
@@ -732,6 +735,13 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             # (the rate stays rate_hz); after a long stall the grid restarts instead of bursting.
             deadline = max(deadline + period, self.clock.now() - period)
             await self.clock.sleep(deadline - self.clock.now())
+
+    def _refill_again(self) -> None:
+        """Holes still open are tried again once a second while spares stand by: what refused a
+        spare (a neighbour passing, the failed drone's column, planning outrun by the show) may
+        have gone."""
+        if self.spares and not self._swapping.locked() and any(self._wants_spare(j) for j in self._holes()):
+            self._spawn(self.refill())
 
     def _stalled(self, t: float, gap_s: float) -> None:
         """The stream itself stopped for ``gap_s`` (this machine was busy): the drones held their

@@ -184,7 +184,7 @@ class SpareSwaps:
             previous=waiting, tau_offset_s=ins.depart_tau_s,
         )  # fmt: skip
         self.slot[k] = slot
-        self._told.discard(slot)
+        self._told.pop(slot, None)
         detail = (
             f"spare for slot {slot + 1}: way in certified {ins.min_distance_m:.2f} m from everyone "
             f"(planned in {time.perf_counter() - started:.2f} s), joins at show time {ins.join_tau_s:.1f} s"

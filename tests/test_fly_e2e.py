@@ -643,6 +643,37 @@ def test_a_drone_flying_away_is_taken_out_by_its_bubble_before_it_nears_anyone(d
 
 
 @pytest.mark.slow
+def test_a_gcs_workers_safety_layer_brings_every_workers_drones_down_on_one_way(digits):
+    """Two GCS workers. Drone 5 (the first worker's) loses RTK mid-show: taken out by its bubble,
+    it can neither come straight down nor hover clear of its neighbours, so the show must abort.
+    The worker cannot plan that (it knows only its own drones): it asks its coordinator, which
+    brings every drone of both workers down on one certified way, clear of the held one."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 10.0)
+        with sim.lock:
+            sim._inject(sim.vehicles[4], mav.FAILURE_UNIT_SENSOR_GPS, mav.FAILURE_TYPE_WRONG, 0)
+        await asyncio.wait_for(task, 90)
+        await fleet.land_all()
+        await fleet.finish()
+        return fleet.record
+
+    record, sim = run(digits, body, workers=2)
+    assert any((a.kind, a.sysid) == ("bubble_left", 5) for a in record.alerts), record.alerts
+    assert any(a.kind == "abort_asked" for a in record.alerts), record.alerts
+    down = next(e for e in record.events if "abort: way down for" in e)
+    assert "way down for 15 drones" in down and "clear of 1" in down, record.events  # both workers' drones
+    flown = np.stack(record.flown_m)
+    others = [record.slot_of_drone[s] for s in record.slot_of_drone if s != 5]
+    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown[:, others]]
+    assert min(sep) >= 1.5
+    assert not sim.dyn.armed.any()
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("layer", ["predictive", "hard"])
 def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits, layer):
     """With the bubbles off, the predictive layer holds a drone flying at 3 m/s toward the fence
