@@ -25,6 +25,10 @@ from planner.trajectory import HoldStage, Trajectory
 SPARE_LEAD_S = 4.0
 #: One waiting aloft is armed and in OFFBOARD already: planning, and the setpoints' way there.
 ALOFT_LEAD_S = 1.0
+#: A spare's lead is at least this many times the last way in's planning (it grows with the show
+#: and with how busy the machine is: 2 s for 43 drones beside the flight here), so the show does
+#: not move on past its start while it is planned.
+PLANNING_LEAD = 1.5
 
 
 class SpareSwaps:
@@ -153,7 +157,9 @@ class SpareSwaps:
         s, limits, aloft = self.sessions[k], self.show.limits, self.aloft.get(k)
         spot_m = self._last_seen_m([k])[0] if aloft is None else aloft.positions(t, [0])[0]
         tau = self.leg.state(t)[0]
+        ready_s = 0.1 if aloft is not None else s.spoolup_s + 0.5
         lead = ALOFT_LEAD_S if aloft is not None else max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
+        lead = max(lead, PLANNING_LEAD * self.insertion_planned_s + ready_s)
         ways, columns = self.keepouts()
         ways = tuple(w for w in ways if aloft is None or w.trajectory is not aloft.trajectory)  # (not itself)
         if elsewhere is not None:
@@ -169,10 +175,16 @@ class SpareSwaps:
         except SeparationError as exc:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
             return False
+        finally:
+            self.insertion_planned_s = time.perf_counter() - started
         now_tau, rate, _ = self.leg.state(self.clock.elapsed())
-        ready_s = 0.1 if aloft is not None else s.spoolup_s + 0.5
         if self.leg.kind != "show" or rate != 1.0 or now_tau > ins.depart_tau_s - ready_s:
-            self._tell_hole(t, slot, f"spare {s.sysid}: the show moved on while its way in was planned")
+            self._tell_hole(
+                t,
+                slot,
+                f"spare {s.sysid}: the show moved on while its way in was planned ({self.insertion_planned_s:.1f} s); "
+                "it is planned again with more lead",
+            )
             return False
         self.give_up_slot(slot)
         waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
@@ -187,7 +199,7 @@ class SpareSwaps:
         self._told.pop(slot, None)
         detail = (
             f"spare for slot {slot + 1}: way in certified {ins.min_distance_m:.2f} m from everyone "
-            f"(planned in {time.perf_counter() - started:.2f} s), joins at show time {ins.join_tau_s:.1f} s"
+            f"(planned in {self.insertion_planned_s:.2f} s), joins at show time {ins.join_tau_s:.1f} s"
         )
         self.record.alerts.append(Alert("spare_sent", detail, t, s.sysid))
         if aloft is not None:
