@@ -78,7 +78,8 @@ class Emergencies:
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
         # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
         # and those held off their plan coming down or not heard, are obstacles, their columns
-        # kept clear; those hovering in Hold are kept clear of where they are, and land after.
+        # kept clear; those hovering in Hold, and spares aloft, are kept clear of where they are,
+        # and land after.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         if not descending:  # every drone left is held off its plan, lost or on its way out
             self._refused = False  # nothing to plan, so nothing to try again
@@ -89,8 +90,7 @@ class Emergencies:
         hovering = self.hovering_held()
         falling = [self.held[k] for k in self.held if k not in hovering]
         lost_m = np.vstack([self._last_seen_m(sorted(lost)), *falling]).reshape(-1, 3)
-        aloft = [w.positions(t, [0])[0] for w in self.aloft.values()]  # spares aloft hover too, and land after
-        held_m = np.array([*(self.held[k] for k in hovering), *aloft]).reshape(-1, 3)
+        held_m = np.vstack([np.array([self.held[k] for k in hovering]).reshape(-1, 3), self.aloft_at_stop()])
         started = time.perf_counter()
         try:
             change = await self.planning.run(

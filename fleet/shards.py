@@ -37,6 +37,7 @@ from fleet.show_runner import (
     FlightRecord,
     PreflightError,
     check_show,
+    events_in_order,
     match_slots,
     refusal,
     spare_ready,
@@ -185,6 +186,7 @@ class ShardedFleet(FleetCommands):
         self._streaming: set[int] = set()
         self._ended = asyncio.Event()
         self.auto_swap = True  # a hole in any worker's slots gets a spare from any worker
+        self.spares_aloft = False  # as Fleet's: every worker's spares, certified against each other's
         self._wanted: set[int] = set()  # slots the operator asked a spare for (swap)
         self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
         self._swapping = asyncio.Lock()
@@ -302,6 +304,10 @@ class ShardedFleet(FleetCommands):
         none (every drone landed where it stands)."""
         self._streaming = set(range(len(self.workers)))
         self._ended.clear()
+        if self.spares_aloft:  # worker by worker, each certified against those before
+            aloft = ()
+            for w in self._live():
+                aloft += await w.request("aloft", aloft)
         leads = await self._all("arm")
         await self.clock.sleep(max(max(leads), RATE_WINDOW_S))
         try:
@@ -359,10 +365,13 @@ class ShardedFleet(FleetCommands):
             return False
         await self.pause()
         t = self.clock.elapsed()
-        exiting_m, on_clock = {}, set()
-        for stops, clocked, called_off in await self._all("stop_exits"):  # as Fleet.stop_exits, per worker
+        exiting_m, on_clock, aloft_m, aloft_apart_m = {}, set(), [np.empty((0, 3))], []
+        # As Fleet.stop_exits, per worker, and where its spares aloft stop (they hover, and land after).
+        for stops, clocked, called_off, aloft, apart in await self._all("stop_exits"):
             exiting_m.update(stops)
             on_clock |= clocked
+            aloft_m.append(aloft)
+            aloft_apart_m += [apart] if len(aloft) else []
             for sysid in called_off:
                 self.record.events.append(
                     f"t={t:.1f} s land {sysid}: called off by the abort; it comes down with everyone"
@@ -373,7 +382,16 @@ class ShardedFleet(FleetCommands):
         lost_m = np.array([s.pos_show_m for s in states if s.role in ("lost", "held")]).reshape(-1, 3)
         try:
             change = await self.planning.run(
-                ways_out.way_down, self.leg, self.show, slots, t + 0.2, lost_m, exiting_m, None, why
+                ways_out.way_down,
+                self.leg,
+                self.show,
+                slots,
+                t + 0.2,
+                lost_m,
+                exiting_m,
+                np.vstack(aloft_m),
+                why,
+                max(aloft_apart_m, default=None),
             )
         except SeparationError as exc:
             if not self._refused:  # said once; planned again as the drones in the way move
@@ -514,7 +532,7 @@ class ShardedFleet(FleetCommands):
         records = await self._all("finish", *[(timeout_s,)] * len(self.workers), timeout_s=timeout_s + 120.0)
         events = self.record.events
         self.record = FlightRecord.merge(records)  # each worker's record holds its share of the slots
-        self.record.events = events
+        self.record.events = events_in_order(events, self.record.events)  # this process's, and the workers'
         # And what the lost workers had raised, and this process itself.
         gone = [a for k in sorted(self._dead) for a in self._alerts.get(k, [])]
         self.record.alerts = in_order(self.record.alerts + gone + self._own_alerts)
@@ -633,8 +651,12 @@ class _Serve:
     async def do_leg(self, leg: Leg) -> None:
         self.fleet.fly_leg(leg)
 
+    async def do_aloft(self, elsewhere):
+        return await self.fleet.send_spares_aloft(elsewhere)
+
     async def do_stop_exits(self):
-        return self.fleet.stop_exits()
+        aloft = list(self.fleet.aloft)
+        return (*self.fleet.stop_exits(), self.fleet.aloft_at_stop(), self.fleet.held_apart_m(aloft))
 
     async def do_land_all(self) -> None:
         await self.fleet.land_all()

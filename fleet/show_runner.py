@@ -197,6 +197,22 @@ class DroneState:
     left_slot: int | None = None
 
 
+_EVENT_AT = re.compile(r"t=(-?\d+(?:\.\d+)?) s ")
+
+
+def events_in_order(*parts: list[str]) -> list[str]:
+    """Events from several processes (each list in its own order) as one, in show time; one
+    without a time (preflight's) stays after the one before it."""
+    keyed = []
+    for events in parts:
+        at = -math.inf
+        for e in events:
+            found = _EVENT_AT.match(e)
+            at = float(found.group(1)) if found else at
+            keyed.append((at, e))
+    return [e for _, e in sorted(keyed, key=lambda pair: pair[0])]
+
+
 @dataclass
 class FlightRecord:
     """What happened, for the flight report: per tick, planned and flown positions (show frame)."""
@@ -229,6 +245,7 @@ class FlightRecord:
         """One record from those of fleet shards (each flew some of the drones, on the same show
         clock but its own ticks): the others' rows, planned and flown, are interpolated to the
         first's ticks."""
+        events = events_in_order(*(r.events for r in records))
         records = [r for r in records if r.t_s] or records[:1]
         base = records[0]
         out = FlightRecord(list(base.t_s))
@@ -252,7 +269,7 @@ class FlightRecord:
             out.colours.update(r.colours)
             out.alerts += r.alerts
             out.lost.update(r.lost)
-        out.events = list(base.events)
+        out.events = events
         return out
 
     def tracking_error(self) -> np.ndarray:
@@ -626,7 +643,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         """Arm every flying drone and enter offboard on the show's first setpoint. The stream must
         follow at once (PX4 leaves offboard after COM_OF_LOSS_T without setpoints)."""
         if self.spares_aloft:
-            await self._send_spares_aloft()
+            await self.send_spares_aloft()
         flying = [*self.slot, *self.aloft]
         self._keep_first(flying)
         await asyncio.gather(*(self.sessions[k].action.arm() for k in flying))

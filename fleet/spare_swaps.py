@@ -14,6 +14,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.clock import Leg
 from planner.errors import SeparationError
@@ -101,15 +102,16 @@ class SpareSwaps:
             else:
                 self._event(t, f"keep slot {slot + 1} empty: spare {self.sessions[q].sysid} is on its way in; it joins")
 
-    async def _send_spares_aloft(self) -> None:
+    async def send_spares_aloft(self, elsewhere: tuple[Way, ...] = ()) -> tuple[Way, ...]:
         """Before the start: each spare standing by whose way aloft is certified (against every
-        slot's plan and the spares already aloft) flies it with the show; one whose way is not
-        stays on the ground, a spare still."""
+        slot's plan, the spares already aloft and ``elsewhere``: other GCS workers' spares aloft)
+        flies it with the show; one whose way is not stays on the ground, a spare still. Returns
+        the ways aloft."""
         limits = self.show.limits
         climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))  # as the show takes off
         landing = float(self.show.trajectory.starts_s[-2])  # the show's own landing, its last stage
         ready = set(self._idle_spares())
-        ways: list[Way] = []
+        ways: list[Way] = list(elsewhere)
         for k in [k for k in self.spares if k in ready]:
             args = (self.show.trajectory, self._last_seen_m([k])[0], self.show.staging_lift_m, landing, limits, climb)
             try:
@@ -122,6 +124,13 @@ class SpareSwaps:
         if self.aloft:
             sysids = ", ".join(str(self.sessions[k].sysid) for k in self.aloft)
             self._event(0.0, f"spares {sysids} wait aloft, dark at the staging layer above their spots")
+        return tuple(ways[len(elsewhere) :])
+
+    def aloft_at_stop(self) -> np.ndarray:
+        """Where the spares waiting aloft stand once the paused leg has stopped them (they are on
+        show time): they hover there through a way down, and land after it."""
+        stop_t = ways_out.stop_time(self.leg)
+        return np.array([w.positions(stop_t, [0])[0] for w in self.aloft.values()]).reshape(-1, 3)
 
     def stand_down(self, k: int) -> None:
         """A spare sent that has not set off is a spare again: back to waiting aloft if it was,

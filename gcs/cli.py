@@ -525,8 +525,6 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise InputError("--recover takes over drones already flying: give it with --connect only")
     if not args.sim and not args.connect:
         raise InputError("give --sim to fly simulated drones, or --connect with one MAVSDK URL per drone")
-    if args.spares_aloft and args.workers:
-        raise InputError("--spares-aloft: not yet with --workers; give one or the other")
     if args.wait and (args.recover or events):
         raise InputError("--wait lets a client start the show: give it without --recover and --event")
     from fleet.vehicle_params import load_envelope
@@ -771,7 +769,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--spares-aloft",
         action="store_true",
         help="spares take off with the show and wait dark at the staging layer above their spots (where "
-        "that is certified), joining a hole in seconds; not yet with --workers",
+        "that is certified), joining a hole in seconds",
     )
     fl.add_argument(
         "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"

@@ -789,11 +789,13 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
 
 
 @pytest.mark.slow
-def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits):
+@pytest.mark.parametrize("workers", [None, 2])
+def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, workers):
     """With spares aloft, both spares take off with the show and wait dark at the staging layer
     above their spots; a motor fails in the first hold (drone 5, in the '1'), and the nearer
     spare, armed and in OFFBOARD already, is on the hole's path within 20 s of the take-out and
-    takes its lights. Nobody else comes within 1.5 m; every drone ends on the ground."""
+    takes its lights. Nobody else comes within 1.5 m; every drone ends on the ground. With two
+    GCS workers the spares wait aloft in the second (drones 10-18) and the hole is the first's."""
 
     async def body(fleet, sim):
         fleet.spares_aloft = True
@@ -807,7 +809,7 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits):
         await fleet.finish()
         return fleet.record, waiting
 
-    (record, waiting), sim = run(digits, body, spares=2)
+    (record, waiting), sim = run(digits, body, workers=workers, spares=2)
     assert np.allclose(waiting, digits.staging_lift_m, atol=0.3), waiting
     assert any("spares 17, 18 wait aloft" in e for e in record.events), record.events
     out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 5))
@@ -817,7 +819,8 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits):
     lit = [(r.t_s, r.led_rgb) for r in sim.vehicles[spare - 1].log if r.led_rgb != (0, 0, 0)]
     assert lit, "the spare took the hole's lights"
     flown = np.stack(record.flown_m)
-    air = np.delete(flown, record.rows.index(record.slot_of_drone[5]), axis=1)
+    row = record.slot_of_drone[5]  # (a merged record has every row in order)
+    air = np.delete(flown, row if record.rows is None else record.rows.index(row), axis=1)
     sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
     assert min(sep) >= 1.5
     assert not sim.dyn.armed.any()

@@ -168,3 +168,16 @@ def test_worker_records_keep_only_their_own_rows_and_merge_into_the_whole_show()
     assert np.allclose(planned[1:3, [1, 3], 1], [[0.05, 0.05], [0.10, 0.10]])  # the other's, interpolated
     assert np.isnan(planned[0, 1]).all() and np.isnan(planned[3, 3]).all()  # outside its ticks
     assert np.allclose(flown[1:3, [1, 3]] - planned[1:3, [1, 3]], 0.1)
+
+
+def test_worker_records_events_merge_in_show_time():
+    """Each worker's events (a drone held, a spare waiting aloft) reach the merged flight report
+    in show time (the coordinator used to keep only its own); one without a time (preflight's)
+    stays after the event before it."""
+    from fleet.show_runner import FlightRecord
+
+    a = FlightRecord(events=["preflight: drone 3 was in OFFBOARD; switched to HOLD so it can arm", "t=12.5 s b"])
+    b = FlightRecord(events=["t=0.0 s spares 17, 18 wait aloft", "t=20.1 s d"])
+    quiet = FlightRecord(events=["t=3.0 s c"])
+    merged = FlightRecord.merge([a, b, quiet])
+    assert merged.events == [a.events[0], b.events[0], "t=3.0 s c", "t=12.5 s b", "t=20.1 s d"]
