@@ -90,6 +90,7 @@ class Emergencies:
         hovering = self.hovering_held()
         falling = [self.held[k] for k in self.held if k not in hovering]
         lost_m = np.vstack([self._last_seen_m(sorted(lost)), *falling]).reshape(-1, 3)
+        reach_m = [*(self._flown_on_m(k) for k in sorted(lost)), *(0.0 for _ in falling)]
         held_m = np.vstack([np.array([self.held[k] for k in hovering]).reshape(-1, 3), self.aloft_at_stop()])
         started = time.perf_counter()
         try:
@@ -104,6 +105,7 @@ class Emergencies:
                 held_m,
                 why,
                 self.held_apart_m([*hovering, *self.aloft]),
+                np.array(reach_m),
             )
         except SeparationError as exc:
             if not self._refused:  # said once; tried again as the drones in the way move

@@ -27,6 +27,12 @@ FALLING_MPS = 3.0
 END_LEAD_S = 1.0
 
 
+def flown_on_m(speed_mps: float, unheard_s: float, a_mps2: float) -> float:
+    """How far from where it was last heard a drone whose link is lost may hover: it flies on
+    for ``unheard_s`` and PX4's offboard-loss timeout (COM_OF_LOSS_T), then brakes into Hold."""
+    return speed_mps * (unheard_s + SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]) + speed_mps**2 / (2 * a_mps2)
+
+
 class HeldDrones:
     def _take_out(self, k: int, hold: bool) -> None:
         """No more setpoints to this drone; where it is stays an obstacle (``held``, followed while
@@ -139,9 +145,7 @@ class HeldDrones:
             return
         heard_s, slot = t - age_s, self.slot[k]
         pos, vel, _ = self.leg.kinematics(heard_s, [slot])
-        speed = float(np.linalg.norm(vel[0]))
-        loss_s = SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]  # (set at preflight)
-        drift = speed * loss_s + speed**2 / (2 * self.show.limits.a_mps2)
+        drift = flown_on_m(float(np.linalg.norm(vel[0])), 0.0, self.show.limits.a_mps2)
         others = np.setdiff1d(self.flown_slots(), [self.slot[k]])
         args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
         clear = await self.planning.run(hover_clearance_m, *args, self.show.limits.top_speed_mps)
@@ -153,6 +157,15 @@ class HeldDrones:
                 f"another drone's plan (to keep {apart:.2f} m); the show aborts",
             )
             await self.abort_to_ground()
+
+    def _flown_on_m(self, k: int) -> float:
+        """How far from where it was last seen lost drone ``k`` may hover (``flown_on_m``): it may
+        have flown its plan until its setpoints stopped (LINK_ALERT_S unheard), and on at its
+        last reported speed."""
+        s = self.sessions[k]
+        v = np.asarray(s.telemetry.vel_ned_mps)
+        speed = float(np.linalg.norm(v)) if np.isfinite(v).all() else self.show.limits.top_speed_mps
+        return flown_on_m(speed, min(s.link_age_s(), LINK_ALERT_S), self.show.limits.a_mps2)
 
     def flown_slots(self) -> np.ndarray:
         """The slots still flown (or hovered near, a lost drone's), here or by another GCS worker's

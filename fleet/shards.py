@@ -20,12 +20,12 @@ from dataclasses import replace
 import numpy as np
 
 from fleet import ways_out
-from fleet.alerts import Alert
+from fleet.alerts import LINK_ALERT_S, Alert
 from fleet.bubbles import bubble_radius_m
 from fleet.clock import Leg, ShowClock
 from fleet.commands import FleetCommands
 from fleet.emergencies import ABORT_RETRY_S
-from fleet.held_drones import END_LEAD_S
+from fleet.held_drones import END_LEAD_S, flown_on_m
 from fleet.light_test import check_light_test, light_test_note
 from fleet.lights import Lights
 from fleet.networks import number_ranges
@@ -379,7 +379,9 @@ class ShardedFleet(FleetCommands):
         # As Fleet's: drones whose link is lost, and those held off their plan, are obstacles.
         states = self.snapshot()
         slots = sorted(s.slot for s in states if s.slot is not None and s.slot not in on_clock and s.role != "lost")
-        lost_m = np.array([s.pos_show_m for s in states if s.role in ("lost", "held")]).reshape(-1, 3)
+        out = [s for s in states if s.role in ("lost", "held")]
+        lost_m = np.array([s.pos_show_m for s in out]).reshape(-1, 3)
+        reach_m = np.array([self._flown_on_m(s) if s.role == "lost" else 0.0 for s in out])
         try:
             change = await self.planning.run(
                 ways_out.way_down,
@@ -392,6 +394,7 @@ class ShardedFleet(FleetCommands):
                 np.vstack(aloft_m),
                 why,
                 max(aloft_apart_m, default=None),
+                reach_m,
             )
         except SeparationError as exc:
             if not self._refused:  # said once; planned again as the drones in the way move
@@ -403,6 +406,13 @@ class ShardedFleet(FleetCommands):
             return False
         self._refused = False
         return await self._fly_leg(change, t)
+
+    def _flown_on_m(self, state: DroneState) -> float:
+        """As ``Fleet._flown_on_m``, from its worker's last word on it (up to STATE_PERIOD_S old,
+        and a dead worker's setpoints stopped at most that much later)."""
+        v = np.asarray(state.vel_show_mps)
+        speed = float(np.linalg.norm(v)) if np.isfinite(v).all() else self.show.limits.top_speed_mps
+        return flown_on_m(speed, min(state.link_age_s, LINK_ALERT_S) + STATE_PERIOD_S, self.show.limits.a_mps2)
 
     async def _retry_abort(self, why: str) -> None:
         """As ``Fleet._retry_abort``: a held drone landing (its worker tries it each second) or a

@@ -56,6 +56,7 @@ def way_down(
     held_m: np.ndarray | None = None,
     why: str = "abort",
     held_apart_m: float | None = None,
+    lost_reach_m: np.ndarray | None = None,
 ) -> tuple[Leg, str]:
     """The certified way down for the drones flying ``slots``, from where the paused leg stops
     them to the show's ground slots, starting once they stand still (and not before ``t_s``),
@@ -63,13 +64,16 @@ def way_down(
     ``held_m`` (drones hovering in PX4's Hold, heard from; they land once the others are down). Slots
     in ``exiting_m`` start where they stopped on their own way out instead. The lights keep the
     colours they stopped with; ``why`` heads the sentence; ``held_apart_m`` is kept from
-    the held ones (default the separation). Raises SeparationError when none is found."""
+    the held ones (default the separation); ``lost_reach_m`` how far from where it was last seen
+    each lost one may hover. Raises SeparationError when none is found."""
     stop_t = stop_time(paused_leg)
     start_m = paused_leg.positions(stop_t, slots)
     for row, slot in enumerate(slots):
         if exiting_m and slot in exiting_m:
             start_m[row] = exiting_m[slot]
-    descent = plan_descent(start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m, held_m, held_apart_m)
+    descent = plan_descent(
+        start_m, show.slots_m, show.staging_lift_m, show.limits, lost_m, held_m, held_apart_m, lost_reach_m
+    )
     begin = max(stop_t, t_s)
     colors = paused_leg.colors_at(stop_t, show.lights)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)

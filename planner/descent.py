@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from planner.assignment import assign
 from planner.errors import SeparationError
@@ -42,27 +43,42 @@ def plan_descent(
     columns_m: np.ndarray | None = None,
     points_m: np.ndarray | None = None,
     points_apart_m: float | None = None,
+    columns_reach_m: np.ndarray | None = None,
 ) -> Descent:
     """Bring drones at ``start_m`` (M, 3) down to M of the free ``slots_m`` (ground) by way of
     the staging layer ``lift_m`` above them. ``columns_m`` (K, 3) are where drones out of
     control were last seen (a lost link): the column from each down to the ground is kept clear
-    by the separation. ``points_m`` are drones hovering where they are (PX4's Hold, heard from),
+    by the separation, beyond ``columns_reach_m`` (K,), how far from there each may have flown
+    on. ``points_m`` are drones hovering where they are (PX4's Hold, heard from),
     which come straight down once the others are down: the way keeps ``points_apart_m`` (default
-    the separation) from them, not from their columns. Slots under either are not used. Raises SeparationError if no
-    certified way is found (the caller then holds the drones where they are)."""
+    the separation) from them, not from their columns. A drone that starts nearer than that
+    (its plan put it there) is never brought nearer. Slots under either are not used. When the
+    optimal matching's straight ways pass too near, the ground spots are matched again with
+    those ways ruled out. Raises SeparationError if no certified way is found (the caller then
+    holds the drones where they are)."""
     sep = limits.min_separation_m
     columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
     points = np.empty((0, 3)) if points_m is None else np.asarray(points_m, float).reshape(-1, 3)
+    reach = np.zeros(len(columns)) if columns_reach_m is None else np.asarray(columns_reach_m, float)
     if len(columns) or len(points):  # the ground grid and a ring of spots around it, less those under them
         slots_m = np.vstack([slots_m, _ring(slots_m)])
     free = np.ones(len(slots_m), dtype=bool)
-    for c in (*columns, *points):
-        free &= np.linalg.norm(slots_m[:, :2] - c[:2], axis=1) >= sep
+    for c, r in zip([*columns, *points], [*reach, *np.zeros(len(points))]):
+        free &= np.linalg.norm(slots_m[:, :2] - c[:2], axis=1) >= sep + r
     if free.sum() < len(start_m):
         raise SeparationError(f"{len(start_m)} drones to bring down but only {free.sum()} ground spots are clear")
     slots = slots_m[free]
-    lift = np.array([0.0, 0.0, lift_m])
-    staging = slots + lift
+    staging = slots + [0.0, 0.0, lift_m]
+    # Each drone keeps what it must from the drones out of control, or where it starts if nearer.
+    margin = _sampling_margin_m(limits)
+    keep = [
+        (obstacles, down, np.minimum(need, row_distances(start_m, obstacles, down, beyond) - margin), beyond)
+        for obstacles, down, need, beyond in (
+            (columns, True, sep, reach),
+            (points, False, points_apart_m or sep, np.zeros(len(points))),
+        )
+        if len(obstacles)
+    ]
     if len(slots) > len(start_m):  # which slots: those of the optimal matching onto all of them
         chosen = np.sort(assign(start_m, staging[:0], staging).reserve_of_drone)
     else:
@@ -70,21 +86,79 @@ def plan_descent(
     # Drones above the staging layer may stand in a tight formation: those the repair may expand.
     members = start_m[:, 2] > lift_m + sep
     move = plan_transition("abort to staging", start_m, members, staging[chosen], None, limits, limits.downwash_ratio)
-    landing = line("abort landing", move.end_m, move.end_m - lift, limits)
-    stages = (*move.stages, landing)
+    stages = (*move.stages, line("abort landing", move.end_m, move.end_m - [0.0, 0.0, lift_m], limits))
+    goal_of_drone = chosen[move.assignment.goal_of_drone]
+    if keep and _too_near(Trajectory(stages), keep, limits) and len(start_m) * len(staging) <= REMATCH_MAX_PAIRS:
+        detour = _clear_matching(start_m, staging, lift_m, keep, limits)
+        if detour is not None:
+            stages, goal_of_drone = detour
     trajectory = Trajectory(stages)
-    if len(columns):
-        clearance = column_clearance(trajectory, columns, limits)
-        if clearance < sep:
+    for obstacles, down, need, beyond in keep:
+        clearance = column_clearances(trajectory, obstacles, limits, down, beyond_m=beyond)
+        worst = int(np.argmin(clearance - need))
+        if clearance[worst] < need[worst] - 1e-9:
+            what = "a lost drone's column" if down else "a held drone"
             raise SeparationError(
-                f"the way down passes {clearance:.2f} m from a lost drone's column (separation {sep:g} m)"
+                f"the way down passes {clearance[worst]:.2f} m from {what} (to keep {need[worst]:.2f} m)"
             )
-    if len(points):
-        clearance, apart = column_clearance(trajectory, points, limits, down=False), points_apart_m or sep
-        if clearance < apart:
-            raise SeparationError(f"the way down passes {clearance:.2f} m from a held drone (to keep {apart:.2f} m)")
-    slot_of_row = np.flatnonzero(free)[chosen[move.assignment.goal_of_drone]]  # (beyond the slots: the ring)
+    slot_of_row = np.flatnonzero(free)[goal_of_drone]  # (beyond the slots: the ring)
     return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
+
+
+def _too_near(trajectory: Trajectory, keep, limits: Limits) -> bool:
+    return any(
+        (column_clearances(trajectory, o, limits, down, beyond_m=beyond) < need - 1e-9).any()
+        for o, down, need, beyond in keep
+    )
+
+
+#: The cost of a way that passes too near, against squared metres: ruled out while others exist.
+TOO_NEAR_COST = 1e9
+#: Above this many drone-spot pairs the spots are not matched again (a dense matching of 2,000
+#: drones takes about a second; the show holds while a way down is planned).
+REMATCH_MAX_PAIRS = 4_000_000
+
+
+def _clear_matching(start_m: np.ndarray, staging_m: np.ndarray, lift_m: float, keep, limits: Limits):
+    """A way down that steps aside first: each drone flies level to above a ground spot, then
+    straight down to it, the spots matched with the ways that pass too near the drones out of
+    control ruled out (minimum squared distance otherwise). A straight way from above a drone
+    out of control nears it at once; stepping aside level only moves away. Its stages, and the
+    staging spot of each drone; None if they are not certified apart."""
+    too_near = np.zeros((len(start_m), len(staging_m)), dtype=bool)
+    for obstacles, down, need, beyond in keep:
+        for c, r in zip(obstacles, beyond):
+            near = _stepping_aside_distance(start_m, staging_m, c, down) - r
+            too_near |= near < need[:, None] + _sampling_margin_m(limits) - 1e-9
+    cost = ((start_m[:, None, :2] - staging_m[None, :, :2]) ** 2).sum(axis=2) + TOO_NEAR_COST * too_near
+    _, goal_of_drone = linear_sum_assignment(cost)  # (rows in order: every drone gets a spot)
+    end = staging_m[goal_of_drone]
+    level = np.column_stack([end[:, :2], start_m[:, 2]])
+    stages = (
+        line("abort: step aside", start_m, level, limits),
+        line("abort to staging", level, end, limits),
+        line("abort landing", end, end - [0.0, 0.0, lift_m], limits),
+    )
+    if not certify_stages(stages, limits.min_separation_m, limits.downwash_ratio, first_violation=True).ok:
+        return None
+    return stages, goal_of_drone
+
+
+def _stepping_aside_distance(start_m: np.ndarray, staging_m: np.ndarray, c: np.ndarray, down: bool) -> np.ndarray:
+    """(M, S): the least distance to ``c`` (a column down from it, with ``down``) of each drone's
+    way level from its start to above each staging spot, then straight down to the ground."""
+    a, b = start_m[:, None, :2], staging_m[None, :, :2]
+    step = b - a
+    along = np.clip(((c[:2] - a) * step).sum(axis=2) / np.maximum((step**2).sum(axis=2), 1e-12), 0.0, 1.0)
+    level_h = np.linalg.norm(a + along[..., None] * step - c[:2], axis=2)
+    rise = start_m[:, None, 2] - c[2]  # the level way's height over c
+    level = np.hypot(level_h, np.maximum(rise, 0.0) if down else np.abs(rise))
+    below_h = np.linalg.norm(b - c[:2], axis=2)
+    if down:  # both reach the ground: their horizontal distance
+        return np.minimum(level, below_h)
+    top = np.maximum(start_m[:, None, 2], staging_m[None, :, 2])
+    over = np.maximum(c[2] - top, 0.0)  # (the way down reaches the ground, under any point)
+    return np.minimum(level, np.hypot(below_h, over))
 
 
 def _ring(slots_m: np.ndarray) -> np.ndarray:
@@ -115,18 +189,44 @@ def column_clearance(
     ``columns_m`` down to the ground (without ``down``: to the points themselves), over the
     trajectory from ``from_s`` on (samples every COLUMN_DT_S, minus the most a drone at the
     show's speed limits moves in half a step)."""
-    speed = limits.top_speed_mps
+    return float(column_clearances(trajectory, columns_m, limits, down, from_s, rows).min(initial=np.inf))
+
+
+def column_clearances(
+    trajectory: Trajectory,
+    columns_m: np.ndarray,
+    limits: Limits,
+    down: bool = True,
+    from_s: float = 0.0,
+    rows: np.ndarray | None = None,
+    beyond_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """``column_clearance`` for each drone (or each of ``rows``), beyond ``beyond_m`` of each column."""
     worst = np.inf
     for t in np.arange(from_s, trajectory.duration_s + COLUMN_DT_S, COLUMN_DT_S):
         p = trajectory.evaluate(min(t, trajectory.duration_s))
-        worst = min(worst, column_distance(p if rows is None else p[rows], columns_m, down))
-    return worst - speed * COLUMN_DT_S / 2
+        worst = np.minimum(worst, row_distances(p if rows is None else p[rows], columns_m, down, beyond_m))
+    return worst - _sampling_margin_m(limits)
 
 
-def column_distance(points_m: np.ndarray, columns_m: np.ndarray, down: bool = True) -> float:
-    """Least distance from ``points_m`` (P, 3) to the vertical segments from ``columns_m`` down to
-    the ground (without ``down``: to the points ``columns_m`` themselves)."""
+def _sampling_margin_m(limits: Limits) -> float:
+    """The most a drone at the show's speed limit moves in half a COLUMN_DT_S step."""
+    return limits.top_speed_mps * COLUMN_DT_S / 2
+
+
+def row_distances(
+    points_m: np.ndarray, columns_m: np.ndarray, down: bool = True, beyond_m: np.ndarray | None = None
+) -> np.ndarray:
+    """(P,): the least distance from each of ``points_m`` to the vertical segments from
+    ``columns_m`` down to the ground (without ``down``: to the points ``columns_m`` themselves),
+    less ``beyond_m`` of each."""
     horizontal = np.linalg.norm(points_m[:, None, :2] - columns_m[None, :, :2], axis=2)
     above = points_m[:, None, 2] - columns_m[None, :, 2]
     above = np.maximum(above, 0.0) if down else np.abs(above)  # a column: beyond its top, not its side
-    return float(np.hypot(horizontal, above).min(initial=np.inf))
+    distance = np.hypot(horizontal, above) - (0.0 if beyond_m is None else np.asarray(beyond_m)[None])
+    return distance.min(axis=1, initial=np.inf)
+
+
+def column_distance(points_m: np.ndarray, columns_m: np.ndarray, down: bool = True) -> float:
+    """The least of ``row_distances``."""
+    return float(row_distances(points_m, columns_m, down).min(initial=np.inf))

@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from fleet import stream_rate
 from fleet.alerts import LINK_ALERT_S
 from fleet.bubbles import HARD_CLEARANCE_M
+from fleet.frames import ned_to_show
 from fleet.lights import colour_summary, max_per_second
 from fleet.networks import DroneId
 from fleet.service import FleetService
@@ -23,6 +24,7 @@ from fleet.sim.px4 import AUTO, LOITER
 from fleet.simulated import fleet_for_show
 from fleet.stream_rate import StreamTooSlow
 from gcs.console.app import REFRESH_HZ, ConsoleApp
+from planner.descent import column_distance
 from planner.lights import LightProgram
 from planner.sampling import min_spacing
 from planner.show import plan_show
@@ -905,9 +907,9 @@ def test_a_machine_too_slow_for_its_fleet_is_found_before_takeoff_and_nothing_fl
 def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_rest_fly_on(digits):
     """One of two GCS worker processes is killed 8 s into the show: the coordinator says which
     drones it held (PX4's offboard-loss failsafe holds them), the other worker's drones fly on; the
-    show's return would pass through the held ones and no certified way down clears them, so the
-    rest hold on the plan with a critical alert until the operator lands everyone where they are
-    (before, they flew the return through the held drones)."""
+    show's return would pass through the held ones, so the rest come down on a way down clear of
+    their columns, none nearer to one than it already was (before, the return flew through the
+    held drones; then the rest hovered on the plan until the operator landed them in place)."""
 
     async def body(fleet, sim):
         await fleet.preflight()
@@ -915,18 +917,23 @@ def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_res
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 8.0)
         fleet.workers[0].proc.kill()
-        deadline = time.monotonic() + 60.0
-        while not any(a.kind == "abort_blocked" for a in fleet._own_alerts) and time.monotonic() < deadline:
-            await asyncio.sleep(0.2)
-        fleet.abort()  # the operator's second Ctrl-C: everyone lands where they are
-        await asyncio.wait_for(task, 60.0)
+        await asyncio.wait_for(task, 90.0)
         return await fleet.finish()
 
     record, sim = run(digits, body, workers=2)
     lost = [a for a in record.alerts if a.kind == "worker_lost"]
     assert len(lost) == 1 and "drones 1 to 8" in lost[0].detail and lost[0].severity == "critical", record.alerts
     assert any("end: the show's return passes" in e for e in record.events), record.events
-    assert any(a.kind == "abort_blocked" and a.severity == "critical" for a in record.alerts), record.alerts
+    assert any("end: way down for 8 drones" in e and "clear of 8 lost drones" in e for e in record.events), (
+        record.events
+    )
     held = [v.mode_name for v in sim.vehicles[:8]]
     assert held == ["HOLD"] * 8, held  # PX4's offboard-loss failsafe
+    # From the way down on, the others keep the separation from the held drones' columns, or
+    # come no nearer than they stood (the flown way, to its tracking).
+    begun = float(next(e for e in record.events if "end: way down" in e).split()[0][2:])
+    columns = ned_to_show(sim.dyn.pos[:8], digits.frame.heading_deg)  # where they hover
+    t, flown = np.asarray(record.t_s), np.stack(record.flown_m)[:, [record.slot_of_drone[s] for s in range(9, 17)]]
+    near = np.array([[column_distance(p[None], columns) for p in row] for row in flown[t >= begun]])
+    assert (near.min(axis=0) >= np.minimum(1.5, near[0]) - 0.1).all(), (near[0], near.min(axis=0))  # (tracking)
     assert not sim.dyn.armed[8:].any() and np.allclose(sim.dyn.pos[8:, 2], 0.0, atol=0.05)  # landed

@@ -15,7 +15,7 @@ from scipy.spatial.distance import pdist
 
 from fleet import ways_out
 from fleet.clock import Leg
-from planner.descent import plan_descent
+from planner.descent import COLUMN_DT_S, plan_descent
 from planner.errors import SeparationError
 from planner.ground import ground_grid
 from planner.leaving import plan_exit
@@ -148,50 +148,106 @@ def test_a_drone_asked_to_leave_a_turning_wheel_flies_on_to_its_next_rest_and_le
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
 
 
-def test_the_way_down_keeps_clear_of_a_lost_drones_column_or_is_refused(digits):
+def test_the_way_down_keeps_clear_of_a_lost_drones_column_and_brings_nobody_nearer_to_it(digits):
     """The link to one drone is lost during the '1': the others come down without passing within
     the separation of the column from where it was last seen down to the ground. A spare waiting
-    at the staging layer leaves room for that; a drone in the middle of the stroke does not (the
-    drones above it would cut through its column), and the way down is refused."""
+    at the staging layer leaves room for that. A drone lost in the middle of the stroke has
+    drones under it and above it: the optimal matching's straight ways down would cut through its
+    column, so the ground spots are matched again; the drones above it swing clear of it, those
+    under it leave it, and nobody comes nearer to it than where they stood (before, no way down
+    was found and everyone hovered until the operator landed them in place)."""
     hold = next(p for p in digits.phases if p.name == "one")
     pos = digits.trajectory.evaluate(hold.start_s + 0.5)
     sep = digits.limits.min_separation_m
+    margin = digits.limits.top_speed_mps * COLUMN_DT_S / 2  # the clearance's sampling bound
+
+    def gaps(down, column):
+        for t in np.arange(0.0, down.duration_s, 0.01):
+            p = down.trajectory.evaluate(t)
+            yield np.hypot(np.linalg.norm(p[:, :2] - column[:2], axis=1), np.maximum(p[:, 2] - column[2], 0.0))
+
     spare = int(np.flatnonzero(pos[:, 2] < 7.0)[-1])
     rest = np.array([k for k in range(digits.drones) if k != spare])
     down = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[spare][None])
     assert down.report.ok
-    top = pos[spare]
-    for t in np.arange(0.0, down.duration_s, 0.01):
-        p = down.trajectory.evaluate(t)
-        gap = np.hypot(np.linalg.norm(p[:, :2] - top[:2], axis=1), np.maximum(p[:, 2] - top[2], 0.0))
-        assert gap.min() >= sep - 1e-9, t
+    assert min(g.min() for g in gaps(down, pos[spare])) >= sep - 1e-9
     ends = down.trajectory.evaluate(down.duration_s)
-    assert np.linalg.norm(ends[:, :2] - top[:2], axis=1).min() >= sep  # nobody lands under it
+    assert np.linalg.norm(ends[:, :2] - pos[spare][:2], axis=1).min() >= sep  # nobody lands under it
+    # Lost while flying at 2 m/s, it may hover up to 2 m further on (fleet.held_drones.flown_on_m).
+    wide = plan_descent(
+        pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[spare][None], None, None, [2.0]
+    )
+    start = next(gaps(wide, pos[spare]))
+    assert (np.min(list(gaps(wide, pos[spare])), axis=0) >= np.minimum(sep + 2.0, start - margin) - 1e-9).all()
+    ends = wide.trajectory.evaluate(wide.duration_s)
+    assert np.linalg.norm(ends[:, :2] - pos[spare][:2], axis=1).min() >= sep + 2.0
 
     stroke = np.flatnonzero(pos[:, 2] > 7.0)
     middle = int(stroke[np.argsort(pos[stroke, 2])[len(stroke) // 2]])
     rest = np.array([k for k in range(digits.drones) if k != middle])
-    with pytest.raises(SeparationError, match="lost drone's column"):
-        plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[middle][None])
+    column = pos[middle]
+    start = next(gaps(plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits), column))
+    assert (start < sep).sum() >= 2 and (start > sep).sum() >= 2  # under it, and clear of it above and aside
+    with pytest.raises(SeparationError, match="lost drone's column"):  # the optimal matching alone
+        check = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits)
+        if min(g[start >= sep].min() for g in gaps(check, column)) < sep:
+            raise SeparationError("passes within the separation of the lost drone's column")
+    down = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, column[None])
+    assert down.report.ok
+    worst = np.min(list(gaps(down, column)), axis=0)
+    assert (worst >= np.minimum(sep, start - margin) - 1e-9).all()
+    ends = down.trajectory.evaluate(down.duration_s)
+    assert np.linalg.norm(ends[:, :2] - column[:2], axis=1).min() >= sep
 
 
 def test_a_drone_hovering_in_hold_atop_the_stroke_is_passed_by_the_separation_and_nobody_lands_under_it(digits):
-    """The top of the '1' is held, heard and hovering in PX4's Hold: its column down through the
-    stroke blocks every way down, but the drones below can come down clear of where it hovers,
-    the separation kept at every sample, leaving the ground under it free for its own landing."""
+    """The top of the '1' is held, heard and hovering in PX4's Hold: the drones below come down
+    clear of where it hovers, the separation kept at every sample, leaving the ground under it
+    free for its own landing."""
     hold = next(p for p in digits.phases if p.name == "one")
     pos = digits.trajectory.evaluate(hold.start_s + 0.5)
     sep = digits.limits.min_separation_m
     top = int(np.argmax(pos[:, 2]))
     rest = np.array([k for k in range(digits.drones) if k != top])
-    with pytest.raises(SeparationError, match="lost drone's column"):
-        plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, pos[top][None])
     down = plan_descent(pos[rest], digits.slots_m, digits.staging_lift_m, digits.limits, points_m=pos[top][None])
     assert down.report.ok
     for t in np.arange(0.0, down.duration_s, 0.01):
         assert np.linalg.norm(down.trajectory.evaluate(t) - pos[top], axis=1).min() >= sep - 1e-9, t
     ends = down.trajectory.evaluate(down.duration_s)
     assert np.linalg.norm(ends[:, :2] - pos[top][:2], axis=1).min() >= sep
+
+
+def test_a_held_drone_nearer_than_its_clearance_is_never_come_nearer_on_the_way_down(digits):
+    """A drone held in the middle of the '1' with its RTK lost must be kept 4 m from (its
+    position is sure to a few metres only), but its neighbours in the stroke stand 3.2 m from it
+    where the plan put them: the way down takes them no nearer than that, and everyone else keeps
+    the 4 m (the fault campaign's butterfly hovered on the plan for good: 'passes 0.40 m from a
+    held drone (to keep 3.22 m)')."""
+    hold = next(p for p in digits.phases if p.name == "one")
+    pos = digits.trajectory.evaluate(hold.start_s + 0.5)
+    stroke = np.flatnonzero(pos[:, 2] > 7.0)
+    middle = int(stroke[np.argsort(pos[stroke, 2])[len(stroke) // 2]])
+    rest = np.array([k for k in range(digits.drones) if k != middle])
+    apart, margin = 4.0, digits.limits.top_speed_mps * COLUMN_DT_S / 2
+    start = np.linalg.norm(pos[rest] - pos[middle], axis=1)
+    assert (start < apart).sum() >= 2
+    down = plan_descent(
+        pos[rest],
+        digits.slots_m,
+        digits.staging_lift_m,
+        digits.limits,
+        points_m=pos[middle][None],
+        points_apart_m=apart,
+    )
+    assert down.report.ok
+    worst = np.min(
+        [
+            np.linalg.norm(down.trajectory.evaluate(t) - pos[middle], axis=1)
+            for t in np.arange(0.0, down.duration_s, 0.01)
+        ],
+        axis=0,
+    )
+    assert (worst >= np.minimum(apart, start - margin) - 1e-9).all()
 
 
 def _fleet_on_a_driven_clock(show):
