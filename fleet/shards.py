@@ -106,6 +106,10 @@ class _Worker:
         child.close()
         self.urls, self.on_state = urls, on_state
         self.replies: asyncio.Queue = asyncio.Queue()
+        # One request at a time: the worker answers in order, but a reply put in the queue can be
+        # taken by a get() called after the one it woke (an abort's stop_exits got a refill's
+        # keepouts, and the show hung with no way down).
+        self._asking = asyncio.Lock()
         # A thread of its own that waits on the pipe: on the loop's shared executor (6 threads on
         # 2 cores) the reads of workers whose shows had ended held every thread, and the last
         # workers' states and replies were never read (a 21-worker show never ended).
@@ -136,8 +140,9 @@ class _Worker:
             self.replies.put_nowait(message)
 
     async def request(self, command: str, *args, timeout_s: float = 120.0):
-        self.conn.send((command, args))
-        kind, payload = await asyncio.wait_for(self.replies.get(), timeout_s)
+        async with self._asking:
+            self.conn.send((command, args))
+            kind, payload = await asyncio.wait_for(self.replies.get(), timeout_s)
         if kind == "error":
             where = f"GCS worker for links {self.urls[0]} .. {self.urls[-1]}: {payload}"
             raise PreflightError(where) if command in ("connect", "check") else InputError(where)

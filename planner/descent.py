@@ -49,13 +49,13 @@ def plan_descent(
     the staging layer ``lift_m`` above them. ``columns_m`` (K, 3) are where drones out of
     control were last seen (a lost link): the column from each down to the ground is kept clear
     by the separation, beyond ``columns_reach_m`` (K,), how far from there each may have flown
-    on. ``points_m`` are drones hovering where they are (PX4's Hold, heard from),
-    which come straight down once the others are down: the way keeps ``points_apart_m`` (default
-    the separation) from them, not from their columns. A drone that starts nearer than that
-    (its plan put it there) is never brought nearer. Slots under either are not used. When the
-    optimal matching's straight ways pass too near, the ground spots are matched again with
-    those ways ruled out. Raises SeparationError if no certified way is found (the caller then
-    holds the drones where they are)."""
+    on. ``points_m`` are drones hovering where they are (PX4's Hold, heard from), which come
+    straight down once the others are down: the way keeps ``points_apart_m`` (default the
+    separation) from them, not from their columns. Slots under either are not used. A drone
+    that starts nearer than it should (its plan put it there) is never brought nearer. When the
+    optimal matching's straight ways pass too near, the spots are matched again with those ways
+    ruled out, stepping aside first (``_clear_matching``). Raises SeparationError if no
+    certified way is found (the caller then holds the drones where they are)."""
     sep = limits.min_separation_m
     columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
     points = np.empty((0, 3)) if points_m is None else np.asarray(points_m, float).reshape(-1, 3)
