@@ -162,7 +162,9 @@ class SpareSwaps:
     async def send_spare(self, k: int, slot: int, t: float, elsewhere: tuple | None = None) -> bool:
         """Plan spare ``k``'s way in to ``slot`` from where it stands and fly it; ``elsewhere``:
         the keepouts of other GCS workers' drones (``keepouts``). False if it is not sent (the
-        hole's alert says why)."""
+        hole's alert says why, or a way down began while it was chosen)."""
+        if self.leg.kind != "show":  # (a GCS worker's coordinator chose it before the way down came)
+            return False
         s, limits, aloft = self.sessions[k], self.show.limits, self.aloft.get(k)
         spot_m = self._last_seen_m([k])[0] if aloft is None else aloft.positions(t, [0])[0]
         tau = self.leg.state(t)[0]
