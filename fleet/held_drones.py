@@ -43,7 +43,7 @@ class HeldDrones:
             self._left[k] = self.slot.pop(k)
         self.ways.pop(k, None)
         self.aloft.pop(k, None)
-        if hold:
+        if hold and self.sessions[k].sysid not in self.lost:  # (a lost one was asked at its loss: _silence)
             self._spawn(self.sessions[k].hold())
         self._spawn(self.refill())
 

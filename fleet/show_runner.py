@@ -854,6 +854,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         held = [k for k in self.held if self.sessions[k].link_age_s() <= LINK_ALERT_S]
         if held:  # the column kept clear below a held drone is from where it is now (and it is flown)
             self.held.update(zip(held, self._last_seen_m(held)))
+            for s in (self.sessions[k] for k in held if self.sessions[k].sysid in self.lost):
+                self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))  # (taken out while lost)
             flown[[self._column[k] for k in held]] = [self.held[k] for k in held]
             down = [k for k in held if k in self._landing and k not in self._grounded and self.held[k][2] < AIRBORNE_M]
             if down:  # its column is a spot on the ground now: a spare refused for it may go

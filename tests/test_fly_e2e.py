@@ -278,7 +278,8 @@ def test_preflight_failure_names_the_drone(digits):
 @pytest.mark.slow
 def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_reported(digits, tmp_path):
     """And an operator's console attached to the flight shows the lost drone in its alerts and its
-    table at its next refresh."""
+    table at its next refresh. Here it hovers too near another drone's plan, so the rest come
+    down on a way down clear of its column; heard again, taken out, its return is still said."""
 
     def console_sees_it(app) -> bool:
         lost = any((e.alert.kind, e.alert.sysid) == ("link_lost", 6) for e in app.model.alerts)
@@ -342,7 +343,7 @@ def test_a_silent_drone_raises_an_alert_the_show_goes_on_and_its_return_is_repor
     # Silent past the link's threshold (telemetry comes at 10-50 Hz), then problems first: the lost
     # drone tops the console's table within a refresh (a loaded machine took 0.43 s).
     assert alert_after < LINK_ALERT_S + 0.5 and console_after < alert_after + 1.0 / REFRESH_HZ + 0.25
-    assert others_error < 0.6  # the rest of the show went on as planned
+    assert others_error < 0.8  # the rest flew their plan and the way down (0.62 m measured; PX4 lags a pause)
     # Once lost it gets no setpoints, MAVSDK's own 20 Hz repeat of the last one included: in 2.5 s
     # only the Hold asked for (MAVSDK's retries), MAVSDK's heartbeats and pings reach it (12
     # measured; the repeat alone is 50 more).
