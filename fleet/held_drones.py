@@ -14,6 +14,7 @@ from fleet.bubbles import bubble_radius_m, held_clearance_m
 from fleet.session import SHOW_PARAMS_FLOAT
 from planner.errors import SeparationError
 from planner.leaving import hover_clearance_m, plan_held_descent
+from planner.limits import Limits
 
 #: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
 #: that bounds how long its column must stay clear.
@@ -27,10 +28,13 @@ FALLING_MPS = 3.0
 END_LEAD_S = 1.0
 
 
-def flown_on_m(speed_mps: float, unheard_s: float, a_mps2: float) -> float:
-    """How far from where it was last heard a drone whose link is lost may hover: it flies on
-    for ``unheard_s`` and PX4's offboard-loss timeout (COM_OF_LOSS_T), then brakes into Hold."""
-    return speed_mps * (unheard_s + SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]) + speed_mps**2 / (2 * a_mps2)
+def flown_on_m(vel_mps, unheard_s: float, limits: Limits) -> float:
+    """How far from where it was last heard a drone whose link is lost may hover: it flies on at
+    ``vel_mps`` (the show's top speed if unknown) for ``unheard_s`` and PX4's offboard-loss
+    timeout (COM_OF_LOSS_T), then brakes into Hold."""
+    v = np.asarray(vel_mps, float)
+    speed = float(np.linalg.norm(v)) if np.isfinite(v).all() else limits.top_speed_mps
+    return speed * (unheard_s + SHOW_PARAMS_FLOAT["COM_OF_LOSS_T"]) + speed**2 / (2 * limits.a_mps2)
 
 
 class HeldDrones:
@@ -145,7 +149,7 @@ class HeldDrones:
             return
         heard_s, slot = t - age_s, self.slot[k]
         pos, vel, _ = self.leg.kinematics(heard_s, [slot])
-        drift = flown_on_m(float(np.linalg.norm(vel[0])), 0.0, self.show.limits.a_mps2)
+        drift = flown_on_m(vel[0], 0.0, self.show.limits)
         others = np.setdiff1d(self.flown_slots(), [self.slot[k]])
         args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
         clear = await self.planning.run(hover_clearance_m, *args, self.show.limits.top_speed_mps)
@@ -163,9 +167,7 @@ class HeldDrones:
         have flown its plan until its setpoints stopped (LINK_ALERT_S unheard), and on at its
         last reported speed."""
         s = self.sessions[k]
-        v = np.asarray(s.telemetry.vel_ned_mps)
-        speed = float(np.linalg.norm(v)) if np.isfinite(v).all() else self.show.limits.top_speed_mps
-        return flown_on_m(speed, min(s.link_age_s(), LINK_ALERT_S), self.show.limits.a_mps2)
+        return flown_on_m(s.telemetry.vel_ned_mps, min(s.link_age_s(), LINK_ALERT_S), self.show.limits)
 
     def flown_slots(self) -> np.ndarray:
         """The slots still flown (or hovered near, a lost drone's), here or by another GCS worker's

@@ -415,9 +415,7 @@ class ShardedFleet(FleetCommands):
     def _flown_on_m(self, state: DroneState) -> float:
         """As ``Fleet._flown_on_m``, from its worker's last word on it (up to STATE_PERIOD_S old,
         and a dead worker's setpoints stopped at most that much later)."""
-        v = np.asarray(state.vel_show_mps)
-        speed = float(np.linalg.norm(v)) if np.isfinite(v).all() else self.show.limits.top_speed_mps
-        return flown_on_m(speed, min(state.link_age_s, LINK_ALERT_S) + STATE_PERIOD_S, self.show.limits.a_mps2)
+        return flown_on_m(state.vel_show_mps, min(state.link_age_s, LINK_ALERT_S) + STATE_PERIOD_S, self.show.limits)
 
     async def _retry_abort(self, why: str) -> None:
         """As ``Fleet._retry_abort``: a held drone landing (its worker tries it each second) or a

@@ -88,28 +88,29 @@ def plan_descent(
     move = plan_transition("abort to staging", start_m, members, staging[chosen], None, limits, limits.downwash_ratio)
     stages = (*move.stages, line("abort landing", move.end_m, move.end_m - [0.0, 0.0, lift_m], limits))
     goal_of_drone = chosen[move.assignment.goal_of_drone]
-    if keep and _too_near(Trajectory(stages), keep, limits) and len(start_m) * len(staging) <= REMATCH_MAX_PAIRS:
+    trajectory = Trajectory(stages)
+    short = _too_near(trajectory, keep, limits)
+    if short and len(start_m) * len(staging) <= REMATCH_MAX_PAIRS:
         detour = _clear_matching(start_m, staging, lift_m, keep, limits)
         if detour is not None:
             stages, goal_of_drone = detour
-    trajectory = Trajectory(stages)
+            trajectory = Trajectory(stages)
+            short = _too_near(trajectory, keep, limits)
+    if short:
+        raise SeparationError(short)
+    slot_of_row = np.flatnonzero(free)[goal_of_drone]  # (beyond the slots: the ring)
+    return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
+
+
+def _too_near(trajectory: Trajectory, keep, limits: Limits) -> str:
+    """Where the way passes nearer than it must to a drone out of control, said; "" if nowhere."""
     for obstacles, down, need, beyond in keep:
         clearance = column_clearances(trajectory, obstacles, limits, down, beyond_m=beyond)
         worst = int(np.argmin(clearance - need))
         if clearance[worst] < need[worst] - 1e-9:
             what = "a lost drone's column" if down else "a held drone"
-            raise SeparationError(
-                f"the way down passes {clearance[worst]:.2f} m from {what} (to keep {need[worst]:.2f} m)"
-            )
-    slot_of_row = np.flatnonzero(free)[goal_of_drone]  # (beyond the slots: the ring)
-    return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
-
-
-def _too_near(trajectory: Trajectory, keep, limits: Limits) -> bool:
-    return any(
-        (column_clearances(trajectory, o, limits, down, beyond_m=beyond) < need - 1e-9).any()
-        for o, down, need, beyond in keep
-    )
+            return f"the way down passes {clearance[worst]:.2f} m from {what} (to keep {need[worst]:.2f} m)"
+    return ""
 
 
 #: The cost of a way that passes too near, against squared metres: ruled out while others exist.
