@@ -77,9 +77,13 @@ def way_down(
     begin = max(stop_t, t_s)
     colors = paused_leg.colors_at(stop_t, show.lights)
     leg = Leg(descent.trajectory, begin, slot_rows=np.array(slots), colors=colors, kind="abort", previous=paused_leg)
+    clear_of = []
+    if lost_m is not None and len(lost_m):
+        clear_of.append(f"the columns below {len(lost_m)} lost or descending drones")
+    if held_m is not None and len(held_m):
+        clear_of.append(f"{len(held_m)} hovering ones")
     return leg, (
         f"{why}: way down for {len(slots)} drones certified {descent.report.min_distance_m:.2f} m apart"
-        f"{f' and clear of {len(lost_m)} lost drones' if lost_m is not None and len(lost_m) else ''}"
-        f"{f' and {len(held_m)} held ones' if held_m is not None and len(held_m) else ''}; "
+        f"{' and clear of ' + ' and '.join(clear_of) if clear_of else ''}; "
         f"descending from t={begin:.1f} s for {descent.duration_s:.1f} s"
     )

@@ -924,9 +924,10 @@ def test_a_gcs_worker_that_dies_mid_show_is_an_alert_its_drones_hold_and_the_res
     lost = [a for a in record.alerts if a.kind == "worker_lost"]
     assert len(lost) == 1 and "drones 1 to 8" in lost[0].detail and lost[0].severity == "critical", record.alerts
     assert any("end: the show's return passes" in e for e in record.events), record.events
-    assert any("end: way down for 8 drones" in e and "clear of 8 lost drones" in e for e in record.events), (
-        record.events
-    )
+    assert any(
+        "end: way down for 8 drones" in e and "clear of the columns below 8 lost or descending drones" in e
+        for e in record.events
+    ), record.events
     held = [v.mode_name for v in sim.vehicles[:8]]
     assert held == ["HOLD"] * 8, held  # PX4's offboard-loss failsafe
     # From the way down on, the others keep the separation from the held drones' columns, or

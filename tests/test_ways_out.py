@@ -399,7 +399,10 @@ def test_a_spare_aloft_called_off_hovers_where_it_waits_clear_of_a_way_down(digi
 
     asyncio.run(scenario())
     assert any(e.endswith(f"spare {spare + 1} called off before it set off") for e in fleet.record.events)
-    assert "abort: way down for 15 drones" in fleet.record.events[-1] and "1 held ones" in fleet.record.events[-1]
+    assert (
+        "abort: way down for 15 drones" in fleet.record.events[-1]
+        and "clear of 1 hovering ones" in fleet.record.events[-1]
+    )
     end = fleet.leg.start_s + fleet.leg.trajectory.duration_s
     times = np.arange(20.5, max(end, landing) + 5.0, 0.5)
     where = np.stack([fleet.planned_kinematics([spare], t)[0][0] for t in times])
