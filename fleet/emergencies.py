@@ -78,8 +78,8 @@ class Emergencies:
         lost = {k for k in self.slot if self.sessions[k].sysid in self.lost}
         # Drones on a way out on the clock (asked while paused) go on; those whose link is lost,
         # and those held off their plan coming down or not heard, are obstacles, their columns
-        # kept clear; those hovering in Hold, and spares aloft, are kept clear of where they are,
-        # and land after.
+        # kept clear; those hovering in Hold, spares aloft and held drones flying out (stopped by the
+        # pause) are kept clear of where they are, and land after.
         descending = sorted(j for k, j in self.slot.items() if j not in on_clock and k not in lost)
         if not descending:  # every drone left is held off its plan, lost or on its way out
             self._refused = False  # nothing to plan, so nothing to try again
@@ -91,7 +91,7 @@ class Emergencies:
         falling = [self.held[k] for k in self.held if k not in hovering]
         lost_m = np.vstack([self._last_seen_m(sorted(lost)), *falling]).reshape(-1, 3)
         reach_m = [*(self._flown_on_m(k) for k in sorted(lost)), *(0.0 for _ in falling)]
-        held_m = np.vstack([np.array([self.held[k] for k in hovering]).reshape(-1, 3), self.aloft_at_stop()])
+        held_m = np.vstack([np.array([self.held[k] for k in hovering]).reshape(-1, 3), self.hovering_at_stop()])
         started = time.perf_counter()
         try:
             change = await self.planning.run(
@@ -104,7 +104,7 @@ class Emergencies:
                 exiting_m,
                 held_m,
                 why,
-                self.held_apart_m([*hovering, *self.aloft]),
+                self.held_apart_m([*hovering, *self.aloft, *self.exits]),
                 np.array(reach_m),
             )
         except SeparationError as exc:
@@ -216,10 +216,14 @@ class Emergencies:
         """Drones whose way out has ended stand on the ground: land (disarm) them, out of the show;
         the hole each leaves is refilled."""
         done = [k for k, leg in self.ways.items() if leg.kind != "join" and leg.ended(t, hold_s=0.5)]
+        out = [k for k, leg in self.exits.items() if leg.ended(t, hold_s=0.5)]  # (held drones, flown out)
         for k in done:
             del self.ways[k]
             if k in self.slot:
                 self._left[k] = self.slot.pop(k)
+        for k in out:
+            del self.exits[k]
+        for k in [*done, *out]:
             await self.sessions[k].action.land()
         if done:
             self._spawn(self.refill())

@@ -10,10 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 from fleet.alerts import LINK_ALERT_S
-from fleet.bubbles import bubble_radius_m, held_clearance_m
+from fleet.bubbles import HARD_CLEARANCE_M, bubble_radius_m, held_clearance_m
+from fleet.clock import Leg
 from fleet.session import SHOW_PARAMS_FLOAT
 from planner.errors import SeparationError
-from planner.leaving import hover_clearance_m, plan_held_descent
+from planner.leaving import hover_clearance_m, plan_held_descent, plan_held_exit
 from planner.limits import Limits
 
 #: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
@@ -26,6 +27,10 @@ LAND_LAG_S = 1.0
 FALLING_MPS = 3.0
 #: The show's end flown clear of drones taken out stops this long (show time) before its return.
 END_LEAD_S = 1.0
+#: A held drone flying out hovers this long (show time) first: its way planned, OFFBOARD again.
+EXIT_LEAD_S = 1.5
+#: A held drone's way out refused is planned again this often (s) while it hovers.
+EXIT_RETRY_S = 2.0
 
 
 def flown_on_m(vel_mps, unheard_s: float, limits: Limits) -> float:
@@ -47,6 +52,8 @@ class HeldDrones:
             self._left[k] = self.slot.pop(k)
         self.ways.pop(k, None)
         self.aloft.pop(k, None)
+        if self.exits.pop(k, None) is not None:  # off its way out too: it hovers, or comes straight down
+            self._may_fly_out.discard(k)
         if hold and self.sessions[k].sysid not in self.lost:  # (a lost one was asked at its loss: _silence)
             self._spawn(self.sessions[k].hold())
         self._spawn(self.refill())
@@ -77,6 +84,8 @@ class HeldDrones:
         except SeparationError as exc:
             descent = None
             why = str(exc)
+        if descent is None and await self._fly_out(k, t):  # (it may not hover there, but may leave)
+            return True
         if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
             if abort:  # (paused: the show time waits too, so only a way down now would do)
                 why = why if descent is None else "paused, and its column is not clear now"
@@ -84,6 +93,8 @@ class HeldDrones:
                 await self.abort_to_ground()
             return False
         if descent.wait_s is None:
+            if await self._fly_out(k, t):
+                return True
             if k not in self._hovering:  # (said once: a blocked way down asks again every second)
                 self._hovering.add(k)
                 self._event(
@@ -91,6 +102,8 @@ class HeldDrones:
                     f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
                     "until the show's end, and lands after the others",
                 )
+                if k in self._may_fly_out:
+                    self._spawn(self._fly_out_when_clear(k))
             return True
         self._landing.add(k)
         if descent.wait_s > 0:
@@ -112,6 +125,69 @@ class HeldDrones:
         await self.clock.sleep(HOLD_STOP_S)
         await s.action.land()
         return True
+
+    def exit_clearance_m(self, k: int) -> float:
+        """How far the plans of drones in their bubbles must keep from held drone ``k`` flying out:
+        both may be a bubble off their ways, and it as far again as its position is in doubt."""
+        radius = self.bubbles.radius_m or bubble_radius_m(self.show.separation.min_distance_m)  # (bubbles off)
+        return HARD_CLEARANCE_M + 2 * radius + self.position_uncertainty_m(self.sessions[k])
+
+    def exit_margin_m(self, k: int) -> float:
+        """How much further than the separation other ways off the plan keep from its way out."""
+        return max(self.exit_clearance_m(k) - self.show.limits.min_separation_m, 0.0)
+
+    async def _fly_out(self, k: int, t: float) -> bool:
+        """A held drone that followed its plan (taken out for where it may be, not for where it
+        went: its RTK lost, say) flies out of the show, dark, on a certified way back and down
+        (``planner.leaving.plan_held_exit``), in OFFBOARD again: hovering, it would keep its hole
+        from a spare to the show's end. Its bubble is judged on its way, without its doubt
+        (that is in the way's clearance); leaving it holds the drone again, for good. False if it
+        may not, or no way is clear now."""
+        s = self.sessions[k]
+        if k not in self.held or k not in self._may_fly_out or self.leg.kind != "show" or k in self._landing:
+            return False
+        tau, rate, _ = self.leg.state(t)
+        if rate != 1.0 or s.link_age_s() > LINK_ALERT_S:
+            return False
+        limits, leg = self.show.limits, self.leg
+        ways, columns = self.keepouts(but=k)
+        args = (leg.trajectory, self.held[k], tau, self.flown_slots(), limits.top_speed_mps, self.exit_clearance_m(k))
+        try:
+            out = await self.planning.run(plan_held_exit, *args, limits, EXIT_LEAD_S, ways, columns)
+        except SeparationError:
+            return False
+        if self.leg is not leg or k not in self.held or leg.state(self.clock.elapsed())[0] > tau + EXIT_LEAD_S / 2:
+            return False  # the show moved on (or paused) meanwhile, or the drone came down
+        self.exits[k] = Leg(out.trajectory, leg.start_s, leg.warp, kind="held_exit", tau_offset_s=out.leave_tau_s)
+        del self.held[k]
+        self._may_fly_out.discard(k)
+        self._hovering.discard(k)
+        self.modes.pop(s.sysid, None)  # (from Hold back to OFFBOARD is no "left OFFBOARD")
+        self._event(
+            t,
+            f"drone {s.sysid}: held off its plan; flies out of the show on a way certified "
+            f"{out.min_distance_m:.2f} m from everyone's plan (to keep {self.exit_clearance_m(k):.2f} m), "
+            f"down after {out.duration_s:.1f} s",
+        )
+        try:
+            await self.clock.sleep(2.0 / self.rate_hz)  # its setpoints first: PX4 refuses OFFBOARD without
+            await s.start_offboard()
+        except Exception as exc:  # noqa: BLE001 - MAVSDK's OffboardError, our OffboardRefused: it stays in Hold
+            if self.exits.pop(k, None) is not None:
+                self.held[k] = self._last_seen_m([k])[0]
+                self._spawn(s.hold())
+                self._event(self.clock.elapsed(), f"drone {s.sysid}: OFFBOARD refused ({exc}); it hovers in Hold")
+            return False
+        return True
+
+    async def _fly_out_when_clear(self, k: int) -> None:
+        """A held drone hovering for want of a clear column tries its way out every EXIT_RETRY_S
+        while the show runs: the drones near it move on."""
+        while k in self.held and k in self._may_fly_out and self.leg.kind == "show":
+            await self.clock.sleep(EXIT_RETRY_S)
+            t = self.clock.elapsed()
+            if self.leg.state(t)[0] >= self.air_end_tau_s or await self._fly_out(k, t):
+                return
 
     @property
     def air_end_tau_s(self) -> float:

@@ -371,7 +371,8 @@ class ShardedFleet(FleetCommands):
         await self.pause()
         t = self.clock.elapsed()
         exiting_m, on_clock, aloft_m, aloft_apart_m = {}, set(), [np.empty((0, 3))], []
-        # As Fleet.stop_exits, per worker, and where its spares aloft stop (they hover, and land after).
+        # As Fleet.stop_exits, per worker, and where its spares aloft and held drones flying out stop
+        # (they hover, and land after).
         for stops, clocked, called_off, aloft, apart in await self._all("stop_exits"):
             exiting_m.update(stops)
             on_clock |= clocked
@@ -668,8 +669,8 @@ class _Serve:
         return await self.fleet.send_spares_aloft(elsewhere)
 
     async def do_stop_exits(self):
-        aloft = list(self.fleet.aloft)
-        return (*self.fleet.stop_exits(), self.fleet.aloft_at_stop(), self.fleet.held_apart_m(aloft))
+        stopping = [*self.fleet.aloft, *self.fleet.exits]
+        return (*self.fleet.stop_exits(), self.fleet.hovering_at_stop(), self.fleet.held_apart_m(stopping))
 
     async def do_land_all(self) -> None:
         await self.fleet.land_all()

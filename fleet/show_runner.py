@@ -354,6 +354,10 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         # Each drone's bubble (fleet/bubbles.py): by default what the certificate allows, 0 for none.
         self.bubbles = Bubbles(bubble_radius_m(show.separation.min_distance_m) if bubble_m is None else bubble_m)
         self.held: dict[int, np.ndarray] = {}  # session index -> where it was held off its plan (show frame)
+        #: Held drones flying out of the show, dark, on a certified way (``planner.leaving.plan_held_exit``),
+        #: on show time; and those that may (they tracked their plan: only their position was in doubt).
+        self.exits: dict[int, Leg] = {}
+        self._may_fly_out: set[int] = set()
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
@@ -574,14 +578,13 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         """What these drones (session indices) fly at clock time ``t``, in the show frame: the
         leg, or each one's own way out."""
         pos, vel, acc = (np.empty((len(drones), 3)) for _ in range(3))
-        staying = [n for n, k in enumerate(drones) if k not in self.ways and k not in self.aloft]
+        own = {**self.aloft, **self.exits}  # one-drone legs, off the show's slots
+        staying = [n for n, k in enumerate(drones) if k not in self.ways and k not in own]
         if staying:
             pos[staying], vel[staying], acc[staying] = self.leg.kinematics(t, [self.slot[drones[n]] for n in staying])
         for n, k in enumerate(drones):  # the few leaving the show fly their own way out, spares aloft theirs
-            if k in self.ways or k in self.aloft:
-                p, v, a = (
-                    self.ways[k].kinematics(t, [self.slot[k]]) if k in self.ways else self.aloft[k].kinematics(t, [0])
-                )
+            if k in self.ways or k in own:
+                p, v, a = self.ways[k].kinematics(t, [self.slot[k]]) if k in self.ways else own[k].kinematics(t, [0])
                 pos[n], vel[n], acc[n] = p[0], v[0], a[0]
         return pos, vel, acc
 
@@ -718,7 +721,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             self._end_clear_of_the_out(t)
             # A drone taken out of the show, or not heard from, gets no more setpoints or LEDs.
             flying = [k for k in self.slot if self.sessions[k].sysid not in self.lost]
-            streamed = flying + [k for k in self.aloft if self.sessions[k].sysid not in self.lost]  # (aloft: dark)
+            own = [*self.aloft, *self.exits]  # (dark)
+            streamed = flying + [k for k in own if self.sessions[k].sysid not in self.lost]
             pos, vel, acc = self._local_setpoints(streamed, t)
             if now < self.t0 or self.leg.ended(t):
                 self._held_under_the_ground(streamed, pos)
@@ -745,8 +749,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                     self._check_status(streamed, t)
                     self._refill_again()
             if now >= self.t0:
-                await self._observe([*self.slot, *self.aloft], t)
-                if self.ways:
+                await self._observe([*self.slot, *self.aloft, *self.exits], t)
+                if self.ways or self.exits:
                     await self._land_the_left(t)
             tick += 1
             # Deadlines on a fixed grid, not a sleep after each tick: late wake-ups do not add up
@@ -897,8 +901,10 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.errors[sysid] = error
                 # Bubbles aloft only (lifting off late or touching down is no danger to anyone), and
                 # on fresh telemetry: going silent is the link's alert, not a drone off its plan.
-                if not low[n] and ages[n] <= BUBBLE_MAX_AGE_S:
-                    aloft[sysid] = off[n] + self.position_uncertainty_m(self.sessions[k])
+                if (
+                    not low[n] and ages[n] <= BUBBLE_MAX_AGE_S
+                ):  # (a held drone flying out: its doubt is in its way's clearance)
+                    aloft[sysid] = off[n] + (0.0 if k in self.exits else self.position_uncertainty_m(self.sessions[k]))
                 if error > DEVIATION_ALERT_M and sysid not in self.deviating:
                     self.deviating.add(sysid)
                     self.record.alerts.append(Alert("off_plan", f"{error:.1f} m off its plan", t, sysid))
@@ -931,7 +937,10 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 "PX4 Hold"
             )
             self.record.alerts.append(Alert("bubble_left", detail, t, sysid))
-            self._take_out(self._index(sysid), hold=True)
+            k = self._index(sysid)
+            if errors[sysid] - u <= self.bubbles.radius_m and k not in self.exits:  # it followed its setpoints
+                self._may_fly_out.add(k)
+            self._take_out(k, hold=True)
         if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's
             self._event(t, f"{len(tripped)} drones left their bubbles at once; the show aborts clear of them")
             self._spawn(self.abort_to_ground())
@@ -999,7 +1008,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             short = self._battery_short(s, t)
             if (tel.battery_pct < LOW_BATTERY_PCT or short) and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
-                swap = bool(short) and bool(self.spares) and self.auto_swap and k not in self.ways
+                swap = (
+                    bool(short) and bool(self.spares) and self.auto_swap and k not in self.ways and k not in self.exits
+                )
                 if tel.battery_pct < LOW_BATTERY_PCT and not swap:
                     detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
                 else:
@@ -1077,6 +1088,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
     def _role(self, k: int) -> str:
         if k in self.ways:
             return "joining" if self.ways[k].kind == "join" else "leaving"
+        if k in self.exits:
+            return "leaving"
         if self.sessions[k].sysid in self.lost:
             return "lost"
         if k in self.slot:
@@ -1118,8 +1131,9 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             on_leg = set(leg.slot_rows.tolist())
             for k in [k for k, j in self.slot.items() if k not in self.ways and j not in on_leg]:
                 self._take_out(k, hold=True)
-        if leg.kind == "show":  # spares aloft are on show time too: a pause stops them with everyone
+        if leg.kind == "show":  # spares aloft and held drones flying out are on show time too: a pause stops them
             self.aloft = {k: replace(w, start_s=leg.start_s, warp=leg.warp) for k, w in self.aloft.items()}
+            self.exits = {k: replace(w, start_s=leg.start_s, warp=leg.warp) for k, w in self.exits.items()}
         for k, leaving in list(self.ways.items()):
             if leaving.tau_offset_s > 0 and leg.kind == "show":
                 previous = leg if leaving.kind == "leave" else leaving.previous

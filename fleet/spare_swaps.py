@@ -126,11 +126,13 @@ class SpareSwaps:
             self._event(0.0, f"spares {sysids} wait aloft, dark at the staging layer above their spots")
         return tuple(ways[len(elsewhere) :])
 
-    def aloft_at_stop(self) -> np.ndarray:
-        """Where the spares waiting aloft stand once the paused leg has stopped them (they are on
-        show time): they hover there through a way down, and land after it."""
+    def hovering_at_stop(self) -> np.ndarray:
+        """Where the spares waiting aloft, and held drones flying out, stand once the paused leg
+        has stopped them (they are on show time): they hover there through a way down, and land
+        after it."""
         stop_t = ways_out.stop_time(self.leg)
-        return np.array([w.positions(stop_t, [0])[0] for w in self.aloft.values()]).reshape(-1, 3)
+        legs = [*self.aloft.values(), *self.exits.values()]
+        return np.array([w.positions(stop_t, [0])[0] for w in legs]).reshape(-1, 3)
 
     def stand_down(self, k: int) -> None:
         """A spare sent that has not set off is a spare again: back to waiting aloft if it was,
@@ -145,12 +147,15 @@ class SpareSwaps:
         else:
             self._spawn(self.sessions[k].action.land())
 
-    def keepouts(self) -> tuple[tuple[Way, ...], np.ndarray]:
+    def keepouts(self, but: int | None = None) -> tuple[tuple[Way, ...], np.ndarray]:
         """What a spare's way in must keep clear of besides the show's plan: the ways out and in
-        on show time, and the columns of drones out of control (held off their plan, or lost)."""
+        on show time (a held drone's way out further, as where it is is in doubt), and the columns
+        of drones out of control (held off their plan, or lost), but held drone ``but``'s."""
         lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
-        columns = np.array([*self.held.values(), *self._last_seen_m(lost)]).reshape(-1, 3)
+        held = [c for q, c in self.held.items() if q != but]
+        columns = np.array([*held, *self._last_seen_m(lost)]).reshape(-1, 3)
         ways = [Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0]
+        ways += [Way(w.tau_offset_s, w.trajectory, self.exit_margin_m(k)) for k, w in self.exits.items()]
         return (*ways, *(Way(0.0, w.trajectory) for w in self.aloft.values())), columns
 
     def give_up_slot(self, slot: int) -> None:

@@ -42,10 +42,12 @@ XY_SHARE, XYZ_SHARE = 1 / np.sqrt(2), 1 / np.sqrt(3)
 @dataclass(frozen=True)
 class Way:
     """A drone's way that is not on the show's trajectory: ``trajectory`` (one drone) flown from
-    show time ``tau0_s``, standing at its start before and at its end after."""
+    show time ``tau0_s``, standing at its start before and at its end after; kept ``margin_m``
+    further than the separation from (a drone whose position is in doubt)."""
 
     tau0_s: float
     trajectory: Trajectory
+    margin_m: float = 0.0
 
     def at(self, tau_s: np.ndarray) -> np.ndarray:
         """Positions at show times ``tau_s``: (T, 3)."""
@@ -198,15 +200,15 @@ class _Obstacles:
         self.others, self.hole = everyone[:, others], everyone[:, slot]
         self.hole_taken = grid < (hole_free_tau_s if hole_free_tau_s is not None else -np.inf)
         self.ways = np.stack([w.at(grid) for w in ways], axis=1) if ways else np.empty((len(grid), 0, 3))
+        self.way_margins = np.array([w.margin_m for w in ways])
         self.columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
 
     def distance(self, me: np.ndarray) -> float:
         """Least distance from ``me`` (T, 3, at the grid's first T times) to every obstacle."""
         rows = slice(0, len(me))
-        worst = np.inf
-        for them in (self.others[rows], self.ways[rows]):
-            if them.shape[1]:
-                worst = min(worst, float(np.linalg.norm(them - me[:, None], axis=2).min()))
+        worst = float(np.linalg.norm(self.others[rows] - me[:, None], axis=2).min(initial=np.inf))
+        if self.ways.shape[1]:
+            worst = min(worst, float((np.linalg.norm(self.ways[rows] - me[:, None], axis=2) - self.way_margins).min()))
         taken = self.hole_taken[rows]
         if taken.any():
             worst = min(worst, float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()))
@@ -219,7 +221,9 @@ class _Obstacles:
         the columns (a lost drone hovers where its slot was)."""
         worst = np.inf
         if self.ways.shape[1]:
-            worst = float(np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2).min())
+            worst = float(
+                (np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2) - self.way_margins).min()
+            )
         if len(self.columns):
             worst = min(worst, column_distance(self.hole[first:], self.columns))
         return worst

@@ -10,13 +10,14 @@ speed bounds times half the step) taken off the distance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from planner.descent import column_distance
 from planner.errors import SeparationError
 from planner.limits import Limits
-from planner.trajectory import PolyStage, Trajectory
+from planner.trajectory import HoldStage, PolyStage, Trajectory
 from planner.transition import line
 
 #: Show time searched ahead for the leaving drone's next rest, seconds.
@@ -208,3 +209,91 @@ def _hover_samples(
         hover[lo : lo + CHUNK] = np.linalg.norm(them - point_m, axis=2).min(axis=1, initial=np.inf) - slack_m
         closest = np.minimum(closest, np.linalg.norm(them[..., :2] - point_m[:2], axis=2).min(axis=0))
     return hover, closest
+
+
+#: A held drone flies out slower than the show, so that PX4 tracks its way closely (m/s).
+HELD_EXIT_SPEED_MPS = 1.5
+
+
+def plan_held_exit(
+    trajectory: Trajectory,
+    top_m: np.ndarray,
+    tau_s: float,
+    others: np.ndarray,
+    speed_bound_mps: float,
+    clearance_m: float,
+    limits: Limits,
+    lag_s: float,
+    ways: tuple = (),
+    columns_m: np.ndarray | None = None,
+) -> Exit:
+    """A way out for a drone held off its plan, hovering at ``top_m`` from show time ``tau_s``,
+    whose column is not clear: after ``lag_s`` there (PX4 back in OFFBOARD), straight back to a lane
+    behind everyone's remaining plan and down there, or up over everyone first; at
+    ``HELD_EXIT_SPEED_MPS`` at most. Every sample keeps ``clearance_m`` (what a drone whose
+    position is in doubt needs, beyond the separation) from the rows ``others`` flying the rest of
+    ``trajectory`` (or, from one the plan already puts nearer, no nearer than it is now: leaving,
+    it only gets further from a formation that stands still, where hovering it stays that near),
+    from ``ways`` (``planner.insertion.Way``: other ways off the plan, each with its own margin)
+    and from the columns below ``columns_m``. Its hole is free for a spare once the way has left
+    it. Raises SeparationError when no route tried is clear; ``Exit.min_distance_m`` is the
+    closest anyone comes."""
+    slow = replace(
+        limits, v_xy_mps=min(limits.v_xy_mps, HELD_EXIT_SPEED_MPS), v_z_mps=min(limits.v_z_mps, HELD_EXIT_SPEED_MPS)
+    )
+    top = np.asarray(top_m, float)
+    rear = _rearmost(trajectory, tau_s, others)
+    high = _highest(trajectory, tau_s, others)
+    routes = []
+    for lane in LANES:
+        back = max(rear, top[1]) + lane * limits.min_separation_m
+        routes.append([top, [top[0], back, top[2]], [top[0], back, 0.0]])
+    over = max(high, top[2]) + LANES[0] * limits.min_separation_m
+    back = max(rear, top[1]) + LANES[0] * limits.min_separation_m
+    routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
+    slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
+    now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
+    need = np.minimum(clearance_m, now - slack - 1e-6)  # per other drone (sampled: no nearer than now)
+    best = -np.inf
+    for route in routes:
+        points = np.array(route, float)
+        wait = HoldStage("held drone waits for OFFBOARD", top[None], float(lag_s))
+        moves = tuple(
+            line(f"held drone leaves {n}", a[None], b[None], slow) for n, (a, b) in enumerate(zip(points, points[1:]))
+        )
+        way = Trajectory((wait, *moves))
+        local = np.arange(0.0, way.duration_s + CHECK_DT_S, CHECK_DT_S)
+        me = way.sample(local)[:, 0]
+        closest = _closest_to_plan(trajectory, me, np.minimum(tau_s + local, trajectory.duration_s), others) - slack
+        short = float((closest - need).min(initial=np.inf))  # how far inside what each must keep
+        for w in ways:
+            short = min(
+                short, float(np.linalg.norm(w.at(tau_s + local) - me, axis=1).min()) - slack - w.margin_m - clearance_m
+            )
+        if columns_m is not None and len(columns_m):
+            short = min(short, column_distance(me, np.asarray(columns_m, float).reshape(-1, 3)) - slack - clearance_m)
+        if short >= 0.0:
+            return Exit(float(tau_s), way, float(closest.min(initial=np.inf)))
+        best = max(best, short)
+    raise SeparationError(
+        f"no clear way out from where it is held ({-best:.2f} m short of keeping {clearance_m:.2f} m from another drone's plan, "
+        "or no nearer than it is)"
+    )
+
+
+def _highest(trajectory: Trajectory, tau_s: float, others: np.ndarray) -> float:
+    """The greatest height any of ``others`` reaches from show time ``tau_s`` on (sampled)."""
+    times = np.arange(tau_s, trajectory.duration_s + CHECK_DT_S, CHECK_DT_S)
+    high = -np.inf
+    for lo in range(0, len(times), CHUNK):
+        high = max(high, float(trajectory.sample(times[lo : lo + CHUNK])[:, others, 2].max(initial=-np.inf)))
+    return high
+
+
+def _closest_to_plan(trajectory: Trajectory, me: np.ndarray, times: np.ndarray, others: np.ndarray) -> np.ndarray:
+    """Each of the rows ``others``' least distance to ``me`` (T, 3) over the T show ``times``, in chunks."""
+    closest = np.full(len(others), np.inf)
+    for lo in range(0, len(times), CHUNK):
+        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        closest = np.minimum(closest, np.linalg.norm(them - me[lo : lo + CHUNK, None], axis=2).min(axis=0))
+    return closest

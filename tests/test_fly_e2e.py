@@ -814,7 +814,7 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, 
     (record, waiting), sim = run(digits, body, workers=workers, spares=2)
     assert np.allclose(waiting, digits.staging_lift_m, atol=0.3), waiting
     assert any("spares 17, 18 wait aloft" in e for e in record.events), record.events
-    out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 5))
+    out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 9))
     joined = [a for a in record.alerts if a.kind == "spare_joined"]
     assert len(joined) == 1 and joined[0].t_s - out.t_s < 20.0, record.alerts
     spare = joined[0].sysid
@@ -825,6 +825,42 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, 
     air = np.delete(flown, row if record.rows is None else record.rows.index(row), axis=1)
     sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
     assert min(sep) >= 1.5
+    assert not sim.dyn.armed.any()
+
+
+@pytest.mark.slow
+def test_a_drone_whose_rtk_is_lost_flies_out_of_the_show_instead_of_aborting_it(digits):
+    """Drone 9 loses RTK in the second transition: its position is known to 1.78 m only, so it
+    leaves its bubble and is held, but it followed its setpoints. Hovering there it could not be
+    kept clear of its neighbours' plans (before, the whole show aborted); instead it flies out
+    of the show, back and down behind everyone, on a way that keeps that doubt from everyone's
+    plan (or no nearer than they were), and the rest fly the show to its end."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 20.5)
+        await fleet.inject_failure(9, "gps")
+        await task
+        await fleet.finish()
+        return fleet.record
+
+    record, sim = run(digits, body)
+    out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 9))
+    assert "known to 1.78 m" in out.detail
+    assert any("drone 9: held off its plan; flies out of the show" in e for e in record.events), record.events
+    assert not any("abort" in e for e in record.events), record.events
+    assert [a.sysid for a in record.alerts if a.kind in ("bubble_left", "left_offboard")] == [9], record.alerts
+    # The truth (the simulator's), not the wandering estimate: drone 9 kept clear of everyone.
+    truth = np.array([[row.pos_ned_m for row in v.log] for v in sim.vehicles])  # (one row per step for all)
+    others = np.delete(truth, 8, axis=0)
+    aloft = (truth[8, :, 2] < -0.5) & (others[:, :, 2] < -0.5)
+    gaps = np.linalg.norm(others - truth[8], axis=2)[aloft]
+    assert gaps.min() >= HARD_CLEARANCE_M, gaps.min()
+    # It came down behind everyone, and the rest finished the show on their slots.
+    end = ned_to_show(truth[8, -1], digits.frame.heading_deg)
+    assert end[1] > digits.slots_m[:, 1].max() + digits.limits.min_separation_m
     assert not sim.dyn.armed.any()
 
 

@@ -425,3 +425,32 @@ def test_a_lost_drone_is_judged_on_hovering_to_the_return_not_on_a_descent_it_ne
     sampled = _held_brute_force(digits.trajectory, point, tau, until, others, until, 0.7, 2.5)
     assert bound <= sampled + 1e-9 and sampled - bound < 0.2
     assert bound < 1.0
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(21.0, 24.0), st.sampled_from([8, 14]), st.floats(-0.4, 0.4))
+def test_a_held_drone_flies_out_keeping_its_doubt_from_everyone_or_no_nearer_than_it_was(digits, tau, drone, dx):
+    """A drone held with its position in doubt (3.7 m to keep: its RTK lost) in the middle of the
+    '2', where hovering it would come too near its neighbours, flies out back and down: at 100 Hz,
+    every other drone's plan keeps that clearance from it, or (already nearer) comes no nearer
+    than it was, to within the sampling's slack; it ends on the ground behind everyone."""
+    from planner.leaving import CHECK_DT_S, HELD_EXIT_SPEED_MPS, plan_held_exit
+
+    clearance, lag = 3.7, 1.5
+    top = digits.trajectory.evaluate(tau)[drone] + [dx, 0.0, 0.0]
+    others = np.array([j for j in range(digits.drones) if j != drone])
+    speed = digits.limits.top_speed_mps
+    try:
+        out = plan_held_exit(digits.trajectory, top, tau, others, speed, clearance, digits.limits, lag)
+    except SeparationError:
+        return
+    times = np.arange(0.0, out.duration_s, 0.01)
+    me = out.trajectory.sample(times)[:, 0]
+    them = digits.trajectory.sample(np.minimum(tau + times, digits.duration_s))[:, others]
+    closest = np.linalg.norm(them - me[:, None], axis=2).min(axis=0)
+    start = np.linalg.norm(digits.trajectory.evaluate(tau)[others] - top, axis=1)
+    slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed) * CHECK_DT_S / 2
+    assert (closest >= np.minimum(clearance, start - slack) - 1e-9).all()
+    assert abs(out.trajectory.evaluate(out.duration_s)[0][2]) < 1e-9
+    assert out.trajectory.evaluate(out.duration_s)[0][1] > digits.slots_m[:, 1].max()
+    assert np.allclose(out.trajectory.evaluate(lag)[0], top)  # it waits for OFFBOARD where it hovers
