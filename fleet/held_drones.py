@@ -151,6 +151,7 @@ class HeldDrones:
             return False
         limits, leg = self.show.limits, self.leg
         ways, columns = self.keepouts(but=k)
+        ways += self.aloft_elsewhere
         args = (leg.trajectory, self.held[k], tau, self.flown_slots(), limits.top_speed_mps, self.exit_clearance_m(k))
         try:
             out = await self.planning.run(plan_held_exit, *args, limits, EXIT_LEAD_S, ways, columns)

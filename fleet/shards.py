@@ -310,9 +310,12 @@ class ShardedFleet(FleetCommands):
         self._streaming = set(range(len(self.workers)))
         self._ended.clear()
         if self.spares_aloft:  # worker by worker, each certified against those before
-            aloft = ()
+            aloft, mine = (), []
             for w in self._live():
-                aloft += await w.request("aloft", aloft)
+                mine.append(await w.request("aloft", aloft))
+                aloft += mine[-1]
+            for w, own in zip(self._live(), mine):  # (their ways out keep clear of the others' too)
+                await w.request("aloft_elsewhere", tuple(way for way in aloft if not any(way is o for o in own)))
         leads = await self._all("arm")
         await self.clock.sleep(max(max(leads), RATE_WINDOW_S))
         try:
@@ -667,6 +670,9 @@ class _Serve:
 
     async def do_aloft(self, elsewhere):
         return await self.fleet.send_spares_aloft(elsewhere)
+
+    async def do_aloft_elsewhere(self, ways) -> None:
+        self.fleet.aloft_elsewhere = ways
 
     async def do_stop_exits(self):
         stopping = [*self.fleet.aloft, *self.fleet.exits]

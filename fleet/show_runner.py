@@ -48,6 +48,7 @@ from planner.assignment import assign
 from planner.descent import plan_descent
 from planner.errors import InputError
 from planner.geodesy import latlon_to_local, local_to_latlon
+from planner.insertion import Way
 from planner.sampling import min_spacing
 from planner.show import Show
 
@@ -321,10 +322,12 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self.row: dict[int, int] = {}  # session index -> its row in the flight record
         self._column: dict[int, int] = {}  # session index -> its column in the record's arrays
         self.spares: list[int] = []  # session indices of spares standing by (on the ground, or aloft)
-        #: Spares wait aloft, dark at the staging layer above their spots, if their way there is
-        #: certified (``planner.insertion.plan_aloft``); session index -> that way, on show time.
+        #: Spares wait aloft, dark behind the show (or at the staging layer above their spots), if
+        #: their way there is certified (``planner.insertion.plan_aloft``); session index -> that
+        #: way, on show time.
         self.spares_aloft = False
         self.aloft: dict[int, Leg] = {}
+        self.aloft_elsewhere: tuple[Way, ...] = ()  # other GCS workers' spares aloft (as a worker)
         self.auto_swap = True  # a drone taken out mid-show is replaced by a spare, if one can be
         self._swapping = asyncio.Lock()
         self._spent: set[int] = set()  # spares that failed to take off

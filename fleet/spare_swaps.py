@@ -18,7 +18,8 @@ from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.clock import Leg
 from planner.errors import SeparationError
-from planner.insertion import Way, plan_aloft, plan_insertion
+from planner.geofence import required_margin_m
+from planner.insertion import WAIT_APART, Way, plan_aloft, plan_insertion, waiting_spots
 from planner.show import TAKEOFF_SPEED_MPS
 from planner.trajectory import HoldStage, Trajectory
 
@@ -107,23 +108,45 @@ class SpareSwaps:
         slot's plan, the spares already aloft and ``elsewhere``: other GCS workers' spares aloft)
         flies it with the show; one whose way is not stays on the ground, a spare still. Returns
         the ways aloft."""
-        limits = self.show.limits
+        limits, show = self.show.limits, self.show
         climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))  # as the show takes off
-        landing = float(self.show.trajectory.starts_s[-2])  # the show's own landing, its last stage
+        landing = float(show.trajectory.starts_s[-2])  # the show's own landing, its last stage
+        holds = [(p.start_s, p.end_s) for p in show.phases if p.kind == "hold"]
+        fence, room = show.geofence, required_margin_m(limits)  # (the in-flight fence's room at show speeds)
+        spots = await self.planning.run(
+            waiting_spots, show.trajectory, holds, limits.min_separation_m, show.staging_lift_m, fence, room
+        )
         ready = set(self._idle_spares())
         ways: list[Way] = list(elsewhere)
-        for k in [k for k in self.spares if k in ready]:
-            args = (self.show.trajectory, self._last_seen_m([k])[0], self.show.staging_lift_m, landing, limits, climb)
-            try:
-                aloft = await self.planning.run(plan_aloft, *args, limits.top_speed_mps, tuple(ways))
-            except SeparationError as exc:
-                self._event(0.0, f"spare {self.sessions[k].sysid} stays on the ground: {exc}")
+        behind, above = [], []
+        standing = [k for k in self.spares if k in ready]
+        # The rearmost first: those in front of it rise higher, to pass over its spot.
+        for k in sorted(standing, key=lambda k: -self._last_seen_m([k])[0][1]):
+            args = (show.trajectory, self._last_seen_m([k])[0], show.staging_lift_m, landing, limits, climb)
+            # The first waiting spot behind the show that no spare aloft has taken (here, or in
+            # another GCS worker), else the staging layer above its own spot.
+            taken = np.array([w.trajectory.evaluate(landing)[0] for w in ways]).reshape(-1, 3)
+            free = [w for w in spots if np.linalg.norm(taken - w, axis=1).min(initial=np.inf) > limits.min_separation_m]
+            rise = WAIT_APART * limits.min_separation_m * len(behind)
+            aloft = None
+            for wait in [*free[:2], None]:
+                try:
+                    aloft = await self.planning.run(
+                        plan_aloft, *args, limits.top_speed_mps, tuple(ways), wait, rise, fence, room
+                    )
+                    break
+                except SeparationError as exc:
+                    why = exc
+            if aloft is None:
+                self._event(0.0, f"spare {self.sessions[k].sysid} stays on the ground: {why}")
                 continue
             ways.append(aloft.way)
             self.aloft[k] = Leg(aloft.way.trajectory, kind="aloft")
-        if self.aloft:
-            sysids = ", ".join(str(self.sessions[k].sysid) for k in self.aloft)
-            self._event(0.0, f"spares {sysids} wait aloft, dark at the staging layer above their spots")
+            (above if wait is None else behind).append(str(self.sessions[k].sysid))
+        if behind:
+            self._event(0.0, f"spares {', '.join(behind)} wait aloft, dark, behind the show at its formations' height")
+        if above:
+            self._event(0.0, f"spares {', '.join(above)} wait aloft, dark at the staging layer above their spots")
         return tuple(ways[len(elsewhere) :])
 
     def hovering_at_stop(self) -> np.ndarray:
@@ -171,6 +194,9 @@ class SpareSwaps:
         if self.leg.kind != "show":  # (a GCS worker's coordinator chose it before the way down came)
             return False
         s, limits, aloft = self.sessions[k], self.show.limits, self.aloft.get(k)
+        if aloft is not None and np.linalg.norm(aloft.kinematics(t, [0])[1]) > 1e-6:
+            self._tell_hole(t, slot, f"spare {s.sysid} is still on its way to wait aloft")
+            return False  # (its way in starts at rest; tried again each second)
         spot_m = self._last_seen_m([k])[0] if aloft is None else aloft.positions(t, [0])[0]
         tau = self.leg.state(t)[0]
         ready_s = 0.1 if aloft is not None else s.spoolup_s + 0.5

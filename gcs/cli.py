@@ -768,8 +768,8 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument(
         "--spares-aloft",
         action="store_true",
-        help="spares take off with the show and wait dark at the staging layer above their spots (where "
-        "that is certified), joining a hole in seconds",
+        help="spares take off with the show and wait dark behind it at its formations' height (else at the "
+        "staging layer above their spots; where that is certified), joining a hole in seconds",
     )
     fl.add_argument(
         "--rate", type=number(5, 100, unit="Hz"), default=20.0, help="setpoints per second (PX4 needs more than 2)"

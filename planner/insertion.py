@@ -25,6 +25,7 @@ from ruckig import Trajectory as RuckigTrajectory
 from planner.assignment import assign
 from planner.descent import column_distance
 from planner.errors import SeparationError
+from planner.geofence import Geofence, fence_clearance_m
 from planner.limits import Limits
 from planner.trajectory import HoldStage, LineStage, PolyStage, Trajectory
 from planner.transition import line
@@ -148,17 +149,67 @@ def plan_insertion(
     )
 
 
+#: Waiting spots behind the show: this many separations behind the rearmost anyone flies, and
+#: this many apart.
+WAIT_BEHIND, WAIT_APART = 2.0, 2.0
+
+
+def waiting_spots(
+    show: Trajectory,
+    holds_s: list[tuple[float, float]],
+    separation_m: float,
+    lift_m: float,
+    fence: Geofence | None = None,
+    fence_margin_m: float = 0.0,
+) -> np.ndarray:
+    """Where spares may wait aloft, dark, near every formation yet clear of the whole show: on a
+    line behind the rearmost point anyone flies (the ground grid included), at the formations'
+    middle height, across their width (drones idle at the staging layer, ``lift_m``, not
+    counted); (K, 3), the first ones spread furthest apart (a spare takes the first free one). A
+    spare waiting there reaches a hole from behind, where the staging layer above its ground spot
+    beside the grid was up to the show's width and height away. Within ``fence_margin_m`` of
+    ``fence`` (the in-flight fence's room) a spot comes forward, to a separation behind the
+    rearmost point at most, or is left out."""
+    times = np.arange(0.0, show.duration_s + 0.25, 0.25)
+    rear = max(float(show.sample(times[lo : lo + 64])[..., 1].max()) for lo in range(0, len(times), 64))
+    if not holds_s:
+        return np.empty((0, 3))
+    held = np.concatenate([show.sample(np.linspace(a, b, 5)).reshape(-1, 3) for a, b in holds_s])
+    shown = held[held[:, 2] > lift_m + 0.5]
+    held = shown if len(shown) else held
+    xs = np.arange(held[:, 0].min(), held[:, 0].max() + 1e-9, WAIT_APART * separation_m)
+    xs += (held[:, 0].max() - xs[-1]) / 2  # centred on the formations' width
+    order = [int(np.argmin(np.abs(xs - np.median(held[:, 0]))))]
+    while len(order) < len(xs):  # farthest first: however many spares come, they spread
+        gaps = np.min(np.abs(xs[:, None] - xs[order][None]), axis=1)
+        order.append(int(np.argmax(gaps)))
+    height = float(np.median(held[:, 2]))
+    if fence is not None:
+        height = min(height, fence.max_altitude_m - fence_margin_m)
+    spots = np.column_stack([xs, np.full(len(xs), rear + WAIT_BEHIND * separation_m), np.full(len(xs), height)])[order]
+    if fence is None:
+        return spots
+    keep = np.zeros(len(spots), dtype=bool)
+    for forward in np.arange(0.0, (WAIT_BEHIND - 1.0) * separation_m + 1e-9, 0.25)[::-1]:  # as far back as allowed
+        pulled = spots - [0.0, (WAIT_BEHIND - 1.0) * separation_m - forward, 0.0]
+        inside = ~keep & (fence_clearance_m(pulled, fence) >= fence_margin_m)
+        spots[inside], keep = pulled[inside], keep | inside
+    return spots[keep]
+
+
 @dataclass(frozen=True)
 class Aloft:
     """A spare's own way beside the show, flown on show time from 0: up to the staging layer
-    above its spot as the show takes off, hovering there dark, down again as the show lands."""
+    above its spot as the show takes off, then (given a waiting spot) back and over to it, where
+    it hovers dark, and down again as the show lands."""
 
     way: Way
     min_distance_m: float  # certified lower bound against every slot's plan and the ways given
 
     @property
     def hover_m(self) -> np.ndarray:
-        return self.way.trajectory.stages[0].end_m[0]
+        """Where it waits."""
+        return next(s for s in self.way.trajectory.stages if isinstance(s, HoldStage)).pos_m[0]
 
 
 def plan_aloft(
@@ -170,25 +221,46 @@ def plan_aloft(
     climb_limits: Limits,
     speed_bound_mps: float,
     ways: tuple[Way, ...] = (),
+    wait_m: np.ndarray | None = None,
+    rise_m: float = 0.0,
+    fence: Geofence | None = None,
+    fence_margin_m: float = 0.0,
 ) -> Aloft:
     """The way of a spare standing at ``spot_m`` that waits aloft: it climbs (``climb_limits``,
-    the show's takeoff) to ``lift_m`` from show time 0, hovers, and from ``landing_tau_s`` comes
-    straight down. Certified like a way in against every slot of ``show`` and ``ways`` (other
-    spares aloft); raises SeparationError where it comes within the separation. A spare aloft
-    joins a hole in the time its way in takes, without PX4's spool-up or the climb."""
+    the show's takeoff) to ``lift_m`` from show time 0, then (given ``wait_m``, a
+    ``waiting_spots`` spot) ``rise_m`` higher (spares beside the grid pass over each other's spots
+    at heights of their own), straight back beside the grid and across to ``wait_m``, keeping ``fence_margin_m`` inside ``fence`` (the
+    in-flight fence's room at show speeds), or stays there, above its spot; it hovers, and from
+    ``landing_tau_s`` comes straight down. Certified like a way in against every slot of
+    ``show`` and ``ways`` (other spares aloft); raises SeparationError where it comes within the
+    separation. A spare aloft joins a hole in the time its way in takes, without PX4's spool-up
+    or the climb."""
     sep = limits.min_separation_m
     spot = np.asarray(spot_m, float)
     lifted = spot + [0.0, 0.0, lift_m]
-    up = line("spare climbs to wait aloft", spot[None], lifted[None], climb_limits)
-    down = line("spare lands with the show", lifted[None], spot[None], limits)
-    hover = HoldStage("spare waits aloft", lifted[None], max(landing_tau_s - up.duration_s, 0.0))
-    trajectory = Trajectory((up, hover, down))
+    points = [spot, lifted]
+    if wait_m is not None:  # up, back beside the grid, across to the spot behind the show
+        wait, high = np.asarray(wait_m, float), lifted + [0.0, 0.0, rise_m]
+        points += [high] if rise_m > 0 else []
+        points += [np.array([spot[0], wait[1], high[2]]), wait]
+    moves = [line("spare climbs to wait aloft", spot[None], lifted[None], climb_limits)]
+    moves += [line("spare flies to wait aloft", a[None], b[None], limits) for a, b in zip(points[1:], points[2:])]
+    stay = points[-1]
+    down = line("spare lands with the show", stay[None], (stay * [1, 1, 0])[None], limits)
+    hover = HoldStage("spare waits aloft", stay[None], max(landing_tau_s - sum(m.duration_s for m in moves), 0.0))
+    trajectory = Trajectory((*moves, hover, down))
     grid = np.arange(0.0, min(trajectory.duration_s, show.duration_s) + CHECK_DT_S, CHECK_DT_S)
     clear_of = _Obstacles(show, 0, np.arange(show.drones), grid, None, ways, None)
     margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
-    bound = clear_of.distance(_sample(trajectory, grid)) - margin
+    me = _sample(trajectory, grid)
+    bound = clear_of.distance(me) - margin
     if bound < sep:
         raise SeparationError(f"waiting aloft it would pass {bound:.2f} m from a drone's plan (separation {sep:g} m)")
+    inside = float(fence_clearance_m(me, fence).min()) if fence is not None and wait_m is not None else np.inf
+    if inside < fence_margin_m:
+        raise SeparationError(
+            f"waiting aloft it would come {inside:.2f} m from the fence (to keep {fence_margin_m:.1f} m)"
+        )
     return Aloft(Way(0.0, trajectory), bound)
 
 

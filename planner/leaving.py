@@ -75,11 +75,18 @@ def _rearmost(trajectory: Trajectory, tau_s: float, others: np.ndarray) -> float
 
 
 def plan_exit(
-    trajectory: Trajectory, drone: int, tau_s: float, others: np.ndarray, limits: Limits, speed_bound_mps: float
+    trajectory: Trajectory,
+    drone: int,
+    tau_s: float,
+    others: np.ndarray,
+    limits: Limits,
+    speed_bound_mps: float,
+    ways: tuple = (),
 ) -> Exit:
     """The exit of ``drone`` asked at show time ``tau_s``, certified against the rows ``others``
-    flying the rest of ``trajectory``; ``speed_bound_mps`` bounds their speed (the show's limits
-    report). Raises SeparationError when no lane tried is clear."""
+    flying the rest of ``trajectory`` and ``ways`` (``planner.insertion.Way``: spares waiting
+    aloft behind the show, other ways off the plan); ``speed_bound_mps`` bounds their speed (the
+    show's limits report). Raises SeparationError when no lane tried is clear."""
     sep = limits.min_separation_m
     leave = _next_rest(trajectory, drone, tau_s)
     start = trajectory.evaluate(leave)[drone]
@@ -97,7 +104,7 @@ def plan_exit(
             line(f"leave {k}", a[None], b[None], limits) for k, (a, b) in enumerate(legs) if not np.allclose(a, b)
         )
         exit_traj = Trajectory(stages)
-        bound = _certify(trajectory, exit_traj, leave, others, speed_bound_mps, limits)
+        bound = _certify(trajectory, exit_traj, leave, others, speed_bound_mps, limits, ways)
         if bound >= sep:
             return Exit(leave, exit_traj, bound)
         best = max(best, bound)
@@ -107,19 +114,24 @@ def plan_exit(
 
 
 def _certify(
-    show: Trajectory, exit_traj: Trajectory, leave: float, others: np.ndarray, others_speed: float, limits: Limits
+    show: Trajectory,
+    exit_traj: Trajectory,
+    leave: float,
+    others: np.ndarray,
+    others_speed: float,
+    limits: Limits,
+    ways: tuple = (),
 ) -> float:
-    """Lower bound of the distance between the exit and every other drone over the exit."""
+    """Lower bound of the distance between the exit and every other drone over the exit (less
+    each way's own margin)."""
     dt = CHECK_DT_S
     times = np.arange(0.0, exit_traj.duration_s + dt, dt)
-    mine_speed = limits.top_speed_mps
-    worst = np.inf
-    for t in times:
-        me = exit_traj.evaluate(t)[0]
-        them = show.evaluate(min(leave + t, show.duration_s))[others]
-        d = float(np.linalg.norm(them - me, axis=1).min(initial=np.inf))
-        worst = min(worst, d - (mine_speed + others_speed) * dt / 2)
-    return worst
+    slack = (limits.top_speed_mps + others_speed) * dt / 2
+    me = exit_traj.sample(times)[:, 0]
+    worst = float(_closest_to_plan(show, me, np.minimum(leave + times, show.duration_s), others).min(initial=np.inf))
+    for w in ways:
+        worst = min(worst, float(np.linalg.norm(w.at(leave + times) - me, axis=1).min()) - w.margin_m)
+    return worst - slack
 
 
 @dataclass(frozen=True)

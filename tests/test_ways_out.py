@@ -454,3 +454,47 @@ def test_a_held_drone_flies_out_keeping_its_doubt_from_everyone_or_no_nearer_tha
     assert abs(out.trajectory.evaluate(out.duration_s)[0][2]) < 1e-9
     assert out.trajectory.evaluate(out.duration_s)[0][1] > digits.slots_m[:, 1].max()
     assert np.allclose(out.trajectory.evaluate(lag)[0], top)  # it waits for OFFBOARD where it hovers
+
+
+def test_spares_wait_aloft_behind_the_show_on_ways_of_their_own_clear_of_everyone(digits):
+    """Two spares standing beside the grid take off with the show and wait behind it, at the
+    formations' height, across its width (the first in the middle), each flying back beside the
+    grid at a height of its own: at 100 Hz every slot's plan and the other spare stay beyond the
+    separation, the waiting spots lie behind the rearmost point anyone flies and the ways keep
+    the in-flight fence's room, and from there a spare reaches a hole in the '2' well within a
+    hold's worth of time."""
+    from dataclasses import replace
+
+    from planner.geofence import fence_clearance_m, required_margin_m
+    from planner.ground import spare_spots
+    from planner.insertion import WAIT_APART, plan_aloft, plan_insertion, waiting_spots
+    from planner.show import TAKEOFF_SPEED_MPS
+
+    limits, sep = digits.limits, digits.limits.min_separation_m
+    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
+    landing = float(digits.trajectory.starts_s[-2])
+    holds = [(p.start_s, p.end_s) for p in digits.phases if p.kind == "hold"]
+    fence, room = digits.geofence, required_margin_m(limits)
+    spots = waiting_spots(digits.trajectory, holds, sep, digits.staging_lift_m, fence, room)
+    times = np.arange(0.0, digits.duration_s, 0.01)
+    everyone = digits.trajectory.sample(times)
+    assert (spots[:, 1] >= everyone[..., 1].max() + sep).all()
+    assert (fence_clearance_m(spots, fence) >= room).all()
+    assert abs(spots[0, 0] - np.median(everyone[..., 0])) < WAIT_APART * sep
+    ways = []
+    for rank, spot in enumerate(spare_spots(digits.slots_m, 2)[::-1]):  # the rearmost first
+        args = (digits.trajectory, spot, digits.staging_lift_m, landing, limits, climb, limits.top_speed_mps)
+        aloft = plan_aloft(*args, tuple(ways), spots[rank], WAIT_APART * sep * rank, fence, room)
+        assert np.allclose(aloft.hover_m, spots[rank])
+        ways.append(aloft.way)
+    me = np.stack([w.at(times) for w in ways], axis=1)
+    assert np.linalg.norm(everyone[:, :, None] - me[:, None], axis=3).min() >= sep
+    assert np.linalg.norm(me[:, 0] - me[:, 1], axis=1).min() >= sep
+    assert fence_clearance_m(me.reshape(-1, 3), fence).min() >= room
+    hold = next(p for p in digits.phases if p.name == "two")
+    others = np.array([j for j in range(digits.drones) if j != 6])
+    ins = plan_insertion(
+        digits.trajectory, 6, ways[0].at(np.array([hold.start_s]))[0], hold.start_s, others, limits,
+        limits.top_speed_mps, digits.staging_lift_m, ways=(ways[1],), until_tau_s=digits.return_tau_s,
+    )  # fmt: skip
+    assert ins.join_tau_s - hold.start_s < 10.0
