@@ -166,9 +166,9 @@ class HeldDrones:
         self.modes.pop(s.sysid, None)  # (from Hold back to OFFBOARD is no "left OFFBOARD")
         self._event(
             t,
-            f"drone {s.sysid}: held off its plan; flies out of the show on a way certified "
-            f"{out.min_distance_m:.2f} m from everyone's plan (to keep {self.exit_clearance_m(k):.2f} m), "
-            f"down after {out.duration_s:.1f} s",
+            f"drone {s.sysid}: held off its plan; flies out of the show on a certified way (keeping "
+            f"{self.exit_clearance_m(k):.2f} m from everyone's plan, or no nearer than they are; closest "
+            f"{out.min_distance_m:.2f} m), down after {out.duration_s:.1f} s",
         )
         try:
             await self.clock.sleep(2.0 / self.rate_hz)  # its setpoints first: PX4 refuses OFFBOARD without
