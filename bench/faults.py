@@ -118,12 +118,18 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         before = [t for t in taken.values() if t <= a.t_s + 1e-6]
         if a.sysid in joined and before:
             waits.append(joined[a.sysid] - max(before))
-    rows = [record.slot_of_drone[s] for s in record.slot_of_drone if s not in failed]
-    flown = np.stack(record.flown_m)[:, rows]
-    closest = min(
-        (min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown),
-        default=float("inf"),
-    )
+    sysids = [s for s in record.slot_of_drone if s not in failed]
+    flown = np.stack(record.flown_m)[:, [record.slot_of_drone[s] for s in sysids]]
+    spacing = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown]
+    closest = min(spacing, default=float("inf"))
+    pair = None
+    if np.isfinite(closest):  # which two, and when (show time)
+        i = int(np.argmin(spacing))
+        p = np.where(((flown[i, :, 2] > 0.5) & np.isfinite(flown[i]).all(axis=1))[:, None], flown[i], np.nan)
+        d = np.linalg.norm(p[:, None] - p[None], axis=2)
+        np.fill_diagonal(d, np.inf)
+        a, b = np.unravel_index(np.nanargmin(d), d.shape)
+        pair = [sysids[a], sysids[b], round(float(record.t_s[i]), 1)]
     t = np.asarray(record.t_s)
     joining = np.zeros(len(t), dtype=bool)
     for a in sent:
@@ -144,6 +150,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "spares": spares,
         "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
         "min_airborne_m": round(float(closest), 2),
+        "min_airborne_pair": pair,  # [sysid, sysid, show time s]
         "drones_lost": lost,
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),

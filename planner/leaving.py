@@ -92,11 +92,11 @@ def plan_exit(
     start = trajectory.evaluate(leave)[drone]
     if start[2] < GROUND_M:
         raise SeparationError(f"drone {drone}: its path has no rest in the air from show time {tau_s:.1f} s")
-    rear = _rearmost(trajectory, leave, others)
     routes = [(start, start * [1, 1, 0])]  # straight down, where nothing comes below it
-    for lane in LANES:
-        back = np.array([start[0], max(rear, start[1]) + lane * sep, start[2]])
-        routes.append((back, back * [1, 1, 0]))
+    for rear in _rears(trajectory, leave, others, ways):
+        for lane in LANES:
+            back = np.array([start[0], max(rear, start[1]) + lane * sep, start[2]])
+            routes.append((back, back * [1, 1, 0]))
     best = -np.inf
     for via, ground in routes:
         legs = [(start, via), (via, ground)]
@@ -254,15 +254,15 @@ def plan_held_exit(
         limits, v_xy_mps=min(limits.v_xy_mps, HELD_EXIT_SPEED_MPS), v_z_mps=min(limits.v_z_mps, HELD_EXIT_SPEED_MPS)
     )
     top = np.asarray(top_m, float)
-    rear = _rearmost(trajectory, tau_s, others)
     high = _highest(trajectory, tau_s, others)
     routes = []
-    for lane in LANES:
-        back = max(rear, top[1]) + lane * limits.min_separation_m
-        routes.append([top, [top[0], back, top[2]], [top[0], back, 0.0]])
-    over = max(high, top[2]) + LANES[0] * limits.min_separation_m
-    back = max(rear, top[1]) + LANES[0] * limits.min_separation_m
-    routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
+    for rear in _rears(trajectory, tau_s, others, ways):
+        for lane in LANES:
+            back = max(rear, top[1]) + lane * limits.min_separation_m
+            routes.append([top, [top[0], back, top[2]], [top[0], back, 0.0]])
+        over = max(high, top[2]) + LANES[0] * limits.min_separation_m
+        back = max(rear, top[1]) + LANES[0] * limits.min_separation_m
+        routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
     now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
     need = np.minimum(clearance_m, now - slack - 1e-6)  # per other drone (sampled: no nearer than now)
@@ -291,6 +291,15 @@ def plan_held_exit(
         f"no clear way out from where it is held ({-best:.2f} m short of keeping {clearance_m:.2f} m from another drone's plan, "
         "or no nearer than it is)"
     )
+
+
+def _rears(trajectory: Trajectory, tau_s: float, others: np.ndarray, ways: tuple) -> list[float]:
+    """Where lanes behind everyone begin: the rearmost point of the others' remaining plan, and
+    (further back) of the ways off it too: spares wait aloft behind the show."""
+    rear = _rearmost(trajectory, tau_s, others)
+    times = np.arange(tau_s, trajectory.duration_s + REST_SEARCH_S, 0.5)
+    behind = max((float(w.at(times)[:, 1].max()) for w in ways), default=-np.inf)
+    return [rear, behind] if behind > rear else [rear]
 
 
 def _highest(trajectory: Trajectory, tau_s: float, others: np.ndarray) -> float:
