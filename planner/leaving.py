@@ -241,7 +241,8 @@ def plan_held_exit(
 ) -> Exit:
     """A way out for a drone held off its plan, hovering at ``top_m`` from show time ``tau_s``,
     whose column is not clear: after ``lag_s`` there (PX4 back in OFFBOARD), straight back to a lane
-    behind everyone's remaining plan and down there, or up over everyone first; at
+    behind everyone's remaining plan and down there, or up over everyone first (from where it is,
+    or a lane out of its formation); at
     ``HELD_EXIT_SPEED_MPS`` at most. Every sample keeps ``clearance_m`` (what a drone whose
     position is in doubt needs, beyond the separation) from the rows ``others`` flying the rest of
     ``trajectory`` (or, from one the plan already puts nearer, no nearer than it is now: leaving,
@@ -257,12 +258,13 @@ def plan_held_exit(
     high = _highest(trajectory, tau_s, others)
     routes = []
     for rear in _rears(trajectory, tau_s, others, ways):
+        over = max(high, top[2]) + LANES[0] * limits.min_separation_m
         for lane in LANES:
             back = max(rear, top[1]) + lane * limits.min_separation_m
             routes.append([top, [top[0], back, top[2]], [top[0], back, 0.0]])
-        over = max(high, top[2]) + LANES[0] * limits.min_separation_m
-        back = max(rear, top[1]) + LANES[0] * limits.min_separation_m
-        routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
+            routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
+            out = top[1] + LANES[0] * limits.min_separation_m  # (out of its formation first, then up)
+            routes.append([top, [top[0], out, top[2]], [top[0], out, over], [top[0], back, over], [top[0], back, 0.0]])
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
     now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
     need = np.minimum(clearance_m, now - slack - 1e-6)  # per other drone (sampled: no nearer than now)
