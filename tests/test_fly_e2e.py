@@ -667,9 +667,8 @@ def test_a_gcs_workers_safety_layer_brings_every_workers_drones_down_on_one_way(
     assert any((a.kind, a.sysid) == ("bubble_left", 5) for a in record.alerts), record.alerts
     assert any(a.kind == "abort_asked" for a in record.alerts), record.alerts
     down = next(e for e in record.events if "abort: way down for" in e)
-    assert "way down for 15 drones" in down and "below 1 lost or descending drones" in down, (
-        record.events
-    )  # both workers'
+    # Both workers' drones, clear of the held drone coming straight down.
+    assert "way down for 15 drones" in down and "below 1 lost or descending drones" in down, record.events
     flown = np.stack(record.flown_m)
     others = [record.slot_of_drone[s] for s in record.slot_of_drone if s != 5]
     sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown[:, others]]
