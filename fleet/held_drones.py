@@ -84,16 +84,17 @@ class HeldDrones:
         except SeparationError as exc:
             descent = None
             why = str(exc)
-        if descent is None and await self._fly_out(k, t):  # (it may not hover there, but may leave)
+        if descent is None and await self._fly_out(k):  # (it may not hover there, but may leave)
             return True
         if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
             if abort:  # (paused: the show time waits too, so only a way down now would do)
                 why = why if descent is None else "paused, and its column is not clear now"
+                why += f"; {self._no_way_out.pop(k)}" if k in self._no_way_out else ""
                 self._event(t, f"drone {sysid}: {why}; the show aborts")
                 await self.abort_to_ground()
             return False
         if descent.wait_s is None:
-            if await self._fly_out(k, t):
+            if await self._fly_out(k):
                 return True
             if k not in self._hovering:  # (said once: a blocked way down asks again every second)
                 self._hovering.add(k)
@@ -136,18 +137,19 @@ class HeldDrones:
         """How much further than the separation other ways off the plan keep from its way out."""
         return max(self.exit_clearance_m(k) - self.show.limits.min_separation_m, 0.0)
 
-    async def _fly_out(self, k: int, t: float) -> bool:
+    async def _fly_out(self, k: int) -> bool:
         """A held drone that followed its plan (taken out for where it may be, not for where it
         went: its RTK lost, say) flies out of the show, dark, on a certified way back and down
         (``planner.leaving.plan_held_exit``), in OFFBOARD again: hovering, it would keep its hole
         from a spare to the show's end. Its bubble is judged on its way, without its doubt
         (that is in the way's clearance); leaving it holds the drone again, for good. False if it
-        may not, or no way is clear now."""
-        s = self.sessions[k]
+        may not, or no way is clear now (planned from now: deciding it may not hover took a while)."""
+        s, t = self.sessions[k], self.clock.elapsed()
         if k not in self.held or k not in self._may_fly_out or self.leg.kind != "show" or k in self._landing:
             return False
         tau, rate, _ = self.leg.state(t)
         if rate != 1.0 or s.link_age_s() > LINK_ALERT_S:
+            self._no_way_out[k] = "it may not fly out while the show slows or its link is stale"
             return False
         limits, leg = self.show.limits, self.leg
         ways, columns = self.keepouts(but=k)
@@ -155,10 +157,12 @@ class HeldDrones:
         args = (leg.trajectory, self.held[k], tau, self.flown_slots(), limits.top_speed_mps, self.exit_clearance_m(k))
         try:
             out = await self.planning.run(plan_held_exit, *args, limits, EXIT_LEAD_S, ways, columns)
-        except SeparationError:
+        except SeparationError as exc:
+            self._no_way_out[k] = str(exc)
             return False
         if self.leg is not leg or k not in self.held or leg.state(self.clock.elapsed())[0] > tau + EXIT_LEAD_S / 2:
-            return False  # the show moved on (or paused) meanwhile, or the drone came down
+            self._no_way_out[k] = "the show moved on while its way out was planned"
+            return False
         self.exits[k] = Leg(out.trajectory, leg.start_s, leg.warp, kind="held_exit", tau_offset_s=out.leave_tau_s)
         del self.held[k]
         self._may_fly_out.discard(k)
@@ -186,8 +190,7 @@ class HeldDrones:
         while the show runs: the drones near it move on."""
         while k in self.held and k in self._may_fly_out and self.leg.kind == "show":
             await self.clock.sleep(EXIT_RETRY_S)
-            t = self.clock.elapsed()
-            if self.leg.state(t)[0] >= self.air_end_tau_s or await self._fly_out(k, t):
+            if self.leg.state(self.clock.elapsed())[0] >= self.air_end_tau_s or await self._fly_out(k):
                 return
 
     @property

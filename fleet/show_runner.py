@@ -361,6 +361,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         #: on show time; and those that may (they tracked their plan: only their position was in doubt).
         self.exits: dict[int, Leg] = {}
         self._may_fly_out: set[int] = set()
+        self._no_way_out: dict[int, str] = {}  # why the last way out for a held drone was refused
         fence = show.geofence
         self.fence_watch = None if fence is None else PredictiveFence(fence, show.limits.a_mps2)
         self._tasks: set[asyncio.Task] = set()  # reports in flight (kept so they are not collected)
