@@ -162,7 +162,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "fence_breaches": sum(v.fence_breached for v in sim.vehicles),
         "hung": any(e.startswith("bench:") for e in record.events),
         "events": record.events,
-        "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined")],
+        "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined", *TAKE_OUTS)],
     }
 
 

@@ -267,7 +267,9 @@ def plan_held_exit(
             routes.append([top, [top[0], out, top[2]], [top[0], out, over], [top[0], back, over], [top[0], back, 0.0]])
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
     now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
-    need = np.minimum(clearance_m, now - slack - 1e-6)  # per other drone (sampled: no nearer than now)
+    # Per other drone: no nearer than now, to within a sampling step's slack (a formation that
+    # moves brings a neighbour a hair nearer while it waits for OFFBOARD).
+    need = np.minimum(clearance_m, now - 2 * slack)
     best = -np.inf
     for route in routes:
         points = np.array(route, float)

@@ -450,7 +450,7 @@ def test_a_held_drone_flies_out_keeping_its_doubt_from_everyone_or_no_nearer_tha
     closest = np.linalg.norm(them - me[:, None], axis=2).min(axis=0)
     start = np.linalg.norm(digits.trajectory.evaluate(tau)[others] - top, axis=1)
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed) * CHECK_DT_S / 2
-    assert (closest >= np.minimum(clearance, start - slack) - 1e-9).all()
+    assert (closest >= np.minimum(clearance, start - 2 * slack) - 1e-9).all()
     assert abs(out.trajectory.evaluate(out.duration_s)[0][2]) < 1e-9
     assert out.trajectory.evaluate(out.duration_s)[0][1] > digits.slots_m[:, 1].max()
     assert np.allclose(out.trajectory.evaluate(lag)[0], top)  # it waits for OFFBOARD where it hovers
