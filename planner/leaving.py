@@ -129,9 +129,7 @@ def _certify(
     slack = (limits.top_speed_mps + others_speed) * dt / 2
     me = exit_traj.sample(times)[:, 0]
     worst = float(_closest_to_plan(show, me, np.minimum(leave + times, show.duration_s), others).min(initial=np.inf))
-    for w in ways:
-        worst = min(worst, float(np.linalg.norm(w.at(leave + times) - me, axis=1).min()) - w.margin_m)
-    return worst - slack
+    return min(worst, _closest_to_ways(ways, leave + times, me)) - slack
 
 
 @dataclass(frozen=True)
@@ -242,11 +240,11 @@ def plan_held_exit(
     """A way out for a drone held off its plan, hovering at ``top_m`` from show time ``tau_s``,
     whose column is not clear: after ``lag_s`` there (PX4 back in OFFBOARD), straight back to a lane
     behind everyone's remaining plan and down there, or up over everyone first (from where it is,
-    or a lane out of its formation); at
-    ``HELD_EXIT_SPEED_MPS`` at most. Every sample keeps ``clearance_m`` (what a drone whose
-    position is in doubt needs, beyond the separation) from the rows ``others`` flying the rest of
-    ``trajectory`` (or, from one the plan already puts nearer, no nearer than it is now: leaving,
-    it only gets further from a formation that stands still, where hovering it stays that near),
+    or a lane out of its formation); at ``HELD_EXIT_SPEED_MPS`` at most. Every sample keeps
+    ``clearance_m`` (what a drone whose position is in doubt needs, beyond the separation) from the
+    rows ``others`` flying the rest of ``trajectory`` (or, from one the plan already puts nearer,
+    no nearer than it is now, to within two sampling steps' slack: leaving, it only gets further
+    from a formation that stands still, where hovering it stays that near),
     from ``ways`` (``planner.insertion.Way``: other ways off the plan, each with its own margin)
     and from the columns below ``columns_m``. Its hole is free for a spare once the way has left
     it. Raises SeparationError when no route tried is clear; ``Exit.min_distance_m`` is the
@@ -256,24 +254,24 @@ def plan_held_exit(
     )
     top = np.asarray(top_m, float)
     high = _highest(trajectory, tau_s, others)
+    over = max(high, top[2]) + LANES[0] * limits.min_separation_m
+    out = top[1] + LANES[0] * limits.min_separation_m  # (out of its formation first, then up)
     routes = []
     for rear in _rears(trajectory, tau_s, others, ways):
-        over = max(high, top[2]) + LANES[0] * limits.min_separation_m
         for lane in LANES:
             back = max(rear, top[1]) + lane * limits.min_separation_m
             routes.append([top, [top[0], back, top[2]], [top[0], back, 0.0]])
             routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
-            out = top[1] + LANES[0] * limits.min_separation_m  # (out of its formation first, then up)
             routes.append([top, [top[0], out, top[2]], [top[0], out, over], [top[0], back, over], [top[0], back, 0.0]])
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
     now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
     # Per other drone: no nearer than now, to within a sampling step's slack (a formation that
     # moves brings a neighbour a hair nearer while it waits for OFFBOARD).
     need = np.minimum(clearance_m, now - 2 * slack)
+    wait = HoldStage("held drone waits for OFFBOARD", top[None], float(lag_s))
     best = -np.inf
     for route in routes:
         points = np.array(route, float)
-        wait = HoldStage("held drone waits for OFFBOARD", top[None], float(lag_s))
         moves = tuple(
             line(f"held drone leaves {n}", a[None], b[None], slow) for n, (a, b) in enumerate(zip(points, points[1:]))
         )
@@ -282,10 +280,7 @@ def plan_held_exit(
         me = way.sample(local)[:, 0]
         closest = _closest_to_plan(trajectory, me, np.minimum(tau_s + local, trajectory.duration_s), others) - slack
         short = float((closest - need).min(initial=np.inf))  # how far inside what each must keep
-        for w in ways:
-            short = min(
-                short, float(np.linalg.norm(w.at(tau_s + local) - me, axis=1).min()) - slack - w.margin_m - clearance_m
-            )
+        short = min(short, _closest_to_ways(ways, tau_s + local, me) - slack - clearance_m)
         if columns_m is not None and len(columns_m):
             short = min(short, column_distance(me, np.asarray(columns_m, float).reshape(-1, 3)) - slack - clearance_m)
         if short >= 0.0:
@@ -301,9 +296,16 @@ def _rears(trajectory: Trajectory, tau_s: float, others: np.ndarray, ways: tuple
     """Where lanes behind everyone begin: the rearmost point of the others' remaining plan, and
     (further back) of the ways off it too: spares wait aloft behind the show."""
     rear = _rearmost(trajectory, tau_s, others)
-    times = np.arange(tau_s, trajectory.duration_s + REST_SEARCH_S, 0.5)
+    end = max((w.tau0_s + w.trajectory.duration_s for w in ways), default=tau_s)  # (each stands at its end after)
+    times = np.append(np.arange(tau_s, end, 0.5), end)
     behind = max((float(w.at(times)[:, 1].max()) for w in ways), default=-np.inf)
     return [rear, behind] if behind > rear else [rear]
+
+
+def _closest_to_ways(ways: tuple, tau_s: np.ndarray, me: np.ndarray) -> float:
+    """Least distance from ``me`` (T, 3) at show times ``tau_s`` to any of ``ways``
+    (``planner.insertion.Way``), less each way's own margin."""
+    return min((float(np.linalg.norm(w.at(tau_s) - me, axis=1).min()) - w.margin_m for w in ways), default=np.inf)
 
 
 def _highest(trajectory: Trajectory, tau_s: float, others: np.ndarray) -> float:
