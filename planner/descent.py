@@ -72,8 +72,8 @@ def plan_descent(
     # Each drone keeps what it must from the drones out of control, or where it starts if nearer.
     margin = _sampling_margin_m(limits)
     keep = [
-        (obstacles, down, np.minimum(need, row_distances(start_m, obstacles, down, beyond) - margin), beyond)
-        for obstacles, down, need, beyond in (
+        _Keep(obstacles, down, full, np.minimum(full, row_distances(start_m, obstacles, down, beyond) - margin), beyond)
+        for obstacles, down, full, beyond in (
             (columns, True, sep, reach),
             (points, False, points_apart_m or sep, np.zeros(len(points))),
         )
@@ -90,8 +90,10 @@ def plan_descent(
     goal_of_drone = chosen[move.assignment.goal_of_drone]
     trajectory = Trajectory(stages)
     short = _too_near(trajectory, keep, limits)
-    if short and len(start_m) * len(staging) <= REMATCH_MAX_PAIRS:
-        detour = _clear_matching(start_m, staging, lift_m, keep, limits)
+    for step_out in (False, True) if len(start_m) * len(staging) <= REMATCH_MAX_PAIRS else ():
+        if not short:
+            break
+        detour = _clear_matching(start_m, staging, lift_m, keep, limits, step_out)
         if detour is not None:
             stages, goal_of_drone = detour
             trajectory = Trajectory(stages)
@@ -102,14 +104,27 @@ def plan_descent(
     return Descent(trajectory, slot_of_row, certify_stages(stages, sep, limits.downwash_ratio))
 
 
-def _too_near(trajectory: Trajectory, keep, limits: Limits) -> str:
+@dataclass(frozen=True)
+class _Keep:
+    """What the way down keeps from drones out of control: their columns down to the ground
+    (``down``) or the points where they hover, ``full_m`` beyond ``beyond_m`` (their reach), or
+    ``need_m`` for each drone (less for one that starts nearer: no nearer than that)."""
+
+    obstacles_m: np.ndarray
+    down: bool
+    full_m: float
+    need_m: np.ndarray
+    beyond_m: np.ndarray
+
+
+def _too_near(trajectory: Trajectory, keep: list[_Keep], limits: Limits) -> str:
     """Where the way passes nearer than it must to a drone out of control, said; "" if nowhere."""
-    for obstacles, down, need, beyond in keep:
-        clearance = column_clearances(trajectory, obstacles, limits, down, beyond_m=beyond)
-        worst = int(np.argmin(clearance - need))
-        if clearance[worst] < need[worst] - 1e-9:
-            what = "a lost drone's column" if down else "a held drone"
-            return f"the way down passes {clearance[worst]:.2f} m from {what} (to keep {need[worst]:.2f} m)"
+    for k in keep:
+        clearance = column_clearances(trajectory, k.obstacles_m, limits, k.down, beyond_m=k.beyond_m)
+        worst = int(np.argmin(clearance - k.need_m))
+        if clearance[worst] < k.need_m[worst] - 1e-9:
+            what = "a lost drone's column" if k.down else "a held drone"
+            return f"the way down passes {clearance[worst]:.2f} m from {what} (to keep {k.need_m[worst]:.2f} m)"
     return ""
 
 
@@ -118,31 +133,95 @@ TOO_NEAR_COST = 1e9
 #: Above this many drone-spot pairs the spots are not matched again (a dense matching of 2,000
 #: drones takes about a second; the show holds while a way down is planned).
 REMATCH_MAX_PAIRS = 4_000_000
+#: How many times the drones whose stepping-aside ways come too near each other are matched again.
+REMATCH_TRIES = 8
 
 
-def _clear_matching(start_m: np.ndarray, staging_m: np.ndarray, lift_m: float, keep, limits: Limits):
+def _clear_matching(
+    start_m: np.ndarray, staging_m: np.ndarray, lift_m: float, keep: list[_Keep], limits: Limits, step_out: bool
+):
     """A way down that steps aside first: each drone flies level to above a ground spot, then
     straight down to it, the spots matched with the ways that pass too near the drones out of
     control ruled out (minimum squared distance otherwise). A straight way from above a drone
-    out of control nears it at once; stepping aside level only moves away. Its stages, and the
-    staging spot of each drone; None if they are not certified apart."""
+    out of control nears it at once; stepping aside level only moves away. A drone that stands
+    nearer than it should to one (in its column, say) first steps out level to the full
+    distance, straight away from it, with ``step_out`` (``_stepped_out``): every spot may lie past
+    the column. Ruling
+    ways out leaves a matching that is no longer the optimal one, whose straight ways may cross:
+    the drones of each pair that come too near are then matched again, their spots made as
+    costly as the farthest (REMATCH_TRIES times at most). Its stages, and the staging spot of
+    each drone; None if they are not certified apart."""
+    out_m = _stepped_out(start_m, keep, limits) if step_out else start_m
     too_near = np.zeros((len(start_m), len(staging_m)), dtype=bool)
-    for obstacles, down, need, beyond in keep:
-        for c, r in zip(obstacles, beyond):
-            near = _stepping_aside_distance(start_m, staging_m, c, down) - r
-            too_near |= near < need[:, None] + _sampling_margin_m(limits) - 1e-9
-    cost = ((start_m[:, None, :2] - staging_m[None, :, :2]) ** 2).sum(axis=2) + TOO_NEAR_COST * too_near
-    _, goal_of_drone = linear_sum_assignment(cost)  # (rows in order: every drone gets a spot)
-    end = staging_m[goal_of_drone]
-    level = np.column_stack([end[:, :2], start_m[:, 2]])
-    stages = (
-        line("abort: step aside", start_m, level, limits),
-        line("abort to staging", level, end, limits),
-        line("abort landing", end, end - [0.0, 0.0, lift_m], limits),
-    )
-    if not certify_stages(stages, limits.min_separation_m, limits.downwash_ratio, first_violation=True).ok:
-        return None
-    return stages, goal_of_drone
+    for k in keep:
+        for c, r in zip(k.obstacles_m, k.beyond_m):
+            near = _stepping_aside_distance(out_m, staging_m, c, k.down) - r
+            too_near |= near < k.need_m[:, None] + _sampling_margin_m(limits) - 1e-9
+    cost = ((out_m[:, None, :2] - staging_m[None, :, :2]) ** 2).sum(axis=2)
+    crossing = np.zeros_like(cost)
+    first = (line("abort: step out", start_m, out_m, limits),) if (out_m != start_m).any() else ()
+    for _ in range(REMATCH_TRIES):
+        _, goal_of_drone = linear_sum_assignment(
+            cost + crossing + TOO_NEAR_COST * too_near
+        )  # (every drone gets a spot)
+        end = staging_m[goal_of_drone]
+        level = np.column_stack([end[:, :2], start_m[:, 2]])
+        stages = (
+            *first,
+            line("abort: step aside", out_m, level, limits),
+            line("abort to staging", level, end, limits),
+            line("abort landing", end, end - [0.0, 0.0, lift_m], limits),
+        )
+        report = certify_stages(stages, limits.min_separation_m, limits.downwash_ratio)
+        if report.ok:
+            return stages, goal_of_drone
+        rows = np.unique(np.concatenate([report.violations["i"], report.violations["j"]]))
+        crossing[rows, goal_of_drone[rows]] += cost.max()
+    return None
+
+
+#: Horizontal headings tried for a drone stepping out of a column, and the step along them (m).
+STEP_OUT_HEADINGS = 16
+STEP_OUT_STEP_M = 0.05
+
+
+def _stepped_out(start_m: np.ndarray, keep: list[_Keep], limits: Limits) -> np.ndarray:
+    """Where each drone stands after stepping out level from every drone out of control it
+    stands nearer to than it should (beyond that one's reach): along the heading, of those that
+    move away from all of them, that leaves it farthest from the other drones, just far enough.
+    (Distance from a point along a line is convex: a heading that starts away stays away.) A
+    drone that cannot step out, or needs not, stays."""
+    out = start_m.copy()
+    margin = _sampling_margin_m(limits)
+    headings = np.linspace(0.0, 2 * np.pi, STEP_OUT_HEADINGS, endpoint=False)
+    unit = np.column_stack([np.cos(headings), np.sin(headings), np.zeros(STEP_OUT_HEADINGS)])
+    obstacles = [(c, k.down, k.full_m + r) for k in keep for c, r in zip(k.obstacles_m, k.beyond_m)]
+    for i in range(len(start_m)):
+        near = [
+            (c, down, d) for c, down, d in obstacles if row_distances(start_m[i : i + 1], c[None], down)[0] < d + margin
+        ]
+        if not near:
+            continue
+        ok = np.ones(STEP_OUT_HEADINGS, dtype=bool)
+        for c, _, _ in near:
+            ok &= unit[:, :2] @ (start_m[i, :2] - c[:2]) >= 0.0
+        steps = np.arange(STEP_OUT_STEP_M, 2 * max(d for _, _, d in near) + margin, STEP_OUT_STEP_M)
+        best, best_gap = None, -np.inf
+        for u in unit[ok]:
+            points = start_m[i] + steps[:, None] * u
+            clear = np.ones(len(steps), dtype=bool)
+            for c, down, d in near:
+                clear &= row_distances(points, c[None], down) >= d + margin
+            if not clear.any():
+                continue
+            end = points[np.argmax(clear)]
+            others = np.delete(out, i, axis=0)
+            gap = np.linalg.norm(others - end, axis=1).min(initial=np.inf)
+            if gap > best_gap:
+                best, best_gap = end, gap
+        if best is not None:
+            out[i] = best
+    return out
 
 
 def _stepping_aside_distance(start_m: np.ndarray, staging_m: np.ndarray, c: np.ndarray, down: bool) -> np.ndarray:

@@ -30,6 +30,11 @@ def digits():
     return plan_show(load_spec(SHOWS / "numbers.toml"))
 
 
+@pytest.fixture(scope="module")
+def butterfly():
+    return plan_show(load_spec(SHOWS / "butterfly.toml"))
+
+
 def _closest_on_the_way_out(show, out, others: np.ndarray, dt: float = 0.01) -> float:
     """The closest any of ``others``, flying the rest of the show, comes to a drone on its way
     out ``out``, sampled every ``dt``."""
@@ -200,6 +205,50 @@ def test_the_way_down_keeps_clear_of_a_lost_drones_column_and_brings_nobody_near
     assert np.linalg.norm(ends[:, :2] - column[:2], axis=1).min() >= sep
 
 
+def _check_clear_of_a_lost_drone(show, pos, lost: int, reach_m: float) -> None:
+    """Every other drone of ``pos`` comes down certified apart (sampled every 20 ms too), and
+    keeps the separation from lost drone ``lost``'s column beyond its reach, or, if it stands
+    nearer, comes no nearer than it stands."""
+    sep, margin = show.limits.min_separation_m, show.limits.top_speed_mps * COLUMN_DT_S / 2
+    rest = np.array([k for k in range(show.drones) if k != lost])
+    column = pos[lost]
+    down = plan_descent(pos[rest], show.slots_m, show.staging_lift_m, show.limits, column[None], None, None, [reach_m])
+    assert down.report.ok
+    times = np.arange(0.0, down.duration_s, 0.02)
+    flown = np.stack([down.trajectory.evaluate(t) for t in times])
+    assert min(pdist(p).min() for p in flown) >= sep - 1e-9
+    apart = (
+        np.hypot(np.linalg.norm(flown[..., :2] - column[:2], axis=2), np.maximum(flown[..., 2] - column[2], 0.0))
+        - reach_m
+    )
+    assert (apart.min(axis=0) >= np.minimum(sep, apart[0] - margin) - 1e-9).all(), lost
+    assert (np.linalg.norm(flown[-1, :, :2] - column[:2], axis=1) >= sep + reach_m).all()  # nobody lands under it
+
+
+@pytest.mark.parametrize("reach_m", [0.0, 1.0])
+def test_a_drone_lost_anywhere_in_the_digits_leaves_a_certified_way_down(digits, reach_m):
+    """Whichever drone of the digits loses its link at the end of whichever formation, and
+    however far on it may have flown (its reach), the others have a certified way down clear
+    of its column (13 of these 96 had none: drones in its column, or its neighbours', whose every
+    way to a ground spot passed nearer, and the show hovered on the plan until the operator
+    landed it)."""
+    for hold in (p for p in digits.phases if p.kind == "hold"):
+        pos = digits.trajectory.evaluate(hold.end_s - 0.2)
+        for lost in range(digits.drones):
+            _check_clear_of_a_lost_drone(digits, pos, lost, reach_m)
+
+
+@pytest.mark.parametrize("lost", [0, 8, 26, 36, 45])
+def test_a_drone_lost_in_the_butterflys_wings_leaves_a_certified_way_down(butterfly, lost):
+    """The fault campaign's butterfly held on the plan for good at its show's end with a lost
+    drone in a wing ('the way down passes 0.74 m from a lost drone's column'): the ground spots
+    matched again around its column had ways that crossed each other, and a drone beneath it
+    at the wing's edge had every ground spot past the column. Now those drones are matched again
+    and that one steps out of the column first. These five had no way down before."""
+    pos = butterfly.trajectory.evaluate(next(p for p in butterfly.phases if p.kind == "hold").end_s - 0.2)
+    _check_clear_of_a_lost_drone(butterfly, pos, lost, 0.0)
+
+
 def test_a_drone_hovering_in_hold_atop_the_stroke_is_passed_by_the_separation_and_nobody_lands_under_it(digits):
     """The top of the '1' is held, heard and hovering in PX4's Hold: the drones below come down
     clear of where it hovers, the separation kept at every sample, leaving the ground under it
@@ -326,7 +375,7 @@ def test_a_held_drone_comes_down_only_when_its_column_is_clear_as_sampling_finds
     """A drone held off its plan (``dx`` beside its place) hovers until nobody's plan comes near
     the column below it as it descends: the bound agrees with 500 Hz sampling of every position
     the descent may take, and hovering longer is only chosen when coming down now is not clear."""
-    from planner.leaving import plan_held_descent
+    from planner.leaving import CHECK_DT_S, plan_held_descent
 
     until, apart, land, lag = 34.5, 1.5, 0.7, 2.5
     top = digits.trajectory.evaluate(tau)[drone] + [dx, 0.0, 0.0]
@@ -335,8 +384,10 @@ def test_a_held_drone_comes_down_only_when_its_column_is_clear_as_sampling_finds
     try:
         held = plan_held_descent(digits.trajectory, top, tau, until, others, speed, apart, land, lag)
     except SeparationError:
-        # Refused only where hovering itself comes too close before any way down is clear.
-        assert _held_brute_force(digits.trajectory, top, tau, until, others, until, land, lag) < apart + 0.05
+        # Refused only where hovering itself comes too close before any way down is clear (to
+        # within the bound's slack: what a drone may close between its samples).
+        slack = speed * CHECK_DT_S / 2
+        assert _held_brute_force(digits.trajectory, top, tau, until, others, until, land, lag) < apart + slack + 1e-3
         return
     wait = until if held.wait_s is None else held.wait_s
     sampled = _held_brute_force(digits.trajectory, top, tau, until, others, wait, land, lag)
