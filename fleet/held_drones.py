@@ -98,9 +98,10 @@ class HeldDrones:
                 return True
             if k not in self._hovering:  # (said once: a blocked way down asks again every second)
                 self._hovering.add(k)
+                nearer = " of everyone, no nearer than they stand" if descent.clearance_m < apart else ""
                 self._event(
                     t,
-                    f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear) "
+                    f"drone {sysid}: held off its plan; hovers where it is ({descent.clearance_m:.2f} m clear{nearer}) "
                     "until the show's end, and lands after the others",
                 )
                 if k in self._may_fly_out:

@@ -161,23 +161,29 @@ def plan_held_descent(
     of it): clear of where it hovers while it waits, then of the column from the ground up to the
     highest it can still be (it stays at ``top_m`` for ``lag_s``, to stop and turn to landing, then
     descends at ``land_mps`` at least). A pause only leaves it lower than that, so the bound holds
-    through one. Raises SeparationError if it cannot even hover where it is until it could
-    descend, or to ``until_tau_s``."""
+    through one. Hovering, it keeps ``separation_m`` from each other drone's plan, or, from one
+    the plan has nearer now, no nearer than that (to within two sampling steps' slack): where
+    it hovers it was when taken out (a drone whose position is in doubt needs more than the
+    formation's spacing). Raises SeparationError if it cannot even hover where it is until it
+    could descend, or to ``until_tau_s``."""
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
     slack = speed_bound_mps * dt_s / 2
-    hover, closest = _hover_samples(trajectory, top_m, times, others, slack)
+    now = np.linalg.norm(trajectory.evaluate(times[0])[others] - top_m, axis=1)
+    hover, closest, short = _hover_samples(
+        trajectory, top_m, times, others, slack, np.minimum(separation_m, now - 2 * slack)
+    )
     near = closest < separation_m + slack
     far = float(closest[~near].min(initial=np.inf)) - slack  # the column's distance to all the others
-    hovering = np.minimum.accumulate(hover)  # clearance hovering from tau_s up to each sample
+    hovering, shortest = np.minimum.accumulate(hover), np.minimum.accumulate(short)  # from tau_s up to each sample
     near_them = trajectory.sample(times)[:, others[near]] if near.any() else np.zeros((len(times), 0, 3))
     horizontal, height = np.linalg.norm(near_them[..., :2] - top_m[:2], axis=2), near_them[..., 2]
     best = -np.inf
     for start in range(0, len(offsets), max(1, round(wait_step_s / dt_s))):
-        if start and hovering[start - 1] < separation_m:
+        if start and shortest[start - 1] < 0.0:
             raise SeparationError(
                 f"held {hovering[start - 1]:.2f} m from another drone's plan before its column is clear "
-                f"(best way down {best:.2f} m; separation {separation_m:g} m)"
+                f"(best way down {best:.2f} m; separation {separation_m:g} m, or no nearer than it is)"
             )
         rest = offsets[start:] - offsets[start]
         highest = np.maximum(top_m[2] - land_mps * np.maximum(rest - lag_s, 0.0), 0.0)
@@ -186,8 +192,11 @@ def plan_held_descent(
         if clear >= separation_m:
             return HeldDescent(float(offsets[start]), clear)
         best = max(best, clear)
-    if hovering[-1] < separation_m:
-        raise SeparationError(f"held {hovering[-1]:.2f} m from another drone's plan (separation {separation_m:g} m)")
+    if shortest[-1] < 0.0:
+        raise SeparationError(
+            f"held {hovering[-1]:.2f} m from another drone's plan (separation {separation_m:g} m, "
+            "or no nearer than it is)"
+        )
     return HeldDescent(None, float(hovering[-1]))
 
 
@@ -208,17 +217,25 @@ def hover_clearance_m(
 
 
 def _hover_samples(
-    trajectory: Trajectory, point_m: np.ndarray, times: np.ndarray, others: np.ndarray, slack_m: float
-) -> tuple[np.ndarray, np.ndarray]:
+    trajectory: Trajectory,
+    point_m: np.ndarray,
+    times: np.ndarray,
+    others: np.ndarray,
+    slack_m: float,
+    need_m: np.ndarray | float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The bound on the others' distance to ``point_m`` at each of ``times`` (less ``slack_m``, the
-    most a pair closes between samples), and each other's least horizontal distance to it; in
-    chunks, as a long show of many drones is too big to sample at once."""
-    hover, closest = np.empty(len(times)), np.full(len(others), np.inf)
+    most a pair closes between samples), each other's least horizontal distance to it, and at
+    each of ``times`` the least by which any keeps more than its ``need_m``; in chunks, as a
+    long show of many drones is too big to sample at once."""
+    hover, short, closest = np.empty(len(times)), np.empty(len(times)), np.full(len(others), np.inf)
     for lo in range(0, len(times), CHUNK):
         them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
-        hover[lo : lo + CHUNK] = np.linalg.norm(them - point_m, axis=2).min(axis=1, initial=np.inf) - slack_m
+        distance = np.linalg.norm(them - point_m, axis=2) - slack_m
+        hover[lo : lo + CHUNK] = distance.min(axis=1, initial=np.inf)
+        short[lo : lo + CHUNK] = (distance - need_m).min(axis=1, initial=np.inf)
         closest = np.minimum(closest, np.linalg.norm(them[..., :2] - point_m[:2], axis=2).min(axis=0))
-    return hover, closest
+    return hover, closest, short
 
 
 #: A held drone flies out slower than the show, so that PX4 tracks its way closely (m/s).

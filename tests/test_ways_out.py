@@ -391,9 +391,39 @@ def test_a_held_drone_comes_down_only_when_its_column_is_clear_as_sampling_finds
         return
     wait = until if held.wait_s is None else held.wait_s
     sampled = _held_brute_force(digits.trajectory, top, tau, until, others, wait, land, lag)
-    assert apart <= held.clearance_m <= sampled + 1e-9
+    assert held.clearance_m <= sampled + 1e-9
+    if held.wait_s is not None:  # (hovering to the end, it may keep less from one that stood nearer)
+        assert apart <= held.clearance_m
     if wait > 0:  # coming down at once was not clear
         assert _held_brute_force(digits.trajectory, top, tau, until, others, 0.0, land, lag, dt=0.01) < apart + 0.2
+
+
+def test_a_drone_held_for_its_doubt_hovers_no_nearer_to_its_neighbours_than_they_stand(digits):
+    """A drone in the middle of the '1' loses its RTK: it must be kept 4 m from, but its
+    neighbours in the stroke stand 3.2 m from it where the plan has them. Hovering where it is to
+    the end of the formation brings none nearer than that, so it hovers (before, this was
+    refused: 'held 2.47 m from another drone's plan before its column is clear', and with no
+    way out either the fault campaign's butterfly aborted). Once a neighbour's plan would come
+    nearer than it stood, it is refused again."""
+    from planner.leaving import CHECK_DT_S, plan_held_descent
+
+    hold = next(p for p in digits.phases if p.name == "one")
+    tau = hold.start_s + 0.5
+    pos = digits.trajectory.evaluate(tau)
+    stroke = np.flatnonzero(pos[:, 2] > 7.0)
+    middle = int(stroke[np.argsort(pos[stroke, 2])[len(stroke) // 2]])
+    others = np.array([j for j in range(digits.drones) if j != middle])
+    now = np.linalg.norm(pos[others] - pos[middle], axis=1)
+    apart, speed = 4.0, digits.limits.top_speed_mps
+    assert (now < apart).sum() >= 2
+    held = plan_held_descent(digits.trajectory, pos[middle], tau, hold.end_s, others, speed, apart, 0.7, 2.5)
+    assert held.wait_s is None and held.clearance_m < apart  # it hovers to the end, as near as they stand
+    slack = speed * CHECK_DT_S / 2
+    for t in np.arange(tau, hold.end_s, 0.01):
+        d = np.linalg.norm(digits.trajectory.evaluate(t)[others] - pos[middle], axis=1)
+        assert (d >= np.minimum(apart, now - 2 * slack) - 1e-9).all(), t
+    with pytest.raises(SeparationError, match="or no nearer than it is"):  # the next move brings them nearer
+        plan_held_descent(digits.trajectory, pos[middle], tau, hold.end_s + 4.0, others, speed, apart, 0.7, 2.5)
 
 
 def test_a_held_drone_waits_for_the_drone_below_it_to_move_away(digits):
