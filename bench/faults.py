@@ -9,7 +9,8 @@ formations a share of the drones (at least one) fail: a motor (the drone falls),
 it), RTK lost (its position then known to 1.78 m and wandering), each through the simulator's
 MAV_CMD_INJECT_FAILURE handler (the link as the radio would), or a fly-away (its setpoints drift
 off at 1 m/s, as a wrong position feed would move it).
-Printed per seed: holes opened (drones taken out of a slot), refilled, time from the take-out to
+Printed per seed: holes opened (drones taken out of a slot), refilled, those left open too late
+for any spare to reach before the formations end, why each open one stayed so, time from the take-out to
 the spare joining (median, max), the closest pair of airborne drones that did not fail, drones lost
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
 flew in, whether the show aborted, the drones PX4's own fence acted on, and the take-outs by
@@ -130,6 +131,16 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         np.fill_diagonal(d, np.inf)
         a, b = np.unravel_index(np.nanargmin(d), d.shape)
         pair = [sysids[a], sysids[b], round(float(record.t_s[i]), 1)]
+    # Why each hole left open stayed so: its last refusal. "Too late" ones had no way in that the
+    # limits allow before the formations end (the spare could not get there in time).
+    filled = {int(a.detail.split()[-1]) for a in record.alerts if a.kind == "spare_joined"}
+    why_open = {}
+    for a in record.alerts:
+        if a.kind == "hole_open":
+            slot = int(a.detail.split()[1])
+            why_open[slot] = a.detail.split(": ", 1)[1]
+    why_open = {s: w for s, w in why_open.items() if s not in filled}
+    late = sum(("that the limits allow" in w or "no time for a way in" in w) for w in why_open.values())
     t = np.asarray(record.t_s)
     joining = np.zeros(len(t), dtype=bool)
     for a in sent:
@@ -147,6 +158,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "faults": [{"t_s": round(at, 1), "drone": v + 1, "kind": kind} for at, v, kind in plan],
         "holes": len(taken),
         "refilled": len(joined),
+        "too_late": late,  # holes left open that no spare could have reached before the formations end
+        "open_why": {str(k): v for k, v in sorted(why_open.items())},
         "spares": spares,
         "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
         "min_airborne_m": round(float(closest), 2),
@@ -191,7 +204,8 @@ def main() -> None:
         runs.append(campaign(show, args.spares, seed, args.share, args.workers, args.aloft))
         r = runs[-1]
         print(
-            f"seed {seed}: flown in {time.perf_counter() - started:.0f} s: {r['holes']} holes, {r['refilled']} refilled, "
+            f"seed {seed}: flown in {time.perf_counter() - started:.0f} s: {r['holes']} holes, {r['refilled']} refilled "
+            f"({r['too_late']} open too late), "
             f"join {r['join_s']}, min {r['min_airborne_m']} m, lost {r['drones_lost']}, hung {r['hung']}",
             file=sys.stderr,
             flush=True,

@@ -114,8 +114,6 @@ def plan_insertion(
     climb = (line("spare climbs", start[None], lifted[None], limits),) if lifted[2] > start[2] + 1e-6 else ()
     for join in np.arange(depart_tau_s + JOIN_STEP_S, end_tau, JOIN_STEP_S):
         target = [show.evaluate(float(join), d)[slot] for d in (0, 1, 2)]
-        if not _reachable(target, limits):
-            continue  # the hole moves too fast there to be met
         routes = [[]]
         for lane in LANES:
             back = max(rear, target[0][1]) + lane * sep
@@ -301,36 +299,50 @@ class _Obstacles:
         return worst
 
 
-def _per_axis(limits: Limits) -> tuple[list[float], list[float], list[float]]:
-    """Ruckig's per-axis velocity, acceleration and jerk limits within the show's (norm) limits."""
+def _per_axis(limits: Limits, direction: np.ndarray | None = None) -> tuple[list[float], list[float], list[float]]:
+    """Ruckig's per-axis velocity, acceleration and jerk limits within the show's (norm) limits:
+    shared out along ``direction`` (each axis its share of the move, every share at least
+    MIN_SHARE; their squares sum to one, so the norms stay within the limits), or evenly."""
+    if direction is None:
+        xy, xyz = np.full(2, XY_SHARE), np.full(3, XYZ_SHARE)
+    else:
+        d = np.maximum(np.abs(direction) / max(float(np.linalg.norm(direction)), 1e-9), MIN_SHARE)
+        xy, xyz = d[:2] / np.linalg.norm(d[:2]), d / np.linalg.norm(d)
     return (
-        [limits.v_xy_mps * XY_SHARE] * 2 + [limits.v_z_mps],
-        [limits.a_mps2 * XYZ_SHARE] * 3,
-        [limits.j_mps3 * XYZ_SHARE] * 3,
+        [*(limits.v_xy_mps * xy), limits.v_z_mps],
+        (limits.a_mps2 * xyz).tolist(),
+        (limits.j_mps3 * xyz).tolist(),
     )
 
 
-def _reachable(target: list[np.ndarray], limits: Limits) -> bool:
-    """Whether the hole's velocity and acceleration there lie within the per-axis limits."""
-    v_max, a_max, _ = _per_axis(limits)
-    return bool((np.abs(target[1]) <= v_max).all() and (np.abs(target[2]) <= a_max).all())
+#: The least share of the limits an axis gets when they are shared out along a move.
+MIN_SHARE = 0.05
 
 
 def _approach(start_m: np.ndarray, target: list[np.ndarray], limits: Limits) -> PolyStage | None:
     """Ruckig's time-optimal profile from rest at ``start_m`` to the hole's position, velocity and
-    acceleration (``target``), as exact cubics; None where the limits cannot meet that state."""
-    inp = InputParameter(3)
-    inp.current_position = start_m.tolist()
-    inp.current_velocity = [0.0, 0.0, 0.0]
-    inp.current_acceleration = [0.0, 0.0, 0.0]
-    inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = _per_axis(limits)
-    out = RuckigTrajectory(3)
-    try:
-        result = Ruckig(3).calculate(inp, out)
-    except RuckigError:  # e.g. accelerating there, it would pass the velocity limit whatever it does
-        return None
-    return _as_cubics(out) if result == Result.Working else None
+    acceleration (``target``), as exact cubics; None where the limits cannot meet that state.
+    The limits are shared out among the axes along the move, or evenly, whichever is quicker:
+    evenly, a move along one axis gets 71 % of the speed and 58 % of the acceleration."""
+    best = None
+    for direction in (target[0] - start_m, None):
+        inp = InputParameter(3)
+        inp.current_position = start_m.tolist()
+        inp.current_velocity = [0.0, 0.0, 0.0]
+        inp.current_acceleration = [0.0, 0.0, 0.0]
+        inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
+        v_max, a_max, j_max = _per_axis(limits, direction)
+        if (np.abs(target[1]) > v_max).any() or (np.abs(target[2]) > a_max).any():
+            continue  # the hole moves too fast there to be met within these
+        inp.max_velocity, inp.max_acceleration, inp.max_jerk = v_max, a_max, j_max
+        out = RuckigTrajectory(3)
+        try:
+            result = Ruckig(3).calculate(inp, out)
+        except RuckigError:  # e.g. accelerating there, it would pass the velocity limit whatever it does
+            continue
+        if result == Result.Working and (best is None or out.duration < best.duration):
+            best = out
+    return None if best is None else _as_cubics(best)
 
 
 def _as_cubics(profile: RuckigTrajectory) -> PolyStage:
