@@ -11,7 +11,8 @@ MAV_CMD_INJECT_FAILURE handler (the link as the radio would), or a fly-away (its
 off at 1 m/s, as a wrong position feed would move it).
 Printed per seed: holes opened (drones taken out of a slot), refilled, those left open too late
 for any spare to reach before the formations end, why each open one stayed so, time from the take-out to
-the spare joining (median, max), the closest pair of airborne drones that did not fail, drones lost
+the spare joining (median, max), the closest pair of airborne drones that did not fail (the simulator's
+true positions at 100 Hz, and by telemetry), drones lost
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
 flew in, whether the show aborted, the drones PX4's own fence acted on, and the take-outs by
 the layer that made them (bubble, predictive fence, link, leaving OFFBOARD). With ``--workers K`` the fleet is sharded over K GCS worker
@@ -27,6 +28,7 @@ import asyncio
 import json
 import random
 import sys
+import threading
 import time
 from collections import Counter
 from dataclasses import replace
@@ -70,6 +72,54 @@ FAULTS = {
 TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
 
 
+class _TruthSampler:
+    """Every drone's true position in the simulator (one shared NED frame), every TRUTH_DT_S."""
+
+    def __init__(self, sim) -> None:
+        self.sim, self.samples, self._stop = sim, [], threading.Event()
+        self._thread = threading.Thread(target=self._run, name="truth", daemon=True)
+
+    def start(self) -> _TruthSampler:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        while not self._stop.wait(TRUTH_DT_S):
+            with self.sim.lock:
+                self.samples.append((self.sim.now(), self.sim.dyn.pos.copy()))
+
+    def closest_airborne(self, failed: set[int]) -> tuple[float, list | None]:
+        """The closest two drones that did not fail came while both were more than 0.5 m up, which
+        two (system ids) and when (simulator seconds)."""
+        keep = np.array([v.index for v in self.sim.vehicles if v.index not in failed])
+        ground = self.sim.local_origin[keep, 2]
+        best, pair = np.inf, None
+        for t, pos in self.samples:
+            p = pos[keep]
+            up = ground - p[:, 2] > 0.5  # (NED: up is -z)
+            if up.sum() < 2:
+                continue
+            q = p[up]
+            d = np.linalg.norm(q[:, None] - q[None], axis=2)
+            np.fill_diagonal(d, np.inf)
+            i = int(np.argmin(d))
+            if d.flat[i] < best:
+                a, b = np.unravel_index(i, d.shape)
+                rows = keep[up]
+                best, pair = (
+                    float(d.flat[i]),
+                    [self.sim.vehicles[rows[a]].sysid, self.sim.vehicles[rows[b]].sysid, round(t, 1)],
+                )
+        return best, pair
+
+
+TRUTH_DT_S = 0.01
+
+
 def campaign(show, spares: int, seed: int, share: float, workers: int | None = None, aloft: bool = False) -> dict:
     rng = random.Random(seed)
     count = max(1, round(share * show.drones))
@@ -79,6 +129,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     plan = sorted((rng.uniform(*window), v, rng.choice(sorted(FAULTS))) for v in victims)
     sim, urls = fleet_for_show(show, spares=spares)
     sim.start()
+    truth = _TruthSampler(sim).start()
 
     async def main():
         fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
@@ -106,6 +157,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     try:
         record = asyncio.run(main())
     finally:
+        truth.stop()
         sim.stop()
     failed = {v + 1 for _, v, _ in plan}
     taken = {}
@@ -141,6 +193,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
             why_open[slot] = a.detail.split(": ", 1)[1]
     why_open = {s: w for s, w in why_open.items() if s not in filled}
     late = sum(("that the limits allow" in w or "no time for a way in" in w) for w in why_open.values())
+    true_closest, true_pair = truth.closest_airborne({v for _, v, _ in plan})
     t = np.asarray(record.t_s)
     joining = np.zeros(len(t), dtype=bool)
     for a in sent:
@@ -162,8 +215,12 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "open_why": {str(k): v for k, v in sorted(why_open.items())},
         "spares": spares,
         "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
-        "min_airborne_m": round(float(closest), 2),
-        "min_airborne_pair": pair,  # [sysid, sysid, show time s]
+        # The simulator's true positions, 100 times a second (telemetry lags them by its age, up to
+        # 0.25 m apart for two drones crossing: the telemetry figure is kept beside it).
+        "min_airborne_m": round(true_closest, 2),
+        "min_airborne_pair": true_pair,  # [sysid, sysid, seconds after the simulator started]
+        "min_airborne_telemetry_m": round(float(closest), 2),
+        "min_airborne_telemetry_pair": pair,  # [sysid, sysid, show time s]
         "drones_lost": lost,
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),
