@@ -143,14 +143,13 @@ def _clear_matching(
     """A way down that steps aside first: each drone flies level to above a ground spot, then
     straight down to it, the spots matched with the ways that pass too near the drones out of
     control ruled out (minimum squared distance otherwise). A straight way from above a drone
-    out of control nears it at once; stepping aside level only moves away. A drone that stands
-    nearer than it should to one (in its column, say) first steps out level to the full
-    distance, straight away from it, with ``step_out`` (``_stepped_out``): every spot may lie past
-    the column. Ruling
-    ways out leaves a matching that is no longer the optimal one, whose straight ways may cross:
-    the drones of each pair that come too near are then matched again, their spots made as
-    costly as the farthest (REMATCH_TRIES times at most). Its stages, and the staging spot of
-    each drone; None if they are not certified apart."""
+    out of control nears it at once; stepping aside level only moves away. With ``step_out``, a
+    drone that stands nearer to one than it should (in its column, say) first steps out level,
+    away from it, to the full distance (``_stepped_out``): every spot may lie past the column.
+    Ruling ways out leaves a matching that is no longer the optimal one, whose straight ways may
+    cross: the drones of each pair that come too near are then matched again, their spots made
+    as costly as the farthest (REMATCH_TRIES times at most). Its stages, and the staging spot
+    of each drone; None if they are not certified apart."""
     out_m = _stepped_out(start_m, keep, limits) if step_out else start_m
     too_near = np.zeros((len(start_m), len(staging_m)), dtype=bool)
     for k in keep:
@@ -161,9 +160,7 @@ def _clear_matching(
     crossing = np.zeros_like(cost)
     first = (line("abort: step out", start_m, out_m, limits),) if (out_m != start_m).any() else ()
     for _ in range(REMATCH_TRIES):
-        _, goal_of_drone = linear_sum_assignment(
-            cost + crossing + TOO_NEAR_COST * too_near
-        )  # (every drone gets a spot)
+        _, goal_of_drone = linear_sum_assignment(cost + crossing + TOO_NEAR_COST * too_near)  # (each gets a spot)
         end = staging_m[goal_of_drone]
         level = np.column_stack([end[:, :2], start_m[:, 2]])
         stages = (
@@ -206,6 +203,7 @@ def _stepped_out(start_m: np.ndarray, keep: list[_Keep], limits: Limits) -> np.n
         for c, _, _ in near:
             ok &= unit[:, :2] @ (start_m[i, :2] - c[:2]) >= 0.0
         steps = np.arange(STEP_OUT_STEP_M, 2 * max(d for _, _, d in near) + margin, STEP_OUT_STEP_M)
+        others = np.delete(out, i, axis=0)
         best, best_gap = None, -np.inf
         for u in unit[ok]:
             points = start_m[i] + steps[:, None] * u
@@ -215,7 +213,6 @@ def _stepped_out(start_m: np.ndarray, keep: list[_Keep], limits: Limits) -> np.n
             if not clear.any():
                 continue
             end = points[np.argmax(clear)]
-            others = np.delete(out, i, axis=0)
             gap = np.linalg.norm(others - end, axis=1).min(initial=np.inf)
             if gap > best_gap:
                 best, best_gap = end, gap

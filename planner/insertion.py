@@ -299,6 +299,10 @@ class _Obstacles:
         return worst
 
 
+#: The least share of the limits an axis gets when they are shared out along a move.
+MIN_SHARE = 0.05
+
+
 def _per_axis(limits: Limits, direction: np.ndarray | None = None) -> tuple[list[float], list[float], list[float]]:
     """Ruckig's per-axis velocity, acceleration and jerk limits within the show's (norm) limits:
     shared out along ``direction`` (each axis its share of the move, every share at least
@@ -313,10 +317,6 @@ def _per_axis(limits: Limits, direction: np.ndarray | None = None) -> tuple[list
         (limits.a_mps2 * xyz).tolist(),
         (limits.j_mps3 * xyz).tolist(),
     )
-
-
-#: The least share of the limits an axis gets when they are shared out along a move.
-MIN_SHARE = 0.05
 
 
 def _approach(start_m: np.ndarray, target: list[np.ndarray], limits: Limits) -> PolyStage | None:
