@@ -236,6 +236,14 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     }
 
 
+def _grown(formation, count: int, grow: float):
+    """``formation`` with ``count`` drones, its size grown by ``grow`` (an area for the count)."""
+    placement = formation.placement
+    if placement.size_m is not None:
+        placement = replace(placement, size_m=placement.size_m * grow)
+    return replace(formation, count=count, placement=placement)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--show", default="numbers", help="a show in configs/shows (default numbers)")
@@ -250,8 +258,13 @@ def main() -> None:
     ap.add_argument("--hold-s", type=float, help="hold every formation this long (default: the show's own holds)")
     args = ap.parse_args()
     spec = load_spec(ROOT / "configs" / "shows" / f"{args.show}.toml")
-    if args.drones:
-        spec = replace(spec, fleet=replace(spec.fleet, drones=args.drones))
+    if args.drones:  # a formation of the fleet's count, as most are, takes the new count, and room for it
+        own, grow = spec.fleet.drones, float(np.sqrt(args.drones / spec.fleet.drones))
+        steps = tuple(
+            replace(step, formation=_grown(step.formation, args.drones, grow)) if step.formation.count == own else step
+            for step in spec.steps
+        )
+        spec = replace(spec, fleet=replace(spec.fleet, drones=args.drones), steps=steps)
     if args.hold_s is not None:
         spec = replace(spec, steps=tuple(replace(step, hold_s=args.hold_s) for step in spec.steps))
     show = plan_show(spec)
