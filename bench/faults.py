@@ -183,16 +183,15 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         np.fill_diagonal(d, np.inf)
         a, b = np.unravel_index(np.nanargmin(d), d.shape)
         pair = [sysids[a], sysids[b], round(float(record.t_s[i]), 1)]
-    # Why each hole left open stayed so: its last refusal. "Too late" ones had no way in that the
-    # limits allow before the formations end (the spare could not get there in time).
+    # Why each hole left open stayed so: its refusals, first and last. "Too late" ones were only
+    # ever refused for time: no way in that the limits allow before the formations end.
     filled = {int(a.detail.split()[-1]) for a in record.alerts if a.kind == "spare_joined"}
-    why_open = {}
+    refusals = {}
     for a in record.alerts:
         if a.kind == "hole_open":
-            slot = int(a.detail.split()[1])
-            why_open[slot] = a.detail.split(": ", 1)[1]
-    why_open = {s: w for s, w in why_open.items() if s not in filled}
-    late = sum(("that the limits allow" in w or "no time for a way in" in w) for w in why_open.values())
+            refusals.setdefault(int(a.detail.split()[1]), []).append(a.detail.split(": ", 1)[1])
+    why_open = {s: [w[0], w[-1]] if len(w) > 1 else w for s, w in refusals.items() if s not in filled}
+    late = sum(all(_for_time(w) for w in refusals[s]) for s in why_open)
     true_closest, true_pair = truth.closest_airborne({v for _, v, _ in plan})
     t = np.asarray(record.t_s)
     joining = np.zeros(len(t), dtype=bool)
@@ -212,7 +211,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "holes": len(taken),
         "refilled": len(joined),
         "too_late": late,  # holes left open that no spare could have reached before the formations end
-        "open_why": {str(k): v for k, v in sorted(why_open.items())},
+        "open_why": {str(k): v for k, v in sorted(why_open.items())},  # the first refusal and the last
         "spares": spares,
         "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
         # The simulator's true positions, 100 times a second (telemetry lags them by its age, up to
@@ -234,6 +233,10 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "events": record.events,
         "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined", *TAKE_OUTS)],
     }
+
+
+def _for_time(refusal: str) -> bool:
+    return "that the limits allow" in refusal or "no time for a way in" in refusal
 
 
 def _grown(formation, count: int, grow: float):
