@@ -103,18 +103,19 @@ class _TruthSampler:
             up = ground - p[:, 2] > 0.5  # (NED: up is -z)
             if up.sum() < 2:
                 continue
-            q = p[up]
-            d = np.linalg.norm(q[:, None] - q[None], axis=2)
-            np.fill_diagonal(d, np.inf)
-            i = int(np.argmin(d))
-            if d.flat[i] < best:
-                a, b = np.unravel_index(i, d.shape)
+            d, a, b = _closest_pair(p[up])
+            if d < best:
                 rows = keep[up]
-                best, pair = (
-                    float(d.flat[i]),
-                    [self.sim.vehicles[rows[a]].sysid, self.sim.vehicles[rows[b]].sysid, round(t, 1)],
-                )
+                best, pair = d, [self.sim.vehicles[rows[a]].sysid, self.sim.vehicles[rows[b]].sysid, round(t, 1)]
         return best, pair
+
+
+def _closest_pair(points_m: np.ndarray) -> tuple[float, int, int]:
+    """The least distance between two of ``points_m`` (at least two), and their rows."""
+    d = np.linalg.norm(points_m[:, None] - points_m[None], axis=2)
+    np.fill_diagonal(d, np.inf)
+    a, b = np.unravel_index(int(np.argmin(d)), d.shape)
+    return float(d[a, b]), int(a), int(b)
 
 
 TRUTH_DT_S = 0.01
@@ -178,11 +179,9 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     pair = None
     if np.isfinite(closest):  # which two, and when (show time)
         i = int(np.argmin(spacing))
-        p = np.where(((flown[i, :, 2] > 0.5) & np.isfinite(flown[i]).all(axis=1))[:, None], flown[i], np.nan)
-        d = np.linalg.norm(p[:, None] - p[None], axis=2)
-        np.fill_diagonal(d, np.inf)
-        a, b = np.unravel_index(np.nanargmin(d), d.shape)
-        pair = [sysids[a], sysids[b], round(float(record.t_s[i]), 1)]
+        up = np.flatnonzero((flown[i, :, 2] > 0.5) & np.isfinite(flown[i]).all(axis=1))
+        _, a, b = _closest_pair(flown[i, up])
+        pair = [sysids[up[a]], sysids[up[b]], round(float(record.t_s[i]), 1)]
     # Why each hole left open stayed so: its refusals, first and last. "Too late" ones were only
     # ever refused for time: no way in that the limits allow before the formations end.
     filled = {int(a.detail.split()[-1]) for a in record.alerts if a.kind == "spare_joined"}

@@ -324,13 +324,13 @@ def _approach(start_m: np.ndarray, target: list[np.ndarray], limits: Limits) -> 
     acceleration (``target``), as exact cubics; None where the limits cannot meet that state.
     The limits are shared out among the axes along the move, or evenly, whichever is quicker:
     evenly, a move along one axis gets 71 % of the speed and 58 % of the acceleration."""
+    inp = InputParameter(3)
+    inp.current_position = start_m.tolist()
+    inp.current_velocity = [0.0, 0.0, 0.0]
+    inp.current_acceleration = [0.0, 0.0, 0.0]
+    inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
     best = None
     for direction in (target[0] - start_m, None):
-        inp = InputParameter(3)
-        inp.current_position = start_m.tolist()
-        inp.current_velocity = [0.0, 0.0, 0.0]
-        inp.current_acceleration = [0.0, 0.0, 0.0]
-        inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
         v_max, a_max, j_max = _per_axis(limits, direction)
         if (np.abs(target[1]) > v_max).any() or (np.abs(target[2]) > a_max).any():
             continue  # the hole moves too fast there to be met within these

@@ -169,10 +169,8 @@ def plan_held_descent(
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
     slack = speed_bound_mps * dt_s / 2
-    now = np.linalg.norm(trajectory.evaluate(times[0])[others] - top_m, axis=1)
-    hover, closest, short = _hover_samples(
-        trajectory, top_m, times, others, slack, np.minimum(separation_m, now - 2 * slack)
-    )
+    need = _no_nearer_than_now(trajectory, tau_s, others, top_m, separation_m, slack)
+    hover, closest, short = _hover_samples(trajectory, top_m, times, others, slack, need)
     near = closest < separation_m + slack
     far = float(closest[~near].min(initial=np.inf)) - slack  # the column's distance to all the others
     hovering, shortest = np.minimum.accumulate(hover), np.minimum.accumulate(short)  # from tau_s up to each sample
@@ -214,6 +212,16 @@ def hover_clearance_m(
     not come down: a lost drone in PX4's Hold)."""
     times = np.minimum(np.arange(tau_s, max(until_tau_s, tau_s) + dt_s, dt_s), trajectory.duration_s)
     return float(_hover_samples(trajectory, point_m, times, others, speed_bound_mps * dt_s / 2)[0].min())
+
+
+def _no_nearer_than_now(
+    trajectory: Trajectory, tau_s: float, others: np.ndarray, point_m: np.ndarray, clearance_m: float, slack_m: float
+) -> np.ndarray:
+    """What each of ``others`` must keep from a held drone at ``point_m``: ``clearance_m``, or, for
+    one the plan has nearer at show time ``tau_s``, no nearer than that, to within two sampling
+    steps' slack (a formation that moves brings a neighbour a hair nearer while the drone waits)."""
+    now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - point_m, axis=1)
+    return np.minimum(clearance_m, now - 2 * slack_m)
 
 
 def _hover_samples(
@@ -281,10 +289,7 @@ def plan_held_exit(
             routes.append([top, [top[0], top[1], over], [top[0], back, over], [top[0], back, 0.0]])
             routes.append([top, [top[0], out, top[2]], [top[0], out, over], [top[0], back, over], [top[0], back, 0.0]])
     slack = (HELD_EXIT_SPEED_MPS * np.sqrt(2) + speed_bound_mps) * CHECK_DT_S / 2
-    now = np.linalg.norm(trajectory.evaluate(min(tau_s, trajectory.duration_s))[others] - top, axis=1)
-    # Per other drone: no nearer than now, to within a sampling step's slack (a formation that
-    # moves brings a neighbour a hair nearer while it waits for OFFBOARD).
-    need = np.minimum(clearance_m, now - 2 * slack)
+    need = _no_nearer_than_now(trajectory, tau_s, others, top, clearance_m, slack)
     wait = HoldStage("held drone waits for OFFBOARD", top[None], float(lag_s))
     best = -np.inf
     for route in routes:
