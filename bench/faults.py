@@ -70,6 +70,9 @@ FAULTS = {
     "flyaway": _flyaway,
 }
 TAKE_OUTS = ("bubble_left", "link_lost", "fence_predicted", "left_offboard")
+#: The geofence layers in the order their margins make them act on a drone drifting off: its
+#: bubble, then the predictive fence, then PX4's own fence (what the simulated PX4 did).
+GEOFENCE_LAYERS = ("bubble_left", "fence_predicted", "px4_fence")
 
 
 class _TruthSampler:
@@ -131,6 +134,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     sim, urls = fleet_for_show(show, spares=spares)
     sim.start()
     truth = _TruthSampler(sim).start()
+    clocks = {}
 
     async def main():
         fleet = Fleet(show, urls) if workers is None else ShardedFleet(show, urls, workers=workers)
@@ -139,6 +143,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         try:
             await fleet.preflight()
             await fleet.start()
+            with sim.lock:  # the show's start on the simulator's clock
+                clocks["sim_t0"] = sim.now() - (time.monotonic() - fleet.t0)
             task = asyncio.create_task(fleet.stream())
             for at, v, kind in plan:
                 await asyncio.sleep(max(0.0, fleet.t0 + at - time.monotonic()))
@@ -161,6 +167,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         truth.stop()
         sim.stop()
     failed = {v + 1 for _, v, _ in plan}
+    triggers = _triggers(record, sim, clocks.get("sim_t0", 0.0))
     taken = {}
     for a in record.alerts:
         if a.kind in TAKE_OUTS and a.sysid in failed and a.sysid not in taken:
@@ -206,7 +213,23 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
     ]
     return {
         "seed": seed,
-        "faults": [{"t_s": round(at, 1), "drone": v + 1, "kind": kind} for at, v, kind in plan],
+        # Each fault and the layers that acted on its drone, first to last: [layer, seconds after it].
+        "faults": [
+            {
+                "t_s": round(at, 1),
+                "drone": v + 1,
+                "kind": kind,
+                "triggers": [[k, round(t_s - at, 2)] for k, t_s in triggers.get(v + 1, [])],
+            }
+            for at, v, kind in plan
+        ],
+        "undetected": sorted(failed - set(triggers)),  # failed drones no layer acted on
+        # Faulted drones on which the geofence layers acted out of their order (or one skipped).
+        "out_of_order": sorted(s for s in failed & set(triggers) if not _in_order(triggers[s])),
+        # Drones that did not fail and were taken out all the same: the layers that acted, with when.
+        "taken_out_unfailed": {
+            str(s): [[k, round(t, 1)] for k, t in w] for s, w in triggers.items() if s not in failed
+        },
         "holes": len(taken),
         "refilled": len(joined),
         "too_late": late,  # holes left open that no spare could have reached before the formations end
@@ -232,6 +255,25 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "events": record.events,
         "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined", *TAKE_OUTS)],
     }
+
+
+def _triggers(record, sim, sim_t0: float) -> dict[int, list[tuple[str, float]]]:
+    """Each drone's take-out layers by the show time each first acted on it, earliest first; PX4's
+    own fence from the simulator (``sim_t0``: the show's start on the simulator's clock)."""
+    first: dict[int, dict[str, float]] = {}
+    for a in record.alerts:
+        if a.kind in TAKE_OUTS and a.sysid is not None and a.t_s is not None:
+            first.setdefault(a.sysid, {}).setdefault(a.kind, a.t_s)
+    for v in sim.vehicles:
+        if v.fence_breached_at_s is not None:
+            first.setdefault(v.sysid, {})["px4_fence"] = v.fence_breached_at_s - sim_t0
+    return {s: sorted(k.items(), key=lambda kv: kv[1]) for s, k in first.items()}
+
+
+def _in_order(triggers: list[tuple[str, float]]) -> bool:
+    """The geofence layers that acted did so in GEOFENCE_LAYERS' order, none skipped."""
+    seen = [k for k, _ in triggers if k in GEOFENCE_LAYERS]
+    return seen == list(GEOFENCE_LAYERS[: len(seen)])
 
 
 def _for_time(refusal: str) -> bool:
@@ -304,6 +346,30 @@ def main() -> None:
         )
         for line in r["alerts"]:
             print(f"      {line}")
+    for line in _layer_summary(runs):
+        print(line)
+
+
+def _layer_summary(runs: list[dict]) -> list[str]:
+    """Per fault kind, the layer that acted first and how soon; then what the layers got wrong."""
+    first: dict[str, dict[str, list[float]]] = {}
+    for r in runs:
+        for f in r["faults"]:
+            layer, after = f["triggers"][0] if f["triggers"] else ("none", float("nan"))
+            first.setdefault(f["kind"], {}).setdefault(layer, []).append(after)
+    lines = ["first layer to act, per fault: count, seconds after the fault (median/max)"]
+    for kind, layers in sorted(first.items()):
+        cells = (
+            f"{layer} {len(t)}" + (f" ({np.median(t):.1f}/{max(t):.1f} s)" if np.isfinite(t).all() else "")
+            for layer, t in sorted(layers.items())
+        )
+        lines.append(f"  {kind:<8} " + ", ".join(cells))
+    wrong = {
+        "geofence layers out of order (bubble, predictive, PX4's fence)": "out_of_order",
+        "faults no layer caught": "undetected",
+        "drones taken out without a fault": "taken_out_unfailed",
+    }
+    return lines + [f"{what}: {sum(len(r[key]) for r in runs)}" for what, key in wrong.items()]
 
 
 if __name__ == "__main__":

@@ -16,6 +16,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from fleet.alerts import Alert
 from fleet.commands import FAULTS
 from fleet.lights import Lights
@@ -274,6 +276,11 @@ def write_report(record, show, out_dir: Path) -> None:
     timeline = render_colours(record, show, out_dir / "lights.png")
     with atomic_path(out_dir / "flight.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2))
+    if record.t_s:  # the tracks behind the figures, for whoever wants to look closer
+        with atomic_path(out_dir / "tracks.npz") as tmp, tmp.open("wb") as out:
+            np.savez_compressed(
+                out, t_s=np.asarray(record.t_s), planned_m=np.stack(record.planned_m), flown_m=np.stack(record.flown_m)
+            )
     print(
         f"{show.name}: flew {report['drones']} drones; tracking RMS max {report['tracking_rms_m']['max']:.2f} m, "
         f"min flown separation {report['min_flown_separation_m']:.2f} m, start skew {report['start_skew_s'] * 1000:.0f} ms, "
@@ -286,7 +293,8 @@ def write_report(record, show, out_dir: Path) -> None:
             f"{colours['tolerance_levels']}/255 of the plan after one frame; at most "
             f"{report['light_commands_max_per_s']} light commands a second to a drone"
         )
-    print(f"flight report: {picture} {out_dir / 'flight.json'}" + (f" {timeline}" if timeline else ""))
+    tracks = f" {out_dir / 'tracks.npz'}" if record.t_s else ""
+    print(f"flight report: {picture} {out_dir / 'flight.json'}" + (f" {timeline}" if timeline else "") + tracks)
 
 
 def open_fleet(

@@ -677,16 +677,20 @@ def test_a_gcs_workers_safety_layer_brings_every_workers_drones_down_on_one_way(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("layer", ["predictive", "hard"])
+@pytest.mark.parametrize("layer", ["bubble", "predictive", "hard"])
 def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits, layer):
-    """With the bubbles off, the predictive layer holds a drone flying at 3 m/s toward the fence
-    before it crosses; with the GCS's layers off too, PX4's uploaded fence (GF_ACTION land) lands
-    it at the boundary."""
+    """The layers act in their order: a drone flying at 3 m/s toward the fence is taken out by its
+    bubble and never nears the fence; with the bubbles off, the predictive layer holds it before it
+    crosses; with the GCS's layers off too, PX4's uploaded fence (GF_ACTION land) lands it at the
+    boundary."""
     from planner.geofence import fence_clearance_m
+
+    caught = {"bubble": "bubble_left", "predictive": "fence_predicted"}
 
     async def body(fleet, sim):
         await fleet.preflight()
-        fleet.bubbles.radius_m = 0.0  # the first layer off
+        if layer != "bubble":
+            fleet.bubbles.radius_m = 0.0  # the first layer off
         if layer == "hard":
             fleet.fence_watch = None
         await fleet.start()
@@ -696,7 +700,7 @@ def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits,
         v.flyaway_mps, v.flyaway_t0 = np.array([0.0, 3.0, 0.0]), sim.now()
         cut = time.monotonic()
         while time.monotonic() - cut < 20 and not (
-            any(a.kind == "fence_predicted" for a in fleet.record.alerts) if layer == "predictive" else v.fence_breached
+            any(a.kind == caught[layer] for a in fleet.record.alerts) if layer in caught else v.fence_breached
         ):
             await asyncio.sleep(0.05)
         await asyncio.sleep(4.0)
@@ -716,9 +720,12 @@ def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits,
         np.array([row.pos_ned_m for row in v.log]), digits.frame.heading_deg
     )  # the simulator's own record
     worst = fence_clearance_m(truth, digits.geofence)
-    if layer == "predictive":
-        assert any((a.kind, a.sysid) == ("fence_predicted", 5) for a in record.alerts) and mode == "HOLD"
+    if layer in caught:
+        acted = [a.kind for a in record.alerts if a.sysid == 5 and a.kind in ("bubble_left", "fence_predicted")]
+        assert acted[:1] == [caught[layer]] and mode == "HOLD", acted
         assert not v.fence_breached and worst.min() > 0.0  # stopped inside: PX4's fence never acted
+        if layer == "bubble":  # held near its plan, the predictive layer had nothing to do
+            assert "fence_predicted" not in acted
     else:
         assert v.fence_breached and mode == "LAND"
         assert worst.min() > -3.0  # caught at the boundary

@@ -280,4 +280,6 @@ def test_dls_fly_sim_speaks_in_a_few_lines_and_writes_its_report(ring, tmp_path)
     assert len(lines) < 15, lines
     report = json.loads((tmp_path / "out" / "flight.json").read_text())
     assert report["tracking_rms_m"]["max"] < 0.3 and report["touchdown_error_m"] < 0.3 and report["alert_count"] == 0
+    tracks = np.load(tmp_path / "out" / "tracks.npz")  # the flown log behind those figures
+    assert tracks["flown_m"].shape == tracks["planned_m"].shape == (len(tracks["t_s"]), ring.drones, 3)
     assert "Armed by external command" in (tmp_path / "out" / "mavsdk.log").read_text()

@@ -261,7 +261,7 @@ class Vehicle:
     datagrams_in: int = 0
     fence: list = field(default_factory=list)
     fence_upload: list | None = None
-    fence_breached: bool = False
+    fence_breached_at_s: float | None = None  # simulator time its fence acted, if it did
     fence_capacity: int = 1000  # fence items it can store (a test may make it refuse a fence)
     next_send: dict = field(default_factory=dict)
     interval: dict = field(default_factory=lambda: dict(STREAMS))
@@ -269,6 +269,10 @@ class Vehicle:
     delayed: list = field(default_factory=list)
     log: deque = field(default_factory=lambda: deque(maxlen=LOG_ROWS))
     texts: list = field(default_factory=list)
+
+    @property
+    def fence_breached(self) -> bool:
+        return self.fence_breached_at_s is not None
 
     @property
     def mode_name(self) -> str:
@@ -590,7 +594,7 @@ class SimFleet:
             if m.seq + 1 < len(v.fence_upload):
                 self._send(v, mav.MAVLink_mission_request_int_message(*gcs, m.seq + 1, mav.MAV_MISSION_TYPE_FENCE))
             else:
-                v.fence, v.fence_upload, v.fence_breached = [i for i in v.fence_upload if i], None, False
+                v.fence, v.fence_upload, v.fence_breached_at_s = [i for i in v.fence_upload if i], None, None
                 self._send(
                     v, mav.MAVLink_mission_ack_message(*gcs, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_FENCE)
                 )
@@ -964,7 +968,7 @@ class SimFleet:
             self._breach(v)
 
     def _breach(self, v: Vehicle) -> None:
-        v.fence_breached = True
+        v.fence_breached_at_s = self.now()
         self.statustext(v, "Geofence violated", mav.MAV_SEVERITY_CRITICAL)
         action = int(v.params["GF_ACTION"])
         if action == 2:
