@@ -144,7 +144,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
             await fleet.preflight()
             await fleet.start()
             with sim.lock:  # the show's start on the simulator's clock
-                clocks["sim_t0"] = sim.now() - (time.monotonic() - fleet.t0)
+                clocks["sim_t0"], clocks["t0"] = sim.now() - (time.monotonic() - fleet.t0), fleet.t0
             task = asyncio.create_task(fleet.stream())
             for at, v, kind in plan:
                 await asyncio.sleep(max(0.0, fleet.t0 + at - time.monotonic()))
@@ -245,15 +245,19 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "drones_lost": lost,
         "setpoint_p99_ms": round(float(np.percentile(np.concatenate(gaps), 99)) * 1000, 1) if gaps else None,
         "joining_ticks": int(joining.sum()),
-        # The longest wait between two setpoints to one drone, and when it began (clock, monotonic s).
+        # The longest wait between two setpoints to one drone, and when it began (show time s).
         "setpoint_max_ms": round(stalls[0][0] * 1000, 1) if stalls else None,
-        "setpoint_max_at_s": round(stalls[0][1], 2) if stalls else None,
+        "setpoint_max_at_s": round(stalls[0][1] - clocks.get("t0", 0.0), 2) if stalls else None,
         "aborted": any("abort: way down" in e for e in record.events),
         "layers": dict(Counter(a.kind for a in record.alerts if a.kind in TAKE_OUTS)),
         "fence_breaches": sum(v.fence_breached for v in sim.vehicles),
         "hung": any(e.startswith("bench:") for e in record.events),
         "events": record.events,
-        "alerts": [str(a) for a in record.alerts if a.kind in ("hole_open", "spare_sent", "spare_joined", *TAKE_OUTS)],
+        "alerts": [
+            str(a)
+            for a in record.alerts
+            if a.kind in ("hole_open", "spare_sent", "spare_joined", "stream_stalled", *TAKE_OUTS)
+        ],
     }
 
 
