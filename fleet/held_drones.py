@@ -14,7 +14,7 @@ from fleet.bubbles import HARD_CLEARANCE_M, bubble_radius_m, held_clearance_m
 from fleet.clock import Leg
 from fleet.session import SHOW_PARAMS_FLOAT
 from planner.errors import SeparationError
-from planner.leaving import hover_clearance_m, plan_held_descent, plan_held_exit
+from planner.leaving import descent_clearance_m, hover_clearance_m, plan_held_descent, plan_held_exit
 from planner.limits import Limits
 
 #: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
@@ -127,6 +127,28 @@ class HeldDrones:
         await self.clock.sleep(HOLD_STOP_S)
         await s.action.land()
         return True
+
+    async def _landed_by_px4(self, k: int, t: float) -> None:
+        """A drone PX4 lands itself (its critical-battery failsafe, a pilot's switch) comes straight
+        down from where it is, at PX4's landing speed: not a drone hovering in the way but a
+        column, kept clear of the ways down and in; the rest of the plan must keep clear of it as
+        it descends, or the show aborts clear of it."""
+        self._landing.add(k)
+        if self.leg.kind != "show":
+            return
+        sysid, (tau, _, _) = self.sessions[k].sysid, self.leg.state(t)
+        apart = self.held_apart_m([k])
+        args = (self.leg.trajectory, self.held[k], tau, self.air_end_tau_s, self.flown_slots())
+        clear = await self.planning.run(descent_clearance_m, *args, self.show.limits.top_speed_mps, LAND_SPEED_MPS)
+        if clear >= apart:
+            self._event(t, f"drone {sysid}: PX4 lands it; its column is clear ({clear:.2f} m)")
+            return
+        self._event(
+            t,
+            f"drone {sysid}: PX4 lands it, and another drone's plan passes {clear:.2f} m from its column "
+            f"(to keep {apart:.2f} m); the show aborts clear of it",
+        )
+        await self.abort_to_ground()
 
     def exit_clearance_m(self, k: int) -> float:
         """How far the plans of drones in their bubbles must keep from held drone ``k`` flying out:

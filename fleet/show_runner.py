@@ -1028,6 +1028,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.record.alerts.append(Alert("left_offboard", f"left OFFBOARD, now {tel.mode}", t, s.sysid))
                 if self.leg.kind == "show" and k not in self.ways:
                     self._take_out(k, hold=False)
+                    if tel.mode == "LAND":  # (PX4's battery failsafe, say): it comes down whatever we say
+                        self._spawn(self._landed_by_px4(k, t))
 
     def _battery_short(self, s: Session, t: float) -> str:
         """Why this drone's charge will not last the rest of the show, from its own use so far

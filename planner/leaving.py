@@ -214,6 +214,32 @@ def hover_clearance_m(
     return float(_hover_samples(trajectory, point_m, times, others, speed_bound_mps * dt_s / 2)[0].min())
 
 
+def descent_clearance_m(
+    trajectory: Trajectory,
+    top_m: np.ndarray,
+    tau_s: float,
+    until_tau_s: float,
+    others: np.ndarray,
+    speed_bound_mps: float,
+    land_mps: float,
+    dt_s: float = CHECK_DT_S,
+) -> float:
+    """Lower bound of the distance between the rows ``others`` flying ``trajectory`` from show time
+    ``tau_s`` to ``until_tau_s`` and a drone coming straight down from ``top_m`` from then on at
+    ``land_mps`` at least (one PX4 is landing already: the column below the highest it can
+    still be)."""
+    offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
+    times = np.minimum(tau_s + offsets, trajectory.duration_s)
+    highest = np.maximum(top_m[2] - land_mps * offsets, 0.0)
+    worst = np.inf
+    for lo in range(0, len(times), CHUNK):
+        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        horizontal = np.linalg.norm(them[..., :2] - top_m[:2], axis=2)
+        above = np.maximum(them[..., 2] - highest[lo : lo + CHUNK, None], 0.0)
+        worst = min(worst, float(np.hypot(horizontal, above).min(initial=np.inf)))
+    return worst - speed_bound_mps * dt_s / 2
+
+
 def _no_nearer_than_now(
     trajectory: Trajectory, tau_s: float, others: np.ndarray, point_m: np.ndarray, clearance_m: float, slack_m: float
 ) -> np.ndarray:

@@ -241,6 +241,34 @@ def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("drone, goes_on", [(1, True), (3, False)])
+def test_a_drone_px4_lands_itself_is_a_column_kept_clear_not_a_drone_hovering(digits, drone, goes_on):
+    """A battery gone critical mid-hold: PX4's failsafe lands the drone whatever the GCS says. It is
+    a column coming down, not a drone hovering in the way: the show goes on where nobody's plan
+    comes near that column while it descends (drone 1), and aborts clear of it where someone's
+    does (drone 3, above others); nothing says it hovers."""
+
+    async def body(fleet, sim):
+        await fleet.preflight()
+        await fleet.start()
+        task = asyncio.create_task(fleet.stream())
+        await asyncio.sleep(fleet.t0 - time.monotonic() + 13.2)  # holding the '1' (13.9-15.9 s)
+        sim.vehicles[drone - 1].battery_override = 0.05
+        await asyncio.wait_for(task, 90.0)
+        await fleet.finish()
+        return fleet.record
+
+    record, sim = run(digits, body)
+    events = [e for e in record.events if f"drone {drone}:" in e]
+    assert any(a.kind == "left_offboard" and a.sysid == drone for a in record.alerts)
+    assert any("PX4 lands it" in e for e in events) and not any("hovers" in e for e in events), events
+    assert goes_on == any("its column is clear" in e for e in events), events
+    assert any("the show aborts" in e for e in record.events) != goes_on, record.events
+    assert record.min_flown_separation() >= HARD_CLEARANCE_M
+    assert not sim.dyn.armed.any()
+
+
+@pytest.mark.slow
 def test_preflight_failure_names_the_drone(digits):
     async def body(fleet, sim):
         sim.vehicles[3].gps_ok = False

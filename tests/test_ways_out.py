@@ -370,6 +370,21 @@ def _held_brute_force(trajectory, top, tau, until, others, wait, land_mps, lag_s
 
 
 @settings(max_examples=8, deadline=None)
+@given(st.floats(12.0, 33.0), st.integers(0, 15))
+def test_a_drone_px4_is_landing_is_judged_on_its_column_from_now_as_sampling_finds(digits, tau, drone):
+    """One PX4 lands itself (its battery failsafe) comes down from where it is: the bound on the
+    others' distance to the column below it agrees with 500 Hz sampling, within the slack."""
+    from planner.leaving import CHECK_DT_S, descent_clearance_m
+
+    until, land, speed = 34.5, 0.7, digits.limits.top_speed_mps
+    top = digits.trajectory.evaluate(tau)[drone]
+    others = np.array([j for j in range(digits.drones) if j != drone])
+    bound = descent_clearance_m(digits.trajectory, top, tau, until, others, speed, land)
+    sampled = _held_brute_force(digits.trajectory, top, tau, until, others, 0.0, land, 0.0)
+    assert bound <= sampled + 1e-9 and sampled - bound < speed * CHECK_DT_S + 1e-3
+
+
+@settings(max_examples=8, deadline=None)
 @given(st.sampled_from([13.0, 14.5, 20.0, 22.0, 30.0, 33.0]), st.integers(0, 15), st.floats(-0.4, 0.4))
 def test_a_held_drone_comes_down_only_when_its_column_is_clear_as_sampling_finds(digits, tau, drone, dx):
     """A drone held off its plan (``dx`` beside its place) hovers until nobody's plan comes near
