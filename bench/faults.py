@@ -223,7 +223,9 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
             }
             for at, v, kind in plan
         ],
-        "undetected": sorted(failed - set(triggers)),  # failed drones no layer acted on
+        # Failed drones no layer acted on, of those that failed while the show was on its plan (on a
+        # way down the layers stand aside: it is certified from where the drones stopped).
+        "undetected": sorted(v + 1 for at, v, _ in plan if v + 1 not in triggers and at < _aborted_at(record.events)),
         # Faulted drones on which the geofence layers acted out of their order (or one skipped).
         "out_of_order": sorted(s for s in failed & set(triggers) if not _in_order(triggers[s])),
         # Drones that did not fail and were taken out all the same: the layers that acted, with when.
@@ -248,7 +250,7 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         # The longest wait between two setpoints to one drone, and when it began (show time s).
         "setpoint_max_ms": round(stalls[0][0] * 1000, 1) if stalls else None,
         "setpoint_max_at_s": round(stalls[0][1] - clocks.get("t0", 0.0), 2) if stalls else None,
-        "aborted": any("abort: way down" in e for e in record.events),
+        "aborted": _aborted_at(record.events) < float("inf"),
         "layers": dict(Counter(a.kind for a in record.alerts if a.kind in TAKE_OUTS)),
         "fence_breaches": sum(v.fence_breached for v in sim.vehicles),
         "hung": any(e.startswith("bench:") for e in record.events),
@@ -272,6 +274,12 @@ def _triggers(record, sim, sim_t0: float) -> dict[int, list[tuple[str, float]]]:
         if v.fence_breached_at_s is not None:
             first.setdefault(v.sysid, {})["px4_fence"] = v.fence_breached_at_s - sim_t0
     return {s: sorted(k.items(), key=lambda kv: kv[1]) for s, k in first.items()}
+
+
+def _aborted_at(events: list[str]) -> float:
+    """Show time the show left its plan for a way down to the ground (inf if it never did)."""
+    times = [float(e.split()[0][2:]) for e in events if "abort: way down" in e and e.startswith("t=")]
+    return min(times, default=float("inf"))
 
 
 def _in_order(triggers: list[tuple[str, float]]) -> bool:
