@@ -129,11 +129,10 @@ class HeldDrones:
         return True
 
     async def _landed_by_px4(self, k: int, t: float) -> None:
-        """A drone PX4 lands itself (its critical-battery failsafe, a pilot's switch) comes straight
-        down from where it is, at PX4's landing speed: not a drone hovering in the way but a
-        column, kept clear of the ways down and in; the rest of the plan must keep clear of it as
-        it descends, or the show aborts clear of it."""
-        self._landing.add(k)
+        """A drone taken out that PX4 lands itself (its critical-battery failsafe, a pilot's switch;
+        in ``_landing`` already) comes straight down from where it is, at PX4's landing speed: not
+        a drone hovering in the way but a column, kept clear of the ways down and in; the rest of
+        the plan must keep clear of it as it descends, or the show aborts clear of it."""
         if self.leg.kind != "show":
             return
         sysid, (tau, _, _) = self.sessions[k].sysid, self.leg.state(t)

@@ -336,7 +336,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._vetoed: set[int] = set()  # slots the operator keeps empty (keep_hole)
         self._left: dict[int, int] = {}  # session index -> the slot it flew before it was taken out
         self._refused = False  # the last way down asked for was refused
-        self._landing: set[int] = set()  # held drones told to come straight down (or falling)
+        self._landing: set[int] = set()  # held drones told to come straight down, falling, or landed by PX4
         self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
         self._hovering: set[int] = set()  # held drones told to hover until the show's end
         self.insertion_planned_s = 0.0  # how long the last spare's way in took to plan
@@ -865,6 +865,11 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             for s in (self.sessions[k] for k in held if self.sessions[k].sysid in self.lost):
                 self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))  # (taken out while lost)
             flown[[self._column[k] for k in held]] = [self.held[k] for k in held]
+            # One PX4 lands itself (its battery failsafe, say; even after we asked for Hold) comes
+            # down whatever we say.
+            for k in [k for k in held if k not in self._landing and self.sessions[k].telemetry.mode == "LAND"]:
+                self._landing.add(k)
+                self._spawn(self._landed_by_px4(k, t))
             down = [k for k in held if k in self._landing and k not in self._grounded and self.held[k][2] < AIRBORNE_M]
             if down:  # its column is a spot on the ground now: a spare refused for it may go
                 self._grounded.update(down)
@@ -1028,8 +1033,6 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.record.alerts.append(Alert("left_offboard", f"left OFFBOARD, now {tel.mode}", t, s.sysid))
                 if self.leg.kind == "show" and k not in self.ways:
                     self._take_out(k, hold=False)
-                    if tel.mode == "LAND":  # (PX4's battery failsafe, say): it comes down whatever we say
-                        self._spawn(self._landed_by_px4(k, t))
 
     def _battery_short(self, s: Session, t: float) -> str:
         """Why this drone's charge will not last the rest of the show, from its own use so far
