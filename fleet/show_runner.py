@@ -865,8 +865,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             for s in (self.sessions[k] for k in held if self.sessions[k].sysid in self.lost):
                 self._spawn(self._report_return(s, t, t - self.lost.pop(s.sysid)))  # (taken out while lost)
             flown[[self._column[k] for k in held]] = [self.held[k] for k in held]
-            # One PX4 lands itself (its battery failsafe, say; even after we asked for Hold) comes
-            # down whatever we say.
+            # A held drone PX4 lands itself (its battery failsafe, say, even out of our Hold) comes
+            # down whatever we say: judged on its column.
             for k in [k for k in held if k not in self._landing and self.sessions[k].telemetry.mode == "LAND"]:
                 self._landing.add(k)
                 self._spawn(self._landed_by_px4(k, t))
