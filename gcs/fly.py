@@ -276,8 +276,9 @@ def write_report(record, show, out_dir: Path) -> None:
     timeline = render_colours(record, show, out_dir / "lights.png")
     with atomic_path(out_dir / "flight.json") as tmp:
         tmp.write_text(json.dumps(report, indent=2))
-    if record.t_s:  # the tracks behind the figures, for whoever wants to look closer
-        with atomic_path(out_dir / "tracks.npz") as tmp, tmp.open("wb") as out:
+    tracks = out_dir / "tracks.npz" if record.t_s else None  # the tracks behind the figures
+    if tracks is not None:
+        with atomic_path(tracks) as tmp, tmp.open("wb") as out:
             np.savez_compressed(
                 out, t_s=np.asarray(record.t_s), planned_m=np.stack(record.planned_m), flown_m=np.stack(record.flown_m)
             )
@@ -293,8 +294,8 @@ def write_report(record, show, out_dir: Path) -> None:
             f"{colours['tolerance_levels']}/255 of the plan after one frame; at most "
             f"{report['light_commands_max_per_s']} light commands a second to a drone"
         )
-    tracks = f" {out_dir / 'tracks.npz'}" if record.t_s else ""
-    print(f"flight report: {picture} {out_dir / 'flight.json'}" + (f" {timeline}" if timeline else "") + tracks)
+    extra = "".join(f" {p}" for p in (timeline, tracks) if p)
+    print(f"flight report: {picture} {out_dir / 'flight.json'}{extra}")
 
 
 def open_fleet(

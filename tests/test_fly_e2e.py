@@ -61,6 +61,12 @@ def run(show, body, workers=None, bubble_m=None, networks=None, **sim_options):
         sim.stop()
 
 
+def closest_airborne(flown_m: np.ndarray) -> float:
+    """The least distance between two of these flown rows ((ticks, rows, 3)) while both were more
+    than 0.5 m up, over the whole flight."""
+    return min(min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown_m)
+
+
 def blinking(show, period_s: float = 0.68):
     """The show with its lights blinking white in every hold: a step on, a step off, each period.
     The steps fall on every phase of the 50 fps frame grid against the 20 Hz ticks (0.34 s apart)."""
@@ -268,8 +274,7 @@ def test_a_drone_px4_lands_itself_is_a_column_kept_clear_not_a_drone_hovering(di
     # The others keep apart; from the one PX4 lands onto them, only once they are away (under
     # load its descent came 0.7 m from one before the abort's way down had moved it).
     flown = np.stack(record.flown_m)[:, [j for s, j in record.slot_of_drone.items() if s != drone]]
-    apart = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown]
-    assert min(apart) >= HARD_CLEARANCE_M
+    assert closest_airborne(flown) >= HARD_CLEARANCE_M
     assert record.min_flown_separation() >= (HARD_CLEARANCE_M if goes_on else 0.3)
     assert not sim.dyn.armed.any()
 
@@ -705,8 +710,7 @@ def test_a_gcs_workers_safety_layer_brings_every_workers_drones_down_on_one_way(
     assert "way down for 15 drones" in down and "below 1 lost or descending drones" in down, record.events
     flown = np.stack(record.flown_m)
     others = [record.slot_of_drone[s] for s in record.slot_of_drone if s != 5]
-    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in flown[:, others]]
-    assert min(sep) >= 1.5
+    assert closest_airborne(flown[:, others]) >= 1.5
     assert not sim.dyn.armed.any()
 
 
@@ -825,8 +829,7 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
     assert any(rgb != (0, 0, 0) for rgb in log.values())
     # Nobody came near anyone else in the air, the spare included (the falling drone apart).
     air = flown[:, 1:]
-    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
-    assert min(sep) >= 1.5
+    assert closest_airborne(air) >= 1.5
     assert not sim.dyn.armed.any()
 
 
@@ -866,8 +869,7 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, 
     flown = np.stack(record.flown_m)
     row = record.slot_of_drone[5]  # (a merged record has every row in order)
     air = np.delete(flown, row if record.rows is None else record.rows.index(row), axis=1)
-    sep = [min_spacing(p[(p[:, 2] > 0.5) & np.isfinite(p).all(axis=1)]) for p in air]
-    assert min(sep) >= 1.5
+    assert closest_airborne(air) >= 1.5
     assert not sim.dyn.armed.any()
 
 
