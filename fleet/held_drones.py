@@ -149,6 +149,32 @@ class HeldDrones:
         )
         await self.abort_to_ground()
 
+    async def _battery_failsafe(self, k: int, t: float) -> None:
+        """PX4's battery failsafe holds this drone (COM_FAIL_ACT_T), then lands it where it is. If
+        nobody's plan comes near that column meanwhile it may; else it flies out of the show on a
+        certified way, OFFBOARD again (PX4 takes a mode asked for as the user taking over, and
+        lands it no more); with no way out either, PX4 lands it and the show is judged on its
+        column (``_landed_by_px4``)."""
+        if self.leg.kind != "show" or k in self._landing:
+            return
+        s, (tau, _, _) = self.sessions[k], self.leg.state(t)
+        args = (self.leg.trajectory, self.held[k], tau, self.air_end_tau_s, self.flown_slots())
+        speed = self.show.limits.top_speed_mps
+        clear = await self.planning.run(
+            descent_clearance_m, *args, speed, LAND_SPEED_MPS, after_s=s.failsafe_hold_s + LAND_LAG_S
+        )
+        if clear >= self.held_apart_m([k]):
+            self._landing.add(k)
+            self._event(t, f"drone {s.sysid}: battery failsafe; PX4 lands it, its column clear ({clear:.2f} m)")
+            return
+        self._may_fly_out.add(k)
+        if not await self._fly_out(k):
+            self._event(
+                t,
+                f"drone {s.sysid}: battery failsafe; its column is not clear ({clear:.2f} m) and "
+                f"{self._no_way_out.pop(k, 'no way out')}: PX4 lands it",
+            )
+
     def exit_clearance_m(self, k: int) -> float:
         """How far the plans of drones in their bubbles must keep from held drone ``k`` flying out:
         both may be a bubble off their ways, and it as far again as its position is in doubt."""

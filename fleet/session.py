@@ -51,8 +51,11 @@ GF_ACTIONS = {"none": 0, "warn": 1, "hold": 2, "rtl": 3, "terminate": 4, "land":
 #: default is RTL, a climb and a straight line home through the formation; Land (4) stacks drones
 #: that share a column (bench/gcs_loss.py: 0.05 m apart on the ground), while Hold keeps them in the
 #: air near their paths (no pair under the separation in the same runs) for a GCS started again to
-#: bring down on a certified way (``dls fly --recover``). No GCS-loss action.
-SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 5, "NAV_DLL_ACT": 0}
+#: bring down on a certified way (``dls fly --recover``). No GCS-loss action. On a battery gone
+#: critical, land (2), never return (SITL's 3: the same climb and line home) nor only warn (the
+#: firmware's 0: with the GCS gone it would hover until it falls); PX4 holds COM_FAIL_ACT_T first,
+#: in which the GCS may take the drone over to fly it out of the show on a certified way.
+SHOW_PARAMS_INT = {"COM_OBL_RC_ACT": 5, "NAV_DLL_ACT": 0, "COM_LOW_BAT_ACT": 2}
 SHOW_PARAMS_FLOAT = {"COM_OF_LOSS_T": 1.0}
 #: Streams the GCS does not use in flight, slowed from PX4's onboard-link defaults (ATTITUDE
 #: 100 Hz, GLOBAL_POSITION_INT 50 Hz, ALTITUDE and VFR_HUD 10 Hz, GPS_RAW_INT 8 Hz,
@@ -150,6 +153,8 @@ class Session:
         self._direct_now = native_plugin(self.direct)
         self.telemetry = Telemetry()
         self.spoolup_s = 1.0  # PX4's COM_SPOOLUP_TIME: after arming, no thrust for this long
+        self.battery_critical_pct = 7.0  # PX4's BAT_CRIT_THR: below it, its battery failsafe acts
+        self.failsafe_hold_s = 5.0  # PX4's COM_FAIL_ACT_T: its failsafes hold this long before acting
         self.clock = clock or ShowClock()
         #: Setpoints through MavlinkDirect instead of MAVSDK's Offboard plugin, which re-sends the
         #: last one every 50 ms of real time: at time scale 0.25 four times the show's own stream,
@@ -231,6 +236,8 @@ class Session:
                 problems.append(f"{req.name} reads back {got:g} after setting {req.value:g}")
         try:
             self.spoolup_s = await self.param.get_param_float("COM_SPOOLUP_TIME")
+            self.battery_critical_pct = 100.0 * await self.param.get_param_float("BAT_CRIT_THR")
+            self.failsafe_hold_s = await self.param.get_param_float("COM_FAIL_ACT_T")
         except ParamError:
             pass
         for name, value in {**SHOW_PARAMS_INT, **SHOW_PARAMS_FLOAT}.items():

@@ -1017,9 +1017,11 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             short = self._battery_short(s, t)
             if (tel.battery_pct < LOW_BATTERY_PCT or short) and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
+                # (at PX4's critical level its failsafe takes the drone out first: _battery_failsafe)
                 swap = (
                     bool(short) and bool(self.spares) and self.auto_swap and k not in self.ways and k not in self.exits
                 )
+                swap = swap and tel.battery_pct > s.battery_critical_pct
                 if tel.battery_pct < LOW_BATTERY_PCT and not swap:
                     detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
                 else:
@@ -1033,6 +1035,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 self.record.alerts.append(Alert("left_offboard", f"left OFFBOARD, now {tel.mode}", t, s.sysid))
                 if self.leg.kind == "show" and k not in self.ways:
                     self._take_out(k, hold=False)
+                    if tel.mode == "HOLD" and tel.battery_pct <= s.battery_critical_pct:
+                        self._spawn(self._battery_failsafe(k, t))
 
     def _battery_short(self, s: Session, t: float) -> str:
         """Why this drone's charge will not last the rest of the show, from its own use so far

@@ -223,14 +223,15 @@ def descent_clearance_m(
     speed_bound_mps: float,
     land_mps: float,
     dt_s: float = CHECK_DT_S,
+    after_s: float = 0.0,
 ) -> float:
     """Lower bound of the distance between the rows ``others`` flying ``trajectory`` from show time
-    ``tau_s`` to ``until_tau_s`` and a drone coming straight down from ``top_m`` from then on at
-    ``land_mps`` at least (one PX4 is landing already: the column below the highest it can
-    still be)."""
+    ``tau_s`` to ``until_tau_s`` and a drone coming straight down from ``top_m``, ``after_s`` from
+    then (PX4's failsafe holding it first) at ``land_mps`` at least (PX4 lands it: the column
+    below the highest it can still be)."""
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
-    highest = np.maximum(top_m[2] - land_mps * offsets, 0.0)
+    highest = np.maximum(top_m[2] - land_mps * np.maximum(offsets - after_s, 0.0), 0.0)
     worst = np.inf
     for lo in range(0, len(times), CHUNK):
         them = trajectory.sample(times[lo : lo + CHUNK])[:, others]

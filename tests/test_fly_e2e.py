@@ -247,35 +247,46 @@ def test_abort_mid_show_lands_everyone_and_status_alerts_name_the_drone(digits):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("drone, goes_on", [(1, True), (3, False)])
-def test_a_drone_px4_lands_itself_is_a_column_kept_clear_not_a_drone_hovering(digits, drone, goes_on):
-    """A battery gone critical mid-hold: PX4's failsafe lands the drone whatever the GCS says. It is
-    a column coming down, not a drone hovering in the way: the show goes on where nobody's plan
-    comes near that column while it descends (drone 1), and aborts clear of it where someone's
-    does (drone 3, above others); nothing says it hovers."""
+@pytest.mark.parametrize("drone, hold_s, outcome", [(1, 5.0, "lands"), (3, 5.0, "flies out"), (3, 0.0, "aborts")])
+def test_a_drone_px4_lands_itself_is_a_column_kept_clear_or_flown_out_in_its_failsafe_hold(
+    digits, drone, hold_s, outcome
+):
+    """A battery gone empty mid-hold: PX4's failsafe (COM_LOW_BAT_ACT, Land as preflight sets it)
+    holds the drone COM_FAIL_ACT_T, then lands it where it is. Where nobody's plan comes near that
+    column, it lands so and the show goes on (drone 1); where someone's does (drone 3, above
+    others), the GCS takes it over in the hold and flies it out on a certified way; with no hold
+    (COM_FAIL_ACT_T 0) PX4 lands it at once, whatever the GCS says, and the show aborts clear of
+    its column. It is never a drone hovering in the way."""
 
     async def body(fleet, sim):
+        sim.vehicles[drone - 1].params["COM_FAIL_ACT_T"] = hold_s
         await fleet.preflight()
+        assert sim.vehicles[drone - 1].params["COM_LOW_BAT_ACT"] == 2  # not SITL's Return
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
         await asyncio.sleep(fleet.t0 - time.monotonic() + 13.2)  # holding the '1' (13.9-15.9 s)
-        sim.vehicles[drone - 1].battery_override = 0.05
+        sim.vehicles[drone - 1].battery_override = 0.0
         await asyncio.wait_for(task, 90.0)
         await fleet.finish()
         return fleet.record
 
     record, sim = run(digits, body)
     events = [e for e in record.events if f"drone {drone}:" in e]
-    # Taken out as it left OFFBOARD, or by its bubble first (then PX4 landed it out of our Hold).
+    # Taken out as it left OFFBOARD, or by its bubble first.
     assert any(a.kind in ("left_offboard", "bubble_left") and a.sysid == drone for a in record.alerts)
-    assert any("PX4 lands it" in e for e in events) and not any("hovers" in e for e in events), events
-    assert goes_on == any("its column is clear" in e for e in events), events
-    assert any("the show aborts" in e for e in record.events) != goes_on, record.events
+    assert not any("hovers" in e for e in events), events
+    said = {
+        "lands": "PX4 lands it, its column clear",
+        "flies out": "flies out of the show on a certified way",
+        "aborts": "PX4 lands it, and another drone's plan passes",
+    }
+    assert any(said[outcome] in e for e in events), events
+    assert any("the show aborts" in e for e in record.events) == (outcome == "aborts"), record.events
     # The others keep apart; from the one PX4 lands onto them, only once they are away (under
     # load its descent came 0.7 m from one before the abort's way down had moved it).
     flown = np.stack(record.flown_m)[:, [j for s, j in record.slot_of_drone.items() if s != drone]]
     assert closest_airborne(flown) >= HARD_CLEARANCE_M
-    assert record.min_flown_separation() >= (HARD_CLEARANCE_M if goes_on else 0.3)
+    assert record.min_flown_separation() >= (0.3 if outcome == "aborts" else HARD_CLEARANCE_M)
     assert not sim.dyn.armed.any()
 
 
@@ -760,7 +771,9 @@ def test_a_drone_flying_at_the_fence_is_stopped_inside_by_the_next_layer(digits,
     worst = fence_clearance_m(truth, digits.geofence)
     if layer in caught:
         acted = [a.kind for a in record.alerts if a.sysid == 5 and a.kind in ("bubble_left", "fence_predicted")]
-        assert acted[:1] == [caught[layer]] and mode == "HOLD", acted
+        # Held in PX4's Hold, or already coming straight down from there where its column is clear
+        # (as under load, when the trip comes later in the show); PX4's fence never acted (below).
+        assert acted[:1] == [caught[layer]] and mode in ("HOLD", "LAND"), (acted, record.events)
         assert not v.fence_breached and worst.min() > 0.0  # stopped inside: PX4's fence never acted
     else:
         assert v.fence_breached and mode == "LAND"

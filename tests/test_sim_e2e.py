@@ -263,7 +263,11 @@ def test_fault_injection_through_mavsdk():
         assert not (await d.tel.health()).is_global_position_ok
         await d.failure.inject(FailureUnit.SENSOR_GPS, FailureType.OK, 0)
         await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OFF, 0)
-        await until(lambda: fleet.vehicles[0].sub == LAND, 3)
+        # PX4's battery failsafe: Hold for COM_FAIL_ACT_T (5 s), then its action (SITL's 3: land when empty).
+        await until(lambda: fleet.vehicles[0].sub == LOITER, 3)
+        await asyncio.sleep(3.0)
+        assert fleet.vehicles[0].sub == LOITER
+        await until(lambda: fleet.vehicles[0].sub == LAND, 4)
         await d.failure.inject(FailureUnit.SYSTEM_BATTERY, FailureType.OK, 0)
         # Link lost: the vehicle goes silent, MAVSDK sees it disconnect, and it comes back when restored.
         await d.failure.inject(FailureUnit.SYSTEM_MAVLINK_SIGNAL, FailureType.OFF, 0)
@@ -274,6 +278,32 @@ def test_fault_injection_through_mavsdk():
         z = fleet.dyn.pos[0, 2]
         await d.failure.inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, 0)
         await until(lambda: fleet.dyn.pos[0, 2] > z + 2.0 or fleet.dyn.on_ground[0], 5)  # the drone falls
+
+    fly(scenario)
+
+
+@pytest.mark.slow
+def test_battery_failsafe_acts_as_com_low_bat_act_says_and_a_mode_asked_in_its_hold_takes_over():
+    """PX4's battery failsafe, as its failsafe framework has it: with COM_LOW_BAT_ACT 0 a critical
+    battery is only a warning; with Land, an empty one holds COM_FAIL_ACT_T and then lands, unless
+    a mode asked for in that hold takes the drone over (how a GCS flies it out of a formation)."""
+
+    async def scenario(fleet, d):
+        v = fleet.vehicles[0]
+        await d.param.set_param_int("COM_LOW_BAT_ACT", 0)
+        await d.up(6.0)
+        v.battery_override = 0.06  # under BAT_CRIT_THR (0.07)
+        await asyncio.sleep(1.5)
+        assert v.failsafe_due is None and v.sub not in (LAND, RTL)
+        assert any("Critical battery" in text for _, _, text in v.texts)
+        await d.param.set_param_int("COM_LOW_BAT_ACT", 2)
+        v.battery_override = 0.0  # empty: the emergency level, worse than the critical one it warned of
+        await until(lambda: v.failsafe_due is not None, 2)
+        assert v.failsafe_due[1] == (AUTO, LAND) and v.sub == LOITER
+        await asyncio.sleep(1.0)
+        await d.action.hold()  # asked for: the user taking over
+        await asyncio.sleep(5.5)
+        assert (v.main, v.sub) == (AUTO, LOITER) and fleet.dyn.armed[0]
 
     fly(scenario)
 

@@ -91,10 +91,14 @@ PARAMS = {
     "COM_FAIL_ACT_T": (5.0, False),
     "BAT_LOW_THR": (0.15, False),
     "BAT_CRIT_THR": (0.07, False),
+    "BAT_EMERGEN_THR": (0.05, False),
+    "COM_LOW_BAT_ACT": (3, True),  # (SITL's rcS; the firmware's own default is 0, warning only)
     "COM_PREARM_MODE": (0, True),
     # SIH's airframe puts the four motors on the first outputs; the rest are Disabled.
     **{f"PWM_MAIN_FUNC{n}": (100 + n if n <= 4 else 0, True) for n in range(1, OUTPUTS + 1)},
 }
+#: PX4's battery warning levels (battery_status_s::WARNING_*), as its messages name them.
+BATTERY_LEVELS = ("", "Low", "Critical", "Emergency")
 #: PX4's takeoff handling (mc_pos_control's TakeoffHandling), in order.
 DISARMED, SPOOLUP, READY_FOR_TAKEOFF, RAMPUP, FLIGHT = range(5)
 #: How long a vehicle rests on the ground before PX4's land detector calls it landed.
@@ -251,6 +255,10 @@ class Vehicle:
     #: The receiver's fix (GPS_QUALITY); MAV_CMD_INJECT_FAILURE "wrong" on the GPS loses RTK.
     gps: str = "rtk"
     battery_override: float | None = None
+    #: The battery warning level PX4's failsafe has acted on (BATTERY_LEVELS' index), and the
+    #: failsafe action waiting out COM_FAIL_ACT_T in Hold: (sim time it acts, (main, sub) mode).
+    battery_level: int = 0
+    failsafe_due: tuple[float, tuple[int, int]] | None = None
     #: A fly-away in OFFBOARD (NED m/s, from sim time ``flyaway_t0``): the setpoints it flies drift
     #: off the GCS's at this speed, as when its position feed goes wrong; PX4's own modes (Hold,
     #: Land) are not affected, so they stop it.
@@ -619,6 +627,7 @@ class SimFleet:
                     self.statustext(v, f"Preflight Fail: {problem}", mav.MAV_SEVERITY_CRITICAL)
                     return self._ack(v, c, DENIED)
                 d.armed[i], v.landed_since, v.armed_at = True, None, self.dyn.t
+                v.battery_level, v.failsafe_due = self._battery_warning(v), None  # (only worse levels act)
                 v.hold_ned = self.estimate(i)
                 v.home_ned = self.estimate(i)
                 self.statustext(v, "Armed by external command")
@@ -636,6 +645,8 @@ class SimFleet:
             v.hold_ned = self.estimate(i) - [0.0, 0.0, alt]
             self.statustext(v, f"Using default takeoff altitude: {alt:.1f} m")
             return self._ack(v, c, ACCEPTED)
+        if c in (mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_SET_MODE):
+            v.failsafe_due = None  # a mode asked for is the user taking over from a failsafe
         if c == mav.MAV_CMD_NAV_LAND:
             self._set_mode(v, AUTO, LAND)
             return self._ack(v, c, ACCEPTED)
@@ -701,7 +712,8 @@ class SimFleet:
             v.gps_ok = ok
             v.gps = self.gps if ok else v.gps
         elif unit == mav.FAILURE_UNIT_SYSTEM_BATTERY:
-            v.battery_override = None if ok else (0.05 if kind == mav.FAILURE_TYPE_OFF else 0.12)
+            # "Off" is an empty battery, as PX4's battery simulator forces it; anything else a weak one.
+            v.battery_override = None if ok else (0.0 if kind == mav.FAILURE_TYPE_OFF else 0.12)
         elif unit == mav.FAILURE_UNIT_SYSTEM_MAVLINK_SIGNAL:
             pass  # applied by the caller once the ACK is out
         else:
@@ -929,10 +941,46 @@ class SimFleet:
             d.sp_pos[i] -= self.estimate_error[i]  # PX4 flies its estimate to the setpoint (NaN stays NaN)
             self._takeoff_handling(v, control_dt)
             self._fence(v)
-            if v.battery_override is not None and d.armed[i] and (v.main, v.sub) != (AUTO, LAND):
-                if v.battery_override < v.params["BAT_CRIT_THR"]:
-                    self.statustext(v, "Battery critical: landing", mav.MAV_SEVERITY_CRITICAL)
-                    self._set_mode(v, AUTO, LAND)
+            if d.armed[i]:
+                self._battery_failsafe(v)
+
+    def _battery_warning(self, v: Vehicle) -> int:
+        """The battery's warning level now: 0 none, 1 low, 2 critical, 3 emergency."""
+        batt, p = self._battery(v), v.params
+        return (
+            3 if batt < p["BAT_EMERGEN_THR"] else 2 if batt < p["BAT_CRIT_THR"] else 1 if batt < p["BAT_LOW_THR"] else 0
+        )
+
+    def _battery_failsafe(self, v: Vehicle) -> None:
+        """PX4's battery failsafe (commander's failsafe framework): each warning level worse than
+        the last acts once, as COM_LOW_BAT_ACT says (0 warn; 2 land at critical; 3 return at
+        critical, land at emergency), after COM_FAIL_ACT_T in Hold. A mode asked for meanwhile
+        (or later) is the user taking over: the waiting action is dropped (``_command``)."""
+        level = self._battery_warning(v)
+        if level > v.battery_level:
+            v.battery_level = level
+            act = int(v.params["COM_LOW_BAT_ACT"])
+            mode = {(2, 2): LAND, (2, 3): LAND, (3, 2): RTL, (3, 3): LAND}.get((act, level))
+            name = BATTERY_LEVELS[level]
+            if mode is None:
+                self.statustext(
+                    v, f"{name} battery level", mav.MAV_SEVERITY_WARNING if level == 1 else mav.MAV_SEVERITY_CRITICAL
+                )
+            else:
+                delay = float(v.params["COM_FAIL_ACT_T"])
+                self.statustext(
+                    v,
+                    f"{name} battery: failsafe, Hold for {delay:.0f} s",  # (a STATUSTEXT holds 50)
+                    mav.MAV_SEVERITY_CRITICAL,
+                )
+                v.failsafe_due = (self.dyn.t + delay, (AUTO, mode))
+                self._set_mode(v, AUTO, LOITER)
+        if v.failsafe_due is not None and self.dyn.t >= v.failsafe_due[0]:
+            (_, mode), v.failsafe_due = v.failsafe_due, None
+            self.statustext(
+                v, "Failsafe: " + ("landing" if mode[1] == LAND else "returning"), mav.MAV_SEVERITY_CRITICAL
+            )
+            self._set_mode(v, *mode)
 
     def _fence(self, v: Vehicle) -> None:
         """PX4's geofence: the uploaded polygons and circles, and GF_MAX_VER_DIST above home."""
