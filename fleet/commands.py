@@ -15,10 +15,13 @@ import numpy as np
 from fleet.alerts import Alert
 from planner.descent import column_clearance
 from planner.errors import InputError
-from planner.insertion import choose_spares
+from planner.insertion import spares_in_order
 
 #: Faults a test injects through PX4's own failure injection (MAV_CMD_INJECT_FAILURE, allowed by
 #: SYS_FAILURE_EN): MAVSDK's failure unit, type and instance (motor 1 of the quad; PX4 SITL takes these).
+#: Spares tried for a hole in one refill after its chosen one is refused (each way in is a
+#: planning of its own; holes are tried again every second).
+FALLBACK_SPARES = 2
 FAULTS = {
     "motor": ("SYSTEM_MOTOR", "OFF", 1),
     "battery": ("SYSTEM_BATTERY", "OFF", 0),
@@ -77,15 +80,15 @@ class FleetCommands(ABC):
         self._event(t, f"end: the show's return passes {clear:.2f} m from a drone taken out; a way down clear of them")
         await self.abort_to_ground("end")
 
-    def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, int]:
-        """Which spare (a row of ``spots_m``) takes which hole: the optimal choice on time to get
-        there at show time ``tau_s`` (``planner.insertion.choose_spares``); a hole left without
-        one is told so."""
-        choice = choose_spares(self.leg.trajectory, holes, spots_m, tau_s, self.show.limits)
+    def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, list[int]]:
+        """Which spares (rows of ``spots_m``) to try for each hole, in turn: the optimal choice on
+        time to get there at show time ``tau_s``, then the nearest of those nobody's choice took
+        (``planner.insertion.spares_in_order``); a hole left without one is told so."""
+        order = spares_in_order(self.leg.trajectory, holes, spots_m, tau_s, self.show.limits, FALLBACK_SPARES)
         for j in holes:
-            if j not in choice:
+            if j not in order:
                 self._tell_hole(t, j, "no spare left")
-        return choice
+        return order
 
     def _tell_hole(self, t: float, slot: int, why: str) -> None:
         """A hole that stays, told once for each reason until a spare is sent to it

@@ -68,11 +68,13 @@ class SpareSwaps:
                 return 0
             idle = self._idle_spares()
             spots = self._last_seen_m(idle)
-            choice = self._assign_spares(holes, spots, tau, t)
-            sent = 0
-            for j, r in sorted(choice.items()):
-                sent += await self.send_spare(idle[r], j, t)
-            return sent
+            sent: set[int] = set()
+            for j, rows in sorted(self._assign_spares(holes, spots, tau, t).items()):
+                for r in (r for r in rows if r not in sent):
+                    if await self.send_spare(idle[r], j, t):
+                        sent.add(r)
+                        break
+            return len(sent)
 
     async def keep_hole(self, sysid: int) -> bool:
         """The operator's veto: no spare for the slot this drone flies or flew (until a ``swap``

@@ -381,6 +381,12 @@ def _sample(trajectory: Trajectory, local_s: np.ndarray) -> np.ndarray:
     return out
 
 
+def _scaled(limits: Limits) -> np.ndarray:
+    """Per-axis factors turning metres into seconds at the show's speeds (horizontal and
+    vertical legs flown at once): a time, in the place of the distance the assignment squares."""
+    return np.array([1 / limits.v_xy_mps, 1 / limits.v_xy_mps, 1 / limits.v_z_mps])
+
+
 def choose_spares(
     show: Trajectory, holes: list[int], spares_m: np.ndarray, tau_s: float, limits: Limits
 ) -> dict[int, int]:
@@ -389,13 +395,29 @@ def choose_spares(
     place at ``tau_s``, a spare per hole while they last. Returns hole slot -> spare row."""
     if not holes or not len(spares_m):
         return {}
-    targets = show.evaluate(min(tau_s, show.duration_s))[holes]
-    # Time to get there at the show's speeds (horizontal and vertical legs at once): a time, in
-    # the place of the distance the assignment squares.
-    scale = np.array([1 / limits.v_xy_mps, 1 / limits.v_xy_mps, 1 / limits.v_z_mps])
+    scale = _scaled(limits)
+    targets = show.evaluate(min(tau_s, show.duration_s))[holes] * scale
     spares = np.asarray(spares_m, float) * scale
     if len(spares) >= len(holes):
-        a = assign(spares, targets * scale)
+        a = assign(spares, targets)
         return {holes[int(h)]: r for r, h in enumerate(a.goal_of_drone) if h >= 0}
-    a = assign(targets * scale, spares)
+    a = assign(targets, spares)
     return {holes[h]: int(r) for h, r in enumerate(a.goal_of_drone) if r >= 0}
+
+
+def spares_in_order(
+    show: Trajectory, holes: list[int], spares_m: np.ndarray, tau_s: float, limits: Limits, fallbacks: int
+) -> dict[int, list[int]]:
+    """Each hole's spares to try, in turn: its optimal one (``choose_spares``), then up to
+    ``fallbacks`` of those nobody's choice took, quickest there first (the choice's times are
+    straight lines, blind to what may refuse a way in: a neighbour in the way, a spare still on
+    its way aloft). Holes without a spare are left out."""
+    choice = choose_spares(show, holes, spares_m, tau_s, limits)
+    free = np.array([r for r in range(len(spares_m)) if r not in set(choice.values())], dtype=int)
+    order = {}
+    scale = _scaled(limits)
+    for j, r in choice.items():
+        target = show.evaluate(min(tau_s, show.duration_s))[j] * scale
+        times = np.linalg.norm(np.asarray(spares_m, float).reshape(-1, 3)[free] * scale - target, axis=1)
+        order[j] = [r, *free[np.argsort(times)][:fallbacks].tolist()]
+    return order

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner.errors import SeparationError
-from planner.insertion import Way, choose_spares, plan_insertion
+from planner.insertion import Way, choose_spares, plan_insertion, spares_in_order
 from planner.show import plan_show
 from planner.spec import load_spec
 from planner.trajectory import Trajectory
@@ -152,3 +152,11 @@ def test_two_holes_take_the_two_nearest_spares(digits):
     assert choose_spares(show.trajectory, holes, spares, tau, show.limits) == {2: 3, 12: 1}
     # Fewer spares than holes: the one spare goes where it is nearest.
     assert choose_spares(show.trajectory, holes, spares[1:2], tau, show.limits) == {12: 0}
+    # Should its chosen spare be refused, each hole tries next those nobody's choice took, nearest first.
+    extra = np.vstack([spares, where[:1] * [1, 1, 0] + [0.0, 3.0, 0.0]])  # row 4: beside hole 2, a bit further
+    order = spares_in_order(show.trajectory, holes, extra, tau, show.limits, fallbacks=2)
+    assert order[2][:2] == [3, 4] and order[12][0] == 1, order
+    assert all(len(rows) == 3 and set(rows[1:]) <= {0, 2, 4} for rows in order.values()), (
+        order
+    )  # never another's choice
+    assert spares_in_order(show.trajectory, holes, extra, tau, show.limits, fallbacks=0) == {2: [3], 12: [1]}
