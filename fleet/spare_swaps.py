@@ -19,7 +19,7 @@ from fleet.alerts import Alert
 from fleet.clock import Leg
 from planner.errors import SeparationError
 from planner.geofence import required_margin_m
-from planner.insertion import WAIT_APART, Way, plan_aloft, plan_insertion, waiting_spots
+from planner.insertion import WAIT_APART, Way, plan_aloft, plan_insertion, side_lanes_x, waiting_spots
 from planner.show import TAKEOFF_SPEED_MPS
 from planner.trajectory import HoldStage, Trajectory
 
@@ -122,19 +122,24 @@ class SpareSwaps:
         ways: list[Way] = list(elsewhere)
         behind, above = [], []
         standing = [k for k in self.spares if k in ready]
+        sides = await self.planning.run(side_lanes_x, show.trajectory, limits.min_separation_m)
         # The rearmost first: those in front of it rise higher, to pass over its spot.
         for k in sorted(standing, key=lambda k: -self._last_seen_m([k])[0][1]):
-            args = (show.trajectory, self._last_seen_m([k])[0], show.staging_lift_m, landing, limits, climb)
-            # The first waiting spot behind the show that no spare aloft has taken (here, or in
-            # another GCS worker), else the staging layer above its own spot.
+            spot = self._last_seen_m([k])[0]
+            args = (show.trajectory, spot, show.staging_lift_m, landing, limits, climb)
+            # The first waiting spots behind the show that no spare aloft has taken (here, or in
+            # another GCS worker), straight back or round the formations' nearer end; else the
+            # staging layer above its own spot.
             taken = np.array([w.trajectory.evaluate(landing)[0] for w in ways]).reshape(-1, 3)
             free = [w for w in spots if np.linalg.norm(taken - w, axis=1).min(initial=np.inf) > limits.min_separation_m]
             rise = WAIT_APART * limits.min_separation_m * len(behind)
             aloft = None
-            for wait in [*free[:2], None]:
+            side = min(sides, key=lambda x: abs(x - spot[0]))
+            tries = [(wait, via) for wait in free[:2] for via in (None, side)] + [(None, None)]
+            for wait, via in tries:
                 try:
                     aloft = await self.planning.run(
-                        plan_aloft, *args, limits.top_speed_mps, tuple(ways), wait, rise, fence, room
+                        plan_aloft, *args, limits.top_speed_mps, tuple(ways), wait, rise, fence, room, via
                     )
                     break
                 except SeparationError as exc:

@@ -34,8 +34,10 @@ CHECK_DT_S = 0.05
 #: Join times tried, this far apart, up to ``horizon_s`` after the spare could set off.
 JOIN_STEP_S = 0.25
 HORIZON_S = 60.0
-#: Lanes tried behind the rearmost point of anyone's plan, in separations.
+#: Lanes tried behind the rearmost point of anyone's plan, and (for a way aloft) beside the
+#: outermost, in separations.
 LANES = (2.0, 3.0)
+SIDE_LANE = 1.5
 #: Ruckig's limits are per axis: these shares of the show's limits keep the norms within them.
 XY_SHARE, XYZ_SHARE = 1 / np.sqrt(2), 1 / np.sqrt(3)
 
@@ -195,6 +197,16 @@ def waiting_spots(
     return spots[keep]
 
 
+def side_lanes_x(show: Trajectory, separation_m: float) -> tuple[float, float]:
+    """The ``x`` of a lane either side of everything anyone flies in ``show``, ``SIDE_LANE``
+    separations out: a spare on its way aloft whose way straight back would cross the
+    formations' plane as they form goes round their end."""
+    times = np.arange(0.0, show.duration_s + 0.5, 0.5)
+    xs = [show.sample(times[lo : lo + 64])[..., 0] for lo in range(0, len(times), 64)]
+    lane = SIDE_LANE * separation_m
+    return min(float(x.min()) for x in xs) - lane, max(float(x.max()) for x in xs) + lane
+
+
 @dataclass(frozen=True)
 class Aloft:
     """A spare's own way beside the show, flown on show time from 0: up to the staging layer
@@ -223,13 +235,16 @@ def plan_aloft(
     rise_m: float = 0.0,
     fence: Geofence | None = None,
     fence_margin_m: float = 0.0,
+    side_x_m: float | None = None,
 ) -> Aloft:
     """The way of a spare standing at ``spot_m`` that waits aloft: it climbs (``climb_limits``,
     the show's takeoff) to ``lift_m`` from show time 0, then (given ``wait_m``, a
     ``waiting_spots`` spot) ``rise_m`` higher (spares beside the grid pass over each other's spots
     at heights of their own), straight back beside the grid and across to ``wait_m``, keeping ``fence_margin_m`` inside ``fence`` (the
     in-flight fence's room at show speeds), or stays there, above its spot; it hovers, and from
-    ``landing_tau_s`` comes straight down. Certified like a way in against every slot of
+    ``landing_tau_s`` comes straight down. With ``side_x_m`` it goes out sideways to that ``x``
+    first and back there (round the formations' end, where straight back would cross their
+    plane as they form). Certified like a way in against every slot of
     ``show`` and ``ways`` (other spares aloft); raises SeparationError where it comes within the
     separation. A spare aloft joins a hole in the time its way in takes, without PX4's spool-up
     or the climb."""
@@ -240,7 +255,9 @@ def plan_aloft(
     if wait_m is not None:  # up, back beside the grid, across to the spot behind the show
         wait, high = np.asarray(wait_m, float), lifted + [0.0, 0.0, rise_m]
         points += [high] if rise_m > 0 else []
-        points += [np.array([spot[0], wait[1], high[2]]), wait]
+        lane = spot[0] if side_x_m is None else side_x_m
+        points += [np.array([side_x_m, spot[1], high[2]])] if side_x_m is not None else []
+        points += [np.array([lane, wait[1], high[2]]), wait]
     moves = [line("spare climbs to wait aloft", spot[None], lifted[None], climb_limits)]
     moves += [line("spare flies to wait aloft", a[None], b[None], limits) for a, b in zip(points[1:], points[2:])]
     stay = points[-1]

@@ -594,3 +594,45 @@ def test_spares_wait_aloft_behind_the_show_on_ways_of_their_own_clear_of_everyon
         limits.top_speed_mps, digits.staging_lift_m, ways=(ways[1],), until_tau_s=digits.return_tau_s,
     )  # fmt: skip
     assert ins.join_tau_s - hold.start_s < 10.0
+
+
+def test_every_butterfly_spare_waits_behind_it_going_round_a_wing_where_straight_back_crosses_it(butterfly):
+    """Four spares beside the butterfly's grid: the later ones, climbing higher over the earlier
+    ones' spots, would cross the wing's plane as it forms; they go round its end instead, so all
+    four wait behind the show (none at the staging layer beside the grid, far from every hole),
+    certified against everyone at 100 Hz and inside the fence's room."""
+    from dataclasses import replace
+
+    from planner.errors import SeparationError
+    from planner.geofence import fence_clearance_m, required_margin_m
+    from planner.ground import spare_spots
+    from planner.insertion import WAIT_APART, plan_aloft, side_lanes_x, waiting_spots
+    from planner.show import TAKEOFF_SPEED_MPS
+
+    show = butterfly
+    limits, sep = show.limits, show.limits.min_separation_m
+    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
+    landing = float(show.trajectory.starts_s[-2])
+    holds = [(p.start_s, p.end_s) for p in show.phases if p.kind == "hold"]
+    fence, room = show.geofence, required_margin_m(limits)
+    spots = waiting_spots(show.trajectory, holds, sep, show.staging_lift_m, fence, room)
+    sides = side_lanes_x(show.trajectory, sep)
+    ways, round_the_end = [], 0
+    for rank, spot in enumerate(spare_spots(show.slots_m, 4)[::-1]):  # the rearmost first
+        args = (show.trajectory, spot, show.staging_lift_m, landing, limits, climb, limits.top_speed_mps, tuple(ways))
+        side = min(sides, key=lambda x: abs(x - spot[0]))
+        try:
+            aloft = plan_aloft(*args, spots[rank], WAIT_APART * sep * rank, fence, room)
+        except SeparationError:
+            aloft = plan_aloft(*args, spots[rank], WAIT_APART * sep * rank, fence, room, side)
+            round_the_end += 1
+        assert np.allclose(aloft.hover_m, spots[rank])
+        ways.append(aloft.way)
+    assert round_the_end >= 1  # (straight back, the third crossed a wing 0.18 m from its plan)
+    times = np.arange(0.0, show.duration_s, 0.01)
+    everyone = show.trajectory.sample(times)
+    me = np.stack([w.at(times) for w in ways], axis=1)
+    assert np.linalg.norm(everyone[:, :, None] - me[:, None], axis=3).min() >= sep
+    apart = np.linalg.norm(me[:, :, None] - me[:, None], axis=3) + np.eye(4) * 1e3
+    assert apart.min() >= sep
+    assert fence_clearance_m(me.reshape(-1, 3), fence).min() >= room
