@@ -29,6 +29,8 @@ FALLING_MPS = 3.0
 END_LEAD_S = 1.0
 #: A held drone flying out hovers this long (show time) first: its way planned, OFFBOARD again.
 EXIT_LEAD_S = 1.5
+#: Why a held drone's way out planned is not flown when planning it outlasted its lead.
+MOVED_ON = "the show moved on while its way out was planned"
 #: A held drone's way out refused is planned again this often (s) while it hovers.
 EXIT_RETRY_S = 2.0
 
@@ -168,7 +170,13 @@ class HeldDrones:
             self._event(t, f"drone {s.sysid}: battery failsafe; PX4 lands it, its column clear ({clear:.2f} m)")
             return
         self._may_fly_out.add(k)
-        if not await self._fly_out(k):
+        # Planned again while PX4 still holds it, should the show move on while one is planned.
+        last = t + s.failsafe_hold_s - LAND_LAG_S  # (its Hold began before its mode reached us)
+        while not await self._fly_out(k):
+            again = self._no_way_out.get(k) == MOVED_ON and self.clock.elapsed() < last
+            if not again or k not in self.held or self.leg.kind != "show":
+                break
+        if k in self.held:
             self._event(
                 t,
                 f"drone {s.sysid}: battery failsafe; its column is not clear ({clear:.2f} m) and "
@@ -209,7 +217,7 @@ class HeldDrones:
             self._no_way_out[k] = str(exc)
             return False
         if self.leg is not leg or k not in self.held or leg.state(self.clock.elapsed())[0] > tau + EXIT_LEAD_S / 2:
-            self._no_way_out[k] = "the show moved on while its way out was planned"
+            self._no_way_out[k] = MOVED_ON
             return False
         self.exits[k] = Leg(out.trajectory, leg.start_s, leg.warp, kind="held_exit", tau_offset_s=out.leave_tau_s)
         del self.held[k]
