@@ -17,11 +17,11 @@ from planner.descent import column_clearance
 from planner.errors import InputError
 from planner.insertion import spares_in_order
 
-#: Faults a test injects through PX4's own failure injection (MAV_CMD_INJECT_FAILURE, allowed by
-#: SYS_FAILURE_EN): MAVSDK's failure unit, type and instance (motor 1 of the quad; PX4 SITL takes these).
 #: Spares tried for a hole in one refill after its chosen one is refused (each way in is a
 #: planning of its own; holes are tried again every second).
 FALLBACK_SPARES = 2
+#: Faults a test injects through PX4's own failure injection (MAV_CMD_INJECT_FAILURE, allowed by
+#: SYS_FAILURE_EN): MAVSDK's failure unit, type and instance (motor 1 of the quad; PX4 SITL takes these).
 FAULTS = {
     "motor": ("SYSTEM_MOTOR", "OFF", 1),
     "battery": ("SYSTEM_BATTERY", "OFF", 0),

@@ -1018,10 +1018,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
             if (tel.battery_pct < LOW_BATTERY_PCT or short) and s.sysid not in self.low_battery:
                 self.low_battery.add(s.sysid)
                 # (at PX4's critical level its failsafe takes the drone out first: _battery_failsafe)
-                swap = (
-                    bool(short) and bool(self.spares) and self.auto_swap and k not in self.ways and k not in self.exits
-                )
-                swap = swap and tel.battery_pct > s.battery_critical_pct
+                swap = bool(short) and bool(self.spares) and self.auto_swap and tel.battery_pct > s.battery_critical_pct
+                swap = swap and k not in self.ways and k not in self.exits
                 if tel.battery_pct < LOW_BATTERY_PCT and not swap:
                     detail = f"battery {tel.battery_pct:.0f} % (below {LOW_BATTERY_PCT:.0f} %)"
                 else:

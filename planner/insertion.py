@@ -255,9 +255,9 @@ def plan_aloft(
     if wait_m is not None:  # up, back beside the grid, across to the spot behind the show
         wait, high = np.asarray(wait_m, float), lifted + [0.0, 0.0, rise_m]
         points += [high] if rise_m > 0 else []
-        lane = spot[0] if side_x_m is None else side_x_m
-        points += [np.array([side_x_m, spot[1], high[2]])] if side_x_m is not None else []
-        points += [np.array([lane, wait[1], high[2]]), wait]
+        if side_x_m is not None:
+            points.append(np.array([side_x_m, spot[1], high[2]]))
+        points += [np.array([points[-1][0], wait[1], high[2]]), wait]
     moves = [line("spare climbs to wait aloft", spot[None], lifted[None], climb_limits)]
     moves += [line("spare flies to wait aloft", a[None], b[None], limits) for a, b in zip(points[1:], points[2:])]
     stay = points[-1]
@@ -431,10 +431,11 @@ def spares_in_order(
     its way aloft). Holes without a spare are left out."""
     choice = choose_spares(show, holes, spares_m, tau_s, limits)
     free = np.array([r for r in range(len(spares_m)) if r not in set(choice.values())], dtype=int)
-    order = {}
     scale = _scaled(limits)
+    targets = show.evaluate(min(tau_s, show.duration_s)) * scale
+    spares = np.asarray(spares_m, float).reshape(-1, 3)[free] * scale
+    order = {}
     for j, r in choice.items():
-        target = show.evaluate(min(tau_s, show.duration_s))[j] * scale
-        times = np.linalg.norm(np.asarray(spares_m, float).reshape(-1, 3)[free] * scale - target, axis=1)
+        times = np.linalg.norm(spares - targets[j], axis=1)
         order[j] = [r, *free[np.argsort(times)][:fallbacks].tolist()]
     return order

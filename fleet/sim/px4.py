@@ -645,12 +645,12 @@ class SimFleet:
             v.hold_ned = self.estimate(i) - [0.0, 0.0, alt]
             self.statustext(v, f"Using default takeoff altitude: {alt:.1f} m")
             return self._ack(v, c, ACCEPTED)
-        if c in (mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_SET_MODE):
-            v.failsafe_due = None  # a mode asked for is the user taking over from a failsafe
         if c == mav.MAV_CMD_NAV_LAND:
+            v.failsafe_due = None  # a mode asked for is the user taking over from a failsafe
             self._set_mode(v, AUTO, LAND)
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            v.failsafe_due = None
             self._set_mode(v, AUTO, RTL)
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_DO_SET_MODE:
@@ -660,7 +660,7 @@ class SimFleet:
             if main not in (AUTO, OFFBOARD, POSCTL, ALTCTL):
                 return self._ack(v, c, UNSUPPORTED)
             self._set_mode(v, main, sub if main == AUTO else 0)
-            v.user_mode = (v.main, v.sub)
+            v.user_mode, v.failsafe_due = (v.main, v.sub), None
             return self._ack(v, c, ACCEPTED)
         if c == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             name = next((k for k, mid in MSG_IDS.items() if mid == int(p[0])), None)
