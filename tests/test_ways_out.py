@@ -552,6 +552,24 @@ def test_a_held_drone_flies_out_keeping_its_doubt_from_everyone_or_no_nearer_tha
     assert np.allclose(out.trajectory.evaluate(lag)[0], top)  # it waits for OFFBOARD where it hovers
 
 
+def _aloft_setting(show):
+    """What a spare's way aloft is planned with, as the fleet plans it (``send_spares_aloft``):
+    the climb's limits, the show's landing time, its fence and the in-flight fence's room, and
+    the waiting spots behind the show."""
+    from dataclasses import replace
+
+    from planner.geofence import required_margin_m
+    from planner.insertion import waiting_spots
+    from planner.show import TAKEOFF_SPEED_MPS
+
+    limits = show.limits
+    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
+    holds = [(p.start_s, p.end_s) for p in show.phases if p.kind == "hold"]
+    room = required_margin_m(limits)
+    spots = waiting_spots(show.trajectory, holds, limits.min_separation_m, show.staging_lift_m, show.geofence, room)
+    return climb, float(show.trajectory.starts_s[-2]), show.geofence, room, spots
+
+
 def test_spares_wait_aloft_behind_the_show_on_ways_of_their_own_clear_of_everyone(digits):
     """Two spares standing beside the grid take off with the show and wait behind it, at the
     formations' height, across its width (the first in the middle), each flying back beside the
@@ -559,19 +577,12 @@ def test_spares_wait_aloft_behind_the_show_on_ways_of_their_own_clear_of_everyon
     separation, the waiting spots lie behind the rearmost point anyone flies and the ways keep
     the in-flight fence's room, and from there a spare reaches a hole in the '2' well within a
     hold's worth of time."""
-    from dataclasses import replace
-
-    from planner.geofence import fence_clearance_m, required_margin_m
+    from planner.geofence import fence_clearance_m
     from planner.ground import spare_spots
-    from planner.insertion import WAIT_APART, plan_aloft, plan_insertion, waiting_spots
-    from planner.show import TAKEOFF_SPEED_MPS
+    from planner.insertion import WAIT_APART, plan_aloft, plan_insertion
 
     limits, sep = digits.limits, digits.limits.min_separation_m
-    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
-    landing = float(digits.trajectory.starts_s[-2])
-    holds = [(p.start_s, p.end_s) for p in digits.phases if p.kind == "hold"]
-    fence, room = digits.geofence, required_margin_m(limits)
-    spots = waiting_spots(digits.trajectory, holds, sep, digits.staging_lift_m, fence, room)
+    climb, landing, fence, room, spots = _aloft_setting(digits)
     times = np.arange(0.0, digits.duration_s, 0.01)
     everyone = digits.trajectory.sample(times)
     assert (spots[:, 1] >= everyone[..., 1].max() + sep).all()
@@ -601,21 +612,14 @@ def test_every_butterfly_spare_waits_behind_it_going_round_a_wing_where_straight
     ones' spots, would cross the wing's plane as it forms; they go round its end instead, so all
     four wait behind the show (none at the staging layer beside the grid, far from every hole),
     certified against everyone at 100 Hz and inside the fence's room."""
-    from dataclasses import replace
-
     from planner.errors import SeparationError
-    from planner.geofence import fence_clearance_m, required_margin_m
+    from planner.geofence import fence_clearance_m
     from planner.ground import spare_spots
-    from planner.insertion import WAIT_APART, plan_aloft, side_lanes_x, waiting_spots
-    from planner.show import TAKEOFF_SPEED_MPS
+    from planner.insertion import WAIT_APART, plan_aloft, side_lanes_x
 
     show = butterfly
     limits, sep = show.limits, show.limits.min_separation_m
-    climb = replace(limits, v_z_mps=min(limits.v_z_mps, TAKEOFF_SPEED_MPS))
-    landing = float(show.trajectory.starts_s[-2])
-    holds = [(p.start_s, p.end_s) for p in show.phases if p.kind == "hold"]
-    fence, room = show.geofence, required_margin_m(limits)
-    spots = waiting_spots(show.trajectory, holds, sep, show.staging_lift_m, fence, room)
+    climb, landing, fence, room, spots = _aloft_setting(show)
     sides = side_lanes_x(show.trajectory, sep)
     ways, round_the_end = [], 0
     for rank, spot in enumerate(spare_spots(show.slots_m, 4)[::-1]):  # the rearmost first
