@@ -90,6 +90,18 @@ class FleetCommands(ABC):
                 self._tell_hole(t, j, "no spare left")
         return order
 
+    @staticmethod
+    async def _send_in_turn(order: dict[int, list[int]], send) -> int:
+        """Each hole's spares (``_assign_spares``) tried in turn with ``send(row, slot)`` until one
+        goes, a spare sent at most once. Returns how many went."""
+        sent: set[int] = set()
+        for j, rows in sorted(order.items()):
+            for r in (r for r in rows if r not in sent):
+                if await send(r, j):
+                    sent.add(r)
+                    break
+        return len(sent)
+
     def _tell_hole(self, t: float, slot: int, why: str) -> None:
         """A hole that stays, told once for each reason until a spare is sent to it
         (``self._told``): a refill tried again each second is told again only when why it

@@ -137,10 +137,8 @@ class HeldDrones:
         the plan must keep clear of it as it descends, or the show aborts clear of it."""
         if self.leg.kind != "show":
             return
-        sysid, (tau, _, _) = self.sessions[k].sysid, self.leg.state(t)
-        apart = self.held_apart_m([k])
-        args = (self.leg.trajectory, self.held[k], tau, self.air_end_tau_s, self.flown_slots())
-        clear = await self.planning.run(descent_clearance_m, *args, self.show.limits.top_speed_mps, LAND_SPEED_MPS)
+        sysid, apart = self.sessions[k].sysid, self.held_apart_m([k])
+        clear = await self._px4_descent_clearance_m(k, t)
         if clear >= apart:
             self._event(t, f"drone {sysid}: PX4 lands it; its column is clear ({clear:.2f} m)")
             return
@@ -151,6 +149,13 @@ class HeldDrones:
         )
         await self.abort_to_ground()
 
+    async def _px4_descent_clearance_m(self, k: int, t: float, after_s: float = 0.0) -> float:
+        """How near the rest of the plan comes to held drone ``k``'s column while PX4 lands it,
+        ``after_s`` from now (``planner.leaving.descent_clearance_m``, off the event loop)."""
+        args = (self.leg.trajectory, self.held[k], self.leg.state(t)[0], self.air_end_tau_s, self.flown_slots())
+        speed = self.show.limits.top_speed_mps
+        return await self.planning.run(descent_clearance_m, *args, speed, LAND_SPEED_MPS, after_s=after_s)
+
     async def _battery_failsafe(self, k: int, t: float) -> None:
         """PX4's battery failsafe holds this drone (COM_FAIL_ACT_T), then lands it where it is. If
         nobody's plan comes near that column meanwhile it may; else it flies out of the show on a
@@ -159,12 +164,8 @@ class HeldDrones:
         column (``_landed_by_px4``)."""
         if self.leg.kind != "show" or k in self._landing:
             return
-        s, (tau, _, _) = self.sessions[k], self.leg.state(t)
-        args = (self.leg.trajectory, self.held[k], tau, self.air_end_tau_s, self.flown_slots())
-        speed = self.show.limits.top_speed_mps
-        clear = await self.planning.run(
-            descent_clearance_m, *args, speed, LAND_SPEED_MPS, after_s=s.failsafe_hold_s + LAND_LAG_S
-        )
+        s = self.sessions[k]
+        clear = await self._px4_descent_clearance_m(k, t, after_s=s.failsafe_hold_s + LAND_LAG_S)
         if clear >= self.held_apart_m([k]):
             self._landing.add(k)
             self._event(t, f"drone {s.sysid}: battery failsafe; PX4 lands it, its column clear ({clear:.2f} m)")

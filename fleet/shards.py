@@ -519,22 +519,22 @@ class ShardedFleet(FleetCommands):
                 return 0
             idle = self._idle()
             spots = np.array([s.pos_show_m for s in idle]).reshape(-1, 3)
-            sent: set[int] = set()
-            for j, rows in sorted(self._assign_spares(holes, spots, tau, t).items()):
-                for r in (r for r in rows if r not in sent):
-                    flier = self._worker_of(idle[r].sysid)
-                    # Asked again for each spare (the last one's way in is one), from the workers
-                    # but the spare's own, which adds its own keepouts.
-                    keepouts = [k for w, k in zip(self._live(), await self._all("keepouts")) if w is not flier]
-                    ways = tuple(way for found, _ in keepouts for way in found)
-                    columns = np.vstack([np.empty((0, 3)), *(c for _, c in keepouts)])
-                    if await flier.request("send_spare", idle[r].sysid, j, t, (ways, columns)):
-                        self._pending[j] = idle[r].sysid
-                        self._told.pop(j, None)
-                        await self._all("give_up_slot", *[(j,)] * len(self.workers))  # the hole's lost drone, if any
-                        sent.add(r)
-                        break
-            return len(sent)
+
+            async def send(r: int, j: int) -> bool:
+                flier = self._worker_of(idle[r].sysid)
+                # Asked again for each spare (the last one's way in is one), from the workers but
+                # the spare's own, which adds its own keepouts.
+                keepouts = [k for w, k in zip(self._live(), await self._all("keepouts")) if w is not flier]
+                ways = tuple(way for found, _ in keepouts for way in found)
+                columns = np.vstack([np.empty((0, 3)), *(c for _, c in keepouts)])
+                if not await flier.request("send_spare", idle[r].sysid, j, t, (ways, columns)):
+                    return False
+                self._pending[j] = idle[r].sysid
+                self._told.pop(j, None)
+                await self._all("give_up_slot", *[(j,)] * len(self.workers))  # the hole's lost drone, if any
+                return True
+
+            return await self._send_in_turn(self._assign_spares(holes, spots, tau, t), send)
 
     def _raise(self, alert: Alert) -> None:
         self._own_alerts.append(alert)  # beside the workers' own, which they push

@@ -68,13 +68,8 @@ class SpareSwaps:
                 return 0
             idle = self._idle_spares()
             spots = self._last_seen_m(idle)
-            sent: set[int] = set()
-            for j, rows in sorted(self._assign_spares(holes, spots, tau, t).items()):
-                for r in (r for r in rows if r not in sent):
-                    if await self.send_spare(idle[r], j, t):
-                        sent.add(r)
-                        break
-            return len(sent)
+            order = self._assign_spares(holes, spots, tau, t)
+            return await self._send_in_turn(order, lambda r, j: self.send_spare(idle[r], j, t))
 
     async def keep_hole(self, sysid: int) -> bool:
         """The operator's veto: no spare for the slot this drone flies or flew (until a ``swap``
