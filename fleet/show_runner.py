@@ -1148,6 +1148,8 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         for k, leaving in list(self.ways.items()):
             if leaving.tau_offset_s > 0 and leg.kind == "show":
                 previous = leg if leaving.kind == "leave" else leaving.previous
+                if previous is not None and previous.kind == "aloft":  # (a spare yet to set off from its way aloft)
+                    previous = replace(previous, start_s=leg.start_s, warp=leg.warp)
                 self.ways[k] = replace(leaving, start_s=leg.start_s, warp=leg.warp, previous=previous)
             elif leaving.kind in ("leave", "join") and leaving.tau_offset_s > 0 and leg.kind == "abort":
                 self.ways[k] = replace(leg, previous=leaving)

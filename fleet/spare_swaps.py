@@ -179,7 +179,9 @@ class SpareSwaps:
         lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
         held = [c for q, c in self.held.items() if q != but]
         columns = np.array([*held, *self._last_seen_m(lost)]).reshape(-1, 3)
-        ways = [Way(w.tau_offset_s, w.trajectory) for w in self.ways.values() if w.tau_offset_s > 0]
+        ways = [
+            Way(w.tau_offset_s, w.trajectory, before=_aloft_way(w)) for w in self.ways.values() if w.tau_offset_s > 0
+        ]
         ways += [Way(w.tau_offset_s, w.trajectory, self.exit_margin_m(k)) for k, w in self.exits.items()]
         return (*ways, *(Way(0.0, w.trajectory) for w in self.aloft.values())), columns
 
@@ -196,26 +198,28 @@ class SpareSwaps:
         if self.leg.kind != "show":  # (a GCS worker's coordinator chose it before the way down came)
             return False
         s, limits, aloft = self.sessions[k], self.show.limits, self.aloft.get(k)
-        if aloft is not None and np.linalg.norm(aloft.kinematics(t, [0])[1]) > 1e-6:
-            self._tell_hole(t, slot, f"spare {s.sysid} is still on its way to wait aloft")
-            return False  # (its way in starts at rest; tried again each second)
-        spot_m = self._last_seen_m([k])[0] if aloft is None else aloft.positions(t, [0])[0]
         tau = self.leg.state(t)[0]
         ready_s = 0.1 if aloft is not None else s.spoolup_s + 0.5
         lead = ALOFT_LEAD_S if aloft is not None else max(SPARE_LEAD_S, s.spoolup_s + SPARE_LEAD_S / 2)
         lead = max(lead, PLANNING_LEAD * self.insertion_planned_s + ready_s)
+        # One aloft sets off from where its way there has it then, moving as it is (on show time).
+        if aloft is None:
+            start = [self._last_seen_m([k])[0], None, None]
+        else:
+            start = [aloft.trajectory.evaluate(min(tau + lead, aloft.trajectory.duration_s), d)[0] for d in (0, 1, 2)]
         ways, columns = self.keepouts()
         ways = tuple(w for w in ways if aloft is None or w.trajectory is not aloft.trajectory)  # (not itself)
         if elsewhere is not None:
             ways, columns = ways + tuple(elsewhere[0]), np.vstack([columns, elsewhere[1]])
         others = np.array([j for j in range(self.show.drones) if j != slot])
         speed = limits.top_speed_mps
-        args = (self.leg.trajectory, slot, spot_m, tau + lead, others, limits, speed, self.show.staging_lift_m)
+        args = (self.leg.trajectory, slot, start[0], tau + lead, others, limits, speed, self.show.staging_lift_m)
         started = time.perf_counter()
         try:
             ins = await self.planning.run(
-                plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s
-            )
+                plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s,
+                start_vel_mps=start[1], start_acc_mps2=start[2],
+            )  # fmt: skip
         except SeparationError as exc:
             self._tell_hole(t, slot, f"spare {s.sysid} refused: {exc}")
             return False
@@ -231,8 +235,8 @@ class SpareSwaps:
             )
             return False
         self.give_up_slot(slot)
-        waiting = Leg(Trajectory((HoldStage("spare waits", spot_m[None], 0.0),)), slot_rows=np.array([slot]))
-        if aloft is not None:  # it flies its way aloft (hovering there) until it sets off
+        waiting = Leg(Trajectory((HoldStage("spare waits", start[0][None], 0.0),)), slot_rows=np.array([slot]))
+        if aloft is not None:  # it flies its way aloft until it sets off
             waiting = replace(self.aloft.pop(k), slot_rows=np.array([slot]))
         leg = self.leg
         self.ways[k] = Leg(
@@ -270,3 +274,13 @@ class SpareSwaps:
                 self.record.alerts.append(
                     Alert("spare_joined", f"joined slot {self.slot[k] + 1}", t, self.sessions[k].sysid)
                 )
+
+
+def _aloft_way(leg: Leg) -> Way | None:
+    """The way aloft a spare sent in flies until it sets off (None: it stands where it waits)."""
+    previous = leg.previous
+    return (
+        Way(0.0, previous.trajectory)
+        if leg.kind == "join" and previous is not None and previous.kind == "aloft"
+        else None
+    )

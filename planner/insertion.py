@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, RuckigError
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, RuckigError
 from ruckig import Trajectory as RuckigTrajectory
 
 from planner.assignment import assign
@@ -45,17 +45,23 @@ XY_SHARE, XYZ_SHARE = 1 / np.sqrt(2), 1 / np.sqrt(3)
 @dataclass(frozen=True)
 class Way:
     """A drone's way that is not on the show's trajectory: ``trajectory`` (one drone) flown from
-    show time ``tau0_s``, standing at its start before and at its end after; kept ``margin_m``
-    further than the separation from (a drone whose position is in doubt)."""
+    show time ``tau0_s``, standing at its start before (or flying ``before``: a spare setting off
+    from its way aloft) and at its end after; kept ``margin_m`` further than the separation from
+    (a drone whose position is in doubt)."""
 
     tau0_s: float
     trajectory: Trajectory
     margin_m: float = 0.0
+    before: Way | None = None
 
     def at(self, tau_s: np.ndarray) -> np.ndarray:
         """Positions at show times ``tau_s``: (T, 3)."""
-        local = np.clip(np.asarray(tau_s, float) - self.tau0_s, 0.0, self.trajectory.duration_s)
-        return _sample(self.trajectory, local)
+        tau_s = np.asarray(tau_s, float)
+        local = np.clip(tau_s - self.tau0_s, 0.0, self.trajectory.duration_s)
+        out = _sample(self.trajectory, local)
+        if self.before is not None and (early := tau_s < self.tau0_s).any():
+            out[early] = self.before.at(tau_s[early])
+        return out
 
 
 @dataclass(frozen=True)
@@ -85,6 +91,8 @@ def plan_insertion(
     columns_m: np.ndarray | None = None,
     horizon_s: float = HORIZON_S,
     until_tau_s: float | None = None,
+    start_vel_mps: np.ndarray | None = None,
+    start_acc_mps2: np.ndarray | None = None,
 ) -> Insertion:
     """The earliest certified insertion of a spare standing at ``start_m`` into ``slot``, setting
     off at show time ``depart_tau_s``. ``others`` are the slots flown by everyone else (their
@@ -94,11 +102,16 @@ def plan_insertion(
     comes in straight, or (where that is not clear) by a lane behind everyone's plan, from which
     it meets the hole head-on from behind. After the join the hole's path keeps clear of the
     ways and columns too, up to ``until_tau_s`` (the show's return, planned clear of them; the
-    spare must join before it). Raises SeparationError if no join time up to ``horizon_s``
-    later (nor by ``until_tau_s``) passes."""
+    spare must join before it). A spare still moving at ``depart_tau_s`` (``start_vel_mps``,
+    ``start_acc_mps2``: on its way aloft) meets the hole from that state, or stops first and
+    comes in from there. Raises SeparationError if no join time up to ``horizon_s`` later (nor
+    by ``until_tau_s``) passes."""
     sep = limits.min_separation_m
     start = np.asarray(start_m, float)
-    lifted = np.array([start[0], start[1], max(start[2], lift_m)])
+    current = [np.zeros(3) if x is None else np.asarray(x, float) for x in (start_vel_mps, start_acc_mps2)]
+    brake = _brake(start, *current, limits) if any(np.abs(x).max() > 1e-6 for x in current) else None
+    rest = start if brake is None else brake.end_m[0]
+    lifted = np.array([rest[0], rest[1], max(rest[2], lift_m)])
     end_tau = min(depart_tau_s + horizon_s, show.duration_s, np.inf if until_tau_s is None else until_tau_s)
     if end_tau <= depart_tau_s + JOIN_STEP_S:
         raise SeparationError(
@@ -113,27 +126,36 @@ def plan_insertion(
     best = -np.inf
     # Straight up to the staging layer first (a drone on the ground does not move sideways: a
     # slanted takeoff lagged its plan), then straight in, or by a lane behind everyone.
-    climb = (line("spare climbs", start[None], lifted[None], limits),) if lifted[2] > start[2] + 1e-6 else ()
+    climb = (line("spare climbs", rest[None], lifted[None], limits),) if lifted[2] > rest[2] + 1e-6 else ()
+    climb = climb if brake is None else (brake, *climb)
     for join in np.arange(depart_tau_s + JOIN_STEP_S, end_tau, JOIN_STEP_S):
         target = [show.evaluate(float(join), d)[slot] for d in (0, 1, 2)]
-        routes = [[]]
+        # A moving spare above the staging layer first tries to meet the hole from its state.
+        routes = [None] if brake is not None and len(climb) == 1 else []
+        routes += [[]]
         for lane in LANES:
             back = max(rear, target[0][1]) + lane * sep
             behind = np.array([target[0][0], back, target[0][2]])
-            routes += [[behind], [np.array([start[0], back, lifted[2]]), behind]]
+            routes += [[behind], [np.array([rest[0], back, lifted[2]]), behind]]
         for route in routes:
-            points = [lifted, *route]
-            moves = climb + tuple(line("spare moves", a[None], b[None], limits) for a, b in zip(points, points[1:]))
-            if join - depart_tau_s < sum(m.duration_s for m in moves):
-                continue
-            approach = _approach(points[-1], target, limits)
-            if approach is None:
-                break
-            slack = join - depart_tau_s - sum(m.duration_s for m in moves) - approach.duration_s
-            if slack < 0:
-                continue
-            wait = HoldStage("spare waits", points[-1][None], float(slack))
-            way = Trajectory((*moves, wait, approach))
+            if route is None:
+                approach = _approach(start, target, limits, current, join - depart_tau_s)
+                if approach is None:
+                    continue
+                way = Trajectory((approach,))
+            else:
+                points = [lifted, *route]
+                moves = climb + tuple(line("spare moves", a[None], b[None], limits) for a, b in zip(points, points[1:]))
+                if join - depart_tau_s < sum(m.duration_s for m in moves):
+                    continue
+                approach = _approach(points[-1], target, limits)
+                if approach is None:
+                    break
+                slack = join - depart_tau_s - sum(m.duration_s for m in moves) - approach.duration_s
+                if slack < 0:
+                    continue
+                wait = HoldStage("spare waits", points[-1][None], float(slack))
+                way = Trajectory((*moves, wait, approach))
             n = int(round((join - depart_tau_s) / CHECK_DT_S)) + 1
             me = _sample(way, np.minimum(grid[:n] - depart_tau_s, way.duration_s))
             # After the join it flies the hole's path: that must keep clear of the ways still flown.
@@ -336,33 +358,64 @@ def _per_axis(limits: Limits, direction: np.ndarray | None = None) -> tuple[list
     )
 
 
-def _approach(start_m: np.ndarray, target: list[np.ndarray], limits: Limits) -> PolyStage | None:
-    """Ruckig's time-optimal profile from rest at ``start_m`` to the hole's position, velocity and
-    acceleration (``target``), as exact cubics; None where the limits cannot meet that state.
-    The limits are shared out among the axes along the move, or evenly, whichever is quicker:
-    evenly, a move along one axis gets 71 % of the speed and 58 % of the acceleration."""
+def _approach(
+    start_m: np.ndarray,
+    target: list[np.ndarray],
+    limits: Limits,
+    current: list[np.ndarray] | None = None,
+    duration_s: float | None = None,
+) -> PolyStage | None:
+    """Ruckig's time-optimal profile from rest at ``start_m`` (or at its ``current`` velocity and
+    acceleration) to the hole's position, velocity and acceleration (``target``), as exact
+    cubics; with ``duration_s``, one taking exactly that long. None where the limits cannot meet
+    that state (or a moving start is beyond the axes' shares of them). The limits are shared out
+    among the axes along the move, or evenly, whichever is quicker: evenly, a move along one axis
+    gets 71 % of the speed and 58 % of the acceleration."""
+    vel, acc = current if current is not None else (np.zeros(3), np.zeros(3))
     inp = InputParameter(3)
     inp.current_position = start_m.tolist()
-    inp.current_velocity = [0.0, 0.0, 0.0]
-    inp.current_acceleration = [0.0, 0.0, 0.0]
+    inp.current_velocity, inp.current_acceleration = vel.tolist(), acc.tolist()
     inp.target_position, inp.target_velocity, inp.target_acceleration = (x.tolist() for x in target)
+    if duration_s is not None:
+        inp.minimum_duration = float(duration_s)
     best = None
     for direction in (target[0] - start_m, None):
         v_max, a_max, j_max = _per_axis(limits, direction)
-        if (np.abs(target[1]) > v_max).any() or (np.abs(target[2]) > a_max).any():
-            continue  # the hole moves too fast there to be met within these
+        if any(
+            (np.abs(x) > np.asarray(m) + 1e-9).any()
+            for x, m in ((target[1], v_max), (target[2], a_max), (vel, v_max), (acc, a_max))
+        ):
+            continue  # the hole (or the spare) moves too fast there to be met within these
         inp.max_velocity, inp.max_acceleration, inp.max_jerk = v_max, a_max, j_max
         out = RuckigTrajectory(3)
         try:
             result = Ruckig(3).calculate(inp, out)
         except RuckigError:  # e.g. accelerating there, it would pass the velocity limit whatever it does
             continue
-        if result == Result.Working and (best is None or out.duration < best.duration):
+        if result != Result.Working or (duration_s is not None and out.duration > duration_s + 1e-6):
+            continue
+        if best is None or out.duration < best.duration:
             best = out
     return None if best is None else _as_cubics(best)
 
 
-def _as_cubics(profile: RuckigTrajectory) -> PolyStage:
+def _brake(start_m: np.ndarray, vel: np.ndarray, acc: np.ndarray, limits: Limits) -> PolyStage:
+    """Ruckig's quickest stop from a spare's moving state, along the line it moves on (its way
+    aloft is straight lines: the limits shared out along it keep every norm within them)."""
+    along = vel if np.abs(vel).max() > 1e-6 else acc
+    d = np.maximum(np.abs(along) / float(np.linalg.norm(along)), 1e-6)
+    inp = InputParameter(3)
+    inp.control_interface = ControlInterface.Velocity
+    inp.current_position, inp.current_velocity, inp.current_acceleration = start_m.tolist(), vel.tolist(), acc.tolist()
+    inp.target_velocity, inp.target_acceleration = [0.0] * 3, [0.0] * 3
+    inp.max_velocity = [limits.v_xy_mps, limits.v_xy_mps, limits.v_z_mps]  # (it only slows)
+    inp.max_acceleration, inp.max_jerk = (limits.a_mps2 * d).tolist(), (limits.j_mps3 * d).tolist()
+    out = RuckigTrajectory(3)
+    Ruckig(3).calculate(inp, out)
+    return _as_cubics(out, "spare stops")
+
+
+def _as_cubics(profile: RuckigTrajectory, name: str = "spare joins") -> PolyStage:
     """A Ruckig trajectory as one drone's piecewise cubics, breaking at every axis' switches."""
     breaks = {0.0, profile.duration}
     for axis in profile.profiles[0]:
@@ -375,7 +428,7 @@ def _as_cubics(profile: RuckigTrajectory) -> PolyStage:
         a_mid = np.array(profile.at_time(0.5 * (t0 + t1))[2])
         jerk = (a_mid - a) / (0.5 * (t1 - t0))
         coeffs.append([p, v, a / 2, jerk / 6])
-    return PolyStage("spare joins", times[None], np.array(coeffs)[None])
+    return PolyStage(name, times[None], np.array(coeffs)[None])
 
 
 def _sample(trajectory: Trajectory, local_s: np.ndarray) -> np.ndarray:

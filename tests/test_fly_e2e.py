@@ -847,22 +847,23 @@ def test_a_motor_failure_mid_hold_is_refilled_by_a_spare_and_the_formation_is_wh
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("workers", [None, 2])
-def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, workers):
+@pytest.mark.parametrize("workers, fault_s", [(None, 21.5), (2, 21.5), (None, 10.0)])
+def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, workers, fault_s):
     """With spares aloft, both spares take off with the show and wait dark behind it, at the
     formations' height (before, at the staging layer above their spots beside the grid: up to
     the show's width and height from a hole); a motor fails in the second hold (drone 5, in the
     '2'), and the nearer spare, armed and in OFFBOARD already, is on the hole's path within 20 s
     of the take-out and takes its lights. Nobody else comes within 1.5 m; every drone ends on the
     ground. With two GCS workers the spares wait aloft in the second (drones 10-18) and the hole
-    is the first's."""
+    is the first's. Failing at 10 s, while both spares still fly to their waiting spots (there
+    at 14.1 and 16.0 s), the spare sets off from its way there as it moves."""
 
     async def body(fleet, sim):
         fleet.spares_aloft = True
         await fleet.preflight()
         await fleet.start()
         task = asyncio.create_task(fleet.stream())
-        await asyncio.sleep(fleet.t0 - time.monotonic() + 21.5)
+        await asyncio.sleep(fleet.t0 - time.monotonic() + fault_s)
         waiting = ned_to_show(sim.dyn.pos[16:18].copy(), digits.frame.heading_deg)
         sim.dyn.motor_ok[4, 0] = False
         await task
@@ -870,12 +871,16 @@ def test_a_spare_waiting_aloft_takes_a_hole_within_20_s_of_the_take_out(digits, 
         return fleet.record, waiting
 
     (record, waiting), sim = run(digits, body, workers=workers, spares=2)
-    assert (waiting[:, 1] > digits.slots_m[:, 1].max() + digits.limits.min_separation_m).all(), waiting
-    assert (waiting[:, 2] > digits.staging_lift_m + 5.0).all(), waiting
+    if fault_s > 16.0:
+        assert (waiting[:, 1] > digits.slots_m[:, 1].max() + digits.limits.min_separation_m).all(), waiting
+        assert (waiting[:, 2] > digits.staging_lift_m + 5.0).all(), waiting
     assert any("spares 18, 17 wait aloft, dark, behind the show" in e for e in record.events), record.events
     out = next(a for a in record.alerts if (a.kind, a.sysid) == ("bubble_left", 5))
+    sent = [a for a in record.alerts if a.kind == "spare_sent"]
     joined = [a for a in record.alerts if a.kind == "spare_joined"]
     assert len(joined) == 1 and joined[0].t_s - out.t_s < 20.0, record.alerts
+    if fault_s < 14.0:  # sent on its way to wait aloft
+        assert sent[0].t_s < 14.0, sent
     spare = joined[0].sysid
     lit = [(r.t_s, r.led_rgb) for r in sim.vehicles[spare - 1].log if r.led_rgb != (0, 0, 0)]
     assert lit, "the spare took the hole's lights"

@@ -59,6 +59,34 @@ def test_a_spare_joins_the_holes_path_smoothly_within_the_limits_and_apart(digit
     except SeparationError:
         return  # late in the show there may be no time left; that is a refusal, said so
     assert ins.join_tau_s > tau
+    _assert_joins_smoothly_within_limits_and_apart(show, ins, hole)
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.floats(10.0, 30.0), st.integers(0, 15), st.floats(0.02, 0.98), st.sampled_from([(0, -1), (1, 0), (1, 1)]))
+def test_a_spare_still_on_its_way_aloft_sets_off_as_it_moves_and_joins_smoothly(digits, tau, hole, along, heading):
+    """Its way in begins in the position, velocity and acceleration its way aloft has then:
+    straight on to the hole, or stopping first."""
+    show, limits = digits, digits.limits
+    aloft = _spare_spot(show) + [0.0, 0.0, show.staging_lift_m + 2.0]
+    leg = line(
+        "spare flies to wait aloft", aloft[None], (aloft + [8.0 * heading[0], 8.0 * heading[1], 0.0])[None], limits
+    )
+    now = [Trajectory((leg,)).evaluate(along * leg.duration_s, d)[0] for d in (0, 1, 2)]
+    try:
+        ins = plan_insertion(
+            show.trajectory, hole, now[0], tau, _others(show, hole), limits, _speed(show), show.staging_lift_m,
+            start_vel_mps=now[1], start_acc_mps2=now[2],
+        )  # fmt: skip
+    except SeparationError:
+        return
+    for d in (0, 1, 2):
+        np.testing.assert_allclose(ins.trajectory.evaluate(0.0, d)[0], now[d], atol=1e-6)
+    _assert_joins_smoothly_within_limits_and_apart(show, ins, hole)
+
+
+def _assert_joins_smoothly_within_limits_and_apart(show, ins, hole):
+    limits = show.limits
     # At the join it has the hole's position, velocity and acceleration: no step in any setpoint.
     for d in (0, 1, 2):
         np.testing.assert_allclose(
@@ -133,6 +161,10 @@ def test_a_way_stands_at_its_ends_before_and_after():
     way = Way(10.0, climb)
     at = way.at(np.array([0.0, 10.0, 1e3]))
     np.testing.assert_allclose(at, [[0, 0, 0], [0, 0, 0], [0, 0, 5]])
+    # A spare sent in from its way aloft flies that way until it sets off.
+    aloft = Way(0.0, Trajectory((line("aloft", np.array([[0.0, -9.0, 0.0]]), np.zeros((1, 3)), _limits()),)))
+    sent = Way(10.0, climb, before=aloft)
+    np.testing.assert_allclose(sent.at(np.array([0.0, 10.0, 1e3])), [[0, -9, 0], [0, 0, 0], [0, 0, 5]])
 
 
 def _limits():
