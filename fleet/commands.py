@@ -81,10 +81,19 @@ class FleetCommands(ABC):
         await self.abort_to_ground("end")
 
     def _assign_spares(self, holes: list[int], spots_m: np.ndarray, tau_s: float, t: float) -> dict[int, list[int]]:
-        """Which spares (rows of ``spots_m``) to try for each hole, in turn: the optimal choice on
-        time to get there at show time ``tau_s``, then the nearest of those nobody's choice took
-        (``planner.insertion.spares_in_order``); a hole left without one is told so."""
-        order = spares_in_order(self.leg.trajectory, holes, spots_m, tau_s, self.show.limits, FALLBACK_SPARES)
+        """Which spares (rows of ``spots_m``) to try for each hole, in turn, the holes in the order
+        to try them: the optimal choice on time to get there at show time ``tau_s``, then the
+        nearest of those nobody's choice took (``planner.insertion.spares_in_order``). Holes
+        refused before (their drone hovering in them, say) choose after the others, from the
+        spares left: the nearest spare is not spent on a hole it cannot reach while another
+        could take it. A hole left without one is told so."""
+        limits, fresh = self.show.limits, [j for j in holes if j not in self._told]
+        order = spares_in_order(self.leg.trajectory, fresh, spots_m, tau_s, limits, FALLBACK_SPARES)
+        left = np.array([r for r in range(len(spots_m)) if r not in {rows[0] for rows in order.values()}], dtype=int)
+        refused = [j for j in holes if j in self._told]
+        if refused and len(left):
+            later = spares_in_order(self.leg.trajectory, refused, spots_m[left], tau_s, limits, FALLBACK_SPARES)
+            order.update({j: left[rows].tolist() for j, rows in sorted(later.items())})
         for j in holes:
             if j not in order:
                 self._tell_hole(t, j, "no spare left")
@@ -92,10 +101,10 @@ class FleetCommands(ABC):
 
     @staticmethod
     async def _send_in_turn(order: dict[int, list[int]], send) -> int:
-        """Each hole's spares (``_assign_spares``) tried in turn with ``send(row, slot)`` until one
-        goes, a spare sent at most once. Returns how many went."""
+        """Each hole's spares (``_assign_spares``, holes in its order) tried in turn with
+        ``send(row, slot)`` until one goes, a spare sent at most once. Returns how many went."""
         sent: set[int] = set()
-        for j, rows in sorted(order.items()):
+        for j, rows in order.items():
             for r in (r for r in rows if r not in sent):
                 if await send(r, j):
                     sent.add(r)

@@ -151,10 +151,11 @@ class HeldDrones:
 
     async def _px4_descent_clearance_m(self, k: int, t: float, after_s: float = 0.0) -> float:
         """How near the rest of the plan comes to held drone ``k``'s column while PX4 lands it,
-        ``after_s`` from now (``planner.leaving.descent_clearance_m``, off the event loop)."""
+        ``after_s`` from now (``planner.leaving.descent_clearance_m``, off the event loop): every
+        flown slot's plan, and the ways off it (spares coming in, drones flying out)."""
         args = (self.leg.trajectory, self.held[k], self.leg.state(t)[0], self.air_end_tau_s, self.flown_slots())
-        speed = self.show.limits.top_speed_mps
-        return await self.planning.run(descent_clearance_m, *args, speed, LAND_SPEED_MPS, after_s=after_s)
+        speed, ways = self.show.limits.top_speed_mps, self.keepouts(but=k)[0] + self.aloft_elsewhere
+        return await self.planning.run(descent_clearance_m, *args, speed, LAND_SPEED_MPS, after_s=after_s, ways=ways)
 
     async def _battery_failsafe(self, k: int, t: float) -> None:
         """PX4's battery failsafe holds this drone (COM_FAIL_ACT_T), then lands it where it is. If

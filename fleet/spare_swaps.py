@@ -17,6 +17,7 @@ import numpy as np
 from fleet import ways_out
 from fleet.alerts import Alert
 from fleet.clock import Leg
+from fleet.held_drones import END_LEAD_S
 from planner.errors import SeparationError
 from planner.geofence import required_margin_m
 from planner.insertion import WAIT_APART, Way, plan_aloft, plan_insertion, side_lanes_x, waiting_spots
@@ -174,16 +175,30 @@ class SpareSwaps:
 
     def keepouts(self, but: int | None = None) -> tuple[tuple[Way, ...], np.ndarray]:
         """What a spare's way in must keep clear of besides the show's plan: the ways out and in
-        on show time (a held drone's way out further, as where it is is in doubt), and the columns
-        of drones out of control (held off their plan, or lost), but held drone ``but``'s."""
+        on show time (a held drone's way out further, as where it is is in doubt), held drones
+        hovering to the show's end (where they are, by the held clearance: they land after the
+        others), and the columns of the other drones out of control (held off their plan, or
+        lost), but held drone ``but``'s."""
+        sep, name = self.show.limits.min_separation_m, lambda k: self.sessions[k].sysid
         lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
-        held = [c for q, c in self.held.items() if q != but]
+        hovering = [q for q in self.hovering_held() if q in self._hovering and q != but]
+        held = [c for q, c in self.held.items() if q != but and q not in hovering]
         columns = np.array([*held, *self._last_seen_m(lost)]).reshape(-1, 3)
         ways = [
-            Way(w.tau_offset_s, w.trajectory, before=_aloft_way(w)) for w in self.ways.values() if w.tau_offset_s > 0
+            Way(w.tau_offset_s, w.trajectory, before=_aloft_way(w), label=f"drone {name(k)}'s way {_way_kind(w)}")
+            for k, w in self.ways.items()
+            if w.tau_offset_s > 0
         ]
-        ways += [Way(w.tau_offset_s, w.trajectory, self.exit_margin_m(k)) for k, w in self.exits.items()]
-        return (*ways, *(Way(0.0, w.trajectory) for w in self.aloft.values())), columns
+        ways += [
+            Way(w.tau_offset_s, w.trajectory, self.exit_margin_m(k), label=f"held drone {name(k)}'s way out")
+            for k, w in self.exits.items()
+        ]
+        ways += [
+            Way(0.0, _hovers_at(self.held[q]), max(self.held_apart_m([q]) - sep, 0.0), label=f"held drone {name(q)}")
+            for q in hovering
+        ]
+        ways += [Way(0.0, w.trajectory, label=f"spare {name(k)} aloft") for k, w in self.aloft.items()]
+        return tuple(ways), columns
 
     def give_up_slot(self, slot: int) -> None:
         """A spare takes ``slot`` over: its lost drone is out of the show, its column kept clear."""
@@ -217,7 +232,7 @@ class SpareSwaps:
         started = time.perf_counter()
         try:
             ins = await self.planning.run(
-                plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s,
+                plan_insertion, *args, ways=ways, columns_m=columns, until_tau_s=self.air_end_tau_s - END_LEAD_S,
                 start_vel_mps=start[1], start_acc_mps2=start[2],
             )  # fmt: skip
         except SeparationError as exc:
@@ -284,3 +299,11 @@ def _aloft_way(leg: Leg) -> Way | None:
         if leg.kind == "join" and previous is not None and previous.kind == "aloft"
         else None
     )
+
+
+def _way_kind(leg: Leg) -> str:
+    return "in" if leg.kind == "join" else "out"
+
+
+def _hovers_at(point_m: np.ndarray) -> Trajectory:
+    return Trajectory((HoldStage("held drone hovers", np.asarray(point_m, float)[None], 0.0),))

@@ -53,6 +53,7 @@ class Way:
     trajectory: Trajectory
     margin_m: float = 0.0
     before: Way | None = None
+    label: str = "a drone off the plan"  # (what a refusal names)
 
     def at(self, tau_s: np.ndarray) -> np.ndarray:
         """Positions at show times ``tau_s``: (T, 3)."""
@@ -123,7 +124,7 @@ def plan_insertion(
     clear_of = _Obstacles(show, slot, others, grid, hole_free_tau_s, ways, columns_m)
     rear = float(clear_of.others[..., 1].max(initial=lifted[1]))
     margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
-    best = -np.inf
+    best = (-np.inf, "")
     # Straight up to the staging layer first (a drone on the ground does not move sideways: a
     # slanted takeoff lagged its plan), then straight in, or by a lane behind everyone.
     climb = (line("spare climbs", rest[None], lifted[None], limits),) if lifted[2] > rest[2] + 1e-6 else ()
@@ -159,14 +160,14 @@ def plan_insertion(
             n = int(round((join - depart_tau_s) / CHECK_DT_S)) + 1
             me = _sample(way, np.minimum(grid[:n] - depart_tau_s, way.duration_s))
             # After the join it flies the hole's path: that must keep clear of the ways still flown.
-            bound = min(clear_of.distance(me) - margin, clear_of.hole_after(n - 1) - margin)
-            if bound >= sep:
-                return Insertion(slot, depart_tau_s, float(join), way, bound)
-            best = max(best, bound)
+            gap, what = min(clear_of.distance(me), clear_of.hole_after(n - 1))
+            if gap - margin >= sep:
+                return Insertion(slot, depart_tau_s, float(join), way, gap - margin)
+            best = max(best, (gap - margin, what))
     window = f"by show time {end_tau:.1f} s"
     raise SeparationError(
-        f"no certified way in for slot {slot + 1} {window} (closest {best:.2f} m to another drone, separation {sep:g} m)"
-        if np.isfinite(best)
+        f"no certified way in for slot {slot + 1} {window} (closest {best[0]:.2f} m, to {best[1]}; separation {sep:g} m)"
+        if np.isfinite(best[0])
         else f"no way in for slot {slot + 1} {window} that the limits allow"
     )
 
@@ -290,9 +291,10 @@ def plan_aloft(
     clear_of = _Obstacles(show, 0, np.arange(show.drones), grid, None, ways, None)
     margin = (limits.top_speed_mps + speed_bound_mps) * CHECK_DT_S / 2
     me = _sample(trajectory, grid)
-    bound = clear_of.distance(me) - margin
+    gap, what = clear_of.distance(me)
+    bound = gap - margin
     if bound < sep:
-        raise SeparationError(f"waiting aloft it would pass {bound:.2f} m from a drone's plan (separation {sep:g} m)")
+        raise SeparationError(f"waiting aloft it would pass {bound:.2f} m from {what} (separation {sep:g} m)")
     inside = float(fence_clearance_m(me, fence).min()) if fence is not None and wait_m is not None else np.inf
     if inside < fence_margin_m:
         raise SeparationError(
@@ -310,32 +312,39 @@ class _Obstacles:
         self.hole_taken = grid < (hole_free_tau_s if hole_free_tau_s is not None else -np.inf)
         self.ways = np.stack([w.at(grid) for w in ways], axis=1) if ways else np.empty((len(grid), 0, 3))
         self.way_margins = np.array([w.margin_m for w in ways])
+        self.way_labels = [w.label for w in ways]
         self.columns = np.empty((0, 3)) if columns_m is None else np.asarray(columns_m, float).reshape(-1, 3)
 
-    def distance(self, me: np.ndarray) -> float:
-        """Least distance from ``me`` (T, 3, at the grid's first T times) to every obstacle."""
+    def distance(self, me: np.ndarray) -> tuple[float, str]:
+        """Least distance from ``me`` (T, 3, at the grid's first T times) to every obstacle, and
+        what that is."""
         rows = slice(0, len(me))
-        worst = float(np.linalg.norm(self.others[rows] - me[:, None], axis=2).min(initial=np.inf))
+        found = [
+            (float(np.linalg.norm(self.others[rows] - me[:, None], axis=2).min(initial=np.inf)), "another drone's plan")
+        ]
         if self.ways.shape[1]:
-            worst = min(worst, float((np.linalg.norm(self.ways[rows] - me[:, None], axis=2) - self.way_margins).min()))
+            gaps = (np.linalg.norm(self.ways[rows] - me[:, None], axis=2) - self.way_margins).min(axis=0)
+            found.append((float(gaps.min()), self.way_labels[int(np.argmin(gaps))]))
         taken = self.hole_taken[rows]
         if taken.any():
-            worst = min(worst, float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()))
-        if len(self.columns):
-            worst = min(worst, column_distance(me, self.columns))
-        return worst
-
-    def hole_after(self, first: int) -> float:
-        """Least distance from the hole's path, from grid row ``first`` on, to the other ways and
-        the columns (a lost drone hovers where its slot was)."""
-        worst = np.inf
-        if self.ways.shape[1]:
-            worst = float(
-                (np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2) - self.way_margins).min()
+            found.append(
+                (float(np.linalg.norm(self.hole[rows][taken] - me[taken], axis=1).min()), "the hole's own drone")
             )
         if len(self.columns):
-            worst = min(worst, column_distance(self.hole[first:], self.columns))
-        return worst
+            found.append((column_distance(me, self.columns), "the column below a drone out of control"))
+        return min(found)
+
+    def hole_after(self, first: int) -> tuple[float, str]:
+        """Least distance from the hole's path, from grid row ``first`` on, to the other ways and
+        the columns (a lost drone hovers where its slot was), and what that is."""
+        found = [(np.inf, "")]
+        if self.ways.shape[1]:
+            gaps = (np.linalg.norm(self.ways[first:] - self.hole[first:, None], axis=2) - self.way_margins).min(axis=0)
+            found.append((float(gaps.min()), self.way_labels[int(np.argmin(gaps))]))
+        if len(self.columns):
+            found.append((column_distance(self.hole[first:], self.columns), "the column below a drone out of control"))
+        gap, what = min(found)
+        return gap, f"the hole's path after the join to {what}"
 
 
 #: The least share of the limits an axis gets when they are shared out along a move.

@@ -224,20 +224,27 @@ def descent_clearance_m(
     land_mps: float,
     dt_s: float = CHECK_DT_S,
     after_s: float = 0.0,
+    ways: tuple = (),
 ) -> float:
     """Lower bound of the distance between the rows ``others`` flying ``trajectory`` from show time
-    ``tau_s`` to ``until_tau_s`` and a drone coming straight down from ``top_m``, ``after_s`` from
-    then (PX4's failsafe holding it first) at ``land_mps`` at least (PX4 lands it: the column
-    below the highest it can still be)."""
+    ``tau_s`` to ``until_tau_s`` (and ``ways``: ``planner.insertion.Way``, less their margins)
+    and a drone coming straight down from ``top_m``, ``after_s`` from then (PX4's failsafe
+    holding it first) at ``land_mps`` at least (PX4 lands it: the column below the highest it can
+    still be)."""
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
     highest = np.maximum(top_m[2] - land_mps * np.maximum(offsets - after_s, 0.0), 0.0)
+    margins = np.array([0.0] * len(others) + [w.margin_m for w in ways])
     worst = np.inf
     for lo in range(0, len(times), CHUNK):
         them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        if ways:
+            them = np.concatenate(
+                [them, np.stack([w.at(tau_s + offsets[lo : lo + CHUNK]) for w in ways], axis=1)], axis=1
+            )
         horizontal = np.linalg.norm(them[..., :2] - top_m[:2], axis=2)
         above = np.maximum(them[..., 2] - highest[lo : lo + CHUNK, None], 0.0)
-        worst = min(worst, float(np.hypot(horizontal, above).min(initial=np.inf)))
+        worst = min(worst, float((np.hypot(horizontal, above) - margins).min(initial=np.inf)))
     return worst - speed_bound_mps * dt_s / 2
 
 

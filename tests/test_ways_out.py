@@ -640,3 +640,76 @@ def test_every_butterfly_spare_waits_behind_it_going_round_a_wing_where_straight
     apart = np.linalg.norm(me[:, :, None] - me[:, None], axis=3) + np.eye(4) * 1e3
     assert apart.min() >= sep
     assert fence_clearance_m(me.reshape(-1, 3), fence).min() >= room
+
+
+def test_a_hole_whose_drone_hovers_to_the_shows_end_is_taken_once_its_path_leaves_it(digits):
+    """Slot 5's drone is held in the '2', 0.6 m behind its place; its column is never clear
+    (the '3' forms below it), but nobody's plan comes nearer than the held clearance, so it
+    hovers where it is until the show's end and lands after the others: a spare's way keeps
+    the held clearance from where it hovers (a column would be kept clear only by the separation,
+    and below a point that is not coming down). Its hole's path stays near it until the '3' forms
+    apart from it; a spare waiting aloft is then sent, its way in and the hole's path keeping the
+    held clearance from where it hovers at every 10 ms, and joins before the '3' holds."""
+    import asyncio
+    from types import SimpleNamespace
+
+    from fleet.clock import Leg
+    from planner.ground import spare_spots
+    from planner.insertion import plan_aloft
+
+    fleet, now = _fleet_on_a_driven_clock(digits)
+    limits, sep = digits.limits, digits.limits.min_separation_m
+    climb, landing, fence, room, spots = _aloft_setting(digits)
+    spot = spare_spots(digits.slots_m, 1)[0]
+    args = (digits.trajectory, spot, digits.staging_lift_m, landing, limits, climb, limits.top_speed_mps)
+    aloft = plan_aloft(*args, (), spots[0], 0.0, fence, room)
+    spare = digits.drones
+    rtk = SimpleNamespace(position_uncertainty_m=0.02)
+    fleet.sessions = [
+        SimpleNamespace(sysid=k + 1, spoolup_s=1.0, telemetry=rtk, link_age_s=lambda: 0.0) for k in range(spare + 1)
+    ]
+    fleet.spares, fleet.aloft = [spare], {spare: Leg(aloft.way.trajectory, kind="aloft")}
+    hold, top = next(p for p in digits.phases if p.name == "two"), 4
+    where = digits.trajectory.evaluate(hold.start_s + 0.5)[top] + [0.0, 0.6, 0.0]  # where PX4's Hold stopped it
+    fleet._left[top] = fleet.slot.pop(top)
+    fleet.held[top] = where
+    fleet._hovering.add(top)
+    ways, columns = fleet.keepouts()
+    assert not len(columns) and [w.label for w in ways] == ["held drone 5", "spare 17 aloft"]
+
+    async def scenario():
+        for t in np.arange(hold.start_s + 0.5, digits.return_tau_s, 1.0):
+            now["t"] = float(t)
+            if await fleet.send_spare(spare, top, float(t)):
+                return float(t)
+        return None
+
+    sent = asyncio.run(scenario())
+    assert sent is not None, [a.detail for a in fleet.record.alerts]
+    apart = fleet.held_apart_m([top])
+    times = np.arange(sent, digits.return_tau_s, 0.01)
+    me = np.stack([fleet.planned_kinematics([spare], t)[0][0] for t in times])
+    assert np.linalg.norm(me - where, axis=1).min() >= apart
+    others = digits.trajectory.sample(times)[:, [j for j in range(digits.drones) if j != top]]
+    assert np.linalg.norm(others - me[:, None], axis=2).min() >= sep
+    three = next(p for p in digits.phases if p.name == "three")
+    assert sent < three.start_s - 2.0 and fleet.ways[spare].trajectory.duration_s > 0  # joined before the '3' holds
+
+
+def test_a_hole_refused_before_chooses_its_spare_after_the_others(digits):
+    """Two holes side by side, one spare near both and one far: the optimal choice gives the near
+    one to the hole it costs least. If that hole was refused before (its drone hovering in it, say:
+    the butterfly's campaign spent the nearest spare there while the other hole got one 15 m
+    away, joining 10 s later), the other hole chooses first and takes the near spare."""
+    fleet, _ = _fleet_on_a_driven_clock(digits)
+    tau = 21.5
+    pos = digits.trajectory.evaluate(tau)
+    a, b = 3, int(np.argsort(np.linalg.norm(pos - pos[3], axis=1))[1])  # neighbours
+    near, far = (pos[a] + pos[b]) / 2 + [0.0, 6.0, 0.0], pos[a] + [30.0, 6.0, 0.0]
+    spots = np.array([far, near])
+    first = fleet._assign_spares([a, b], spots, tau, tau)
+    chosen = next(j for j, rows in first.items() if rows[0] == 1)
+    other = b if chosen == a else a
+    fleet._told[chosen] = "no certified way in ..."
+    order = fleet._assign_spares([a, b], spots, tau, tau)
+    assert list(order) == [other, chosen] and order[other][0] == 1 and order[chosen][0] == 0
