@@ -10,7 +10,7 @@ it), RTK lost (its position then known to 1.78 m and wandering), each through th
 MAV_CMD_INJECT_FAILURE handler (the link as the radio would), or a fly-away (its setpoints drift
 off at 1 m/s, as a wrong position feed would move it).
 Printed per seed: holes opened (drones taken out of a slot), refilled, those left open too late
-for any spare to reach before the formations end, why each open one stayed so, time from the take-out to
+for any spare to reach before the formations end (and those opened as they ended), why each open one stayed so, time from the take-out to
 the spare joining (median, max), the closest pair of airborne drones that did not fail (the simulator's
 true positions at 100 Hz, and by telemetry), drones lost
 (that did not fail, yet did not end on the ground disarmed), setpoint interval p99 while spares
@@ -235,6 +235,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "holes": len(taken),
         "refilled": len(joined),
         "too_late": late,  # holes left open that no spare could have reached before the formations end
+        # Holes no spare was tried for, nor sent to: opened as the formations ended (or after).
+        "at_the_end": max(len(taken) - len(joined) - len(why_open) - len({a.sysid for a in sent} - set(joined)), 0),
         "open_why": {str(k): v for k, v in sorted(why_open.items())},  # the first refusal and the last
         "spares": spares,
         "join_s": {"median": float(np.median(waits)) if waits else None, "max": max(waits, default=None)},
@@ -358,6 +360,11 @@ def main() -> None:
         )
         for line in r["alerts"]:
             print(f"      {line}")
+    holes, filled, late, end = (sum(r[k] for r in runs) for k in ("holes", "refilled", "too_late", "at_the_end"))
+    print(
+        f"holes {holes}: {filled} refilled, {late} open too late, {end} opened as the formations ended, "
+        f"{holes - filled - late - end} other open"
+    )
     for line in _layer_summary(runs):
         print(line)
 

@@ -14,7 +14,13 @@ from fleet.bubbles import HARD_CLEARANCE_M, bubble_radius_m, held_clearance_m
 from fleet.clock import Leg
 from fleet.session import SHOW_PARAMS_FLOAT
 from planner.errors import SeparationError
-from planner.leaving import descent_clearance_m, hover_clearance_m, plan_held_descent, plan_held_exit
+from planner.leaving import (
+    crowding,
+    descent_clearance_m,
+    hover_clearance_m,
+    plan_held_descent,
+    plan_held_exit,
+)
 from planner.limits import Limits
 
 #: A drone held off its plan: time for PX4's Hold to stop it, and PX4's landing speed (MPC_LAND_SPEED)
@@ -33,6 +39,11 @@ EXIT_LEAD_S = 1.5
 MOVED_ON = "the show moved on while its way out was planned"
 #: A held drone's way out refused is planned again this often (s) while it hovers.
 EXIT_RETRY_S = 2.0
+#: At most this many drones leave the show to make way for one drone out of control hovering
+#: near their plans (more, and the show aborts), each at least this long (show time) before
+#: its plan would come too near.
+MAKE_WAY_MAX = 2
+MAKE_WAY_LEAD_S = 1.0
 
 
 def flown_on_m(vel_mps, unheard_s: float, limits: Limits) -> float:
@@ -88,6 +99,10 @@ class HeldDrones:
             why = str(exc)
         if descent is None and await self._fly_out(k):  # (it may not hover there, but may leave)
             return True
+        if descent is None and abort and rate == 1.0 and await self._make_way(k, t, where, apart):
+            if k in self._may_fly_out:
+                self._spawn(self._fly_out_when_clear(k))
+            return True
         if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
             if abort:  # (paused: the show time waits too, so only a way down now would do)
                 why = why if descent is None else "paused, and its column is not clear now"
@@ -128,6 +143,34 @@ class HeldDrones:
             )
         await self.clock.sleep(HOLD_STOP_S)
         await s.action.land()
+        return True
+
+    async def _make_way(self, k: int, t: float, point_m: np.ndarray, apart_m: float) -> bool:
+        """Rather than abort the show for drone ``k`` out of control hovering at ``point_m``: the
+        few drones whose plans come nearer to it than ``apart_m`` (or than they are now) leave
+        the show on their certified ways out (``land_one``), each before its plan gets there,
+        their slots holes for spares. True if every one left in time; else the show aborts as
+        before (one that has left stays out)."""
+        tau = self.leg.state(t)[0]
+        others = np.setdiff1d(self.flown_slots(), [self.slot.get(k, self._left.get(k, -1))])
+        args = (self.leg.trajectory, point_m, tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps, apart_m)
+        near = await self.planning.run(crowding, *args)
+        flying = {j: q for q, j in self.slot.items() if q not in self.ways}
+        if not near or len(near) > MAKE_WAY_MAX or any(j not in flying for j in near):
+            return False
+        self._hovering.add(k)  # (so the ways out keep the held clearance from where it hovers)
+        for j, when in sorted(near.items(), key=lambda item: item[1]):
+            q = flying[j]
+            left = await self.land_one(self.sessions[q].sysid) and q in self.ways
+            if not left or self.ways[q].tau_offset_s > when - MAKE_WAY_LEAD_S:  # (it would get there first)
+                self._hovering.discard(k)
+                return False
+        leaving = ", ".join(str(self.sessions[flying[j]].sysid) for j in sorted(near))
+        self._event(
+            t,
+            f"drone {self.sessions[k].sysid}: held off its plan; hovers where it is until the show's end, and lands "
+            f"after the others; drones {leaving} leave the show to keep {apart_m:.2f} m from it",
+        )
         return True
 
     async def _landed_by_px4(self, k: int, t: float) -> None:

@@ -946,8 +946,10 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
                 "PX4 Hold"
             )
             self.record.alerts.append(Alert("bubble_left", detail, t, sysid))
-            k = self._index(sysid)
-            if errors[sysid] - u <= self.bubbles.radius_m and k not in self.exits:  # it followed its setpoints
+            k, tel = self._index(sysid), self._session(sysid).telemetry
+            # It followed its setpoints, or PX4's battery failsafe stopped it where it is: it may fly out.
+            battery = tel.battery_pct <= self._session(sysid).battery_critical_pct
+            if (errors[sysid] - u <= self.bubbles.radius_m or battery) and k not in self.exits:
                 self._may_fly_out.add(k)
             self._take_out(k, hold=True)
         if len(tripped) >= ABORT_AT:  # many at once: the show's problem, not a drone's

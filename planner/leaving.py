@@ -214,6 +214,32 @@ def hover_clearance_m(
     return float(_hover_samples(trajectory, point_m, times, others, speed_bound_mps * dt_s / 2)[0].min())
 
 
+def crowding(
+    trajectory: Trajectory,
+    point_m: np.ndarray,
+    tau_s: float,
+    until_tau_s: float,
+    others: np.ndarray,
+    speed_bound_mps: float,
+    clearance_m: float,
+    dt_s: float = CHECK_DT_S,
+) -> dict[int, float]:
+    """The rows of ``others`` whose plans, from show time ``tau_s`` to ``until_tau_s``, come nearer
+    to a drone hovering at ``point_m`` than it must keep (``clearance_m``, or no nearer than they
+    are now, as ``plan_held_descent`` judges it), each with the show time it first does."""
+    offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
+    times = np.minimum(tau_s + offsets, trajectory.duration_s)
+    slack = speed_bound_mps * dt_s / 2
+    need = _no_nearer_than_now(trajectory, tau_s, others, point_m, clearance_m, slack)
+    first = np.full(len(others), np.inf)
+    for lo in range(0, len(times), CHUNK):
+        them = trajectory.sample(times[lo : lo + CHUNK])[:, others]
+        short = np.linalg.norm(them - point_m, axis=2) - slack - need < 0.0
+        hit = short.any(axis=0) & ~np.isfinite(first)
+        first[hit] = tau_s + offsets[lo + short[:, hit].argmax(axis=0)]
+    return {int(others[i]): float(first[i]) for i in np.flatnonzero(np.isfinite(first))}
+
+
 def descent_clearance_m(
     trajectory: Trajectory,
     top_m: np.ndarray,

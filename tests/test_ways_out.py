@@ -713,3 +713,33 @@ def test_a_hole_refused_before_chooses_its_spare_after_the_others(digits):
     fleet._told[chosen] = "no certified way in ..."
     order = fleet._assign_spares([a, b], spots, tau, tau)
     assert list(order) == [other, chosen] and order[other][0] == 1 and order[chosen][0] == 0
+
+
+def test_a_held_drone_one_neighbour_would_come_too_near_stays_and_that_neighbour_leaves(digits):
+    """Slot 3's drone is held in the '2', 0.6 m behind its place: hovering there, only slot 10's
+    plan comes nearer than the held clearance (as the '3' forms, 9 s later), and its column is
+    never clear. Before, the show aborted; now slot 10's drone leaves the show on its certified
+    way out before that (its slot a hole for a spare), the held drone hovers to the show's end,
+    and at every 10 ms everyone still flying, the leaver on its way out included, keeps the held
+    clearance from it (or no nearer than they stood)."""
+    import asyncio
+    from types import SimpleNamespace
+
+    fleet, now = _fleet_on_a_driven_clock(digits)
+    rtk = SimpleNamespace(position_uncertainty_m=0.02, vel_ned_mps=np.zeros(3))
+    fleet.sessions = [SimpleNamespace(sysid=k + 1, telemetry=rtk, link_age_s=lambda: 0.0) for k in range(digits.drones)]
+    hold, held = next(p for p in digits.phases if p.name == "two"), 2
+    t = hold.start_s + 0.5
+    where = digits.trajectory.evaluate(t)[held] + [0.0, 0.6, 0.0]
+    fleet._left[held] = fleet.slot.pop(held)
+    fleet.held[held] = where
+    now["t"] = t
+    assert asyncio.run(fleet._bring_down_held(held, t))
+    assert fleet.leg.kind == "show" and held in fleet._hovering, fleet.record.events
+    assert list(fleet.ways) == [9] and fleet.ways[9].kind == "leave"
+    assert "drones 10 leave the show to keep 1.58 m from it" in fleet.record.events[-1], fleet.record.events
+    apart, drones = fleet.held_apart_m([held]), sorted(fleet.slot)
+    stood = np.linalg.norm(fleet.planned_kinematics(drones, t)[0] - where, axis=1)
+    times = np.arange(t, digits.return_tau_s, 0.01)
+    gaps = np.stack([np.linalg.norm(fleet.planned_kinematics(drones, s)[0] - where, axis=1) for s in times])
+    assert (gaps >= np.minimum(apart, stood - 0.1)).all()
