@@ -182,8 +182,9 @@ class Emergencies:
         # It leaves at its next rest from a moment the planning will not outlast (paused, it is at rest now).
         ask = max(tau, 0.0) + (EXIT_PLAN_LEAD_S if rate > 0.0 else 0.0)
         try:
-            ways = self.keepouts()[0] + self.aloft_elsewhere
-            out = await self.planning.run(plan_exit, leg.trajectory, slot, ask, others, self.show.limits, speed, ways)
+            ways, columns = self.keepouts()
+            args = (leg.trajectory, slot, ask, others, self.show.limits, speed, ways + self.aloft_elsewhere, columns)
+            out = await self.planning.run(plan_exit, *args)
         except SeparationError as exc:
             self._event(t, f"land {sysid}: refused, it stays on its plan ({exc})")
             return False

@@ -99,14 +99,19 @@ class HeldDrones:
             why = str(exc)
         if descent is None and await self._fly_out(k):  # (it may not hover there, but may leave)
             return True
-        if descent is None and abort and rate == 1.0 and await self._make_way(k, t, where, apart):
-            if k in self._may_fly_out:
-                self._spawn(self._fly_out_when_clear(k))
-            return True
+        blocked = ""
+        if descent is None and abort and rate == 1.0:
+            hovers = "held off its plan; hovers where it is until the show's end, and lands after the others"
+            blocked = await self._make_way(k, t, where, apart, hovers)
+            if not blocked:
+                if k in self._may_fly_out:
+                    self._spawn(self._fly_out_when_clear(k))
+                return True
         if descent is None or (descent.wait_s is not None and descent.wait_s > 0 and rate < 1.0):
             if abort:  # (paused: the show time waits too, so only a way down now would do)
                 why = why if descent is None else "paused, and its column is not clear now"
                 why += f"; {self._no_way_out.pop(k)}" if k in self._no_way_out else ""
+                why += f"; {blocked}" if blocked else ""
                 self._event(t, f"drone {sysid}: {why}; the show aborts")
                 await self.abort_to_ground()
             return False
@@ -145,33 +150,39 @@ class HeldDrones:
         await s.action.land()
         return True
 
-    async def _make_way(self, k: int, t: float, point_m: np.ndarray, apart_m: float) -> bool:
+    async def _make_way(
+        self, k: int, t: float, point_m: np.ndarray, apart_m: float, what: str, as_they_stand: bool = True
+    ) -> str:
         """Rather than abort the show for drone ``k`` out of control hovering at ``point_m``: the
-        few drones whose plans come nearer to it than ``apart_m`` (or than they are now) leave
-        the show on their certified ways out (``land_one``), each before its plan gets there,
-        their slots holes for spares. True if every one left in time; else the show aborts as
-        before (one that has left stays out)."""
+        few drones whose plans come nearer to it than ``apart_m`` (or, ``as_they_stand``, than
+        they are now) leave the show on their certified ways out (``land_one``), each before its
+        plan gets there, their slots holes for spares. "" if every one left in time; else why not,
+        and the show aborts as before (one that has left stays out)."""
         tau = self.leg.state(t)[0]
         others = np.setdiff1d(self.flown_slots(), [self.slot.get(k, self._left.get(k, -1))])
         args = (self.leg.trajectory, point_m, tau, self.air_end_tau_s, others, self.show.limits.top_speed_mps, apart_m)
-        near = await self.planning.run(crowding, *args)
-        flying = {j: q for q, j in self.slot.items() if q not in self.ways}
-        if not near or len(near) > MAKE_WAY_MAX or any(j not in flying for j in near):
-            return False
-        self._hovering.add(k)  # (so the ways out keep the held clearance from where it hovers)
+        near = await self.planning.run(crowding, *args, as_they_stand)
+        flying = {j: q for q, j in self.slot.items() if q not in self.ways and self.sessions[q].sysid not in self.lost}
+        if len(near) > MAKE_WAY_MAX:
+            return f"{len(near)} drones' plans come too near it (at most {MAKE_WAY_MAX} leave the show for one)"
+        if not near or any(j not in flying for j in near):
+            return "a plan that comes too near it is not this fleet's to change (another worker's, or off the plan)"
+        held = k in self.held
+        if held:  # (so the ways out keep the held clearance from where it hovers; a lost one's is kept)
+            self._hovering.add(k)
         for j, when in sorted(near.items(), key=lambda item: item[1]):
             q = flying[j]
             left = await self.land_one(self.sessions[q].sysid) and q in self.ways
             if not left or self.ways[q].tau_offset_s > when - MAKE_WAY_LEAD_S:  # (it would get there first)
-                self._hovering.discard(k)
-                return False
+                if held:
+                    self._hovering.discard(k)
+                return f"drone {self.sessions[q].sysid} could not leave before its plan comes too near it"
         leaving = ", ".join(str(self.sessions[flying[j]].sysid) for j in sorted(near))
         self._event(
             t,
-            f"drone {self.sessions[k].sysid}: held off its plan; hovers where it is until the show's end, and lands "
-            f"after the others; drones {leaving} leave the show to keep {apart_m:.2f} m from it",
+            f"drone {self.sessions[k].sysid}: {what}; drones {leaving} leave the show to keep {apart_m:.2f} m from it",
         )
-        return True
+        return ""
 
     async def _landed_by_px4(self, k: int, t: float) -> None:
         """A drone taken out that PX4 lands itself (its critical-battery failsafe, a pilot's switch;
@@ -325,7 +336,8 @@ class HeldDrones:
         (PX4's offboard-loss failsafe after COM_OF_LOSS_T: Hold, the show's COM_OBL_RC_ACT): the
         rest of the plan, to the show's return, must keep clear of there by the held clearance,
         what it flies on in that second and its braking (it is never told to come down), or the
-        show aborts clear of its column."""
+        one or two drones whose plans come nearer leave the show (``_make_way``), or the show
+        aborts clear of its column."""
         if self.leg.kind != "show" or k not in self.slot or self.t0 is None:
             return
         heard_s, slot = t - age_s, self.slot[k]
@@ -335,11 +347,14 @@ class HeldDrones:
         args = (self.leg.trajectory, pos[0], self.leg.state(t)[0], self.air_end_tau_s, others)
         clear = await self.planning.run(hover_clearance_m, *args, self.show.limits.top_speed_mps)
         apart = self.held_apart_m([k]) + drift
-        if clear < apart:
+        self._lost_at[k] = (pos[0], apart)  # (a spare's way in, a way out keep that from there too)
+        # (where it is is known only to what it may have flown on: no neighbour may stand nearer)
+        lost = "link lost, hovering near its last setpoint"
+        if clear < apart and (blocked := await self._make_way(k, t, pos[0], apart, lost, as_they_stand=False)):
             self._event(
                 t,
-                f"drone {self.sessions[k].sysid}: link lost, hovering near its last setpoint {clear:.2f} m from "
-                f"another drone's plan (to keep {apart:.2f} m); the show aborts",
+                f"drone {self.sessions[k].sysid}: {lost} {clear:.2f} m from another drone's plan (to keep "
+                f"{apart:.2f} m); {blocked}; the show aborts",
             )
             await self.abort_to_ground()
 

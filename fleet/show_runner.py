@@ -339,6 +339,7 @@ class Fleet(HeldDrones, Emergencies, SpareSwaps, LightTest, FleetCommands):
         self._landing: set[int] = set()  # held drones told to come straight down, falling, or landed by PX4
         self._grounded: set[int] = set()  # held drones come down (their columns but a spot now)
         self._hovering: set[int] = set()  # held drones told to hover until the show's end
+        self._lost_at: dict[int, tuple[np.ndarray, float]] = {}  # lost drone -> where it hovers, clearance kept
         self.insertion_planned_s = 0.0  # how long the last spare's way in took to plan
         self._ending = False  # the show's end is flown clear of drones taken out
         # The whole fleet's ways (the way down, the end clear of drones taken out) are this fleet's

@@ -177,8 +177,9 @@ class SpareSwaps:
         """What a spare's way in must keep clear of besides the show's plan: the ways out and in
         on show time (a held drone's way out further, as where it is is in doubt), held drones
         hovering to the show's end (where they are, by the held clearance: they land after the
-        others), and the columns of the other drones out of control (held off their plan, or
-        lost), but held drone ``but``'s."""
+        others) and lost ones (near their last setpoint, by what the show keeps from them), and
+        the columns of the other drones out of control (held off their plan, or lost), but held
+        drone ``but``'s."""
         sep, name = self.show.limits.min_separation_m, lambda k: self.sessions[k].sysid
         lost = [q for q in self.slot if self.sessions[q].sysid in self.lost]
         hovering = [q for q in self.hovering_held() if q in self._hovering and q != but]
@@ -196,6 +197,13 @@ class SpareSwaps:
         ways += [
             Way(0.0, _hovers_at(self.held[q]), max(self.held_apart_m([q]) - sep, 0.0), label=f"held drone {name(q)}")
             for q in hovering
+        ]
+        ways += [
+            Way(
+                0.0, _hovers_at(self._lost_at[q][0]), max(self._lost_at[q][1] - sep, 0.0), label=f"lost drone {name(q)}"
+            )
+            for q in lost
+            if q in self._lost_at
         ]
         ways += [Way(0.0, w.trajectory, label=f"spare {name(k)} aloft") for k, w in self.aloft.items()]
         return tuple(ways), columns

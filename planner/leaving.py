@@ -82,11 +82,13 @@ def plan_exit(
     limits: Limits,
     speed_bound_mps: float,
     ways: tuple = (),
+    columns_m: np.ndarray | None = None,
 ) -> Exit:
     """The exit of ``drone`` asked at show time ``tau_s``, certified against the rows ``others``
-    flying the rest of ``trajectory`` and ``ways`` (``planner.insertion.Way``: spares waiting
-    aloft behind the show, other ways off the plan); ``speed_bound_mps`` bounds their speed (the
-    show's limits report). Raises SeparationError when no lane tried is clear."""
+    flying the rest of ``trajectory``, ``ways`` (``planner.insertion.Way``: spares waiting
+    aloft behind the show, other ways off the plan) and the columns below ``columns_m`` (drones
+    out of control); ``speed_bound_mps`` bounds their speed (the show's limits report). Raises
+    SeparationError when no lane tried is clear."""
     sep = limits.min_separation_m
     leave = _next_rest(trajectory, drone, tau_s)
     start = trajectory.evaluate(leave)[drone]
@@ -104,7 +106,7 @@ def plan_exit(
             line(f"leave {k}", a[None], b[None], limits) for k, (a, b) in enumerate(legs) if not np.allclose(a, b)
         )
         exit_traj = Trajectory(stages)
-        bound = _certify(trajectory, exit_traj, leave, others, speed_bound_mps, limits, ways)
+        bound = _certify(trajectory, exit_traj, leave, others, speed_bound_mps, limits, ways, columns_m)
         if bound >= sep:
             return Exit(leave, exit_traj, bound)
         best = max(best, bound)
@@ -121,14 +123,17 @@ def _certify(
     others_speed: float,
     limits: Limits,
     ways: tuple = (),
+    columns_m: np.ndarray | None = None,
 ) -> float:
     """Lower bound of the distance between the exit and every other drone over the exit (less
-    each way's own margin)."""
+    each way's own margin), and the columns below ``columns_m``."""
     dt = CHECK_DT_S
     times = np.arange(0.0, exit_traj.duration_s + dt, dt)
     slack = (limits.top_speed_mps + others_speed) * dt / 2
     me = exit_traj.sample(times)[:, 0]
     worst = float(_closest_to_plan(show, me, np.minimum(leave + times, show.duration_s), others).min(initial=np.inf))
+    if columns_m is not None and len(columns_m):
+        worst = min(worst, column_distance(me, np.asarray(columns_m, float).reshape(-1, 3)))
     return min(worst, _closest_to_ways(ways, leave + times, me)) - slack
 
 
@@ -222,15 +227,19 @@ def crowding(
     others: np.ndarray,
     speed_bound_mps: float,
     clearance_m: float,
+    as_they_stand: bool = True,
     dt_s: float = CHECK_DT_S,
 ) -> dict[int, float]:
     """The rows of ``others`` whose plans, from show time ``tau_s`` to ``until_tau_s``, come nearer
-    to a drone hovering at ``point_m`` than it must keep (``clearance_m``, or no nearer than they
-    are now, as ``plan_held_descent`` judges it), each with the show time it first does."""
+    to a drone hovering at ``point_m`` than it must keep (``clearance_m``, or, ``as_they_stand``,
+    no nearer than they are now, as ``plan_held_descent`` judges a held drone), each with the
+    show time it first does."""
     offsets = np.arange(0.0, max(until_tau_s - tau_s, 0.0) + dt_s, dt_s)
     times = np.minimum(tau_s + offsets, trajectory.duration_s)
     slack = speed_bound_mps * dt_s / 2
-    need = _no_nearer_than_now(trajectory, tau_s, others, point_m, clearance_m, slack)
+    need = clearance_m
+    if as_they_stand:
+        need = _no_nearer_than_now(trajectory, tau_s, others, point_m, clearance_m, slack)
     first = np.full(len(others), np.inf)
     for lo in range(0, len(times), CHUNK):
         them = trajectory.sample(times[lo : lo + CHUNK])[:, others]

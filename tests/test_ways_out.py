@@ -135,6 +135,26 @@ def test_a_drone_leaving_the_1_misses_everyone_by_the_separation(digits):
     assert out.trajectory.evaluate(out.duration_s)[0, 2] == pytest.approx(0.0)
 
 
+def test_a_drone_leaving_keeps_clear_of_the_column_below_a_drone_out_of_control(digits):
+    """The '1''s top drone leaves back to a lane and down; a drone out of control (lost, say)
+    hovering over that lane now blocks it (before, the way out was not checked against it): with
+    the column on its lanes it is refused, and one 3 m aside leaves its way as it was."""
+    from planner.errors import SeparationError
+
+    hold = next(p for p in digits.phases if p.name == "one")
+    top = int(np.argmax(digits.trajectory.evaluate(hold.start_s)[:, 2]))
+    others = np.array([k for k in range(digits.drones) if k != top])
+    args = (digits.trajectory, top, hold.start_s + 0.2, others, digits.limits, digits.limits.top_speed_mps)
+    first = plan_exit(*args)
+    lane = first.trajectory.evaluate(first.trajectory.starts_s[1])[0] + [0.0, 0.0, 3.0]  # over where it turns down
+    with pytest.raises(SeparationError, match="no clear way out"):
+        plan_exit(*args, columns_m=lane[None])
+    aside = plan_exit(*args, columns_m=lane[None] + [digits.limits.min_separation_m + 1.5, 0.0, 0.0])
+    assert (
+        aside.duration_s == pytest.approx(first.duration_s) and aside.min_distance_m >= digits.limits.min_separation_m
+    )
+
+
 @pytest.mark.parametrize("tau", [9.0, 25.0])
 def test_a_drone_asked_to_leave_a_turning_wheel_flies_on_to_its_next_rest_and_leaves_apart(tau):
     """The wheel turns through its hold, so its drones are never at rest there (asking one to
@@ -715,30 +735,43 @@ def test_a_hole_refused_before_chooses_its_spare_after_the_others(digits):
     assert list(order) == [other, chosen] and order[other][0] == 1 and order[chosen][0] == 0
 
 
-def test_a_held_drone_one_neighbour_would_come_too_near_stays_and_that_neighbour_leaves(digits):
-    """Slot 3's drone is held in the '2', 0.6 m behind its place: hovering there, only slot 10's
-    plan comes nearer than the held clearance (as the '3' forms, 9 s later), and its column is
-    never clear. Before, the show aborted; now slot 10's drone leaves the show on its certified
-    way out before that (its slot a hole for a spare), the held drone hovers to the show's end,
-    and at every 10 ms everyone still flying, the leaver on its way out included, keeps the held
-    clearance from it (or no nearer than they stood)."""
+@pytest.mark.parametrize("how", ["held", "lost"])
+def test_a_drone_out_of_control_one_neighbour_would_come_too_near_stays_and_that_neighbour_leaves(digits, how):
+    """Slot 3's drone is held in the '2', 0.6 m behind its place (or its link is lost there, and
+    it hovers near its last setpoint): hovering there, only slot 10's plan comes nearer than the
+    held clearance (as the '3' forms, 9 s later), and its column is never clear. Before, the
+    show aborted; now slot 10's drone leaves the show on its certified way out before that (its
+    slot a hole for a spare), the drone out of control hovers to the show's end, and at every
+    10 ms everyone still flying, the leaver on its way out included, keeps the held clearance
+    from it (or no nearer than they stood)."""
     import asyncio
     from types import SimpleNamespace
 
+    from fleet.frames import show_to_ned
+
     fleet, now = _fleet_on_a_driven_clock(digits)
-    rtk = SimpleNamespace(position_uncertainty_m=0.02, vel_ned_mps=np.zeros(3))
-    fleet.sessions = [SimpleNamespace(sysid=k + 1, telemetry=rtk, link_age_s=lambda: 0.0) for k in range(digits.drones)]
-    hold, held = next(p for p in digits.phases if p.name == "two"), 2
+    hold, out = next(p for p in digits.phases if p.name == "two"), 2
     t = hold.start_s + 0.5
-    where = digits.trajectory.evaluate(t)[held] + [0.0, 0.6, 0.0]
-    fleet._left[held] = fleet.slot.pop(held)
-    fleet.held[held] = where
+    where = digits.trajectory.evaluate(t)[out] + ([0.0, 0.6, 0.0] if how == "held" else 0.0)
+    ned = show_to_ned(where[None], digits.frame.heading_deg)[0]
+    rtk = SimpleNamespace(position_uncertainty_m=0.02, vel_ned_mps=np.zeros(3), pos_ned_m=ned)
+    fleet.sessions = [SimpleNamespace(sysid=k + 1, telemetry=rtk, link_age_s=lambda: 0.0) for k in range(digits.drones)]
+    fleet.origin_show_m = {k: np.zeros(3) for k in range(digits.drones)}
     now["t"] = t
-    assert asyncio.run(fleet._bring_down_held(held, t))
-    assert fleet.leg.kind == "show" and held in fleet._hovering, fleet.record.events
+    if how == "held":
+        fleet._left[out] = fleet.slot.pop(out)
+        fleet.held[out] = where
+        assert asyncio.run(fleet._bring_down_held(out, t))
+        assert out in fleet._hovering
+        said = "held off its plan; hovers where it is until the show's end, and lands after the others"
+    else:
+        fleet.lost[out + 1] = t - 0.3
+        asyncio.run(fleet._keep_clear_of_lost(out, t, 0.3))
+        said = "link lost, hovering near its last setpoint"
+    assert fleet.leg.kind == "show", fleet.record.events
     assert list(fleet.ways) == [9] and fleet.ways[9].kind == "leave"
-    assert "drones 10 leave the show to keep 1.58 m from it" in fleet.record.events[-1], fleet.record.events
-    apart, drones = fleet.held_apart_m([held]), sorted(fleet.slot)
+    assert f"drone 3: {said}; drones 10 leave the show to keep 1.58 m from it" in fleet.record.events[-1]
+    apart, drones = fleet.held_apart_m([out]), sorted(k for k in fleet.slot if k != out)
     stood = np.linalg.norm(fleet.planned_kinematics(drones, t)[0] - where, axis=1)
     times = np.arange(t, digits.return_tau_s, 0.01)
     gaps = np.stack([np.linalg.norm(fleet.planned_kinematics(drones, s)[0] - where, axis=1) for s in times])
