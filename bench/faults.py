@@ -235,7 +235,8 @@ def campaign(show, spares: int, seed: int, share: float, workers: int | None = N
         "holes": len(taken),
         "refilled": len(joined),
         "too_late": late,  # holes left open that no spare could have reached before the formations end
-        # Holes no spare was tried for, nor sent to: opened as the formations ended (or after).
+        # Holes no spare was tried for, nor sent to: opened as the formations ended (or after), or
+        # before an abort ended them.
         "at_the_end": max(len(taken) - len(joined) - len(why_open) - len({a.sysid for a in sent} - set(joined)), 0),
         "open_why": {str(k): v for k, v in sorted(why_open.items())},  # the first refusal and the last
         "spares": spares,
@@ -362,7 +363,7 @@ def main() -> None:
             print(f"      {line}")
     holes, filled, late, end = (sum(r[k] for r in runs) for k in ("holes", "refilled", "too_late", "at_the_end"))
     print(
-        f"holes {holes}: {filled} refilled, {late} open too late, {end} opened as the formations ended, "
+        f"holes {holes}: {filled} refilled, {late} open too late, {end} opened as the formations or the show ended, "
         f"{holes - filled - late - end} other open"
     )
     for line in _layer_summary(runs):
