@@ -194,17 +194,8 @@ class SpareSwaps:
             Way(w.tau_offset_s, w.trajectory, self.exit_margin_m(k), label=f"held drone {name(k)}'s way out")
             for k, w in self.exits.items()
         ]
-        ways += [
-            Way(0.0, _hovers_at(self.held[q]), max(self.held_apart_m([q]) - sep, 0.0), label=f"held drone {name(q)}")
-            for q in hovering
-        ]
-        ways += [
-            Way(
-                0.0, _hovers_at(self._lost_at[q][0]), max(self._lost_at[q][1] - sep, 0.0), label=f"lost drone {name(q)}"
-            )
-            for q in lost
-            if q in self._lost_at
-        ]
+        ways += [_hovering_way(self.held[q], self.held_apart_m([q]), sep, f"held drone {name(q)}") for q in hovering]
+        ways += [_hovering_way(*self._lost_at[q], sep, f"lost drone {name(q)}") for q in lost if q in self._lost_at]
         ways += [Way(0.0, w.trajectory, label=f"spare {name(k)} aloft") for k, w in self.aloft.items()]
         return tuple(ways), columns
 
@@ -313,5 +304,8 @@ def _way_kind(leg: Leg) -> str:
     return "in" if leg.kind == "join" else "out"
 
 
-def _hovers_at(point_m: np.ndarray) -> Trajectory:
-    return Trajectory((HoldStage("held drone hovers", np.asarray(point_m, float)[None], 0.0),))
+def _hovering_way(point_m: np.ndarray, apart_m: float, separation_m: float, label: str) -> Way:
+    """A drone out of control hovering at ``point_m``, to be kept ``apart_m`` from (at least the
+    separation)."""
+    hovers = Trajectory((HoldStage("drone out of control hovers", np.asarray(point_m, float)[None], 0.0),))
+    return Way(0.0, hovers, max(apart_m - separation_m, 0.0), label=label)
